@@ -1,0 +1,41 @@
+# make demo: set up .venv and run the main job.  make test: set up and run lint, types, tests.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.fjr-installed
+DEPS := $(VENV)/.fjr-deps
+# A real (not editable) install: it lays out lib/fjr_control and the ament
+# index exactly as ros2 run expects, so it is re-done whenever a source changes.
+SOURCES := $(shell find fjr_control fjr_plant_sim config resource -type f -not -name '*.pyc')
+
+.PHONY: setup demo test lint clean bench
+
+$(DEPS): requirements.txt
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	@touch $@
+
+$(STAMP): $(DEPS) setup.py setup.cfg package.xml $(SOURCES)
+	rm -rf build
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --force-reinstall .
+	@touch $@
+
+setup: $(STAMP)
+
+demo: setup
+	$(VENV)/bin/fjr simulate config/paper.yaml --mode asmc
+	$(VENV)/bin/fjr simulate config/paper.yaml --mode pi
+
+lint: setup
+	$(VENV)/bin/ruff check fjr_control fjr_plant_sim test bench
+	$(VENV)/bin/ruff format --check --quiet fjr_control fjr_plant_sim test bench
+	$(VENV)/bin/mypy
+
+test: lint
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+bench: setup
+	$(PY) bench/core_step.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,91 @@
+"""Orthonormal basis functions on [0, T], section 2 and eqs. (1)-(4).
+
+A set {b_i} is orthonormal on [0, T] when the integral of b_i b_j over the
+window is 1 for i = j and 0 otherwise. Both sets here start with the constant
+b_0 = 1/sqrt(T), so a constant c is represented by w_0 = c sqrt(T).
+
+Rule for t outside [0, T]: both sets are extended periodically, t -> t mod T.
+For the Fourier set that is its own periodicity; for the Legendre set it
+restarts the polynomials each window (the estimate jumps at the boundary
+unless the learnt function is periodic in T).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from fjr_control.core.plant import Vector
+from fjr_control.core.validation import choice, finite_scalar, positive, positive_int
+
+BASIS_TYPES = ("fourier", "legendre")
+
+
+class Basis(Protocol):
+    """A vector b(t) of ``count`` orthonormal functions on [0, period]."""
+
+    count: int
+    period: float
+
+    def evaluate(self, t: float) -> Vector:
+        """Return b(t), shape (count,)."""
+        ...
+
+
+class FourierBasis:
+    """Real Fourier set: 1/sqrt(T), sqrt(2/T) cos(2 pi k t/T), sqrt(2/T) sin(2 pi k t/T).
+
+    Ordered b_0, then cos and sin of k = 1, 2, ... interleaved (control-law.md section 6).
+    """
+
+    def __init__(self, *, count: int, period: float):
+        self.count = positive_int("basis_count", count)
+        self.period = positive("basis_period", period)
+        # Odd indices 1, 3, .. hold the cosines, even indices 2, 4, .. the sines.
+        self._k_cos = np.arange(1, self.count // 2 + 1, dtype=np.float64)
+        self._k_sin = np.arange(1, (self.count - 1) // 2 + 1, dtype=np.float64)
+        self._scale0 = 1.0 / math.sqrt(self.period)
+        self._scale = math.sqrt(2.0 / self.period)
+
+    def evaluate(self, t: float) -> Vector:
+        t = finite_scalar("t", t)
+        theta = 2.0 * math.pi * (t % self.period) / self.period
+        out = np.empty(self.count)
+        out[0] = self._scale0
+        out[1::2] = self._scale * np.cos(self._k_cos * theta)
+        out[2::2] = self._scale * np.sin(self._k_sin * theta)
+        return out
+
+
+class LegendreBasis:
+    """Shifted Legendre polynomials: sqrt((2n+1)/T) P_n(2 t/T - 1), n = 0 .. count-1.
+
+    Evaluated by Bonnet's three-term recurrence, which is stable on [-1, 1].
+    """
+
+    def __init__(self, *, count: int, period: float):
+        self.count = positive_int("basis_count", count)
+        self.period = positive("basis_period", period)
+        n = np.arange(self.count, dtype=np.float64)
+        self._norm = np.sqrt((2.0 * n + 1.0) / self.period)
+
+    def evaluate(self, t: float) -> Vector:
+        t = finite_scalar("t", t)
+        xi = 2.0 * (t % self.period) / self.period - 1.0
+        p = np.empty(self.count)
+        p[0] = 1.0
+        if self.count > 1:
+            p[1] = xi
+        for n in range(1, self.count - 1):
+            p[n + 1] = ((2 * n + 1) * xi * p[n] - n * p[n - 1]) / (n + 1)
+        return p * self._norm
+
+
+def make_basis(kind: str, *, count: int, period: float) -> FourierBasis | LegendreBasis:
+    """Build the basis named ``kind`` ("fourier" or "legendre")."""
+    kind = choice("basis_type", kind, BASIS_TYPES)
+    if kind == "fourier":
+        return FourierBasis(count=count, period=period)
+    return LegendreBasis(count=count, period=period)

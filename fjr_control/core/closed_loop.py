@@ -1,0 +1,94 @@
+"""Offline closed loop (no ROS): the controller against the simulated rig.
+
+The same sampled-data loop the two nodes run in lockstep: at t_k the rig is
+measured, the controller computes u_k, the rig holds u_k over [t_k, t_k+1].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fjr_control.core.controller import ControllerConfig, FlexibleJointController
+from fjr_control.core.errors import DivergenceError
+from fjr_control.core.rig import RigConfig, SimulatedRig
+from fjr_control.core.validation import positive
+
+SERIES = ("t", "yd", "y", "e", "s", "f_hat", "m_hat", "f", "m", "u", "u_raw", "x1", "x2", "x3", "x4")
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Time series of one run, each an array of the same length."""
+
+    series: dict[str, NDArray[np.float64]]
+    diverged: bool
+
+    def window(self, name: str, t0: float, t1: float) -> NDArray[np.float64]:
+        t = self.series["t"]
+        return self.series[name][(t >= t0) & (t <= t1)]
+
+    def rms(self, name: str, t0: float, t1: float) -> float:
+        values = self.window(name, t0, t1)
+        return float(np.sqrt(np.mean(values**2))) if values.size else math.nan
+
+
+def run_closed_loop(
+    controller_config: ControllerConfig,
+    rig_config: RigConfig,
+    *,
+    duration: float,
+    on_step: Callable[[int, int], None] | None = None,
+    raise_on_divergence: bool = False,
+) -> RunResult:
+    """Run ``duration`` s; stop early (``diverged``) if the state leaves the finite numbers."""
+    duration = positive("duration", duration)
+    steps = round(duration / rig_config.period)
+    rig = SimulatedRig(rig_config)
+    controller = FlexibleJointController(controller_config)
+    data = {name: np.full(steps + 1, np.nan) for name in SERIES}
+    diverged = False
+    for k in range(steps + 1):
+        x_meas = rig.measure()
+        out = controller.step(x_meas, rig.time, u_applied=rig.applied_effort if k else None)
+        f_true, m_true = rig.true_f_m()
+        row = {
+            "t": out.t,
+            "yd": out.yd[0],
+            "y": rig.x[0],
+            "e": rig.x[0] - out.yd[0],
+            "s": out.s,
+            "f_hat": out.f_hat,
+            "m_hat": out.m_hat,
+            "f": f_true,
+            "m": m_true,
+            "u": out.u,
+            "u_raw": out.u_raw,
+            "x1": rig.x[0],
+            "x2": rig.x[1],
+            "x3": rig.x[2],
+            "x4": rig.x[3],
+        }
+        for name, value in row.items():
+            data[name][k] = value
+        if on_step is not None:
+            on_step(k, steps)
+        if k == steps:
+            break
+        try:
+            rig.advance(out.u)
+        except FloatingPointError as exc:
+            if raise_on_divergence:
+                raise DivergenceError(f"diverged at t = {rig.time:.6g} s") from exc
+            diverged = True
+            break
+        if np.max(np.abs(rig.x)) > 1.0e6:
+            if raise_on_divergence:
+                raise DivergenceError(f"diverged at t = {rig.time:.6g} s: |x| > 1e6")
+            diverged = True
+            break
+    return RunResult(series=data, diverged=diverged)

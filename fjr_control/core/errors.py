@@ -1,0 +1,23 @@
+"""Domain exceptions of the numerical core.
+
+Every error the core raises on bad input is a :class:`FjrError`, so callers
+(nodes, the command line) can turn it into one line without a traceback.
+"""
+
+from __future__ import annotations
+
+
+class FjrError(Exception):
+    """Base class of every error raised by fjr_control."""
+
+
+class InvalidArgumentError(FjrError, ValueError):
+    """An argument is non-finite, of the wrong shape or out of its range."""
+
+
+class ScenarioError(FjrError):
+    """A scenario or parameter file cannot be used."""
+
+
+class DivergenceError(FjrError, ArithmeticError):
+    """A closed-loop run left the finite numbers."""

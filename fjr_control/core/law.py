@@ -1,0 +1,173 @@
+"""The FAT adaptive sliding law in feedback-linearised coordinates, eqs. (12)-(25).
+
+    u      = (1 / m_hat) (-f_hat + yd'''' - ebar - eta s + u_r)       (12), (23)
+    f_hat  = w_f^T b(t),  m_hat = w_m^T b(t)
+    w_f'   = gamma_f b(t) s                                            (17)
+    w_m'   = gamma_m b(t) s u                                          (17)
+    u_r    = -delta sat(s / phi)                                       (24), (25), sign corrected
+
+With Q_f = I/gamma_f and Q_m = I/gamma_m, V = s^2/2 + |w_f~|^2/(2 gamma_f)
++ |w_m~|^2/(2 gamma_m) (15) has V' = -eta s^2 (18) when f and m lie in the
+span of the basis. The update laws are integrated by explicit Euler over the
+step that just ended: at t_k the estimates move with b(t_k), s(t_k) and the
+torque applied over [t_(k-1), t_k]; the control of this step then uses them.
+
+m_hat is kept in [floor, ceiling] (fractions of the nominal m) by projecting
+w_m onto the half-space {w : w^T b(t) >= floor} (or <= ceiling) at the
+current t. When the true m(t) lies in that interval the true w_m lies in the
+half-space, so the projection cannot increase |w_m~| and keeps V' <= -eta s^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fjr_control.core.basis import FourierBasis, LegendreBasis
+from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.plant import Vector
+from fjr_control.core.surface import SURFACES, sliding_surface
+from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive
+
+
+@dataclass(frozen=True, kw_only=True)
+class SlidingGains:
+    """Tuning of the law; every field may change between steps."""
+
+    lambda_: float = 700.0  # surface bandwidth, 1/s
+    eta: float = 2000.0  # reaching gain, 1/s
+    gamma_f: float = 1.0  # Q_f^-1, adaptation gain of w_f
+    gamma_m: float = 1.0  # Q_m^-1, adaptation gain of w_m
+    robust_gain: float = 0.0  # delta of (24): bound on the approximation error, units of s'
+    boundary_layer: float = 1.0  # phi of sat(s/phi), units of s
+    effort_limit: float = 1.0e6  # N m
+    surface: str = "proportional"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "lambda_", positive("lambda", self.lambda_))
+        object.__setattr__(self, "eta", positive("eta", self.eta))
+        object.__setattr__(self, "gamma_f", non_negative("gamma_f", self.gamma_f))
+        object.__setattr__(self, "gamma_m", non_negative("gamma_m", self.gamma_m))
+        object.__setattr__(self, "robust_gain", non_negative("robust_gain", self.robust_gain))
+        object.__setattr__(self, "boundary_layer", positive("boundary_layer", self.boundary_layer))
+        object.__setattr__(self, "effort_limit", positive("effort_limit", self.effort_limit))
+        object.__setattr__(self, "surface", choice("surface", self.surface, SURFACES))
+
+
+@dataclass(frozen=True)
+class LawOutput:
+    """One step of the law: the command and everything that produced it."""
+
+    u: float  # command after the effort limit, N m
+    u_raw: float  # command of (12) before the limit, N m
+    u_robust: float  # u_r of (23), units of s'
+    s: float
+    ebar: float
+    f_hat: float
+    m_hat: float  # the value used in (12), after projection
+    saturated: bool
+
+
+def saturation(value: float) -> float:
+    """sat(v) = v for |v| <= 1, sign(v) otherwise: the boundary-layer sgn of (25)."""
+    return max(-1.0, min(1.0, value))
+
+
+class AdaptiveSlidingLaw:
+    """State (w_f, w_m, the integral of e, the last torque) and one step of (12)/(17)."""
+
+    def __init__(
+        self,
+        gains: SlidingGains,
+        basis: FourierBasis | LegendreBasis,
+        *,
+        m_nominal: float,
+        m_floor: float,
+        m_ceiling: float = math.inf,
+    ) -> None:
+        self.gains = gains
+        self.basis = basis
+        self.m_nominal = positive("m_nominal", m_nominal)
+        self.m_floor = positive("m_floor", m_floor)
+        self.m_ceiling = float(m_ceiling)
+        if not self.m_ceiling > self.m_floor:
+            raise InvalidArgumentError(f"m_ceiling must be > m_floor, got {m_ceiling} <= {m_floor}")
+        self.reset()
+
+    def reset(self) -> None:
+        """Estimates back to f_hat = 0, m_hat = nominal m; integral and last torque to 0."""
+        self.w_f = np.zeros(self.basis.count)
+        self.w_m = np.zeros(self.basis.count)
+        # b_0 = 1/sqrt(T) in both bases: a constant c is w_0 = c sqrt(T).
+        self.w_m[0] = self.m_nominal * math.sqrt(self.basis.period)
+        self.integral_e = 0.0
+        self.last_u = 0.0
+
+    def surface(self, e: Vector) -> tuple[float, float]:
+        """(s, ebar) of the configured surface for the error vector e (4,)."""
+        return sliding_surface(self.gains.surface, e, self.integral_e, self.gains.lambda_)
+
+    def _project_m(self, b: Vector, bb: float) -> None:
+        m_hat = float(self.w_m @ b)
+        if m_hat < self.m_floor:
+            self.w_m += ((self.m_floor - m_hat) / bb) * b
+        elif m_hat > self.m_ceiling:
+            self.w_m += ((self.m_ceiling - m_hat) / bb) * b
+
+    def step(
+        self,
+        e: Vector,
+        yd4: float,
+        t: float,
+        dt: float,
+        *,
+        f_offset: float = 0.0,
+        u_applied: float | None = None,
+    ) -> LawOutput:
+        """Advance the estimates over the last ``dt`` (s) and return the command at ``t``.
+
+        ``e`` = [e, e', e'', e'''] (rad, rad/s, ...), ``yd4`` = yd'''' (rad/s^4),
+        ``f_offset`` a known part of f added to f_hat (the nominal model, or 0),
+        ``u_applied`` the torque applied over the last step if measured
+        (default: the last command of this law).
+        """
+        e = finite_vector("e", e, 4)
+        yd4 = finite_scalar("yd4", yd4)
+        dt = non_negative("dt", dt)
+        f_offset = finite_scalar("f_offset", f_offset)
+        u_prev = self.last_u if u_applied is None else finite_scalar("u_applied", u_applied)
+        g = self.gains
+        if g.surface == "integral":
+            self.integral_e += e[0] * dt
+        s, ebar = self.surface(e)
+        b = self.basis.evaluate(t)
+        bb = float(b @ b)
+        if dt > 0.0:
+            if g.gamma_f > 0.0:
+                self.w_f += (g.gamma_f * s * dt) * b
+            if g.gamma_m > 0.0:
+                self.w_m += (g.gamma_m * s * u_prev * dt) * b
+        self._project_m(b, bb)
+        f_hat = f_offset + float(self.w_f @ b)
+        # The projection already keeps m_hat in its bounds; the clamp guards round-off.
+        m_hat = min(max(float(self.w_m @ b), self.m_floor), self.m_ceiling)
+        u_robust = -g.robust_gain * saturation(s / g.boundary_layer)
+        u_raw = (-f_hat + yd4 - ebar - g.eta * s + u_robust) / m_hat
+        if not math.isfinite(u_raw):
+            # Estimates blew up: command nothing rather than an arbitrary rail.
+            u = 0.0
+        else:
+            u = max(-g.effort_limit, min(g.effort_limit, u_raw))
+        self.last_u = u
+        return LawOutput(
+            u=u,
+            u_raw=u_raw,
+            u_robust=u_robust,
+            s=s,
+            ebar=ebar,
+            f_hat=f_hat,
+            m_hat=m_hat,
+            saturated=u != u_raw,
+        )

@@ -1,0 +1,31 @@
+"""The report's PI baseline (section 4): P = 2.0, I = 0.001 on the link-angle error."""
+
+from __future__ import annotations
+
+import math
+
+from fjr_control.core.validation import finite_scalar, non_negative, positive
+
+
+class PIController:
+    """u = -(kp e + ki int(e) dt), e = y - yd (rad), clipped to +-effort_limit (N m)."""
+
+    def __init__(self, *, kp: float = 2.0, ki: float = 0.001, effort_limit: float = 1.0e6) -> None:
+        self.kp = non_negative("pi_kp", kp)
+        self.ki = non_negative("pi_ki", ki)
+        self.effort_limit = positive("effort_limit", effort_limit)
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral = 0.0
+        self.last_raw = 0.0
+
+    def step(self, error: float, dt: float) -> float:
+        """Integrate the error over dt (s), return the clipped torque (N m)."""
+        error = finite_scalar("error", error)
+        self.integral += error * non_negative("dt", dt)
+        raw = -(self.kp * error + self.ki * self.integral)
+        self.last_raw = raw
+        if not math.isfinite(raw):
+            return 0.0
+        return max(-self.effort_limit, min(self.effort_limit, raw))

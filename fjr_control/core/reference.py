@@ -1,0 +1,85 @@
+"""Desired link trajectories with their first four derivatives in closed form.
+
+The law of eq. (12) needs yd and yd' .. yd''''; both references return
+``derivatives(t)`` = [yd, yd', yd'', yd''', yd''''] at time t (s) since the
+reference started.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from fjr_control.core.plant import Vector
+from fjr_control.core.validation import finite_scalar, non_negative
+
+
+class Reference(Protocol):
+    """Anything that gives yd and its first four derivatives."""
+
+    def derivatives(self, t: float) -> Vector:
+        """Return [yd, yd', yd'', yd''', yd''''] at t (s)."""
+        ...
+
+
+class SineReference:
+    """yd(t) = a + b sin(w t) (section 4: a = b = 2 pi rad, w = 5 rad/s)."""
+
+    def __init__(self, *, offset: float = 2.0 * math.pi, amplitude: float = 2.0 * math.pi, frequency: float = 5.0):
+        self.offset = finite_scalar("offset", offset)
+        self.amplitude = finite_scalar("amplitude", amplitude)
+        self.frequency = finite_scalar("frequency", frequency)
+
+    def derivatives(self, t: float) -> Vector:
+        t = finite_scalar("t", t)
+        w = self.frequency
+        b = self.amplitude
+        sin_wt = math.sin(w * t)
+        cos_wt = math.cos(w * t)
+        return np.array(
+            [
+                self.offset + b * sin_wt,
+                b * w * cos_wt,
+                -b * w**2 * sin_wt,
+                -b * w**3 * cos_wt,
+                b * w**4 * sin_wt,
+            ]
+        )
+
+
+# Coefficients of the degree-9 smooth step: sigma(0) = 0, sigma(1) = 1 and
+# its first four derivatives vanish at both ends, so yd'''' stays continuous.
+_SMOOTH_STEP = np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
+_SMOOTH_STEP_DERIVS = [_SMOOTH_STEP.deriv(k) for k in range(5)]
+
+
+class SmoothStartReference:
+    """Blend from a start angle y0 (at rest) into a base reference over ``ramp_time``.
+
+    yd(t) = y0 + sigma(t / Tr) (r(t) - y0), with sigma the degree-9 smooth step.
+    At t = 0, yd = y0 and yd' .. yd'''' = 0, so a rig at rest starts on the
+    sliding surface (s(0) = 0) instead of with the report's -2 pi step; for
+    t >= Tr it is the base reference exactly. Derivatives by Leibniz' rule.
+    """
+
+    def __init__(self, base: SineReference, *, start: float, ramp_time: float):
+        self.base = base
+        self.start = finite_scalar("start", start)
+        self.ramp_time = non_negative("ramp_time", ramp_time)
+
+    def derivatives(self, t: float) -> Vector:
+        t = finite_scalar("t", t)
+        r = self.base.derivatives(t)
+        if self.ramp_time == 0.0 or t >= self.ramp_time:
+            return r
+        tau = max(t, 0.0) / self.ramp_time
+        sigma = np.array([_SMOOTH_STEP_DERIVS[k](tau) / self.ramp_time**k for k in range(5)])
+        diff = r.copy()
+        diff[0] -= self.start
+        out = np.empty(5)
+        out[0] = self.start + sigma[0] * diff[0]
+        for n in range(1, 5):
+            out[n] = sum(math.comb(n, k) * sigma[k] * diff[n - k] for k in range(n + 1))
+        return out

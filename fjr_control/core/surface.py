@@ -1,0 +1,43 @@
+"""Sliding surfaces, eqs. (9)-(11) of the report.
+
+Tracking error e = z1 - yd with derivatives e' = z2 - yd', e'' = z3 - yd'',
+e''' = z4 - yd'''. Each surface returns s and ebar, where s' = e'''' + ebar,
+so that with z4' = f + m u:  s' = f + m u - yd'''' + ebar   (11).
+"""
+
+from __future__ import annotations
+
+from fjr_control.core.plant import Vector
+from fjr_control.core.validation import choice
+
+SURFACES = ("proportional", "integral")
+
+
+def proportional_surface(e: Vector, lambda_: float) -> tuple[float, float]:
+    """Eq. (9): s = (d/dt + lambda)^3 e = e''' + 3 l e'' + 3 l^2 e' + l^3 e.
+
+    Returns (s, ebar) with ebar = 3 l e''' + 3 l^2 e'' + l^3 e'.
+    """
+    lam = lambda_
+    s = e[3] + 3.0 * lam * e[2] + 3.0 * lam**2 * e[1] + lam**3 * e[0]
+    ebar = 3.0 * lam * e[3] + 3.0 * lam**2 * e[2] + lam**3 * e[1]
+    return float(s), float(ebar)
+
+
+def integral_surface(e: Vector, integral_e: float, lambda_: float) -> tuple[float, float]:
+    """The surface whose ebar the report prints: s = (d/dt + lambda)^4 of the integral of e.
+
+    s = e''' + 4 l e'' + 6 l^2 e' + 4 l^3 e + l^4 int(e);
+    ebar = 4 l e''' + 6 l^2 e'' + 4 l^3 e' + l^4 e (control-law.md section 3).
+    """
+    lam = lambda_
+    s = e[3] + 4.0 * lam * e[2] + 6.0 * lam**2 * e[1] + 4.0 * lam**3 * e[0] + lam**4 * integral_e
+    ebar = 4.0 * lam * e[3] + 6.0 * lam**2 * e[2] + 4.0 * lam**3 * e[1] + lam**4 * e[0]
+    return float(s), float(ebar)
+
+
+def sliding_surface(kind: str, e: Vector, integral_e: float, lambda_: float) -> tuple[float, float]:
+    """Dispatch on ``kind`` ("proportional" = eq. (9), "integral")."""
+    if choice("surface", kind, SURFACES) == "proportional":
+        return proportional_surface(e, lambda_)
+    return integral_surface(e, integral_e, lambda_)

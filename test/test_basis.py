@@ -1,0 +1,76 @@
+"""Orthonormality (1) of the bases on [0, T], and their rule for t > T."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fjr_control.core import FourierBasis, InvalidArgumentError, LegendreBasis, make_basis
+
+
+def gram_fourier(basis, points):
+    # The rectangle rule on a full period is exact for trigonometric
+    # polynomials of degree < points; b_i b_j has degree <= count.
+    t = np.arange(points) * basis.period / points
+    values = np.array([basis.evaluate(ti) for ti in t])
+    return values.T @ values * (basis.period / points)
+
+
+def gram_legendre(basis):
+    # Gauss-Legendre with n nodes is exact for polynomials of degree 2n - 1.
+    nodes, weights = np.polynomial.legendre.leggauss(basis.count + 1)
+    t = (nodes + 1.0) * basis.period / 2.0
+    values = np.array([basis.evaluate(ti) for ti in t])
+    return (values.T * weights) @ values * (basis.period / 2.0)
+
+
+@pytest.mark.parametrize(("count", "period"), [(1, 1.0), (2, 0.3), (7, 2.5), (300, 2 * math.pi / 5)])
+def test_fourier_gram_matrix_is_identity(count, period):
+    gram = gram_fourier(FourierBasis(count=count, period=period), points=2 * count + 8)
+    assert np.max(np.abs(gram - np.eye(count))) < 1e-6
+
+
+@pytest.mark.parametrize(("count", "period"), [(1, 1.0), (5, 0.7), (40, 4.0), (300, 5.0)])
+def test_legendre_gram_matrix_is_identity(count, period):
+    gram = gram_legendre(LegendreBasis(count=count, period=period))
+    assert np.max(np.abs(gram - np.eye(count))) < 1e-6
+
+
+def test_fourier_layout_is_constant_then_cos_sin_pairs():
+    basis = FourierBasis(count=5, period=2.0)
+    t = 0.3
+    theta = 2 * math.pi * t / 2.0
+    expected = [1 / math.sqrt(2.0)] + [f(k * theta) * math.sqrt(2 / 2.0) for k in (1, 2) for f in (math.cos, math.sin)]
+    np.testing.assert_allclose(basis.evaluate(t), expected, rtol=1e-14)
+
+
+@pytest.mark.parametrize("kind", ["fourier", "legendre"])
+def test_beyond_the_window_the_basis_repeats(kind):
+    basis = make_basis(kind, count=9, period=1.5)
+    for t in (0.0, 0.2, 1.1):
+        np.testing.assert_allclose(basis.evaluate(t + 3 * 1.5), basis.evaluate(t), atol=1e-12)
+
+
+def test_a_constant_is_the_first_coefficient_times_sqrt_period():
+    for kind in ("fourier", "legendre"):
+        basis = make_basis(kind, count=6, period=3.0)
+        w = np.zeros(6)
+        w[0] = 2.5 * math.sqrt(3.0)
+        assert w @ basis.evaluate(1.234) == pytest.approx(2.5, rel=1e-14)
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: FourierBasis(count=0, period=1.0),
+        lambda: FourierBasis(count=3.5, period=1.0),
+        lambda: FourierBasis(count=True, period=1.0),
+        lambda: LegendreBasis(count=4, period=0.0),
+        lambda: LegendreBasis(count=4, period=math.inf),
+        lambda: make_basis("chebyshev", count=3, period=1.0),
+        lambda: FourierBasis(count=3, period=1.0).evaluate(math.nan),
+    ],
+)
+def test_bad_arguments_are_refused(call):
+    with pytest.raises(InvalidArgumentError):
+        call()

@@ -1,0 +1,32 @@
+"""The numerical core imports numpy and the standard library only."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+CORE = Path(__file__).resolve().parents[1] / "fjr_control" / "core"
+ALLOWED = {"numpy", "fjr_control", "__future__"} | set(sys.stdlib_module_names)
+
+
+def test_core_sources_import_nothing_else():
+    for source in CORE.glob("*.py"):
+        for node in ast.walk(ast.parse(source.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            for name in names:
+                assert name.split(".")[0] in ALLOWED, f"{source.name} imports {name}"
+                if name.startswith("fjr_control"):
+                    assert name.startswith("fjr_control.core"), f"{source.name} imports {name}"
+
+
+def test_importing_the_core_loads_no_ros():
+    code = (
+        "import sys, fjr_control.core; "
+        "print(sorted(m for m in sys.modules if m.startswith(('rclpy', 'rosbags', 'yaml'))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=CORE.parents[1])
+    assert out.stdout.strip() == "[]"

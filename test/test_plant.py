@@ -1,0 +1,92 @@
+"""The plant (5) and its integrator: accuracy shown by convergence order and a fine reference."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fjr_control.core import InvalidArgumentError, PlantIntegrator, PlantParameters, rk4_step, vector_field
+
+PARAMS = PlantParameters()
+X0 = np.array([0.3, -2.0, 0.25, 1.5])  # a spring deflection of 0.05 rad: the fast mode is excited
+
+
+def integrate(x, u, h, duration):
+    steps = round(duration / h)
+    for _ in range(steps):
+        x = rk4_step(x, u, h, PARAMS)
+    return x
+
+
+def test_rk4_converges_with_fourth_order():
+    duration = 0.02
+    reference = integrate(X0, 0.1, duration / 4096, duration)
+    errors = [np.max(np.abs(integrate(X0, 0.1, duration / n, duration) - reference)) for n in (32, 64, 128)]
+    orders = [math.log2(errors[i] / errors[i + 1]) for i in range(2)]
+    assert all(3.7 < order < 4.3 for order in orders), orders
+
+
+def test_default_integrator_matches_a_much_finer_reference():
+    period = 1.0e-3
+    coarse = PlantIntegrator(PARAMS, period=period)
+    fine = PlantIntegrator(PARAMS, period=period, max_step=period / 400)
+    xc = xf = X0.copy()
+    rng = np.random.default_rng(1)
+    for _ in range(500):  # 0.5 s under a random zero-order-hold torque
+        u = rng.uniform(-0.5, 0.5)
+        xc = coarse.advance(xc, u)
+        xf = fine.advance(xf, u)
+    assert np.max(np.abs(xc - xf)) < 1e-7 * (1.0 + np.max(np.abs(xf)))
+
+
+def test_energy_is_conserved_without_torque():
+    # No damping in (5): kinetic + spring + gravity energy is an invariant.
+    p = PARAMS
+
+    def energy(x):
+        return (
+            0.5 * p.link_inertia * x[1] ** 2
+            + 0.5 * p.rotor_inertia * x[3] ** 2
+            + 0.5 * p.stiffness * (x[0] - x[2]) ** 2
+            - p.mass * p.gravity * p.com_length * math.cos(x[0])
+        )
+
+    integrator = PlantIntegrator(p, period=1e-3)
+    x = X0.copy()
+    e0 = energy(x)
+    for _ in range(1000):
+        x = integrator.advance(x, 0.0)
+    assert abs(energy(x) - e0) < 1e-8 * abs(e0)
+
+
+def test_vector_field_is_eq_5():
+    x = np.array([0.1, 0.2, 0.3, 0.4])
+    dx = vector_field(x, 0.5, PARAMS)
+    p = PARAMS
+    assert dx[0] == x[1] and dx[2] == x[3]
+    assert dx[1] == pytest.approx(
+        -p.mass * p.gravity * p.com_length / p.link_inertia * math.sin(0.1)
+        - p.stiffness / p.link_inertia * (0.1 - 0.3),
+        rel=1e-14,
+    )
+    assert dx[3] == pytest.approx(p.stiffness / p.rotor_inertia * (0.1 - 0.3) + 0.5 / p.rotor_inertia, rel=1e-14)
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda: PlantIntegrator(PARAMS, period=0.0), "period must be > 0"),
+        (lambda: PlantIntegrator(PARAMS, period=-1e-3), "period must be > 0"),
+        (lambda: PlantIntegrator(PARAMS, period=math.nan), "period must be finite"),
+        (lambda: PlantIntegrator(PARAMS, period=1e-3, substeps=0), "substeps must be >= 1"),
+        (lambda: PlantIntegrator(PARAMS, period=1e-3).advance([0.0, 0.0, 0.0], 0.0), "shape"),
+        (lambda: PlantIntegrator(PARAMS, period=1e-3).advance([0.0, math.inf, 0.0, 0.0], 0.0), "finite"),
+        (lambda: PlantIntegrator(PARAMS, period=1e-3).advance([0.0] * 4, math.nan), "u must be finite"),
+        (lambda: PlantParameters(mass=-1.0), "mass must be > 0"),
+        (lambda: PlantParameters(stiffness=math.inf), "stiffness must be finite"),
+        (lambda: PlantParameters(gravity="9.81x"), "gravity must be a number"),
+    ],
+)
+def test_bad_arguments_are_refused(call, message):
+    with pytest.raises(InvalidArgumentError, match=message):
+        call()
