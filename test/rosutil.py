@@ -11,13 +11,13 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
-import signal
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
+
+from fjr_control.supervisor import ManagedProcess
 
 PREFIX = Path(os.environ.get("FJR_INSTALL_PREFIX", sys.prefix))
 LOCK_DIR = Path(os.environ.get("FJR_DOMAIN_LOCK_DIR", "/tmp/fjr_control_domains"))
@@ -76,49 +76,7 @@ def executable_path(executable: str) -> Path:
     return PREFIX / "lib" / "fjr_control" / executable
 
 
-class NodeProcess:
-    """A process in its own group with its output in a log file; ``stop()`` always reaps it."""
-
-    def __init__(self, name: str, command: list[str], *, env: dict[str, str], log_dir: Path) -> None:
-        self.executable = name
-        self.log_path = log_dir / f"{name}-{time.monotonic_ns()}.log"
-        self._log: IO[bytes] = open(self.log_path, "wb")
-        self.process = subprocess.Popen(
-            command,
-            env=env,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,  # its own process group, so cleanup reaches children
-        )
-
-    @property
-    def output(self) -> str:
-        self._log.flush()
-        return self.log_path.read_text(errors="replace")
-
-    def running(self) -> bool:
-        return self.process.poll() is None
-
-    def send_signal(self, sig: int) -> None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.process.pid, sig)
-
-    def wait(self, timeout: float) -> int:
-        return self.process.wait(timeout=timeout)
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int | None:
-        """Signal, wait up to ``timeout`` s, then SIGKILL the whole group; return the exit code."""
-        if self.running():
-            self.send_signal(sig)
-            try:
-                self.process.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.send_signal(signal.SIGKILL)
-                self.process.wait(timeout=10.0)
-        self.send_signal(signal.SIGKILL)  # anything the node left behind in its group
-        self._log.close()
-        return self.process.returncode
+NodeProcess = ManagedProcess
 
 
 class Launcher:

@@ -49,3 +49,12 @@ def test_an_executable_runs_from_lib_fjr_control():
     )
     result = json.loads(out.stdout)
     assert result["mode"] == "asmc" and result["rms_error"] >= 0.0
+
+
+def test_the_supervisor_finds_executables_where_ros2_run_does():
+    from fjr_control.core.errors import FjrError
+    from fjr_control.supervisor import find_executable
+
+    assert find_executable("fjr").resolve() == (PREFIX / "lib" / "fjr_control" / "fjr").resolve()
+    with pytest.raises(FjrError, match="not_installed not found"):
+        find_executable("not_installed")
