@@ -31,6 +31,7 @@ def find_executable(name: str) -> Path:
     with contextlib.suppress(LookupError, OSError, ValueError):
         candidates.append(Path(get_package_prefix(PACKAGE)))
     candidates.append(Path(sys.prefix))
+    candidates = list(dict.fromkeys(candidates))
     for prefix in candidates:
         path = prefix / "lib" / PACKAGE / name
         if path.is_file() and os.access(path, os.X_OK):

@@ -56,5 +56,5 @@ def test_the_supervisor_finds_executables_where_ros2_run_does():
     from fjr_control.supervisor import find_executable
 
     assert find_executable("fjr").resolve() == (PREFIX / "lib" / "fjr_control" / "fjr").resolve()
-    with pytest.raises(FjrError, match="not_installed not found"):
+    with pytest.raises(FjrError, match="executable not_installed of fjr_control not found"):
         find_executable("not_installed")
