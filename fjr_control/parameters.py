@@ -161,6 +161,38 @@ SIM_SPECS = (
     _non_negative("duration", 0.0, "stop cleanly after this much simulated time; 0 = run until stopped", "s"),
 ) + PLANT_SPECS
 
+# Parameters only the controller node has (not ControllerConfig fields).
+CONTROLLER_NODE_SPECS = (
+    ParamSpec(
+        "ros2_control_topic",
+        "",
+        "also publish std_msgs/Float64MultiArray [u] on this topic (e.g. effort_controller/commands); '' = off",
+        read_only=True,
+    ),
+    ParamSpec("start_enabled", True, "armed at start; fjr_controller/enable (std_srvs/SetBool) arms and disarms"),
+    _non_negative(
+        "time_jump_restart",
+        1.0,
+        "a state stamp this far before the previous one restarts the controller (t = 0, estimates "
+        "re-initialised); smaller steps back are skipped; 0 = never restart",
+        "s",
+    ),
+)
+CONTROLLER_SPECS = CONTROLLER_SPECS + CONTROLLER_NODE_SPECS
+_CONTROLLER_NODE_NAMES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS)
+
+# Parameters only the sim node uses (rig_config ignores them, like mode).
+SIM_NODE_SPECS = (
+    _positive("lockstep_timeout", 10.0, "lockstep: stop with an error after this long without a matching command", "s"),
+    _positive(
+        "resend_interval",
+        0.1,
+        "lockstep: republish the pending state when its command has not come within this time",
+        "s",
+    ),
+)
+SIM_SPECS = SIM_SPECS + SIM_NODE_SPECS
+
 # ROS parameter name -> ControllerConfig field, where they differ.
 _CONTROLLER_FIELD = {"lambda": "lambda_"}
 _PLANT_NAMES = tuple(spec.name for spec in PLANT_SPECS)
@@ -189,7 +221,11 @@ def _plant(values: Mapping[str, Any]) -> PlantParameters:
 def controller_config(values: Mapping[str, Any]) -> ControllerConfig:
     """ControllerConfig from ROS-style controller parameters (missing ones take defaults)."""
     merged = checked(CONTROLLER_SPECS, values)
-    fields = {_CONTROLLER_FIELD.get(k, k): v for k, v in merged.items() if k not in _PLANT_NAMES}
+    fields = {
+        _CONTROLLER_FIELD.get(k, k): v
+        for k, v in merged.items()
+        if k not in _PLANT_NAMES and k not in _CONTROLLER_NODE_NAMES
+    }
     try:
         return ControllerConfig(nominal=_plant(merged), **fields)
     except FjrError:

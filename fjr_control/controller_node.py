@@ -1,0 +1,238 @@
+"""``fjr_controller``: the controller node, a thin adapter around FlexibleJointController.
+
+Event driven: each ``joint_states`` message is one control step and one
+``joint_commands`` message stamped with the state's stamp (effort of
+``motor_joint``), plus one ``fjr_controller/state`` record (topics.py). The
+time of the law is the message stamp, so the node works the same with
+``use_sim_time`` and with wall time.
+
+Bad input never reaches the motor: a state with NaN/inf, a missing joint or
+arrays of the wrong length gets no command (fault counted, throttled
+warning, estimates untouched). A repeat of the last stamp is answered with the
+last command again (a driver that resends its state is not stuck, and no
+second step is taken); a stamp up to ``time_jump_restart`` s before the last
+one is skipped; a bigger jump back restarts the controller.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import SetBool
+
+from fjr_control import topics
+from fjr_control.core.controller import BASIS_FIELDS, FlexibleJointController
+from fjr_control.core.errors import FjrError
+from fjr_control.node_runtime import run
+from fjr_control.parameters import CONTROLLER_SPECS, controller_config
+from fjr_control.ros_params import accepted, declare_specs, merge_checked, refused
+
+NODE_NAME = "fjr_controller"
+ENABLE_SERVICE = "fjr_controller/enable"
+QOS_DEPTH = 10  # reliable, keep last: lockstep must not lose a message
+_MODE_CODE = {"asmc": 0.0, "pi": 1.0}
+_FAULTS = ("bad_state", "stale_stamp", "repeated_stamp", "restarts")
+
+
+def float64_record(label: str, size: int) -> Float64MultiArray:
+    """A Float64MultiArray with the one-dimensional layout of topics.py."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=size)]
+    msg.data = array.array("d", [0.0] * size)
+    return msg
+
+
+def stamp_seconds(stamp: Time) -> float:
+    return float(stamp.sec) + 1.0e-9 * float(stamp.nanosec)
+
+
+class ControllerNode(Node):
+    """joint_states in, joint_commands (+ the law's internals) out."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.exit_code: int | None = None
+        self._specs = {spec.name: spec for spec in CONTROLLER_SPECS}
+        self._values = declare_specs(self, CONTROLLER_SPECS)
+        self.controller = FlexibleJointController(controller_config(self._values))
+        self.enabled = bool(self._values["start_enabled"])
+        self.faults = dict.fromkeys(_FAULTS, 0)
+        self.steps = 0
+        self._names: list[str] | None = None  # the joint names the indices below belong to
+        self._link = self._motor = -1
+        self._last_stamp: Time | None = None
+        self._last_stamp_s = -math.inf
+
+        self._command = JointState()
+        self._command.name = [topics.MOTOR_JOINT]
+        self._command.effort = array.array("d", [0.0])
+        self._record = float64_record(topics.CONTROLLER_STATE_LAYOUT.label, len(topics.CONTROLLER_STATE_LAYOUT.fields))
+        self._command_pub = self.create_publisher(JointState, topics.JOINT_COMMANDS, QOS_DEPTH)
+        self._state_pub = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATE, QOS_DEPTH)
+        self._ros2_control_pub = None
+        self._ros2_control_msg = Float64MultiArray()
+        self._ros2_control_msg.data = array.array("d", [0.0])
+        if self._values["ros2_control_topic"]:
+            self._ros2_control_pub = self.create_publisher(
+                Float64MultiArray, self._values["ros2_control_topic"], QOS_DEPTH
+            )
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, QOS_DEPTH)
+        self.create_service(SetBool, ENABLE_SERVICE, self._on_enable)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.get_logger().info(
+            f"{self.controller.config.control_mode} controller ready, "
+            f"{'armed' if self.enabled else 'disarmed'}: {topics.JOINT_STATES} -> {topics.JOINT_COMMANDS}"
+            + (f" and {self._values['ros2_control_topic']}" if self._ros2_control_pub else "")
+        )
+
+    # --- parameters -------------------------------------------------------------
+    def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        try:
+            controller_config(merge_checked(self._specs, self._values, params))
+        except FjrError as exc:
+            return refused(str(exc))
+        return accepted()
+
+    def _apply_parameters(self, params: list[Parameter]) -> None:
+        values = merge_checked(self._specs, self._values, params)
+        if values == self._values:
+            return
+        old = self.controller.config
+        config = controller_config(values)
+        self.controller.reconfigure(config)  # from the next step on
+        self._values = values
+        if any(getattr(old, name) != getattr(config, name) for name in BASIS_FIELDS):
+            self.get_logger().info("basis changed: rebuilt, estimates re-initialised (f_hat = 0, m_hat = nominal)")
+
+    # --- arming -------------------------------------------------------------------
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        if request.data and not self.enabled:
+            self.controller.restart()  # the reference starts again at the next state
+        self.enabled = bool(request.data)
+        response.success = True
+        response.message = "armed" if self.enabled else "disarmed: zero effort"
+        self.get_logger().info(response.message)
+        return response
+
+    # --- the control step -----------------------------------------------------------
+    def _find_joints(self, names: Sequence[str]) -> bool:
+        if self._names is not None and names == self._names:
+            return True
+        try:
+            self._link, self._motor = names.index(topics.LINK_JOINT), names.index(topics.MOTOR_JOINT)
+        except ValueError:
+            return False
+        self._names = list(names)
+        return True
+
+    def _fault(self, kind: str, text: str) -> None:
+        self.faults[kind] += 1
+        self.get_logger().warn(f"{text} ({kind}: {self.faults[kind]} so far)", throttle_duration_sec=1.0)
+
+    def _on_state(self, msg: JointState) -> None:
+        names = msg.name
+        position, velocity = msg.position, msg.velocity
+        n = len(names)
+        if not self._find_joints(names) or len(position) != n or len(velocity) != n:
+            self._fault(
+                "bad_state",
+                f"joint_states without {topics.LINK_JOINT} and {topics.MOTOR_JOINT} "
+                "positions and velocities: no command",
+            )
+            return
+        i, j = self._link, self._motor
+        x = (position[i], velocity[i], position[j], velocity[j])
+        if not all(math.isfinite(v) for v in x):
+            self._fault("bad_state", "joint_states with a non-finite value: no command")
+            return
+        stamp = msg.header.stamp
+        t = stamp_seconds(stamp)
+        if self._last_stamp is not None and not t > self._last_stamp_s:
+            if t == self._last_stamp_s:
+                self.faults["repeated_stamp"] += 1
+                self._publish_command(self._last_stamp, self._command.effort[0])  # same answer again
+                return
+            jump = self._values["time_jump_restart"]
+            if jump > 0.0 and self._last_stamp_s - t > jump:
+                self.faults["restarts"] += 1
+                self.get_logger().warn(f"stamp jumped back {self._last_stamp_s - t:.3g} s: controller restarted")
+                self.controller.restart()
+            else:
+                self._fault("stale_stamp", "joint_states stamp does not advance: skipped")
+                return
+        self._last_stamp, self._last_stamp_s = stamp, t
+        if not self.enabled:
+            self._publish_command(stamp, 0.0)
+            return
+        effort = msg.effort
+        u_applied = None
+        if self.controller.started and len(effort) == n and math.isfinite(effort[j]):
+            u_applied = float(effort[j])
+        out = self.controller.step(np.array(x), t, u_applied=u_applied)
+        self.steps += 1
+        self._publish_command(stamp, out.u)
+        yd, e = out.yd, out.e
+        self._record.data = array.array(
+            "d",
+            (
+                stamp.sec,
+                stamp.nanosec,
+                out.t,
+                out.dt,
+                yd[0],
+                yd[1],
+                yd[2],
+                yd[3],
+                yd[4],
+                x[0],
+                e[0],
+                e[1],
+                e[2],
+                e[3],
+                out.s,
+                out.ebar,
+                out.f_hat,
+                out.m_hat,
+                out.u,
+                out.u_raw,
+                out.u_robust,
+                1.0 if out.saturated else 0.0,
+                _MODE_CODE[self.controller.config.control_mode],
+            ),
+        )
+        self._state_pub.publish(self._record)
+
+    def _publish_command(self, stamp: Time, u: float) -> None:
+        self._command.header.stamp = stamp
+        self._command.effort[0] = u
+        self._command_pub.publish(self._command)
+        if self._ros2_control_pub is not None:
+            self._ros2_control_msg.data[0] = u
+            self._ros2_control_pub.publish(self._ros2_control_msg)
+
+    def finish(self) -> None:
+        """The last command is zero effort (for the last stamp seen)."""
+        if self._last_stamp is not None:
+            self._publish_command(self._last_stamp, 0.0)
+        self.get_logger().info(
+            f"stopping after {self.steps} steps; last command zero effort; faults: "
+            + ", ".join(f"{k} {v}" for k, v in self.faults.items())
+        )
+
+    def counters(self) -> dict[str, Any]:
+        return {"steps": self.steps, **self.faults}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run(NODE_NAME, ControllerNode, argv)

@@ -1,0 +1,68 @@
+"""How both nodes run: rclpy init without rclpy's signal handlers, our own
+SIGINT/SIGTERM handler, a spin loop that can stop between callbacks.
+
+rclpy's own handlers shut the context down inside the signal, after which a
+node can no longer publish; the controller must still send a last
+zero-effort command, so the handler here only sets a flag and the loop (which
+wakes at least every ``POLL`` s) ends, lets the node publish, then shuts down.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from types import FrameType
+from typing import Protocol
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from fjr_control.core.errors import FjrError
+
+POLL = 0.1  # s, longest wait between checks of the stop flag
+
+
+class RunnableNode(Protocol):
+    exit_code: int | None  # set by the node to stop the loop (0: done, else: failed)
+
+    def finish(self) -> None:
+        """Last words before the context goes down (e.g. a zero-effort command)."""
+
+
+class _Stop:
+    requested = False
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        self.requested = True
+
+
+def run(name: str, make_node: Callable[[], Node], argv: Sequence[str] | None = None) -> int:
+    """Init rclpy with ``argv`` (ROS arguments included), run the node until it stops or a signal comes."""
+    rclpy.init(args=list(sys.argv if argv is None else argv), signal_handler_options=SignalHandlerOptions.NO)
+    stop = _Stop()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        node = make_node()
+    except FjrError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    runnable: RunnableNode = node  # type: ignore[assignment]
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not stop.requested and runnable.exit_code is None and rclpy.ok():
+            executor.spin_once(timeout_sec=POLL)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if rclpy.ok():
+            runnable.finish()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return runnable.exit_code or 0

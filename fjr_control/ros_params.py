@@ -1,0 +1,90 @@
+"""ROS parameters from the ParamSpecs of fjr_control.parameters (the rclpy side).
+
+``declare_specs`` declares every spec with a ParameterDescriptor (description
+with the unit, a range where the spec has one, read-only where asked);
+``merge_checked`` is the whole-batch check an on-set-parameters callback
+runs: a batch with one bad value changes nothing.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.parameters import ParamSpec
+
+_INT64_MAX = 2**63 - 1
+
+
+def descriptor(spec: ParamSpec, *, read_only: bool = False) -> ParameterDescriptor:
+    """The descriptor of one spec; an open lower bound (> 0) is left to the spec's own check."""
+    desc = ParameterDescriptor(description=spec.full_description, read_only=read_only or spec.read_only)
+    if spec.choices:
+        desc.additional_constraints = f"one of: {', '.join(spec.choices)}"
+    if spec.low is not None and type(spec.default) is float:
+        high = math.inf if spec.high is None else float(spec.high)
+        desc.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=high, step=0.0)]
+    elif spec.low is not None and type(spec.default) is int:
+        high_int = _INT64_MAX if spec.high is None else int(spec.high)
+        desc.integer_range = [IntegerRange(from_value=int(spec.low), to_value=high_int, step=1)]
+    return desc
+
+
+def plain(value: Any) -> Any:
+    """A parameter value as the specs expect it (rclpy gives arrays as array.array)."""
+    if isinstance(value, array.array):
+        return value.tolist()
+    return value
+
+
+def declare_specs(node: Node, specs: Iterable[ParamSpec], *, read_only: Iterable[str] = ()) -> dict[str, Any]:
+    """Declare each spec (overrides from --params-file / -p apply); return name -> checked value.
+
+    Raises InvalidArgumentError with a one-line reason for a value of the wrong
+    type or out of range, naming the parameter.
+    """
+    frozen = set(read_only)
+    values: dict[str, Any] = {}
+    for spec in specs:
+        try:
+            param = node.declare_parameter(spec.name, spec.default, descriptor(spec, read_only=spec.name in frozen))
+        except InvalidParameterTypeException as exc:
+            raise InvalidArgumentError(
+                f"parameter {spec.name} must be of type {type(spec.default).__name__} "
+                f"(write floats with a decimal point, e.g. 700.0)"
+            ) from exc
+        except InvalidParameterValueException as exc:
+            raise InvalidArgumentError(f"parameter {spec.name}: {exc}") from exc
+        values[spec.name] = spec.check(plain(param.value))
+    return values
+
+
+def merge_checked(
+    specs: Mapping[str, ParamSpec], current: Mapping[str, Any], params: Iterable[Parameter]
+) -> dict[str, Any]:
+    """``current`` with the batch applied, each value checked against its spec.
+
+    Parameters that are not ours (use_sim_time, ...) are left to their owners.
+    """
+    merged = dict(current)
+    for param in params:
+        spec = specs.get(param.name)
+        if spec is not None:
+            merged[param.name] = spec.check(plain(param.value))
+    return merged
+
+
+def refused(reason: str) -> SetParametersResult:
+    return SetParametersResult(successful=False, reason=reason)
+
+
+def accepted() -> SetParametersResult:
+    return SetParametersResult(successful=True)

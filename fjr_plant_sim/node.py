@@ -1,0 +1,256 @@
+"""``fjr_plant_sim``: the simulated rig node (the core's SimulatedRig over ROS).
+
+``mode: lockstep``: publish ``clock`` and the state at t_k, wait for the
+``joint_commands`` message stamped t_k, integrate one period, repeat. Pacing
+comes from the command callback only; a timer just resends a pending state
+whose command has not come (discovery at start-up) and enforces
+``lockstep_timeout``. Two runs with the same parameters give the same messages.
+
+``mode: realtime``: a steady-clock timer at ``period``, zero-order hold on the
+latest valid command, zero effort once it is older than ``command_timeout``
+(steady clock). States are stamped with the node's clock.
+
+In both modes ``joint_states`` carries [link_joint, motor_joint] positions
+[x1, x3], velocities [x2, x4] and effort [0, applied torque over the step that
+ended at the stamp]; ``fjr_plant_sim/ground_truth`` the true f, m and x.
+"""
+
+from __future__ import annotations
+
+import array
+import json
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from rclpy.clock import Clock, ClockType
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+
+from fjr_control import topics
+from fjr_control.controller_node import QOS_DEPTH, float64_record
+from fjr_control.core.errors import FjrError, InvalidArgumentError
+from fjr_control.core.rig import SimulatedRig
+from fjr_control.node_runtime import run
+from fjr_control.parameters import SIM_SPECS, rig_config
+from fjr_control.ros_params import accepted, declare_specs, merge_checked, refused
+
+NODE_NAME = "fjr_plant_sim"
+# Everything but command_timeout is fixed for the run (the rig is built once).
+READ_ONLY = tuple(spec.name for spec in SIM_SPECS if spec.name != "command_timeout")
+
+
+def percentiles(values: Sequence[float]) -> dict[str, float]:
+    if not values:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    data = np.asarray(values)
+    return {"p50": float(np.percentile(data, 50)), "p99": float(np.percentile(data, 99)), "max": float(data.max())}
+
+
+class PlantSimNode(Node):
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.exit_code: int | None = None
+        values = declare_specs(self, SIM_SPECS, read_only=READ_ONLY)
+        self._values = values
+        self.rig = SimulatedRig(rig_config(values))
+        self.mode: str = values["mode"]
+        self.period: float = values["period"]
+        self._period_ns = round(self.period * 1e9)
+        if self._period_ns < 1:
+            raise InvalidArgumentError("period must be at least 1 ns")
+        self._last_step = round(values["duration"] / self.period) if values["duration"] > 0.0 else -1
+        self.counts = dict.fromkeys(("states", "commands", "stale", "ignored", "resends", "timed_out"), 0)
+
+        self._state = JointState()
+        self._state.name = [topics.LINK_JOINT, topics.MOTOR_JOINT]
+        self._state.position = array.array("d", [0.0, 0.0])
+        self._state.velocity = array.array("d", [0.0, 0.0])
+        self._state.effort = array.array("d", [0.0, 0.0])
+        self._truth = float64_record(topics.GROUND_TRUTH_LAYOUT.label, len(topics.GROUND_TRUTH_LAYOUT.fields))
+        self._clock_msg = ClockMsg()
+        self._state_pub = self.create_publisher(JointState, topics.JOINT_STATES, QOS_DEPTH)
+        self._truth_pub = self.create_publisher(type(self._truth), topics.GROUND_TRUTH, QOS_DEPTH)
+        self._pending_stamp = (-1, -1)  # (sec, nanosec) of the state waiting for its command
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.mode == "lockstep":
+            self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, 10)
+            self._commands = self.create_subscription(
+                JointState, topics.JOINT_COMMANDS, self._on_lockstep_command, QOS_DEPTH
+            )
+            self._started = False
+            self._last_progress = time.monotonic()
+            self._last_sent = 0.0
+            self.create_timer(values["resend_interval"], self._lockstep_watchdog, clock=steady)
+        else:
+            self._commands = self.create_subscription(
+                JointState, topics.JOINT_COMMANDS, self._on_realtime_command, QOS_DEPTH
+            )
+            self._held = 0.0  # N m, latest valid command
+            self._held_at = -math.inf  # steady time it arrived
+            self._held_stamp = (-2, -2)
+            self._tick_at: float | None = None
+            self._intervals: list[float] = []
+            self._latencies: list[float] = []
+            self._missed = 0
+            self._answered_any = False
+            self.create_timer(self.period, self._realtime_tick, clock=steady)
+        self._specs = {spec.name: spec for spec in SIM_SPECS}
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.get_logger().info(
+            f"{self.mode} rig, period {self.period:g} s"
+            + (f", stopping at t = {self._last_step * self.period:g} s" if self._last_step >= 0 else "")
+        )
+
+    def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        try:
+            merge_checked(self._specs, self._values, params)
+        except FjrError as exc:
+            return refused(str(exc))
+        return accepted()
+
+    def _apply_parameters(self, params: list[Parameter]) -> None:
+        self._values = merge_checked(self._specs, self._values, params)
+
+    # --- shared -----------------------------------------------------------------
+    def _command_effort(self, msg: JointState) -> float | None:
+        """The motor_joint effort of a command, or None (counted) if it is unusable."""
+        try:
+            u = msg.effort[msg.name.index(topics.MOTOR_JOINT)]
+        except (ValueError, IndexError):
+            self.counts["ignored"] += 1
+            return None
+        if not math.isfinite(u):
+            self.counts["ignored"] += 1
+            return None
+        return float(u)
+
+    def _publish_state(self, stamp: Time) -> None:
+        """Measure and publish the current state with ``stamp`` (once per period)."""
+        rig = self.rig
+        y = rig.measure()
+        state = self._state
+        state.header.stamp = stamp
+        state.position[0], state.position[1] = y[0], y[2]
+        state.velocity[0], state.velocity[1] = y[1], y[3]
+        state.effort[1] = rig.applied_effort
+        f, m = rig.true_f_m()
+        x = rig.x
+        self._truth.data = array.array(
+            "d", (stamp.sec, stamp.nanosec, rig.time, f, m, x[0], x[1], x[2], x[3], rig.applied_effort)
+        )
+        self._pending_stamp = (stamp.sec, stamp.nanosec)
+        self._resend()
+        self.counts["states"] += 1
+
+    def _resend(self) -> None:
+        if self.mode == "lockstep":
+            self._clock_msg.clock = self._state.header.stamp
+            self._clock_pub.publish(self._clock_msg)
+        self._state_pub.publish(self._state)
+        self._truth_pub.publish(self._truth)
+
+    def _sim_stamp(self) -> Time:
+        ns = self.rig.step_index * self._period_ns
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def _stop(self, code: int, why: str) -> None:
+        if self.exit_code is None:
+            self.exit_code = code
+            (self.get_logger().info if code == 0 else self.get_logger().error)(why)
+
+    # --- lockstep ---------------------------------------------------------------
+    def _lockstep_watchdog(self) -> None:
+        now = time.monotonic()
+        if not self._started:
+            if self._state_pub.get_subscription_count() > 0 and self._commands.get_publisher_count() > 0:
+                self._started = True
+                self._last_progress = now
+                self._publish_state(self._sim_stamp())
+                self._last_sent = now
+        elif now - self._last_progress > self._values["resend_interval"]:
+            self.counts["resends"] += 1
+            self._resend()  # its command may have gone to a reader not yet matched
+            self._last_sent = now
+        if now - self._last_progress > self._values["lockstep_timeout"]:
+            self.counts["timed_out"] += 1
+            self._stop(
+                1,
+                f"lockstep: no command stamped t = {self.rig.time:.6g} s within lockstep_timeout = "
+                f"{self._values['lockstep_timeout']:g} s (is fjr_controller running on this ROS_DOMAIN_ID?)",
+            )
+
+    def _on_lockstep_command(self, msg: JointState) -> None:
+        if self.exit_code is not None:
+            return
+        stamp = msg.header.stamp
+        if (stamp.sec, stamp.nanosec) != self._pending_stamp:
+            self.counts["stale"] += 1
+            return
+        u = self._command_effort(msg)
+        if u is None:
+            return  # wait for a usable one (resend / timeout)
+        self.counts["commands"] += 1
+        self._last_progress = time.monotonic()
+        if self.rig.step_index == self._last_step:
+            self._stop(0, f"lockstep: done at t = {self.rig.time:.6g} s; " + json.dumps(self.counts))
+            return
+        self.rig.advance(u)
+        self._publish_state(self._sim_stamp())
+
+    # --- realtime -----------------------------------------------------------------
+    def _on_realtime_command(self, msg: JointState) -> None:
+        u = self._command_effort(msg)
+        if u is None:
+            return
+        self.counts["commands"] += 1
+        stamp = msg.header.stamp
+        key = (stamp.sec, stamp.nanosec)
+        if key == self._pending_stamp and key != self._held_stamp:
+            now = self.get_clock().now().nanoseconds
+            self._latencies.append((now - (stamp.sec * 1_000_000_000 + stamp.nanosec)) * 1e-9)
+        self._held, self._held_at, self._held_stamp = u, time.monotonic(), key
+        self._answered_any = True
+
+    def _realtime_tick(self) -> None:
+        now = time.monotonic()
+        if self._tick_at is not None:
+            self._intervals.append(now - self._tick_at)
+            if self._answered_any and self._held_stamp != self._pending_stamp:
+                self._missed += 1
+            timeout = self._values["command_timeout"]
+            stale = timeout > 0.0 and now - self._held_at > timeout
+            if stale and self._held_at > -math.inf:
+                self.counts["timed_out"] += 1
+            self.rig.advance(0.0 if stale else self._held)
+        self._tick_at = now
+        if self._last_step >= 0 and self.rig.step_index >= self._last_step:
+            self._stop(0, "realtime: done; " + json.dumps(self.stats()))
+            return
+        self._publish_state(self.get_clock().now().to_msg())
+
+    def stats(self) -> dict[str, Any]:
+        """Realtime figures: state-to-command latency (s), period jitter (s), missed periods."""
+        jitter = [abs(dt - self.period) for dt in self._intervals]
+        return {
+            **self.counts,
+            "latency": percentiles(self._latencies),
+            "jitter": percentiles(jitter),
+            "missed_periods": self._missed,
+            "periods": len(self._intervals),
+        }
+
+    def finish(self) -> None:
+        summary = self.stats() if self.mode == "realtime" else self.counts
+        self.get_logger().info("stopping; " + json.dumps(summary))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run(NODE_NAME, PlantSimNode, argv)
