@@ -1,5 +1,6 @@
-"""How both nodes run: rclpy init without rclpy's signal handlers, our own
-SIGINT/SIGTERM handler, a spin loop that can stop between callbacks.
+"""How both nodes run: rclpy without its signal handlers, a spin loop that can stop.
+
+Our own SIGINT/SIGTERM handler only sets a flag; the spin loop checks it between callbacks.
 
 rclpy's own handlers shut the context down inside the signal, after which a
 node can no longer publish; the controller must still send a last

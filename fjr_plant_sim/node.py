@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from rclpy.clock import Clock, ClockType
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -66,7 +66,9 @@ class PlantSimNode(Node):
         if self._period_ns < 1:
             raise InvalidArgumentError("period must be at least 1 ns")
         self._last_step = round(values["duration"] / self.period) if values["duration"] > 0.0 else -1
-        self.counts = dict.fromkeys(("states", "commands", "stale", "ignored", "resends", "timed_out"), 0)
+        self.counts: dict[str, float] = dict.fromkeys(
+            ("states", "commands", "stale", "ignored", "resends", "timed_out"), 0
+        )
 
         self._state = JointState()
         self._state.name = [topics.LINK_JOINT, topics.MOTOR_JOINT]
@@ -85,6 +87,7 @@ class PlantSimNode(Node):
                 JointState, topics.JOINT_COMMANDS, self._on_lockstep_command, QOS_DEPTH
             )
             self._started = False
+            self._started_at = math.nan
             self._last_progress = time.monotonic()
             self._last_sent = 0.0
             self.create_timer(values["resend_interval"], self._lockstep_watchdog, clock=steady)
@@ -172,7 +175,7 @@ class PlantSimNode(Node):
         if not self._started:
             if self._state_pub.get_subscription_count() > 0 and self._commands.get_publisher_count() > 0:
                 self._started = True
-                self._last_progress = now
+                self._started_at = self._last_progress = now
                 self._publish_state(self._sim_stamp())
                 self._last_sent = now
         elif now - self._last_progress > self._values["resend_interval"]:
@@ -200,6 +203,8 @@ class PlantSimNode(Node):
         self.counts["commands"] += 1
         self._last_progress = time.monotonic()
         if self.rig.step_index == self._last_step:
+            wall = time.monotonic() - self._started_at
+            self.counts["periods_per_s"] = round(self.rig.step_index / wall, 1) if wall > 0 else 0
             self._stop(0, f"lockstep: done at t = {self.rig.time:.6g} s; " + json.dumps(self.counts))
             return
         self.rig.advance(u)
