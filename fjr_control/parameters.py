@@ -191,6 +191,15 @@ SIM_NODE_SPECS = (
         "s",
     ),
 )
+SIM_NODE_SPECS += (
+    ParamSpec(
+        "start_subscribers",
+        1,
+        "lockstep: wait for this many joint_states subscribers (controller, recorder, ...) before the first state",
+        "1",
+        low=1,
+    ),
+)
 SIM_SPECS = SIM_SPECS + SIM_NODE_SPECS
 
 # ROS parameter name -> ControllerConfig field, where they differ.

@@ -173,7 +173,8 @@ class PlantSimNode(Node):
     def _lockstep_watchdog(self) -> None:
         now = time.monotonic()
         if not self._started:
-            if self._state_pub.get_subscription_count() > 0 and self._commands.get_publisher_count() > 0:
+            subscribers = self._state_pub.get_subscription_count()
+            if subscribers >= self._values["start_subscribers"] and self._commands.get_publisher_count() > 0:
                 self._started = True
                 self._started_at = self._last_progress = now
                 self._publish_state(self._sim_stamp())

@@ -1,0 +1,82 @@
+"""An in-test rclpy node that records topics and calls services, for the node tests."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+from rosutil import wait_for
+
+
+def keep_all_qos() -> Any:
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    # The reader keeps every sample, so a test that lags behind loses nothing.
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class Probe:
+    """Records messages per topic as (arrival monotonic time, message)."""
+
+    def __init__(self, context: Any, name: str = "probe") -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.node = rclpy.create_node(name, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.got: dict[str, list[Any]] = {}
+        self.arrivals: dict[str, list[float]] = {}
+        self.subscriptions: list[Any] = []
+
+    def record(self, topic: str, msg_type: Any, *, qos: Any = None, raw: bool = False) -> list[Any]:
+        """Messages of ``topic`` as they come; ``raw``: serialized bytes (cheap while a fast run lasts)."""
+        store: list[Any] = self.got.setdefault(topic, [])
+        times = self.arrivals.setdefault(topic, [])
+
+        def keep(msg: Any) -> None:
+            store.append(msg)
+            times.append(time.monotonic())
+
+        self.subscriptions.append(
+            self.node.create_subscription(msg_type, topic, keep, keep_all_qos() if qos is None else qos, raw=raw)
+        )
+        return store
+
+    def spin_until(self, condition: Callable[[], Any], *, timeout: float, what: str) -> Any:
+        def step() -> Any:
+            self.executor.spin_once(timeout_sec=0.02)
+            return condition()
+
+        return wait_for(step, timeout=timeout, what=what, poll=0.0)
+
+    def call(self, srv_type: Any, name: str, request: Any, *, timeout: float = 20.0) -> Any:
+        client = self.node.create_client(srv_type, name)
+        try:
+            self.spin_until(lambda: client.service_is_ready(), timeout=timeout, what=f"service {name}")
+            future = client.call_async(request)
+            self.spin_until(future.done, timeout=timeout, what=f"a reply from {name}")
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def set_parameters(self, node_name: str, **values: Any) -> list[Any]:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        request = SetParameters.Request(
+            parameters=[Parameter(name, value=value).to_parameter_msg() for name, value in values.items()]
+        )
+        return list(self.call(SetParameters, f"/{node_name}/set_parameters", request).results)
+
+    def get_parameters(self, node_name: str, *names: str) -> list[Any]:
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        reply = self.call(GetParameters, f"/{node_name}/get_parameters", GetParameters.Request(names=list(names)))
+        return [parameter_value_to_python(value) for value in reply.values]
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()

@@ -1,0 +1,288 @@
+"""fjr_controller and fjr_plant_sim over real DDS, each a separate process started as ros2 run would.
+
+Every test runs in its own ROS_DOMAIN_ID; the launcher fixture stops every
+process even when a test fails.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+
+import numpy as np
+import pytest
+from nodeprobe import Probe
+from rosutil import PREFIX
+
+from fjr_control.topics import (
+    CONTROLLER_STATE,
+    GROUND_TRUTH,
+    JOINT_COMMANDS,
+    JOINT_STATES,
+    Layout,
+)
+
+PAPER = str(PREFIX / "share" / "fjr_control" / "config" / "paper.yaml")
+
+
+@pytest.fixture
+def probe(ros_context):
+    p = Probe(ros_context)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def record(msg) -> dict[str, float]:
+    return Layout.unpack(msg.layout.dim[0].label, msg.data)
+
+
+def state_msg(stamp_s: float, x=(0.0, 0.0, 0.0, 0.0), *, names=("link_joint", "motor_joint"), effort=(0.0, 0.0)):
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import JointState
+
+    ns = round(stamp_s * 1e9)
+    msg = JointState(name=list(names), position=[x[0], x[2]], velocity=[x[1], x[3]], effort=list(effort))
+    msg.header.stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    return msg
+
+
+def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from rclpy.serialization import deserialize_message
+
+    # Raw: the probe shares 2 cores with the two nodes and must not fall behind them.
+    states = probe.record(JOINT_STATES, JointState, raw=True)
+    commands = probe.record(JOINT_COMMANDS, JointState, raw=True)
+    internals = probe.record(CONTROLLER_STATE, Float64MultiArray, raw=True)
+    controller = launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER, "-p", "use_sim_time:=true")
+    probe.spin_until(
+        lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[1:]),
+        timeout=30.0,
+        what="the controller's publishers",
+    )
+    # Two joint_states subscribers (controller and probe) before the first state, so the probe misses none.
+    sim = launcher.start(
+        "fjr_plant_sim", "--ros-args", "--params-file", PAPER, "-p", "duration:=1.0", "-p", "start_subscribers:=2"
+    )
+    periods = 10_000  # 1 s at 0.1 ms
+    probe.spin_until(lambda: not sim.running(), timeout=150.0, what="the sim to finish its 1 s run")
+    assert sim.wait(5.0) == 0, sim.output
+    probe.spin_until(
+        lambda: len(commands) >= periods + 1 and len(internals) >= periods + 1,
+        timeout=30.0,
+        what=f"the last messages to reach the probe (got {len(states)} states, {len(commands)} commands, "
+        f"{len(internals)} records)",
+    )
+    states = [deserialize_message(m, JointState) for m in states]
+    commands = [deserialize_message(m, JointState) for m in commands]
+    internals = [deserialize_message(m, Float64MultiArray) for m in internals]
+    state_stamps = [stamp_ns(m) for m in states]
+    command_stamps = [stamp_ns(m) for m in commands]
+    # One state per period, 0 .. 1 s, and exactly one command answering each.
+    assert sorted(set(state_stamps)) == [k * 100_000 for k in range(periods + 1)]
+    assert sorted(command_stamps) == sorted(state_stamps), "commands do not answer the states one to one"
+    assert all(m.name == ["motor_joint"] and len(m.effort) == 1 for m in commands)
+
+    rows = [record(m) for m in internals]
+    t = np.array([r["t"] for r in rows])
+    e = np.array([r["e"] for r in rows])
+    assert t[0] == 0.0 and abs(t[-1] - 1.0) < 1e-9
+    last_half = e[t >= 0.5]
+    rms = float(np.sqrt(np.mean(last_half**2)))
+    assert last_half.size >= periods // 2 and rms < 1e-3, f"RMS error {rms} rad over the last half"
+    # The controller keeps running until signalled; then its last command is zero effort.
+    assert controller.running()
+    controller.stop(signal.SIGTERM)
+    assert controller.process.returncode == 0, controller.output
+    last = probe.spin_until(
+        lambda: len(probe.got[JOINT_COMMANDS]) > periods + 1, timeout=10.0, what="the zero-effort last command"
+    )
+    last = deserialize_message(probe.got[JOINT_COMMANDS][-1], JointState)
+    assert last.effort[0] == 0.0 and stamp_ns(last) == periods * 100_000
+
+
+def test_lockstep_runs_are_deterministic(launcher, probe):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    runs = []
+    for run in range(2):
+        states = probe.record(f"run{run}/{JOINT_STATES}", JointState)
+        truth = probe.record(f"run{run}/{GROUND_TRUTH}", Float64MultiArray)
+        remap = tuple(
+            arg
+            for topic in (JOINT_STATES, JOINT_COMMANDS, GROUND_TRUTH)
+            for arg in ("-r", f"{topic}:=run{run}/{topic}")
+        )
+        launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER, *remap)
+        sim = launcher.start(
+            "fjr_plant_sim",
+            "--ros-args",
+            "--params-file",
+            PAPER,
+            "-p",
+            "duration:=0.05",
+            "-p",
+            "noise_std:=1.0e-4",
+            "-p",
+            "start_subscribers:=2",
+            *remap,
+        )
+        probe.spin_until(lambda sim=sim: not sim.running(), timeout=60.0, what="a short lockstep run")
+        assert sim.wait(5.0) == 0
+        probe.spin_until(
+            lambda states=states, truth=truth: len(states) >= 501 and len(truth) >= 501, timeout=10.0, what="all states"
+        )
+        runs.append([(stamp_ns(m), *m.position, *m.velocity, *m.effort) for m in states])
+        # Ground truth goes with each state: same stamp, the true x before the measurement noise.
+        rows = [record(m) for m in truth]
+        assert [int(r["stamp_sec"]) * 10**9 + int(r["stamp_nanosec"]) for r in rows] == [r[0] for r in runs[-1]]
+        noise = np.array([[r["x1"], r["x3"]] for r in rows]) - np.array([m.position for m in states])
+        assert 0.5e-4 < noise.std() < 2e-4 and rows[-1]["m"] == pytest.approx(7.47 / (1.35e-4 * 2.16e-3))
+        assert all(r["u_applied"] == m.effort[1] for r, m in zip(rows, states, strict=True))
+    assert len(runs[0]) == 501
+    assert runs[0] == runs[1]  # bit for bit, noise included (seeded)
+
+
+def test_controller_parameters_arming_and_bad_input(launcher, probe):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from std_srvs.srv import SetBool
+
+    commands = probe.record(JOINT_COMMANDS, JointState)
+    ros2_control = probe.record("effort_controller/commands", Float64MultiArray)
+    controller = launcher.start(
+        "fjr_controller",
+        "--ros-args",
+        "--params-file",
+        PAPER,
+        "-p",
+        "ros2_control_topic:=effort_controller/commands",
+    )
+    rig = probe.node.create_publisher(JointState, JOINT_STATES, 10)
+    probe.spin_until(lambda: rig.get_subscription_count() > 0, timeout=30.0, what="the controller")
+    k = [0]
+
+    def exchange(**kwargs):
+        """Publish the next state; return its command (the rig side of one period)."""
+        stamp = k[0] * 1e-4
+        k[0] += 1
+        n = len(commands)
+        rig.publish(state_msg(stamp, **kwargs))
+        probe.spin_until(lambda: len(commands) > n, timeout=10.0, what=f"the command for t = {stamp}")
+        assert stamp_ns(commands[-1]) == round(stamp * 1e9)
+        return commands[-1].effort[0]
+
+    u0 = exchange()
+    assert abs(u0) > 1e4  # the report's gains: ~1.7e5 N m at t = 0 (effort_limit 1e6)
+    probe.spin_until(lambda: ros2_control and ros2_control[-1].data[0] == u0, timeout=10.0, what="ros2_control [u]")
+
+    # A gain changed over the parameter service takes effect at the next step.
+    (result,) = probe.set_parameters("fjr_controller", effort_limit=2.0)
+    assert result.successful, result.reason
+    assert abs(exchange()) == pytest.approx(2.0)
+    (result,) = probe.set_parameters("fjr_controller", eta=1500.0)
+    assert result.successful
+    assert probe.get_parameters("fjr_controller", "eta") == [1500.0]
+
+    # Invalid values are refused with a reason naming the parameter; the old value stays.
+    for bad in (-1.0, 0.0, math.nan):
+        (result,) = probe.set_parameters("fjr_controller", **{"lambda": bad})
+        assert not result.successful and "lambda" in result.reason, result.reason
+    assert probe.get_parameters("fjr_controller", "lambda") == [700.0]
+    (result,) = probe.set_parameters("fjr_controller", control_mode="lqr")
+    assert not result.successful and "control_mode" in result.reason
+    (result,) = probe.set_parameters("fjr_controller", ros2_control_topic="other")
+    assert not result.successful and "read-only" in result.reason
+    (result,) = probe.set_parameters("fjr_controller", m_hat_floor=20.0)  # above the ceiling of 10
+    assert not result.successful and "m_hat_ceiling" in result.reason
+    assert abs(exchange()) == pytest.approx(2.0)  # still running with the old values
+
+    # Bad states get no command: NaN, a missing joint, a stamp that does not advance.
+    n = len(commands)
+    rig.publish(state_msg(k[0] * 1e-4, (math.nan, 0.0, 0.0, 0.0)))
+    rig.publish(state_msg(k[0] * 1e-4, names=("link_joint", "elbow")))
+    rig.publish(state_msg((k[0] - 2) * 1e-4))
+    assert exchange() != 0.0  # the next good state is answered ...
+    assert len(commands) == n + 1  # ... and nothing else was
+
+    # Disarmed: zero effort, still one command per state.
+    reply = probe.call(SetBool, "/fjr_controller/enable", SetBool.Request(data=False))
+    assert reply.success
+    assert exchange() == 0.0
+    probe.call(SetBool, "/fjr_controller/enable", SetBool.Request(data=True))
+    assert exchange() != 0.0
+
+    # SIGTERM: a clean exit whose last command is zero effort for the last stamp.
+    last_stamp = stamp_ns(commands[-1])
+    assert controller.stop(signal.SIGTERM) == 0, controller.output
+    probe.spin_until(lambda: commands[-1].effort[0] == 0.0, timeout=10.0, what="the zero-effort last command")
+    assert stamp_ns(commands[-1]) == last_stamp
+    assert "bad_state 2, stale_stamp 1" in controller.output
+
+
+def test_controller_refuses_a_bad_parameter_file_value(launcher):
+    controller = launcher.start("fjr_controller", "--ros-args", "-p", "lambda:=-5.0")
+    assert controller.wait(60.0) == 2
+    assert "lambda" in controller.output and "Traceback" not in controller.output
+
+
+def test_realtime_sim_ignores_bad_commands_and_times_out(launcher, probe):
+    from sensor_msgs.msg import JointState
+
+    states = probe.record(JOINT_STATES, JointState)
+    sim = launcher.start(
+        "fjr_plant_sim",
+        "--ros-args",
+        "-p",
+        "mode:=realtime",
+        "-p",
+        "period:=0.005",
+        "-p",
+        "max_step:=0.001",
+        "-p",
+        "command_timeout:=0.3",
+    )
+    driver = probe.node.create_publisher(JointState, JOINT_COMMANDS, 10)
+    probe.spin_until(lambda: driver.get_subscription_count() > 0 and states, timeout=30.0, what="the sim")
+
+    def command(u, name="motor_joint"):
+        msg = JointState(name=[name], effort=[u])
+        msg.header.stamp = states[-1].header.stamp
+        driver.publish(msg)
+
+    def applied():
+        return states[-1].effort[1]
+
+    # A valid command is held (zero-order hold) ...
+    def held():
+        command(2.0)
+        return applied() == 2.0
+
+    probe.spin_until(held, timeout=10.0, what="the applied effort to become 2 N m")
+    first = len(states)
+    # ... NaN and wrong-name commands are ignored ...
+    for _ in range(5):
+        command(math.nan)
+        command(7.0, name="elbow")
+        probe.executor.spin_once(timeout_sec=0.01)
+    # ... and once no valid command has come for command_timeout, zero effort.
+    probe.spin_until(lambda: applied() == 0.0, timeout=10.0, what="zero effort after the command timeout")
+    seen = {m.effort[1] for m in states[first:]}
+    assert seen <= {2.0, 0.0}, seen
+    assert sim.stop(signal.SIGINT) == 0
+    assert '"ignored": 10' in sim.output and '"timed_out": ' in sim.output
+
+
+def test_lockstep_sim_stops_with_an_error_without_a_controller(launcher):
+    sim = launcher.start("fjr_plant_sim", "--ros-args", "-p", "lockstep_timeout:=1.0")
+    assert sim.wait(60.0) == 1
+    assert "lockstep_timeout" in sim.output
