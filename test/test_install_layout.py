@@ -49,3 +49,27 @@ def test_an_executable_runs_from_lib_fjr_control():
     )
     result = json.loads(out.stdout)
     assert result["mode"] == "asmc" and result["rms_error"] >= 0.0
+
+
+@pytest.mark.parametrize("name", ["fjr_controller", "fjr_plant_sim"])
+def test_a_node_comes_up_from_lib_fjr_control(name, launcher, ros_context):
+    """What ``ros2 run fjr_control <name>`` starts: the node joins the graph and answers its parameter service."""
+    from nodeprobe import Probe
+
+    ament = os.pathsep.join(p for p in (str(PREFIX), os.environ.get("AMENT_PREFIX_PATH", "")) if p)
+    node = launcher.start(
+        name,
+        "--ros-args",
+        "-p",
+        "lockstep_timeout:=60.0" if name == "fjr_plant_sim" else "eta:=1999.0",
+        AMENT_PREFIX_PATH=ament,
+    )
+    probe = Probe(ros_context)
+    try:
+        probe.spin_until(lambda: name in probe.node.get_node_names(), timeout=30.0, what=f"node {name}")
+        expected = [60.0] if name == "fjr_plant_sim" else [1999.0]
+        key = "lockstep_timeout" if name == "fjr_plant_sim" else "eta"
+        assert probe.get_parameters(name, key) == expected
+    finally:
+        probe.close()
+    assert node.stop() == 0, node.output
