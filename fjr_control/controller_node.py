@@ -33,7 +33,7 @@ from std_srvs.srv import SetBool
 from fjr_control import topics
 from fjr_control.core.controller import BASIS_FIELDS, FlexibleJointController
 from fjr_control.core.errors import FjrError
-from fjr_control.node_runtime import run
+from fjr_control.node_runtime import logger, run
 from fjr_control.parameters import CONTROLLER_SPECS, controller_config
 from fjr_control.ros_params import accepted, declare_specs, merge_checked, refused
 
@@ -90,7 +90,7 @@ class ControllerNode(Node):
         self.create_service(SetBool, ENABLE_SERVICE, self._on_enable)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self.get_logger().info(
+        logger(self).info(
             f"{self.controller.config.control_mode} controller ready, "
             f"{'armed' if self.enabled else 'disarmed'}: {topics.JOINT_STATES} -> {topics.JOINT_COMMANDS}"
             + (f" and {self._values['ros2_control_topic']}" if self._ros2_control_pub else "")
@@ -113,7 +113,7 @@ class ControllerNode(Node):
         self.controller.reconfigure(config)  # from the next step on
         self._values = values
         if any(getattr(old, name) != getattr(config, name) for name in BASIS_FIELDS):
-            self.get_logger().info("basis changed: rebuilt, estimates re-initialised (f_hat = 0, m_hat = nominal)")
+            logger(self).info("basis changed: rebuilt, estimates re-initialised (f_hat = 0, m_hat = nominal)")
 
     # --- arming -------------------------------------------------------------------
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
@@ -122,7 +122,7 @@ class ControllerNode(Node):
         self.enabled = bool(request.data)
         response.success = True
         response.message = "armed" if self.enabled else "disarmed: zero effort"
-        self.get_logger().info(response.message)
+        logger(self).info(response.message)
         return response
 
     # --- the control step -----------------------------------------------------------
@@ -138,7 +138,7 @@ class ControllerNode(Node):
 
     def _fault(self, kind: str, text: str) -> None:
         self.faults[kind] += 1
-        self.get_logger().warn(f"{text} ({kind}: {self.faults[kind]} so far)", throttle_duration_sec=1.0)
+        logger(self).warn(f"{text} ({kind}: {self.faults[kind]} so far)", throttle_duration_sec=1.0)
 
     def _on_state(self, msg: JointState) -> None:
         names = msg.name
@@ -166,7 +166,7 @@ class ControllerNode(Node):
             jump = self._values["time_jump_restart"]
             if jump > 0.0 and self._last_stamp_s - t > jump:
                 self.faults["restarts"] += 1
-                self.get_logger().warn(f"stamp jumped back {self._last_stamp_s - t:.3g} s: controller restarted")
+                logger(self).warn(f"stamp jumped back {self._last_stamp_s - t:.3g} s: controller restarted")
                 self.controller.restart()
             else:
                 self._fault("stale_stamp", "joint_states stamp does not advance: skipped")
@@ -225,7 +225,7 @@ class ControllerNode(Node):
         """The last command is zero effort (for the last stamp seen)."""
         if self._last_stamp is not None:
             self._publish_command(self._last_stamp, 0.0)
-        self.get_logger().info(
+        logger(self).info(
             f"stopping after {self.steps} steps; last command zero effort; faults: "
             + ", ".join(f"{k} {v}" for k, v in self.faults.items())
         )

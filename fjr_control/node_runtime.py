@@ -14,12 +14,13 @@ import signal
 import sys
 from collections.abc import Callable, Sequence
 from types import FrameType
-from typing import Protocol
+from typing import Any, Protocol
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import ok, try_shutdown
 
 from fjr_control.core.errors import FjrError
 
@@ -31,6 +32,11 @@ class RunnableNode(Protocol):
 
     def finish(self) -> None:
         """Last words before the context goes down (e.g. a zero-effort command)."""
+
+
+def logger(node: Node) -> Any:
+    """The node's logger (rclpy's logger methods are untyped)."""
+    return node.get_logger()  # type: ignore[no-untyped-call]
 
 
 class _Stop:
@@ -50,20 +56,20 @@ def run(name: str, make_node: Callable[[], Node], argv: Sequence[str] | None = N
         node = make_node()
     except FjrError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
+        try_shutdown()
         return 2
     runnable: RunnableNode = node  # type: ignore[assignment]
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        while not stop.requested and runnable.exit_code is None and rclpy.ok():
+        while not stop.requested and runnable.exit_code is None and ok():
             executor.spin_once(timeout_sec=POLL)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if rclpy.ok():
+        if ok():
             runnable.finish()
         executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+        node.destroy_node()  # type: ignore[no-untyped-call]
+        try_shutdown()
     return runnable.exit_code or 0

@@ -96,7 +96,7 @@ PLANT_SPECS = (
 )
 
 _C = ControllerConfig()
-CONTROLLER_SPECS = (
+CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "control_mode",
         _C.control_mode,
@@ -135,7 +135,7 @@ CONTROLLER_SPECS = (
 ) + PLANT_SPECS
 
 _R = RigConfig()
-SIM_SPECS = (
+SIM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "mode",
         "lockstep",
@@ -182,7 +182,7 @@ CONTROLLER_SPECS = CONTROLLER_SPECS + CONTROLLER_NODE_SPECS
 _CONTROLLER_NODE_NAMES = frozenset(spec.name for spec in CONTROLLER_NODE_SPECS)
 
 # Parameters only the sim node uses (rig_config ignores them, like mode).
-SIM_NODE_SPECS = (
+SIM_NODE_SPECS: tuple[ParamSpec, ...] = (
     _positive("lockstep_timeout", 10.0, "lockstep: stop with an error after this long without a matching command", "s"),
     _positive(
         "resend_interval",

@@ -27,7 +27,8 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -37,7 +38,7 @@ from fjr_control import topics
 from fjr_control.controller_node import QOS_DEPTH, float64_record
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.rig import SimulatedRig
-from fjr_control.node_runtime import run
+from fjr_control.node_runtime import logger, run
 from fjr_control.parameters import SIM_SPECS, rig_config
 from fjr_control.ros_params import accepted, declare_specs, merge_checked, refused
 
@@ -107,7 +108,7 @@ class PlantSimNode(Node):
         self._specs = {spec.name: spec for spec in SIM_SPECS}
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self.get_logger().info(
+        logger(self).info(
             f"{self.mode} rig, period {self.period:g} s"
             + (f", stopping at t = {self._last_step * self.period:g} s" if self._last_step >= 0 else "")
         )
@@ -167,7 +168,7 @@ class PlantSimNode(Node):
     def _stop(self, code: int, why: str) -> None:
         if self.exit_code is None:
             self.exit_code = code
-            (self.get_logger().info if code == 0 else self.get_logger().error)(why)
+            (logger(self).info if code == 0 else logger(self).error)(why)
 
     # --- lockstep ---------------------------------------------------------------
     def _lockstep_watchdog(self) -> None:
@@ -255,7 +256,7 @@ class PlantSimNode(Node):
 
     def finish(self) -> None:
         summary = self.stats() if self.mode == "realtime" else self.counts
-        self.get_logger().info("stopping; " + json.dumps(summary))
+        logger(self).info("stopping; " + json.dumps(summary))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

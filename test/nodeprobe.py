@@ -54,7 +54,7 @@ class Probe:
     def call(self, srv_type: Any, name: str, request: Any, *, timeout: float = 20.0) -> Any:
         client = self.node.create_client(srv_type, name)
         try:
-            self.spin_until(lambda: client.service_is_ready(), timeout=timeout, what=f"service {name}")
+            self.spin_until(client.service_is_ready, timeout=timeout, what=f"service {name}")
             future = client.call_async(request)
             self.spin_until(future.done, timeout=timeout, what=f"a reply from {name}")
             return future.result()

@@ -53,10 +53,9 @@ def state_msg(stamp_s: float, x=(0.0, 0.0, 0.0, 0.0), *, names=("link_joint", "m
 
 
 def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
+    from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
-
-    from rclpy.serialization import deserialize_message
 
     # Raw: the probe shares 2 cores with the two nodes and must not fall behind them.
     states = probe.record(JOINT_STATES, JointState, raw=True)
