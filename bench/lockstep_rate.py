@@ -7,7 +7,7 @@ fjr_plant_sim in lockstep with fjr_controller on config/paper.yaml; the sim
 reports simulated periods per wall-clock second from its first state to its
 last command. Prints both rates and their ratio.
 
-    .venv/bin/python bench/lockstep_rate.py [--periods 5000] [--round-trips 5000]
+    .venv/bin/python bench/lockstep_rate.py [--periods 5000] [--round-trips 5000] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import argparse
 import json
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -26,13 +27,22 @@ PREFIX = Path(sys.prefix)
 CONFIG = PREFIX / "share" / "fjr_control" / "config" / "paper.yaml"
 
 ECHO = """
+import array, sys
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+extra = int(sys.argv[1])  # 1: also publish a 23-double record per reply, as the controller does
 rclpy.init()
 node = rclpy.create_node("bench_echo")
 pub = node.create_publisher(JointState, "bench_reply", 10)
-node.create_subscription(JointState, "bench_request", pub.publish, 10)
+record_pub = node.create_publisher(Float64MultiArray, "bench_record", 10)
+record = Float64MultiArray(data=array.array("d", [0.0] * 23))
+def on_request(msg):
+    pub.publish(msg)
+    if extra:
+        record_pub.publish(record)
+node.create_subscription(JointState, "bench_request", on_request, 10)
 executor = SingleThreadedExecutor()
 executor.add_node(node)
 try:
@@ -46,10 +56,15 @@ import array, sys, time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
-n = int(sys.argv[1])
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+n, extra = int(sys.argv[1]), int(sys.argv[2])  # extra 1: also publish a clock and a 10-double record, as the sim does
 rclpy.init()
 node = rclpy.create_node("bench_ping")
 pub = node.create_publisher(JointState, "bench_request", 10)
+clock_pub = node.create_publisher(Clock, "bench_clock", 10)
+record_pub = node.create_publisher(Float64MultiArray, "bench_truth", 10)
+clock, record = Clock(), Float64MultiArray(data=array.array("d", [0.0] * 10))
 msg = JointState(name=["link_joint", "motor_joint"])
 msg.position = array.array("d", [0.0, 0.0]); msg.velocity = array.array("d", [0.0, 0.0])
 msg.effort = array.array("d", [0.0, 0.0])
@@ -62,6 +77,10 @@ def on_reply(reply):
         state["t0"] = time.perf_counter()
     msg.header.stamp.nanosec = state["k"]
     pub.publish(msg)
+    if extra:
+        clock.clock = msg.header.stamp
+        clock_pub.publish(clock)
+        record_pub.publish(record)
 sub = node.create_subscription(JointState, "bench_reply", on_reply, 10)
 executor = SingleThreadedExecutor()
 executor.add_node(node)
@@ -81,13 +100,14 @@ def env(domain: int) -> dict[str, str]:
     return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
-def bare_round_trip_rate(n: int, domain: int, workdir: Path) -> float:
+def bare_round_trip_rate(n: int, domain: int, workdir: Path, *, extra: bool = False) -> float:
     (workdir / "echo.py").write_text(ECHO)
     (workdir / "ping.py").write_text(PING)
-    echo = subprocess.Popen([sys.executable, str(workdir / "echo.py")], env=env(domain), start_new_session=True)
+    flag = str(int(extra))
+    echo = subprocess.Popen([sys.executable, str(workdir / "echo.py"), flag], env=env(domain), start_new_session=True)
     try:
         out = subprocess.run(
-            [sys.executable, str(workdir / "ping.py"), str(n)],
+            [sys.executable, str(workdir / "ping.py"), str(n), flag],
             env=env(domain),
             capture_output=True,
             text=True,
@@ -134,18 +154,29 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periods", type=int, default=5000)
     parser.add_argument("--round-trips", type=int, default=5000)
+    parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--domain", type=int, default=90 + os.getpid() % 10)
     args = parser.parse_args()
+    rates: dict[str, list[float]] = {"bare": [], "extra": [], "nodes": []}
+    t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        bare = bare_round_trip_rate(args.round_trips, args.domain, Path(tmp))
-        nodes = lockstep_rate(args.periods, args.domain)
-        bare_after = bare_round_trip_rate(args.round_trips, args.domain, Path(tmp))
-    rate = float(nodes["periods_per_s"])
-    baseline = 0.5 * (bare + bare_after)
-    print(f"bare rclpy round trip (2 processes): {bare:.0f} /s before, {bare_after:.0f} /s after")
-    print(f"lockstep fjr_plant_sim + fjr_controller: {rate:.0f} periods/s ({args.periods} periods, paper.yaml)")
-    print(f"ratio lockstep / bare round trip: {rate / baseline:.2f}  (total {time.perf_counter() - t0:.0f} s)")
+        # Interleaved and repeated: the machine is shared, so its load drifts during the run.
+        for _ in range(args.repeat):
+            rates["bare"].append(bare_round_trip_rate(args.round_trips, args.domain, Path(tmp)))
+            rates["extra"].append(bare_round_trip_rate(args.round_trips, args.domain, Path(tmp), extra=True))
+            rates["nodes"].append(float(lockstep_rate(args.periods, args.domain)["periods_per_s"]))
+    med = {name: statistics.median(values) for name, values in rates.items()}
+    for name, what in (
+        ("bare", "bare rclpy round trip, 2 processes"),
+        ("extra", "same plus the nodes' extra publishes (clock, 2 records)"),
+        ("nodes", f"lockstep fjr_plant_sim + fjr_controller, paper.yaml, {args.periods} periods"),
+    ):
+        runs = ", ".join(f"{v:.0f}" for v in rates[name])
+        print(f"{what:72s} median {med[name]:6.0f} /s  (runs: {runs})")
+    print(
+        f"ratio lockstep / bare round trip: {med['nodes'] / med['bare']:.2f}; "
+        f"extra publishes alone: {med['extra'] / med['bare']:.2f}  (total {time.perf_counter() - t0:.0f} s)"
+    )
 
 
 if __name__ == "__main__":

@@ -145,20 +145,29 @@ class PlantSimNode(Node):
         state.position[0], state.position[1] = y[0], y[2]
         state.velocity[0], state.velocity[1] = y[1], y[3]
         state.effort[1] = rig.applied_effort
+        self._pending_stamp = (stamp.sec, stamp.nanosec)
+        self.counts["states"] += 1
+        # The state first: the controller computes while the clock and the truth go out.
+        self._state_pub.publish(state)
+        self._publish_clock_and_truth()
+
+    def _publish_clock_and_truth(self) -> None:
+        rig = self.rig
+        stamp = self._state.header.stamp
+        if self.mode == "lockstep":
+            self._clock_msg.clock = stamp
+            self._clock_pub.publish(self._clock_msg)
         f, m = rig.true_f_m()
         x = rig.x
         self._truth.data = array.array(
             "d", (stamp.sec, stamp.nanosec, rig.time, f, m, x[0], x[1], x[2], x[3], rig.applied_effort)
         )
-        self._pending_stamp = (stamp.sec, stamp.nanosec)
-        self._resend()
-        self.counts["states"] += 1
+        self._truth_pub.publish(self._truth)
 
     def _resend(self) -> None:
-        if self.mode == "lockstep":
-            self._clock_msg.clock = self._state.header.stamp
-            self._clock_pub.publish(self._clock_msg)
         self._state_pub.publish(self._state)
+        if self.mode == "lockstep":
+            self._clock_pub.publish(self._clock_msg)
         self._truth_pub.publish(self._truth)
 
     def _sim_stamp(self) -> Time:
