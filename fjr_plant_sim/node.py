@@ -229,7 +229,7 @@ class PlantSimNode(Node):
         self.counts["commands"] += 1
         stamp = msg.header.stamp
         key = (stamp.sec, stamp.nanosec)
-        if key == self._pending_stamp and key != self._held_stamp:
+        if key != self._held_stamp:  # the first answer to a state, late or not
             now = self.get_clock().now().nanoseconds
             self._latencies.append((now - (stamp.sec * 1_000_000_000 + stamp.nanosec)) * 1e-9)
         self._held, self._held_at, self._held_stamp = u, time.monotonic(), key
