@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -40,6 +41,7 @@ from fjr_control.ros_params import accepted, declare_specs, merge_checked, refus
 NODE_NAME = "fjr_controller"
 ENABLE_SERVICE = "fjr_controller/enable"
 QOS_DEPTH = 10  # reliable, keep last: lockstep must not lose a message
+FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the zero-effort last command
 _MODE_CODE = {"asmc": 0.0, "pi": 1.0}
 _FAULTS = ("bad_state", "stale_stamp", "repeated_stamp", "restarts")
 
@@ -225,6 +227,10 @@ class ControllerNode(Node):
         """The last command is zero effort (for the last stamp seen)."""
         if self._last_stamp is not None:
             self._publish_command(self._last_stamp, 0.0)
+            # Reliable delivery needs the writer alive until the readers have it.
+            acked = self._command_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT))
+            if not acked:
+                logger(self).warn("the zero-effort last command was not acknowledged by every reader")
         logger(self).info(
             f"stopping after {self.steps} steps; last command zero effort; faults: "
             + ", ".join(f"{k} {v}" for k, v in self.faults.items())
