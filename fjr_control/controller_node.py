@@ -43,7 +43,7 @@ ENABLE_SERVICE = "fjr_controller/enable"
 QOS_DEPTH = 10  # reliable, keep last: lockstep must not lose a message
 FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the zero-effort last command
 _MODE_CODE = {"asmc": 0.0, "pi": 1.0}
-_FAULTS = ("bad_state", "stale_stamp", "repeated_stamp", "restarts")
+_FAULTS = ("bad_state", "stale_stamp", "repeated_stamp", "restarts", "non_finite_command")
 
 
 def float64_record(label: str, size: int) -> Float64MultiArray:
@@ -181,8 +181,16 @@ class ControllerNode(Node):
         u_applied = None
         if self.controller.started and len(effort) == n and math.isfinite(effort[j]):
             u_applied = float(effort[j])
-        out = self.controller.step(np.array(x), t, u_applied=u_applied)
+        try:
+            out = self.controller.step(np.array(x), t, u_applied=u_applied)
+        except FjrError as exc:  # the core changes nothing when it refuses
+            self._fault("bad_state", f"control step refused: {exc}")
+            return
         self.steps += 1
+        if not math.isfinite(out.u):  # never a NaN to the motor
+            self._fault("non_finite_command", "the law gave a non-finite command: zero effort")
+            self._publish_command(stamp, 0.0)
+            return
         self._publish_command(stamp, out.u)
         yd, e = out.yd, out.e
         self._record.data = array.array(

@@ -179,6 +179,15 @@ class PlantSimNode(Node):
             self.exit_code = code
             (logger(self).info if code == 0 else logger(self).error)(why)
 
+    def _advance(self, u: float) -> bool:
+        """One period with u; False (and the node stops with status 1) if the plant diverged."""
+        try:
+            self.rig.advance(u)
+        except FloatingPointError as exc:
+            self._stop(1, f"the plant diverged at t = {self.rig.time:.6g} s ({exc}): stopping")
+            return False
+        return True
+
     # --- lockstep ---------------------------------------------------------------
     def _lockstep_watchdog(self) -> None:
         now = time.monotonic()
@@ -218,8 +227,8 @@ class PlantSimNode(Node):
             self.counts["periods_per_s"] = round(self.rig.step_index / wall, 1) if wall > 0 else 0
             self._stop(0, f"lockstep: done at t = {self.rig.time:.6g} s; " + json.dumps(self.counts))
             return
-        self.rig.advance(u)
-        self._publish_state(self._sim_stamp())
+        if self._advance(u):
+            self._publish_state(self._sim_stamp())
 
     # --- realtime -----------------------------------------------------------------
     def _on_realtime_command(self, msg: JointState) -> None:
@@ -245,7 +254,8 @@ class PlantSimNode(Node):
             stale = timeout > 0.0 and now - self._held_at > timeout
             if stale and self._held_at > -math.inf:
                 self.counts["timed_out"] += 1
-            self.rig.advance(0.0 if stale else self._held)
+            if not self._advance(0.0 if stale else self._held):
+                return
         self._tick_at = now
         if self._last_step >= 0 and self.rig.step_index >= self._last_step:
             self._stop(0, "realtime: done; " + json.dumps(self.stats()))
