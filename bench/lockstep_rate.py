@@ -23,6 +23,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
+from fjr_control.core.controller import FlexibleJointController
+from fjr_control.core.rig import SimulatedRig
+from fjr_control.scenario import load_scenario
+
 PREFIX = Path(sys.prefix)
 CONFIG = PREFIX / "share" / "fjr_control" / "config" / "paper.yaml"
 
@@ -150,6 +156,24 @@ def lockstep_rate(periods: int, domain: int) -> dict[str, float]:
     return result
 
 
+def critical_path_compute_us() -> tuple[float, float]:
+    """In-process cost of one controller step and one plant period (paper.yaml), us: both lie on the round trip."""
+    scenario = load_scenario(CONFIG)
+    controller, rig = FlexibleJointController(scenario.controller), SimulatedRig(scenario.rig)
+    x = np.array([0.1, 0.0, 0.1, 0.0])
+    n = 2000
+    t0 = time.perf_counter()
+    for k in range(n):
+        controller.step(x, k * 1e-4, u_applied=0.0)
+    step = (time.perf_counter() - t0) / n * 1e6
+    t0 = time.perf_counter()
+    for _ in range(n):
+        rig.advance(0.0)
+        rig.measure()
+    plant = (time.perf_counter() - t0) / n * 1e6
+    return step, plant
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periods", type=int, default=5000)
@@ -173,6 +197,12 @@ def main() -> None:
     ):
         runs = ", ".join(f"{v:.0f}" for v in rates[name])
         print(f"{what:72s} median {med[name]:6.0f} /s  (runs: {runs})")
+    step_us, plant_us = critical_path_compute_us()
+    expected = 1.0 / (1.0 / med["bare"] + (step_us + plant_us) * 1e-6)
+    print(
+        f"on the round trip besides transport: controller step {step_us:.0f} us + plant period {plant_us:.0f} us "
+        f"-> bare round trip + that compute: {expected:.0f} /s ({expected / med['bare']:.2f} of bare)"
+    )
     print(
         f"ratio lockstep / bare round trip: {med['nodes'] / med['bare']:.2f}; "
         f"extra publishes alone: {med['extra'] / med['bare']:.2f}  (total {time.perf_counter() - t0:.0f} s)"
