@@ -58,3 +58,27 @@ def test_the_supervisor_finds_executables_where_ros2_run_does():
     assert find_executable("fjr").resolve() == (PREFIX / "lib" / "fjr_control" / "fjr").resolve()
     with pytest.raises(FjrError, match="executable not_installed of fjr_control not found"):
         find_executable("not_installed")
+
+
+@pytest.mark.parametrize("name", ["fjr_controller", "fjr_plant_sim"])
+def test_a_node_comes_up_from_lib_fjr_control(name, launcher, ros_context):
+    """What ``ros2 run fjr_control <name>`` starts: the node joins the graph and answers its parameter service."""
+    from nodeprobe import Probe
+
+    ament = os.pathsep.join(p for p in (str(PREFIX), os.environ.get("AMENT_PREFIX_PATH", "")) if p)
+    node = launcher.start(
+        name,
+        "--ros-args",
+        "-p",
+        "lockstep_timeout:=60.0" if name == "fjr_plant_sim" else "eta:=1999.0",
+        AMENT_PREFIX_PATH=ament,
+    )
+    probe = Probe(ros_context)
+    try:
+        probe.spin_until(lambda: name in probe.node.get_node_names(), timeout=30.0, what=f"node {name}")
+        expected = [60.0] if name == "fjr_plant_sim" else [1999.0]
+        key = "lockstep_timeout" if name == "fjr_plant_sim" else "eta"
+        assert probe.get_parameters(name, key) == expected
+    finally:
+        probe.close()
+    assert node.stop() == 0, node.output
