@@ -17,6 +17,7 @@ PACKAGE = "fjr_control"
 EXECUTABLES = {
     "fjr_controller": "fjr_control.controller_node:main",
     "fjr_plant_sim": "fjr_plant_sim.node:main",
+    "fjr_recorder": "fjr_control.recorder_node:main",
     "fjr": "fjr_control.cli:main",
 }
 

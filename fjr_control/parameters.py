@@ -212,3 +212,25 @@ def rig_config(values: Mapping[str, Any]) -> RigConfig:
         delay_periods=merged["delay_periods"],
         seed=merged["seed"],
     )
+
+# fjr_recorder: read-only (a bag's folder, storage and topics are fixed when it is created).
+RECORDER_TOPICS = ("joint_states", "joint_commands", "fjr_controller/state", "fjr_plant_sim/ground_truth")
+RECORDER_SPECS = (
+    ParamSpec(
+        "output",
+        "",
+        "bag folder to create (an existing path is refused); empty = fjr_run_<date>-<time> in the working directory",
+        read_only=True,
+    ),
+    ParamSpec("storage", "sqlite3", "rosbag2 storage plugin", choices=("sqlite3", "mcap"), read_only=True),
+    ParamSpec("topics", list(RECORDER_TOPICS), "topics to record (names as the node resolves them)", read_only=True),
+    ParamSpec(
+        "split_period",
+        2.0,
+        "steady-clock time after which the open bag file is closed into the bag; bounds the loss on SIGKILL",
+        "s",
+        low=0.0,
+        low_open=True,
+        read_only=True,
+    ),
+)

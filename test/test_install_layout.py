@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 PREFIX = Path(os.environ.get("FJR_INSTALL_PREFIX", sys.prefix))
-EXECUTABLES = ("fjr_controller", "fjr_plant_sim", "fjr")
+EXECUTABLES = ("fjr_controller", "fjr_plant_sim", "fjr_recorder", "fjr")
 
 
 def test_ament_index_marks_the_package():

@@ -1,0 +1,1 @@
+"""rosbag2 writing and reading for the recorder and ``fjr analyze``."""

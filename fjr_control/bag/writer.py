@@ -1,0 +1,288 @@
+"""A rosbag2 (version 9) writer that splits the bag into closed files, for a bounded loss on SIGKILL.
+
+rosbags' own ``Writer`` keeps everything of a bag in one open storage file and
+writes ``metadata.yaml`` only at close: sqlite3 commits once at the end, MCAP
+writes its chunk index and footer at the end. A recorder killed with SIGKILL
+would leave nothing readable. This writer uses rosbags' storage plugins
+(sqlite3 and MCAP) for the files themselves, but closes the current file
+whenever :meth:`SplitBagWriter.split` is called (the recorder does so every
+``split_period`` seconds), renames it to ``<bag>_<index>.<ext>`` as
+``ros2 bag record --max-bag-duration`` does, and atomically rewrites
+``metadata.yaml`` listing every closed file. At any instant the folder is a
+complete rosbag2 that ``ros2 bag info``, ``ros2 bag play`` and rosbags'
+AnyReader accept; after SIGKILL only the messages of the file being written
+(at most one split period) are missing. No rclpy here.
+"""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import yaml
+from rosbags.interfaces import Connection, ConnectionExtRosbag2, MessageDefinition, MessageDefinitionFormat, Qos
+from rosbags.rosbag2.enums import CompressionMode
+from rosbags.rosbag2.metadata import dump_qos_v9
+from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.store import Typestore
+
+from fjr_control.core.errors import FjrError
+
+BAG_VERSION = 9
+STORAGES = ("sqlite3", "mcap")
+_EXTENSION = {"sqlite3": "db3", "mcap": "mcap"}
+
+
+class BagWriteError(FjrError):
+    """The bag cannot be created or written (existing path, unwritable folder, full disk)."""
+
+
+class _Storage(Protocol):
+    path: Path
+
+    def add_msgtype(self, connection: Connection) -> None: ...
+
+    def add_connection(self, connection: Connection, offered_qos_profiles: str) -> None: ...
+
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None: ...
+
+    def close(self, version: int, metadata: str) -> None: ...
+
+    def abort(self) -> None: ...
+
+
+@dataclass
+class _FileInfo:
+    path: str
+    start: int
+    end: int
+    count: int
+
+
+def jazzy_typestore() -> Typestore:
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def ros_type_name(msgtype: str) -> str:
+    """``sensor_msgs/msg/JointState`` for rosbags' and rclpy's spellings of a type."""
+    return msgtype if "/msg/" in msgtype else msgtype.replace("/", "/msg/", 1)
+
+
+class SplitBagWriter:
+    """Write a rosbag2 folder as a sequence of closed storage files plus an always-valid metadata.yaml."""
+
+    def __init__(self, path: Path | str, *, storage: str = "sqlite3", typestore: Typestore | None = None) -> None:
+        if storage not in STORAGES:
+            raise BagWriteError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
+        self.path = Path(path)
+        self.storage_id = storage
+        self.typestore = typestore or jazzy_typestore()
+        self.connections: list[Connection] = []
+        self._qos_text: dict[int, str] = {}
+        self.counts: dict[int, int] = {}  # messages written per connection (closed and open file)
+        self._closed_counts: dict[int, int] = {}  # of those, in closed files
+        self.files: list[_FileInfo] = []
+        self._storage: _Storage | None = None
+        self._file_count = 0
+        self._file_start = 2**63 - 1
+        self._file_end = 0
+        self._closed = False
+
+    # -- life cycle ---------------------------------------------------------------------------
+    def open(self) -> None:
+        """Create the bag folder (never an existing path) and its first file."""
+        if os.path.lexists(self.path):
+            raise BagWriteError(f"output {self.path} exists already; refusing to overwrite it")
+        try:
+            self.path.mkdir(mode=0o755, parents=True)
+        except OSError as exc:
+            raise BagWriteError(f"cannot create bag folder {self.path}: {exc.strerror or exc}") from exc
+        self._open_file()
+        self._write_metadata()
+
+    def add_topic(self, topic: str, msgtype: str, *, qos: Sequence[Qos] = ()) -> Connection:
+        """Register a topic (once) with its type and the QoS profiles offered by its publishers."""
+        msgtype = ros_type_name(msgtype)
+        if any(c.topic == topic for c in self.connections):
+            raise BagWriteError(f"topic {topic} added twice")
+        try:
+            msgdef, _ = self.typestore.generate_msgdef(msgtype, ros_version=2)
+            digest = self.typestore.hash_rihs01(msgtype)
+        except Exception as exc:  # rosbags raises several types for an unknown type
+            raise BagWriteError(f"message type {msgtype} of {topic} is not in the ROS 2 Jazzy type store") from exc
+        connection = Connection(
+            id=len(self.connections) + 1,
+            topic=topic,
+            msgtype=msgtype,
+            msgdef=MessageDefinition(MessageDefinitionFormat.MSG, msgdef),
+            digest=digest,
+            msgcount=0,
+            ext=ConnectionExtRosbag2(serialization_format="cdr", offered_qos_profiles=list(qos)),
+            owner=self,
+        )
+        self.connections.append(connection)
+        self._qos_text[connection.id] = yaml.safe_dump(dump_qos_v9(list(qos)), default_flow_style=False).strip()
+        self.counts[connection.id] = 0
+        self._closed_counts[connection.id] = 0
+        self._guard(lambda: self._register(connection, new_type=True))
+        return connection
+
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
+        """Append one serialized (CDR) message, ``timestamp`` in ns."""
+        storage = self._storage
+        if storage is None:
+            raise BagWriteError(f"bag {self.path} is closed")
+        self._guard(lambda: storage.write(connection, timestamp, data))
+        self.counts[connection.id] += 1
+        self._file_start = min(self._file_start, timestamp)
+        self._file_end = max(self._file_end, timestamp)
+
+    @property
+    def pending(self) -> int:
+        """Messages in the open file (lost if the process is killed now)."""
+        return sum(self.counts.values()) - sum(self._closed_counts.values())
+
+    def split(self) -> None:
+        """Close the current file into the bag (if it has messages) and start a new one."""
+        if self._storage is None or self.pending == 0:
+            return
+        self._close_file()
+        self._open_file()
+
+    def close(self) -> None:
+        """Close the last file and write the final metadata.yaml; the bag is complete afterwards."""
+        if self._closed or self._storage is None:
+            return
+        if self.pending or not self.files:
+            self._close_file()  # a bag has at least one file, even an empty one
+        else:
+            storage, self._storage = self._storage, None
+            storage.abort()
+            Path(storage.path).unlink(missing_ok=True)
+        self._closed = True
+
+    def abort(self) -> None:
+        """Drop the open file after an error; closed files and metadata.yaml stay valid."""
+        storage, self._storage = self._storage, None
+        if storage is not None:
+            try:
+                storage.abort()
+            except Exception:  # noqa: BLE001 - best effort after a write error
+                pass
+        self._closed = True
+
+    # -- internals ----------------------------------------------------------------------------
+    def _guard(self, action: Any) -> None:
+        try:
+            action()
+        except (OSError, sqlite3.Error) as exc:
+            raise BagWriteError(f"cannot write bag {self.path}: {exc}") from exc
+
+    def _register(self, connection: Connection, *, new_type: bool) -> None:
+        assert self._storage is not None
+        if new_type and all(c.msgtype != connection.msgtype for c in self.connections[:-1]):
+            self._storage.add_msgtype(connection)
+        self._storage.add_connection(connection, self._qos_text[connection.id])
+
+    def _open_file(self) -> None:
+        def open_storage() -> None:
+            plugin = Sqlite3Writer if self.storage_id == "sqlite3" else McapWriter
+            self._storage = plugin(self.path, CompressionMode.NONE)
+            seen: set[str] = set()
+            for connection in self.connections:
+                if connection.msgtype not in seen:
+                    self._storage.add_msgtype(connection)
+                    seen.add(connection.msgtype)
+                self._storage.add_connection(connection, self._qos_text[connection.id])
+
+        self._guard(open_storage)
+        self._file_start, self._file_end = 2**63 - 1, 0
+
+    def _close_file(self) -> None:
+        storage, self._storage = self._storage, None
+        assert storage is not None
+        name = f"{self.path.name}_{self._file_count}.{_EXTENSION[self.storage_id]}"
+        count = self.pending
+        start, end = (self._file_start, self._file_end) if count else (0, 0)
+        info = _FileInfo(name, start, end, count)
+
+        def finish() -> None:
+            metadata = self._metadata([*self.files, info], self.counts)
+            storage.close(BAG_VERSION, yaml.safe_dump(metadata, default_flow_style=False))
+            os.replace(storage.path, self.path / name)
+
+        try:
+            self._guard(finish)
+        except BagWriteError:
+            self.abort()
+            raise
+        self.files.append(info)
+        self._closed_counts = dict(self.counts)
+        self._file_count += 1
+        self._write_metadata()
+
+    def _metadata(self, files: Sequence[_FileInfo], per_topic: dict[int, int]) -> dict[str, Any]:
+        """rosbag2's bagfile information (version 9) for ``files`` holding ``per_topic`` messages."""
+        if any(f.count for f in files):
+            start = min(f.start for f in files if f.count)
+            end = max(f.end for f in files if f.count)
+        else:
+            start = end = 0
+        in_files = sum(per_topic.values())
+        return {
+            "version": BAG_VERSION,
+            "storage_identifier": self.storage_id,
+            "relative_file_paths": [f.path for f in files],
+            "duration": {"nanoseconds": max(0, end - start)},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": in_files,
+            "topics_with_message_count": [
+                {
+                    "topic_metadata": {
+                        "name": c.topic,
+                        "type": c.msgtype,
+                        "serialization_format": "cdr",
+                        "offered_qos_profiles": dump_qos_v9(list(c.ext.offered_qos_profiles))
+                        if isinstance(c.ext, ConnectionExtRosbag2)
+                        else [],
+                        "type_description_hash": c.digest,
+                    },
+                    "message_count": per_topic.get(c.id, 0),
+                }
+                for c in self.connections
+            ],
+            "compression_format": "",
+            "compression_mode": "",
+            "files": [
+                {
+                    "path": f.path,
+                    "starting_time": {"nanoseconds_since_epoch": f.start},
+                    "duration": {"nanoseconds": max(0, f.end - f.start)},
+                    "message_count": f.count,
+                }
+                for f in files
+            ],
+            "custom_data": None,
+            "ros_distro": "jazzy",
+        }
+
+    def _write_metadata(self) -> None:
+        """metadata.yaml for the closed files only, replaced atomically (the open file is not in the bag yet)."""
+        info = self._metadata(self.files, self._closed_counts)
+        text = yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False)
+        tmp = self.path / "metadata.yaml.tmp"
+
+        def replace() -> None:
+            with open(tmp, "w", encoding="utf8") as handle:
+                handle.write(text)
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(tmp, self.path / "metadata.yaml")
+
+        self._guard(replace)

@@ -1,0 +1,119 @@
+"""fjr_recorder as ros2 run starts it: a valid rosbag2 with every message, closed on SIGINT/SIGTERM,
+a bounded loss on SIGKILL, an existing output refused."""
+
+import signal
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from rosutil import wait_for
+
+PUBLISHER = Path(__file__).parent / "lockstep_publisher.py"
+TOPICS = ("/joint_states", "/joint_commands", "/fjr_controller/state", "/fjr_plant_sim/ground_truth")
+# Fields rosbag2 (Jazzy) reads from metadata.yaml of a version 9 bag.
+REQUIRED = (
+    "version",
+    "storage_identifier",
+    "relative_file_paths",
+    "duration",
+    "starting_time",
+    "message_count",
+    "topics_with_message_count",
+    "compression_format",
+    "compression_mode",
+    "files",
+    "custom_data",
+    "ros_distro",
+)
+
+
+def start_recorder(launcher, bag, *extra):
+    return launcher.start("fjr_recorder", "--ros-args", "-p", f"output:={bag}", *extra)
+
+
+def start_publisher(launcher, count, *extra):
+    return launcher.start_command("publisher", [sys.executable, str(PUBLISHER), str(count), *extra])
+
+
+def read_bag(bag):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        stamps = {topic: [] for topic in counts}
+        for connection, _, raw in reader.messages():
+            msg = reader.deserialize(raw, connection.msgtype)
+            if connection.msgtype == "sensor_msgs/msg/JointState":
+                stamps[connection.topic].append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+            else:
+                stamps[connection.topic].append(int(msg.data[0]) * 10**9 + int(msg.data[1]))
+    return counts, stamps
+
+
+def check_metadata(bag, storage):
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert all(key in info for key in REQUIRED), set(REQUIRED) - set(info)
+    assert info["version"] == 9 and info["storage_identifier"] == storage
+    assert all((bag / name).is_file() for name in info["relative_file_paths"])
+    assert info["message_count"] == sum(f["message_count"] for f in info["files"])
+    assert info["message_count"] == sum(t["message_count"] for t in info["topics_with_message_count"])
+    for topic in info["topics_with_message_count"]:
+        meta = topic["topic_metadata"]
+        assert meta["serialization_format"] == "cdr" and meta["type_description_hash"].startswith("RIHS01_")
+        qos = meta["offered_qos_profiles"]
+        assert qos and qos[0]["reliability"] == "reliable" and qos[0]["durability"] == "volatile"
+    return info
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_every_message_is_recorded_and_the_bag_closed_on_a_signal(launcher, tmp_path, storage, sig):
+    count = 400
+    bag = tmp_path / "run"
+    recorder = start_recorder(launcher, bag, "-p", f"storage:={storage}")
+    publisher = start_publisher(launcher, count)
+    wait_for(lambda: f"published {count}" in publisher.output, timeout=60.0, what="all messages acknowledged")
+    assert recorder.stop(sig) == 0, recorder.log_path.read_text()
+    info = check_metadata(bag, storage)
+    counts, stamps = read_bag(bag)
+    assert counts == {topic: count for topic in TOPICS}
+    assert info["message_count"] == 4 * count
+    expected = [1_700_000_000 * 10**9 + k * 10**6 for k in range(count)]
+    for topic in TOPICS:  # every step once, none twice
+        assert sorted(stamps[topic]) == expected, topic
+
+
+def test_sigkill_loses_at_most_the_last_split_period(launcher, tmp_path):
+    split_period = 0.5
+    bag = tmp_path / "run"
+    recorder = start_recorder(launcher, bag, "-p", f"split_period:={split_period}")
+    publisher = start_publisher(launcher, 0, "--forever")
+    wait_for(lambda: "published 3000" in publisher.output, timeout=60.0, what="3 s of publishing")
+    recorder.send_signal(signal.SIGKILL)
+    recorder.wait(timeout=10.0)
+    published = max(int(line.split()[1]) for line in publisher.output.splitlines() if line.startswith("published"))
+    publisher.stop()
+    info = check_metadata(bag, "sqlite3")  # readable as it is: no repair step
+    counts, stamps = read_bag(bag)
+    assert len(info["files"]) >= 2
+    assert set(counts) == set(TOPICS)
+    # Recorded steps are a gap-free prefix of the run ...
+    for topic in TOPICS:
+        assert sorted(stamps[topic]) == [1_700_000_000 * 10**9 + k * 10**6 for k in range(len(stamps[topic]))]
+    # ... missing at most what was published in the last split period (about 1 kHz), plus slack.
+    recorded = min(len(s) for s in stamps.values())
+    assert published - recorded <= 4 * split_period * 1000 + 500, (published, recorded)
+
+
+def test_an_existing_output_is_refused(launcher, tmp_path):
+    bag = tmp_path / "run"
+    bag.mkdir()
+    (bag / "keep.txt").write_text("precious")
+    recorder = start_recorder(launcher, bag)
+    assert recorder.wait(timeout=60.0) == 1
+    errors = [line for line in recorder.output.splitlines() if "error" in line]
+    assert errors == [f"fjr_recorder: error: output {bag} exists already; refusing to overwrite it"]
+    assert "Traceback" not in recorder.output
+    assert sorted(p.name for p in bag.iterdir()) == ["keep.txt"]
