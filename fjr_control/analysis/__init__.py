@@ -1,0 +1,1 @@
+"""Reading recorded runs, their metrics and figures (``fjr analyze``)."""

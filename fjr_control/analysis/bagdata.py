@@ -1,0 +1,202 @@
+"""Read a run from a rosbag2 (fjr_recorder's or ``ros2 bag record``'s, sqlite3 or MCAP) into numpy arrays.
+
+Only the topics the metrics need are read and deserialized: the controller
+state and the ground truth records, the commands, and ``joint_states`` only
+when there is no controller state to take the time axis from. Topics are
+matched by name with or without the leading ``/`` or a namespace.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fjr_control.core.errors import FjrError
+from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES, LINK_JOINT, MOTOR_JOINT, Layout
+
+RUN_TOPICS = (JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE, GROUND_TRUTH)
+_TYPES = {
+    JOINT_STATES: "sensor_msgs/msg/JointState",
+    JOINT_COMMANDS: "sensor_msgs/msg/JointState",
+    CONTROLLER_STATE: "std_msgs/msg/Float64MultiArray",
+    GROUND_TRUTH: "std_msgs/msg/Float64MultiArray",
+}
+Array = NDArray[np.float64]
+
+
+class BagReadError(FjrError):
+    """The bag is missing, empty, corrupt or holds none of the run's topics."""
+
+
+@dataclass
+class Records:
+    """A Float64MultiArray record topic as columns (field name -> values), in stamp order."""
+
+    columns: dict[str, Array]
+
+    def __len__(self) -> int:
+        return len(next(iter(self.columns.values()))) if self.columns else 0
+
+    def get(self, name: str) -> Array | None:
+        return self.columns.get(name)
+
+    @property
+    def stamp_ns(self) -> NDArray[np.int64]:
+        return self.columns["stamp_sec"].astype(np.int64) * 10**9 + self.columns["stamp_nanosec"].astype(np.int64)
+
+
+@dataclass
+class RunData:
+    """What a bag holds of one run; a topic absent from the bag (or without messages) is None."""
+
+    path: Path
+    state: Records | None = None
+    truth: Records | None = None
+    command_stamp_ns: NDArray[np.int64] | None = None
+    command_effort: Array | None = None
+    joint_stamp_ns: NDArray[np.int64] | None = None
+    joint_position: Array | None = None
+    message_counts: dict[str, int] = field(default_factory=dict)
+    total_messages: int = 0
+
+    @property
+    def missing_topics(self) -> list[str]:
+        return [t for t in RUN_TOPICS if not self.message_counts.get(t)]
+
+
+def _match(topic: str) -> str | None:
+    name = topic.lstrip("/")
+    for known in RUN_TOPICS:
+        if name == known or name.endswith("/" + known):
+            return known
+    return None
+
+
+def _records(rows: dict[str, list[Any]], stamps_needed: bool) -> Records:
+    """Columns from rows grouped by label; fields missing from some layout version are NaN there."""
+    fields: list[str] = []
+    blocks: list[tuple[tuple[str, ...], NDArray[np.float64]]] = []
+    for label, data in rows.items():
+        try:
+            _, names = Layout.parse_label(label)
+            block = np.asarray(data, dtype=np.float64)
+            if block.ndim != 2 or block.shape[1] != len(names):
+                raise ValueError(f"records of {label!r} do not have {len(names)} values")
+        except ValueError as exc:
+            raise BagReadError(f"unreadable record layout: {exc}") from exc
+        blocks.append((names, block))
+        fields.extend(n for n in names if n not in fields)
+    total = sum(len(b) for _, b in blocks)
+    columns = {name: np.full(total, np.nan) for name in fields}
+    start = 0
+    for names, block in blocks:
+        for i, name in enumerate(names):
+            columns[name][start : start + len(block)] = block[:, i]
+        start += len(block)
+    if stamps_needed and not {"stamp_sec", "stamp_nanosec"} <= set(columns):
+        raise BagReadError("records without stamp_sec/stamp_nanosec fields")
+    records = Records(columns)
+    if total:
+        order = np.argsort(records.stamp_ns, kind="stable")
+        records.columns = {k: v[order] for k, v in columns.items()}
+    return records
+
+
+def _open_reader(path: Path) -> Any:
+    from rosbags.highlevel import AnyReader
+
+    from fjr_control.bag.writer import jazzy_typestore
+
+    if not path.exists():
+        raise BagReadError(f"bag {path} does not exist")
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        raise BagReadError(f"{path} is not a rosbag2 folder: it has no metadata.yaml")
+    try:
+        reader = AnyReader([path], default_typestore=jazzy_typestore())
+        reader.open()
+    except Exception as exc:  # rosbags raises AnyReaderError, ReaderError, YAML and storage errors
+        raise BagReadError(f"cannot read bag {path}: {_reason(exc)}") from exc
+    return reader
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def read_run(path: Path | str, *, topics: Iterable[str] = RUN_TOPICS) -> RunData:
+    """Load the run's topics from the bag at ``path``; raise BagReadError for a bad bag."""
+    path = Path(path)
+    reader = _open_reader(path)
+    try:
+        return _read(reader, path, set(topics))
+    except BagReadError:
+        raise
+    except Exception as exc:
+        raise BagReadError(f"cannot read bag {path}: {_reason(exc)}") from exc
+    finally:
+        reader.close()
+
+
+def _read(reader: Any, path: Path, wanted: set[str]) -> RunData:
+    run = RunData(path=path, total_messages=int(reader.message_count))
+    by_topic: dict[str, list[Any]] = defaultdict(list)
+    for connection in reader.connections:
+        known = _match(connection.topic)
+        if known is None or known not in wanted:
+            continue
+        if connection.msgtype != _TYPES[known]:
+            raise BagReadError(f"topic {connection.topic} has type {connection.msgtype}, expected {_TYPES[known]}")
+        by_topic[known].append(connection)
+        run.message_counts[known] = run.message_counts.get(known, 0) + int(connection.msgcount)
+    if not any(run.message_counts.values()):
+        raise BagReadError(f"bag {path} has no messages on any of {', '.join(RUN_TOPICS)}")
+    # joint_states only matters for the time axis when there is no controller state.
+    read = [t for t in (JOINT_COMMANDS, CONTROLLER_STATE, GROUND_TRUTH) if run.message_counts.get(t)]
+    if not run.message_counts.get(CONTROLLER_STATE) and run.message_counts.get(JOINT_STATES):
+        read.append(JOINT_STATES)
+    connections = [c for t in read for c in by_topic[t]]
+    topic_of = {c.id: _match(c.topic) for c in connections}
+    rows: dict[str, dict[str, list[Any]]] = {CONTROLLER_STATE: defaultdict(list), GROUND_TRUTH: defaultdict(list)}
+    # Lists, not arrays sized from the metadata counts: a bag's counts may be wrong.
+    cmd_stamp: list[int] = []
+    cmd_u: list[float] = []
+    js_stamp: list[int] = []
+    js_y: list[float] = []
+    deserialize = reader.deserialize
+    for connection, _, raw in reader.messages(connections=connections):
+        topic = topic_of[connection.id]
+        msg = deserialize(raw, connection.msgtype)
+        if topic == CONTROLLER_STATE or topic == GROUND_TRUTH:
+            dims = msg.layout.dim
+            if dims:
+                rows[topic][dims[0].label].append(msg.data)
+        elif topic == JOINT_COMMANDS:
+            stamp = msg.header.stamp
+            cmd_stamp.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
+            names = msg.name
+            cmd_u.append(msg.effort[names.index(MOTOR_JOINT)] if MOTOR_JOINT in names else np.nan)
+        else:
+            stamp = msg.header.stamp
+            js_stamp.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
+            names = msg.name
+            js_y.append(msg.position[names.index(LINK_JOINT)] if LINK_JOINT in names else np.nan)
+    if rows[CONTROLLER_STATE]:
+        run.state = _records(rows[CONTROLLER_STATE], True)
+    if rows[GROUND_TRUTH]:
+        run.truth = _records(rows[GROUND_TRUTH], True)
+    if cmd_stamp:
+        stamps = np.array(cmd_stamp, dtype=np.int64)
+        order = np.argsort(stamps, kind="stable")
+        run.command_stamp_ns, run.command_effort = stamps[order], np.array(cmd_u, dtype=np.float64)[order]
+    if js_stamp:
+        stamps = np.array(js_stamp, dtype=np.int64)
+        order = np.argsort(stamps, kind="stable")
+        run.joint_stamp_ns, run.joint_position = stamps[order], np.array(js_y, dtype=np.float64)[order]
+    return run

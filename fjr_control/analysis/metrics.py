@@ -1,0 +1,190 @@
+"""Metrics of a recorded run (numpy only): tracking error, settling, effort, estimate errors.
+
+Times are seconds since the reference start (t = 0 at the controller's first
+active step): the ``t`` field of ``fjr_controller/state``, and for other
+topics their stamp minus the stamp of that step. Without the controller state
+the time axis starts at the first ``joint_states`` stamp (else the first
+command), and the error metrics are missing (they need yd).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fjr_control.analysis.bagdata import Array, RunData
+from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS
+
+DEFAULT_BAND = 1e-2  # rad, settling band of the link-angle error
+
+
+@dataclass(frozen=True)
+class Series:
+    """The time series the metrics and figures use; None where the bag lacks the topic."""
+
+    t: Array | None  # s, controller state time
+    y: Array | None  # rad
+    yd: Array | None  # rad
+    u_t: Array | None  # s, command times
+    u: Array | None  # N m
+    est_t: Array | None  # s, times where both the estimate and the truth exist
+    f_hat: Array | None
+    f: Array | None
+    m_hat: Array | None
+    m: Array | None
+
+    @property
+    def e(self) -> Array | None:
+        return None if self.y is None or self.yd is None else self.y - self.yd
+
+
+def _reference_stamp_ns(run: RunData) -> int | None:
+    """Stamp (ns) of t = 0."""
+    if run.state is not None and len(run.state) and run.state.get("t") is not None:
+        t = run.state.columns["t"]
+        return int(run.state.stamp_ns[0]) - round(float(t[0]) * 1e9)
+    if run.joint_stamp_ns is not None and len(run.joint_stamp_ns):
+        return int(run.joint_stamp_ns[0])
+    if run.command_stamp_ns is not None and len(run.command_stamp_ns):
+        return int(run.command_stamp_ns[0])
+    return None
+
+
+def _seconds(stamp_ns: NDArray[np.int64], reference_ns: int) -> Array:
+    return (stamp_ns - reference_ns).astype(np.float64) * 1e-9
+
+
+def series(run: RunData) -> Series:
+    reference = _reference_stamp_ns(run)
+    t = y = yd = None
+    if run.state is not None and len(run.state):
+        t, y, yd = run.state.get("t"), run.state.get("y"), run.state.get("yd")
+    u_t = u = None
+    if run.command_effort is not None and run.command_stamp_ns is not None and reference is not None:
+        u_t, u = _seconds(run.command_stamp_ns, reference), run.command_effort
+    est_t = f_hat = f = m_hat = m = None
+    if run.state is not None and run.truth is not None and len(run.state) and len(run.truth) and reference is not None:
+        # Estimate and truth belong to the same step when their stamps are equal.
+        _, i_state, i_truth = np.intersect1d(run.state.stamp_ns, run.truth.stamp_ns, return_indices=True)
+        est_t = _seconds(run.state.stamp_ns[i_state], reference)
+        pick = lambda rec, name, idx: None if rec.get(name) is None else rec.columns[name][idx]  # noqa: E731
+        f_hat, m_hat = pick(run.state, "f_hat", i_state), pick(run.state, "m_hat", i_state)
+        f, m = pick(run.truth, "f", i_truth), pick(run.truth, "m", i_truth)
+    return Series(t, y, yd, u_t, u, est_t, f_hat, f, m_hat, m)
+
+
+def _in_window(t: Array, window: tuple[float, float] | None) -> NDArray[np.bool_]:
+    if window is None:
+        return np.ones(t.shape, dtype=bool)
+    return (t >= window[0]) & (t <= window[1])
+
+
+def _rms(x: Array) -> float | None:
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x * x))) if x.size else None
+
+
+def _max_abs(x: Array) -> float | None:
+    x = x[np.isfinite(x)]
+    return float(np.max(np.abs(x))) if x.size else None
+
+
+def settling_time(t: Array, e: Array, band: float) -> float | None:
+    """First time after which |e| stays within ``band`` (rad) to the end; None if it never does."""
+    outside = np.flatnonzero(~(np.abs(e) <= band))  # NaN counts as outside
+    if outside.size == 0:
+        return float(t[0]) if t.size else None
+    last = int(outside[-1])
+    return float(t[last + 1]) if last + 1 < t.size else None
+
+
+def compute_metrics(run: RunData, *, window: tuple[float, float] | None = None, band: float = DEFAULT_BAND) -> dict[str, Any]:
+    """All metrics the bag allows; a missing one is None, with its topic in ``missing_topics``."""
+    s = series(run)
+    out: dict[str, Any] = {
+        "bag": str(run.path),
+        "window": list(window) if window else None,
+        "band": band,
+        "missing_topics": run.missing_topics,
+        "message_counts": dict(run.message_counts),
+        "samples": 0,
+        "duration": None,
+        "rms_error": None,
+        "max_abs_error": None,
+        "settling_time": None,
+        "peak_effort": None,
+        "rms_effort": None,
+        "f_error_rms": None,
+        "f_error_max": None,
+        "m_error_rms": None,
+        "m_error_max": None,
+    }
+    e = s.e
+    if s.t is not None and e is not None:
+        keep = _in_window(s.t, window)
+        t_w, e_w = s.t[keep], e[keep]
+        out["samples"] = int(t_w.size)
+        out["duration"] = float(s.t[-1] - s.t[0]) if s.t.size else None
+        out["rms_error"], out["max_abs_error"] = _rms(e_w), _max_abs(e_w)
+        out["settling_time"] = settling_time(t_w, e_w, band)
+    if s.u_t is not None and s.u is not None:
+        u_w = s.u[_in_window(s.u_t, window)]
+        out["peak_effort"], out["rms_effort"] = _max_abs(u_w), _rms(u_w)
+        if out["duration"] is None and s.u_t.size:
+            out["duration"] = float(s.u_t[-1] - s.u_t[0])
+    if s.est_t is not None:
+        keep = _in_window(s.est_t, window)
+        if s.f_hat is not None and s.f is not None:
+            out["f_error_rms"], out["f_error_max"] = _rms((s.f_hat - s.f)[keep]), _max_abs((s.f_hat - s.f)[keep])
+        if s.m_hat is not None and s.m is not None:
+            out["m_error_rms"], out["m_error_max"] = _rms((s.m_hat - s.m)[keep]), _max_abs((s.m_hat - s.m)[keep])
+    return out
+
+
+_NEEDS = {
+    "rms_error": CONTROLLER_STATE,
+    "max_abs_error": CONTROLLER_STATE,
+    "settling_time": CONTROLLER_STATE,
+    "peak_effort": JOINT_COMMANDS,
+    "rms_effort": JOINT_COMMANDS,
+    "f_error_rms": GROUND_TRUTH,
+    "f_error_max": GROUND_TRUTH,
+    "m_error_rms": GROUND_TRUTH,
+    "m_error_max": GROUND_TRUTH,
+}
+_ROWS = (
+    ("rms_error", "RMS link-angle error", "rad"),
+    ("max_abs_error", "max |link-angle error|", "rad"),
+    ("settling_time", "settling time into the band", "s"),
+    ("peak_effort", "peak |effort|", "N m"),
+    ("rms_effort", "RMS effort", "N m"),
+    ("f_error_rms", "RMS f_hat - f", "rad/s^4"),
+    ("f_error_max", "max |f_hat - f|", "rad/s^4"),
+    ("m_error_rms", "RMS m_hat - m", "rad/(N m s^4)"),
+    ("m_error_max", "max |m_hat - m|", "rad/(N m s^4)"),
+)
+
+
+def format_table(metrics: dict[str, Any]) -> str:
+    """The metrics as an aligned text table; a missing metric says which topic it needs."""
+    window = metrics["window"]
+    span = f"[{window[0]:g}, {window[1]:g}] s" if window else "the whole run"
+    lines = [f"{metrics['bag']}: {metrics['samples']} control steps over {span}, band {metrics['band']:g} rad"]
+    for key, label, unit in _ROWS:
+        value = metrics[key]
+        if value is None:
+            topic = _NEEDS[key]
+            reason = f"needs {topic}" if topic in metrics["missing_topics"] else "no data"
+            if key == "settling_time" and metrics["rms_error"] is not None:
+                reason = "not settled"
+            text = f"n/a ({reason})"
+        else:
+            text = f"{value:.4g} {unit}" if math.isfinite(value) else str(value)
+        lines.append(f"  {label:30s} {text}")
+    if metrics["missing_topics"]:
+        lines.append(f"  missing topics: {', '.join(metrics['missing_topics'])}")
+    return "\n".join(lines)

@@ -1,0 +1,91 @@
+"""``fjr analyze``: metrics and figures of recorded runs.
+
+    fjr analyze BAG [--compare BAG2] [--window T0 T1] [--band RAD] [--json] [--plots DIR] [--labels A B]
+
+prints the metrics of BAG (a rosbag2 folder, sqlite3 or MCAP); with
+``--compare`` also those of BAG2, and ``--plots`` then adds the error
+comparison figure. A bad bag ends with one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from fjr_control.analysis.bagdata import read_run
+from fjr_control.analysis.metrics import DEFAULT_BAND, compute_metrics, format_table, series
+from fjr_control.core.errors import InvalidArgumentError
+
+
+def _json_safe(value: Any) -> Any:
+    """NaN and infinities are not JSON: null instead."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _analyze(args: argparse.Namespace) -> int:
+    window = tuple(args.window) if args.window else None
+    if window is not None and not (math.isfinite(window[0]) and math.isfinite(window[1]) and window[0] < window[1]):
+        raise InvalidArgumentError(f"--window needs finite T0 < T1, got {window[0]:g} {window[1]:g}")
+    if not (math.isfinite(args.band) and args.band > 0):
+        raise InvalidArgumentError(f"--band must be > 0, got {args.band:g}")
+    paths = [args.bag] + ([args.compare] if args.compare else [])
+    labels = args.labels or [p.name for p in paths]
+    if len(labels) != len(paths):
+        raise InvalidArgumentError(f"--labels needs {len(paths)} names, one per bag")
+    runs = [read_run(path) for path in paths]
+    results = [compute_metrics(run, window=window, band=args.band) for run in runs]
+    plots: list[str] = []
+    notes: list[str] = []
+    if args.plots:
+        written, notes = _figures(runs, labels, args.plots)
+        plots = [str(p) for p in written]
+    if args.json:
+        out = dict(results[0])
+        if len(results) > 1:
+            out["compare"] = results[1]
+        if args.plots:
+            out["plots"] = plots
+        print(json.dumps(_json_safe(out), allow_nan=False))
+    else:
+        print("\n\n".join(format_table(r) for r in results))
+        for path in plots:
+            print(f"wrote {path}")
+    for note in notes:
+        print(f"fjr: note: {note}", file=sys.stderr)
+    return 0
+
+
+def _figures(runs: list[Any], labels: list[str], directory: Path) -> tuple[list[Path], list[str]]:
+    from fjr_control.analysis.plots import write_comparison, write_figures  # matplotlib only when asked
+
+    data = [series(run) for run in runs]
+    written, skipped = write_figures(data[0], directory, label=labels[0])
+    if len(data) > 1:
+        written.append(write_comparison(list(zip(labels, data, strict=True)), directory))
+    return written, skipped
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    cmd = subparsers.add_parser("analyze", help="metrics and figures of a recorded run (a rosbag2)")
+    cmd.add_argument("bag", type=Path, help="rosbag2 folder (fjr_recorder or ros2 bag record; sqlite3 or MCAP)")
+    cmd.add_argument("--compare", type=Path, metavar="BAG2", help="a second run, e.g. the PI baseline")
+    cmd.add_argument(
+        "--window", type=float, nargs=2, metavar=("T0", "T1"), help="metrics window, s since the reference start"
+    )
+    cmd.add_argument(
+        "--band", type=float, default=DEFAULT_BAND, help=f"settling band of the error, rad (default {DEFAULT_BAND:g})"
+    )
+    cmd.add_argument("--json", action="store_true", help="print one JSON object")
+    cmd.add_argument("--plots", type=Path, metavar="DIR", help="write the report's figures (PNG) into DIR")
+    cmd.add_argument("--labels", nargs="+", metavar="NAME", help="legend names of BAG (and BAG2); default folder names")
+    cmd.set_defaults(handler=_analyze)

@@ -1,0 +1,218 @@
+"""fjr analyze on bags written as ros2 bag record would (rosbags' Writer, sqlite3 and MCAP): metrics
+against values computed here from the raw messages, missing topics, bad bags, figures."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from lockstep_publisher import CONTROLLER_STATE_LAYOUT, GROUND_TRUTH_LAYOUT, T0_NS, run_values
+
+ALL = ("/joint_states", "/joint_commands", "/fjr_controller/state", "/fjr_plant_sim/ground_truth")
+STEPS = 1500  # 1.5 s at 1 ms
+
+
+def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS):
+    """A bag like ``ros2 bag record`` makes of a run: one connection per topic, receive-time stamps."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    T = store.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    JS, FA = T["sensor_msgs/msg/JointState"], T["std_msgs/msg/Float64MultiArray"]
+    Dim, Lay = T["std_msgs/msg/MultiArrayDimension"], T["std_msgs/msg/MultiArrayLayout"]
+    plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        conns = {}
+        for topic in topics:
+            msgtype = "sensor_msgs/msg/JointState" if "joint" in topic else "std_msgs/msg/Float64MultiArray"
+            conns[topic] = writer.add_connection(topic, msgtype, typestore=store)
+
+        def record(layout, values):
+            n = len(layout.fields)
+            dims = [Dim(label=layout.label, size=n, stride=n)]
+            return FA(layout=Lay(dim=dims, data_offset=0), data=np.array(layout.pack(values)))
+
+        for k in range(steps):
+            v = run_values(k)
+            sec, nsec = divmod(v["stamp_ns"], 10**9)
+            header = Header(stamp=Time(sec=sec, nanosec=nsec), frame_id="")
+            stamp = {"stamp_sec": sec, "stamp_nanosec": nsec}
+            msgs = {
+                "/joint_states": JS(
+                    header=header,
+                    name=["link_joint", "motor_joint"],
+                    position=np.array([v["y"], v["x3"]]),
+                    velocity=np.array([v["x2"], v["x4"]]),
+                    effort=np.array([0.0, v["u"]]),
+                ),
+                "/joint_commands": JS(
+                    header=header, name=["motor_joint"], position=np.array([]), velocity=np.array([]), effort=np.array([v["u"]])
+                ),
+                "/fjr_controller/state": record(
+                    CONTROLLER_STATE_LAYOUT, {n: v.get(n, 0.0) for n in CONTROLLER_STATE_LAYOUT.fields} | stamp
+                ),
+                "/fjr_plant_sim/ground_truth": record(
+                    GROUND_TRUTH_LAYOUT,
+                    {n: v.get(n, 0.0) for n in GROUND_TRUTH_LAYOUT.fields} | stamp | {"x1": v["y"]},
+                ),
+            }
+            msgs["/other/joint_chatter"] = msgs["/joint_states"]  # a topic the analysis does not know
+            for topic in topics:
+                writer.write(conns[topic], v["stamp_ns"] + 50_000, store.serialize_cdr(msgs[topic], conns[topic].msgtype))
+    return path
+
+
+def independent_metrics(path, window=None, band=1e-2):
+    """The metrics recomputed from the raw messages with plain Python, not with fjr_control.analysis."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    state, truth, commands = {}, {}, {}
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn, _, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic.endswith("joint_commands"):
+                commands[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = float(msg.effort[0])
+            elif conn.topic.endswith("state") or conn.topic.endswith("ground_truth"):
+                fields = dict(zip(msg.layout.dim[0].label.split(":")[1].split(","), msg.data))
+                key = int(fields["stamp_sec"]) * 10**9 + int(fields["stamp_nanosec"])
+                (state if conn.topic.endswith("state") else truth)[key] = fields
+    t0_ns = min(state) - round(state[min(state)]["t"] * 1e9) if state else None
+
+    def inside(t):
+        return window is None or window[0] <= t <= window[1]
+
+    out = {}
+    if state:
+        rows = sorted((s["t"], s["y"] - s["yd"]) for s in state.values() if inside(s["t"]))
+        errors = [e for _, e in rows]
+        out["rms_error"] = math.sqrt(sum(e * e for e in errors) / len(errors))
+        out["max_abs_error"] = max(abs(e) for e in errors)
+        last_out = max((i for i, (_, e) in enumerate(rows) if abs(e) > band), default=-1)
+        out["settling_time"] = rows[last_out + 1][0] if last_out + 1 < len(rows) else None
+    if commands and t0_ns is not None:
+        efforts = [u for stamp, u in commands.items() if inside((stamp - t0_ns) * 1e-9)]
+        out["peak_effort"] = max(abs(u) for u in efforts)
+        out["rms_effort"] = math.sqrt(sum(u * u for u in efforts) / len(efforts))
+    if state and truth:
+        common = [k for k in state if k in truth and inside((k - t0_ns) * 1e-9)]
+        for name, true in (("f", "f"), ("m", "m")):
+            d = [state[k][f"{name}_hat"] - truth[k][true] for k in common]
+            out[f"{name}_error_rms"] = math.sqrt(sum(x * x for x in d) / len(d))
+            out[f"{name}_error_max"] = max(abs(x) for x in d)
+    return out
+
+
+def fjr(*args, check=True):
+    out = subprocess.run([sys.executable, "-m", "fjr_control.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
+    if check:
+        assert out.returncode == 0, out.stderr
+    return out
+
+
+def assert_metrics_match(got, expected):
+    for key, value in expected.items():
+        if value is None:
+            assert got[key] is None, key
+        else:
+            assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_metrics_match_the_raw_messages(tmp_path, storage):
+    bag = write_bag(tmp_path / "run", storage=storage)
+    got = json.loads(fjr("analyze", bag, "--json").stdout)
+    expected = independent_metrics(bag)
+    assert set(expected) == {
+        "rms_error", "max_abs_error", "settling_time", "peak_effort", "rms_effort",
+        "f_error_rms", "f_error_max", "m_error_rms", "m_error_max",
+    }  # fmt: skip
+    assert_metrics_match(got, expected)
+    assert got["missing_topics"] == [] and got["samples"] == STEPS
+    # The run's own numbers: |e| <= 0.2 exp(-8 t) + 1e-3 stays within 1e-2 rad after ln(0.2/0.009)/8 = 0.39 s.
+    assert got["max_abs_error"] == pytest.approx(0.2, rel=1e-9)
+    assert 0.2 < got["settling_time"] < 0.39
+    assert got["m_error_max"] == pytest.approx(0.2 * 2500.0, rel=1e-9)
+
+
+def test_window_and_band(tmp_path):
+    bag = write_bag(tmp_path / "run")
+    got = json.loads(fjr("analyze", bag, "--json", "--window", "0.5", "1.2", "--band", "0.05").stdout)
+    assert got["window"] == [0.5, 1.2] and got["samples"] == 701
+    assert_metrics_match(got, independent_metrics(bag, window=(0.5, 1.2), band=0.05))
+    assert got["settling_time"] == pytest.approx(0.5)  # already inside 0.05 rad at the window start
+    never = json.loads(fjr("analyze", bag, "--json", "--band", "1e-5").stdout)
+    assert never["settling_time"] is None  # the 1e-3 rad ripple never fits into 1e-5 rad
+
+
+def test_a_bag_without_some_topics_gives_what_it_can(tmp_path):
+    bag = write_bag(tmp_path / "run", storage="mcap", topics=("/joint_states", "/joint_commands"), steps=300)
+    out = fjr("analyze", bag, "--json")
+    got = json.loads(out.stdout)
+    assert got["missing_topics"] == ["fjr_controller/state", "fjr_plant_sim/ground_truth"]
+    assert got["rms_error"] is None and got["f_error_rms"] is None
+    u = [run_values(k)["u"] for k in range(300)]
+    assert got["peak_effort"] == pytest.approx(max(abs(x) for x in u), rel=1e-12)
+    table = fjr("analyze", bag).stdout
+    assert "n/a (needs fjr_controller/state)" in table and "missing topics: fjr_controller/state" in table
+
+
+def corrupt_sqlite(bag):
+    db = next(bag.glob("*.db3"))
+    db.write_bytes(b"not a database" * 100)
+
+
+def truncate_mcap(bag):
+    f = next(bag.glob("*.mcap"))
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+
+
+@pytest.mark.parametrize(
+    ("case", "message"),
+    [
+        ("missing", "does not exist"),
+        ("empty_dir", "is not a rosbag2 folder"),
+        ("corrupt_db3", "cannot read bag"),
+        ("truncated_mcap", "cannot read bag"),
+        ("bad_metadata", "cannot read bag"),
+        ("no_known_topics", "has no messages on any of"),
+    ],
+)
+def test_a_bad_bag_gives_one_line_and_exit_2(tmp_path, case, message):
+    bag = tmp_path / "bag"
+    if case == "empty_dir":
+        bag.mkdir()
+    elif case == "corrupt_db3":
+        corrupt_sqlite(write_bag(bag, steps=10))
+    elif case == "truncated_mcap":
+        truncate_mcap(write_bag(bag, storage="mcap", steps=200))
+    elif case == "bad_metadata":
+        write_bag(bag, steps=10)
+        (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [unclosed\n")
+    elif case == "no_known_topics":
+        write_bag(bag, topics=("/other/joint_chatter",), steps=5)
+    out = fjr("analyze", bag, "--json", check=False)
+    assert out.returncode == 2, (out.stdout, out.stderr)
+    assert out.stdout == ""
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fjr: error: ") and message in lines[0], out.stderr
+
+
+def test_figures_are_written(tmp_path):
+    adaptive = write_bag(tmp_path / "asmc", steps=400)
+    baseline = write_bag(tmp_path / "pi", storage="mcap", steps=300)
+    plots = tmp_path / "figs"
+    got = json.loads(fjr("analyze", adaptive, "--compare", baseline, "--labels", "adaptive", "PI", "--plots", plots, "--json").stdout)
+    names = sorted(p.name for p in plots.iterdir())
+    assert names == ["fig3_tracking.png", "fig4_f_estimate.png", "fig5_m_estimate.png", "fig6_error_compare.png"]
+    assert sorted(got["plots"]) == sorted(str(plots / n) for n in names)
+    assert got["compare"]["samples"] == 300
+    import matplotlib.image
+
+    for name in names:
+        image = matplotlib.image.imread(plots / name)
+        assert image.shape[0] >= 400 and image.shape[1] >= 700 and image.std() > 0.05, name  # not blank
