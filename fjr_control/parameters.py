@@ -213,6 +213,7 @@ def rig_config(values: Mapping[str, Any]) -> RigConfig:
         seed=merged["seed"],
     )
 
+
 # fjr_recorder: read-only (a bag's folder, storage and topics are fixed when it is created).
 RECORDER_TOPICS = ("joint_states", "joint_commands", "fjr_controller/state", "fjr_plant_sim/ground_truth")
 RECORDER_SPECS = (

@@ -9,25 +9,27 @@ SIGKILL at most the last ``split_period`` s of messages is missing; SIGINT and
 SIGTERM close the bag completely.
 """
 
+# rclpy's Jazzy wheels are only partly annotated: calls into it are untyped for mypy.
+# mypy: disable-error-code="no-untyped-call"
 from __future__ import annotations
 
 import importlib
 import signal
 import sys
 import time
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidTopicNameException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from fjr_control.bag.writer import BagWriteError, SplitBagWriter
@@ -43,6 +45,7 @@ KNOWN_TYPES = {
     GROUND_TRUTH: "std_msgs/msg/Float64MultiArray",
 }
 DRAIN_WAIT = 0.05  # s a drain pass waits for one more message after a stop signal
+DRAIN_IDLE_PASSES = 3  # empty passes in a row that end the drain
 DISCOVERY_PERIOD = 0.2  # s between graph look-ups for topics whose type is not known yet
 
 
@@ -93,7 +96,10 @@ class RecorderNode(Node):
 
     def __init__(self) -> None:
         super().__init__("fjr_recorder")
-        values = {spec.name: self.declare_parameter(spec.name, spec.default, _descriptor(spec)).value for spec in RECORDER_SPECS}
+        values = {
+            spec.name: self.declare_parameter(spec.name, spec.default, _descriptor(spec)).value
+            for spec in RECORDER_SPECS
+        }
         for spec in RECORDER_SPECS:
             if spec.name != "topics":
                 spec.check(values[spec.name])
@@ -109,7 +115,7 @@ class RecorderNode(Node):
         self.received = 0
         self._subscribe_known()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(values["split_period"], self.writer.split, clock=steady)
+        self._split_timer = self.create_timer(values["split_period"], self.writer.split, clock=steady)
         self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover, clock=steady)
         self.get_logger().info(f"recording {names} to {output} ({values['storage']})")
 
@@ -146,14 +152,21 @@ class RecorderNode(Node):
             write(connection, clock.now().nanoseconds, data)
             self.received += 1
 
-        self._raw_subscriptions.append(self.create_subscription(message_class(msgtype), name, on_message, requested, raw=True))
+        self._raw_subscriptions.append(
+            self.create_subscription(message_class(msgtype), name, on_message, requested, raw=True)
+        )
         del self._pending[name]
+
+    def stop_timers(self) -> None:
+        """Before draining: only message callbacks may run then, so an idle pass means an empty queue."""
+        self._split_timer.cancel()
+        self._discovery.cancel()
 
     def close(self) -> None:
         self.writer.close()
 
 
-def main(args: Sequence[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> None:
     # Our own SIGINT/SIGTERM handling: stop spinning, then drain what the middleware has
     # already delivered (acknowledged to the publishers) before closing the bag.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -168,11 +181,12 @@ def main(args: Sequence[str] | None = None) -> None:
         executor.add_node(node)
         while not stop:
             executor.spin_once(timeout_sec=0.1)
-        while True:  # drain: until one pass takes no message
+        node.stop_timers()
+        idle = 0
+        while idle < DRAIN_IDLE_PASSES:  # drain: until a few passes in a row take no message
             before = node.received
             executor.spin_once(timeout_sec=DRAIN_WAIT)
-            if node.received == before:
-                break
+            idle = idle + 1 if node.received == before else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (FjrError, ParameterException, InvalidTopicNameException) as exc:
@@ -188,7 +202,7 @@ def main(args: Sequence[str] | None = None) -> None:
             else:
                 node.get_logger().info(f"closed {node.writer.path} with {sum(node.writer.counts.values())} messages")
             node.destroy_node()
-        rclpy.try_shutdown()
+        rclpy.try_shutdown()  # type: ignore[attr-defined]
     sys.exit(status)
 
 

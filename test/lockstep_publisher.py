@@ -68,7 +68,12 @@ def record(layout, values):
 def publish_step(pubs, k):
     v = run_values(k)
     sec, nsec = divmod(v["stamp_ns"], 10**9)
-    js = JointState(name=["link_joint", "motor_joint"], position=[v["y"], v["x3"]], velocity=[v["x2"], v["x4"]], effort=[0.0, v["u"]])
+    js = JointState(
+        name=["link_joint", "motor_joint"],
+        position=[v["y"], v["x3"]],
+        velocity=[v["x2"], v["x4"]],
+        effort=[0.0, v["u"]],
+    )
     js.header.stamp.sec, js.header.stamp.nanosec = sec, nsec
     cmd = JointState(name=["motor_joint"], effort=[v["u"]])
     cmd.header.stamp = js.header.stamp
@@ -89,7 +94,7 @@ def main():
     qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     types = (JointState, JointState, Float64MultiArray, Float64MultiArray)
     names = (JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE, GROUND_TRUTH)
-    pubs = [node.create_publisher(t, n, qos) for t, n in zip(types, names)]
+    pubs = [node.create_publisher(t, n, qos) for t, n in zip(types, names, strict=True)]
     try:
         while not all(p.get_subscription_count() for p in pubs):
             rclpy.spin_once(node, timeout_sec=0.05)

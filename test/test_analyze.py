@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from lockstep_publisher import CONTROLLER_STATE_LAYOUT, GROUND_TRUTH_LAYOUT, T0_NS, run_values
+from lockstep_publisher import CONTROLLER_STATE_LAYOUT, GROUND_TRUTH_LAYOUT, run_values
 
 ALL = ("/joint_states", "/joint_commands", "/fjr_controller/state", "/fjr_plant_sim/ground_truth")
 STEPS = 1500  # 1.5 s at 1 ms
@@ -50,7 +50,11 @@ def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS):
                     effort=np.array([0.0, v["u"]]),
                 ),
                 "/joint_commands": JS(
-                    header=header, name=["motor_joint"], position=np.array([]), velocity=np.array([]), effort=np.array([v["u"]])
+                    header=header,
+                    name=["motor_joint"],
+                    position=np.array([]),
+                    velocity=np.array([]),
+                    effort=np.array([v["u"]]),
                 ),
                 "/fjr_controller/state": record(
                     CONTROLLER_STATE_LAYOUT, {n: v.get(n, 0.0) for n in CONTROLLER_STATE_LAYOUT.fields} | stamp
@@ -62,7 +66,9 @@ def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS):
             }
             msgs["/other/joint_chatter"] = msgs["/joint_states"]  # a topic the analysis does not know
             for topic in topics:
-                writer.write(conns[topic], v["stamp_ns"] + 50_000, store.serialize_cdr(msgs[topic], conns[topic].msgtype))
+                writer.write(
+                    conns[topic], v["stamp_ns"] + 50_000, store.serialize_cdr(msgs[topic], conns[topic].msgtype)
+                )
     return path
 
 
@@ -78,7 +84,7 @@ def independent_metrics(path, window=None, band=1e-2):
             if conn.topic.endswith("joint_commands"):
                 commands[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = float(msg.effort[0])
             elif conn.topic.endswith("state") or conn.topic.endswith("ground_truth"):
-                fields = dict(zip(msg.layout.dim[0].label.split(":")[1].split(","), msg.data))
+                fields = dict(zip(msg.layout.dim[0].label.split(":")[1].split(","), msg.data, strict=True))
                 key = int(fields["stamp_sec"]) * 10**9 + int(fields["stamp_nanosec"])
                 (state if conn.topic.endswith("state") else truth)[key] = fields
     t0_ns = min(state) - round(state[min(state)]["t"] * 1e9) if state else None
@@ -108,7 +114,9 @@ def independent_metrics(path, window=None, band=1e-2):
 
 
 def fjr(*args, check=True):
-    out = subprocess.run([sys.executable, "-m", "fjr_control.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
+    command = [sys.executable, "-m", "fjr_control.cli", *map(str, args)]
+    # From / so the installed package runs, as the fjr executable would, not this checkout.
+    out = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd="/", check=False)
     if check:
         assert out.returncode == 0, out.stderr
     return out
@@ -206,7 +214,9 @@ def test_figures_are_written(tmp_path):
     adaptive = write_bag(tmp_path / "asmc", steps=400)
     baseline = write_bag(tmp_path / "pi", storage="mcap", steps=300)
     plots = tmp_path / "figs"
-    got = json.loads(fjr("analyze", adaptive, "--compare", baseline, "--labels", "adaptive", "PI", "--plots", plots, "--json").stdout)
+    got = json.loads(
+        fjr("analyze", adaptive, "--compare", baseline, "--labels", "adaptive", "PI", "--plots", plots, "--json").stdout
+    )
     names = sorted(p.name for p in plots.iterdir())
     assert names == ["fig3_tracking.png", "fig4_f_estimate.png", "fig5_m_estimate.png", "fig6_error_compare.png"]
     assert sorted(got["plots"]) == sorted(str(plots / n) for n in names)

@@ -1,6 +1,7 @@
 """fjr_recorder as ros2 run starts it: a valid rosbag2 with every message, closed on SIGINT/SIGTERM,
 a bounded loss on SIGKILL, an existing output refused."""
 
+import json
 import signal
 import sys
 from pathlib import Path
@@ -8,6 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 from rosutil import wait_for
+from test_analyze import assert_metrics_match, fjr, independent_metrics
 
 PUBLISHER = Path(__file__).parent / "lockstep_publisher.py"
 TOPICS = ("/joint_states", "/joint_commands", "/fjr_controller/state", "/fjr_plant_sim/ground_truth")
@@ -83,6 +85,10 @@ def test_every_message_is_recorded_and_the_bag_closed_on_a_signal(launcher, tmp_
     expected = [1_700_000_000 * 10**9 + k * 10**6 for k in range(count)]
     for topic in TOPICS:  # every step once, none twice
         assert sorted(stamps[topic]) == expected, topic
+    # Round trip: fjr analyze on the recorded bag agrees with the metrics recomputed from its raw messages.
+    metrics = json.loads(fjr("analyze", bag, "--json").stdout)
+    assert metrics["missing_topics"] == [] and metrics["samples"] == count
+    assert_metrics_match(metrics, independent_metrics(bag))
 
 
 def test_sigkill_loses_at_most_the_last_split_period(launcher, tmp_path):

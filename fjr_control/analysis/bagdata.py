@@ -8,6 +8,7 @@ matched by name with or without the leading ``/`` or a namespace.
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -16,9 +17,20 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from rosbags.highlevel import AnyReader
 
+from fjr_control.analysis.cdr import float64_multiarray, joint_state
+from fjr_control.bag.writer import jazzy_typestore
 from fjr_control.core.errors import FjrError
-from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES, LINK_JOINT, MOTOR_JOINT, Layout
+from fjr_control.topics import (
+    CONTROLLER_STATE,
+    GROUND_TRUTH,
+    JOINT_COMMANDS,
+    JOINT_STATES,
+    LINK_JOINT,
+    MOTOR_JOINT,
+    Layout,
+)
 
 RUN_TOPICS = (JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE, GROUND_TRUTH)
 _TYPES = {
@@ -109,10 +121,6 @@ def _records(rows: dict[str, list[Any]], stamps_needed: bool) -> Records:
 
 
 def _open_reader(path: Path) -> Any:
-    from rosbags.highlevel import AnyReader
-
-    from fjr_control.bag.writer import jazzy_typestore
-
     if not path.exists():
         raise BagReadError(f"bag {path} does not exist")
     if path.is_dir() and not (path / "metadata.yaml").is_file():
@@ -144,6 +152,14 @@ def read_run(path: Path | str, *, topics: Iterable[str] = RUN_TOPICS) -> RunData
         reader.close()
 
 
+def _joint_value(values: Any, names: list[str], joint: str) -> float:
+    """The value of ``joint`` (found by name, never by index); NaN where the message lacks it."""
+    if joint not in names:
+        return math.nan
+    i = names.index(joint)
+    return float(values[i]) if i < len(values) else math.nan
+
+
 def _read(reader: Any, path: Path, wanted: set[str]) -> RunData:
     run = RunData(path=path, total_messages=int(reader.message_count))
     by_topic: dict[str, list[Any]] = defaultdict(list)
@@ -172,21 +188,25 @@ def _read(reader: Any, path: Path, wanted: set[str]) -> RunData:
     deserialize = reader.deserialize
     for connection, _, raw in reader.messages(connections=connections):
         topic = topic_of[connection.id]
-        msg = deserialize(raw, connection.msgtype)
-        if topic == CONTROLLER_STATE or topic == GROUND_TRUTH:
-            dims = msg.layout.dim
-            if dims:
-                rows[topic][dims[0].label].append(msg.data)
-        elif topic == JOINT_COMMANDS:
-            stamp = msg.header.stamp
-            cmd_stamp.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
-            names = msg.name
-            cmd_u.append(msg.effort[names.index(MOTOR_JOINT)] if MOTOR_JOINT in names else np.nan)
+        if topic in (CONTROLLER_STATE, GROUND_TRUTH):
+            record = float64_multiarray(raw)
+            if record is None:  # not plain CDR as rmw writes it: the generic path
+                msg = deserialize(raw, connection.msgtype)
+                record = (msg.layout.dim[0].label, msg.data) if msg.layout.dim else None
+            if record is not None:
+                rows[topic][record[0]].append(record[1])
+            continue
+        js = joint_state(raw)
+        if js is None:
+            msg = deserialize(raw, connection.msgtype)
+            js = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.name, msg.position, msg.effort)
+        stamp_ns, names, position, effort = js
+        if topic == JOINT_COMMANDS:
+            cmd_stamp.append(stamp_ns)
+            cmd_u.append(_joint_value(effort, names, MOTOR_JOINT))
         else:
-            stamp = msg.header.stamp
-            js_stamp.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
-            names = msg.name
-            js_y.append(msg.position[names.index(LINK_JOINT)] if LINK_JOINT in names else np.nan)
+            js_stamp.append(stamp_ns)
+            js_y.append(_joint_value(position, names, LINK_JOINT))
     if rows[CONTROLLER_STATE]:
         run.state = _records(rows[CONTROLLER_STATE], True)
     if rows[GROUND_TRUTH]:

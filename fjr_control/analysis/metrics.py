@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fjr_control.analysis.bagdata import Array, RunData
+from fjr_control.analysis.bagdata import Array, Records, RunData
 from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS
 
 DEFAULT_BAND = 1e-2  # rad, settling band of the link-angle error
@@ -58,6 +58,11 @@ def _seconds(stamp_ns: NDArray[np.int64], reference_ns: int) -> Array:
     return (stamp_ns - reference_ns).astype(np.float64) * 1e-9
 
 
+def _column(records: Records, name: str, index: NDArray[np.intp]) -> Array | None:
+    values = records.get(name)
+    return None if values is None else values[index]
+
+
 def series(run: RunData) -> Series:
     reference = _reference_stamp_ns(run)
     t = y = yd = None
@@ -71,9 +76,8 @@ def series(run: RunData) -> Series:
         # Estimate and truth belong to the same step when their stamps are equal.
         _, i_state, i_truth = np.intersect1d(run.state.stamp_ns, run.truth.stamp_ns, return_indices=True)
         est_t = _seconds(run.state.stamp_ns[i_state], reference)
-        pick = lambda rec, name, idx: None if rec.get(name) is None else rec.columns[name][idx]  # noqa: E731
-        f_hat, m_hat = pick(run.state, "f_hat", i_state), pick(run.state, "m_hat", i_state)
-        f, m = pick(run.truth, "f", i_truth), pick(run.truth, "m", i_truth)
+        f_hat, m_hat = _column(run.state, "f_hat", i_state), _column(run.state, "m_hat", i_state)
+        f, m = _column(run.truth, "f", i_truth), _column(run.truth, "m", i_truth)
     return Series(t, y, yd, u_t, u, est_t, f_hat, f, m_hat, m)
 
 
@@ -102,7 +106,9 @@ def settling_time(t: Array, e: Array, band: float) -> float | None:
     return float(t[last + 1]) if last + 1 < t.size else None
 
 
-def compute_metrics(run: RunData, *, window: tuple[float, float] | None = None, band: float = DEFAULT_BAND) -> dict[str, Any]:
+def compute_metrics(
+    run: RunData, *, window: tuple[float, float] | None = None, band: float = DEFAULT_BAND
+) -> dict[str, Any]:
     """All metrics the bag allows; a missing one is None, with its topic in ``missing_topics``."""
     s = series(run)
     out: dict[str, Any] = {

@@ -13,16 +13,17 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
 
-from fjr_control.analysis.metrics import Series  # noqa: E402
-from fjr_control.core.errors import FjrError  # noqa: E402
+from fjr_control.analysis.metrics import Series
+from fjr_control.core.errors import FjrError
 
 DPI = 120
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     fig.tight_layout()
     try:
         fig.savefig(path, dpi=DPI)

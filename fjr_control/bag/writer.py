@@ -173,7 +173,7 @@ class SplitBagWriter:
         if storage is not None:
             try:
                 storage.abort()
-            except Exception:  # noqa: BLE001 - best effort after a write error
+            except Exception:
                 pass
         self._closed = True
 

@@ -66,7 +66,8 @@ def _analyze(args: argparse.Namespace) -> int:
 
 
 def _figures(runs: list[Any], labels: list[str], directory: Path) -> tuple[list[Path], list[str]]:
-    from fjr_control.analysis.plots import write_comparison, write_figures  # matplotlib only when asked
+    # matplotlib is imported only when figures are asked for (it costs about 0.5 s).
+    from fjr_control.analysis.plots import write_comparison, write_figures  # noqa: PLC0415
 
     data = [series(run) for run in runs]
     written, skipped = write_figures(data[0], directory, label=labels[0])
