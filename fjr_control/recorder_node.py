@@ -200,7 +200,8 @@ def main(args: list[str] | None = None) -> None:
                 print(f"fjr_recorder: error: {exc}", file=sys.stderr)
                 status = 1
             else:
-                node.get_logger().info(f"closed {node.writer.path} with {sum(node.writer.counts.values())} messages")
+                if not node.writer.aborted:
+                    node.get_logger().info(f"closed {node.writer.path} with {node.writer.message_count} messages")
             node.destroy_node()
         rclpy.try_shutdown()  # type: ignore[attr-defined]
     sys.exit(status)

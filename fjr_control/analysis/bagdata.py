@@ -9,6 +9,7 @@ matched by name with or without the leading ``/`` or a namespace.
 from __future__ import annotations
 
 import math
+from array import array
 from collections import defaultdict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -90,18 +91,34 @@ def _match(topic: str) -> str | None:
     return None
 
 
-def _records(rows: dict[str, list[Any]], stamps_needed: bool) -> Records:
+class _Rows:
+    """Records of one label copied into a growing 2-D array (compact: no per-message objects kept)."""
+
+    def __init__(self, label: str, width: int, capacity: int) -> None:
+        try:
+            _, self.names = Layout.parse_label(label)
+        except ValueError as exc:
+            raise BagReadError(f"unreadable record layout: {exc}") from exc
+        if len(self.names) != width:
+            raise BagReadError(f"records labelled {label!r} have {width} values for {len(self.names)} fields")
+        self.data = np.empty((max(capacity, 16), width))
+        self.count = 0
+
+    def append(self, values: NDArray[np.float64]) -> None:
+        if len(values) != len(self.names):
+            raise BagReadError(f"a record has {len(values)} values for {len(self.names)} fields")
+        if self.count == len(self.data):
+            self.data = np.concatenate([self.data, np.empty_like(self.data)])
+        self.data[self.count] = values
+        self.count += 1
+
+
+def _records(rows: dict[str, _Rows], stamps_needed: bool) -> Records:
     """Columns from rows grouped by label; fields missing from some layout version are NaN there."""
     fields: list[str] = []
     blocks: list[tuple[tuple[str, ...], NDArray[np.float64]]] = []
-    for label, data in rows.items():
-        try:
-            _, names = Layout.parse_label(label)
-            block = np.asarray(data, dtype=np.float64)
-            if block.ndim != 2 or block.shape[1] != len(names):
-                raise ValueError(f"records of {label!r} do not have {len(names)} values")
-        except ValueError as exc:
-            raise BagReadError(f"unreadable record layout: {exc}") from exc
+    for group in rows.values():
+        names, block = group.names, group.data[: group.count]
         blocks.append((names, block))
         fields.extend(n for n in names if n not in fields)
     total = sum(len(b) for _, b in blocks)
@@ -179,12 +196,10 @@ def _read(reader: Any, path: Path, wanted: set[str]) -> RunData:
         read.append(JOINT_STATES)
     connections = [c for t in read for c in by_topic[t]]
     topic_of = {c.id: _match(c.topic) for c in connections}
-    rows: dict[str, dict[str, list[Any]]] = {CONTROLLER_STATE: defaultdict(list), GROUND_TRUTH: defaultdict(list)}
-    # Lists, not arrays sized from the metadata counts: a bag's counts may be wrong.
-    cmd_stamp: list[int] = []
-    cmd_u: list[float] = []
-    js_stamp: list[int] = []
-    js_y: list[float] = []
+    rows: dict[str, dict[str, _Rows]] = {CONTROLLER_STATE: {}, GROUND_TRUTH: {}}
+    # Growing buffers, not arrays sized from the metadata counts: a bag's counts may be wrong.
+    cmd_stamp, cmd_u = array("q"), array("d")
+    js_stamp, js_y = array("q"), array("d")
     deserialize = reader.deserialize
     for connection, _, raw in reader.messages(connections=connections):
         topic = topic_of[connection.id]
@@ -194,7 +209,11 @@ def _read(reader: Any, path: Path, wanted: set[str]) -> RunData:
                 msg = deserialize(raw, connection.msgtype)
                 record = (msg.layout.dim[0].label, msg.data) if msg.layout.dim else None
             if record is not None:
-                rows[topic][record[0]].append(record[1])
+                label, values = record
+                group = rows[topic].get(label)
+                if group is None:
+                    group = rows[topic][label] = _Rows(label, len(values), run.message_counts[topic])
+                group.append(values)
             continue
         js = joint_state(raw)
         if js is None:
@@ -212,11 +231,11 @@ def _read(reader: Any, path: Path, wanted: set[str]) -> RunData:
     if rows[GROUND_TRUTH]:
         run.truth = _records(rows[GROUND_TRUTH], True)
     if cmd_stamp:
-        stamps = np.array(cmd_stamp, dtype=np.int64)
+        stamps = np.frombuffer(cmd_stamp, dtype=np.int64)
         order = np.argsort(stamps, kind="stable")
-        run.command_stamp_ns, run.command_effort = stamps[order], np.array(cmd_u, dtype=np.float64)[order]
+        run.command_stamp_ns, run.command_effort = stamps[order], np.frombuffer(cmd_u, dtype=np.float64)[order]
     if js_stamp:
-        stamps = np.array(js_stamp, dtype=np.int64)
+        stamps = np.frombuffer(js_stamp, dtype=np.int64)
         order = np.argsort(stamps, kind="stable")
-        run.joint_stamp_ns, run.joint_position = stamps[order], np.array(js_y, dtype=np.float64)[order]
+        run.joint_stamp_ns, run.joint_position = stamps[order], np.frombuffer(js_y, dtype=np.float64)[order]
     return run

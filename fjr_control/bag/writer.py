@@ -93,6 +93,7 @@ class SplitBagWriter:
         self._file_start = 2**63 - 1
         self._file_end = 0
         self._closed = False
+        self.aborted = False
 
     # -- life cycle ---------------------------------------------------------------------------
     def open(self) -> None:
@@ -138,10 +139,19 @@ class SplitBagWriter:
         storage = self._storage
         if storage is None:
             raise BagWriteError(f"bag {self.path} is closed")
-        self._guard(lambda: storage.write(connection, timestamp, data))
+        try:
+            self._guard(lambda: storage.write(connection, timestamp, data))
+        except BagWriteError:
+            self.abort()  # the open file is lost; the closed files and metadata.yaml stay a valid bag
+            raise
         self.counts[connection.id] += 1
         self._file_start = min(self._file_start, timestamp)
         self._file_end = max(self._file_end, timestamp)
+
+    @property
+    def message_count(self) -> int:
+        """Messages in the closed files, i.e. in the bag as it is on disk now."""
+        return sum(self._closed_counts.values())
 
     @property
     def pending(self) -> int:
@@ -170,6 +180,7 @@ class SplitBagWriter:
     def abort(self) -> None:
         """Drop the open file after an error; closed files and metadata.yaml stay valid."""
         storage, self._storage = self._storage, None
+        self.aborted = True
         if storage is not None:
             try:
                 storage.abort()
