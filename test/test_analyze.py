@@ -8,14 +8,22 @@ import sys
 
 import numpy as np
 import pytest
-from lockstep_publisher import CONTROLLER_STATE_LAYOUT, GROUND_TRUTH_LAYOUT, run_values
+from lockstep_publisher import CONTROLLER_STATE_LAYOUT, GROUND_TRUTH_LAYOUT, T0_NS, run_values
+
+from fjr_control.topics import Layout
 
 ALL = ("/joint_states", "/joint_commands", "/fjr_controller/state", "/fjr_plant_sim/ground_truth")
 STEPS = 1500  # 1.5 s at 1 ms
 
 
-def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS):
-    """A bag like ``ros2 bag record`` makes of a run: one connection per topic, receive-time stamps."""
+OLD_STATE_LAYOUT = Layout("fjr_controller_state", tuple(f for f in CONTROLLER_STATE_LAYOUT.fields if f != "u_raw"))
+
+
+def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False):
+    """A bag like ``ros2 bag record`` makes of a run: one connection per topic, receive-time stamps.
+
+    ``mixed``: every third state record in an older layout (without u_raw), steps in reverse order.
+    """
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -36,7 +44,7 @@ def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS):
             dims = [Dim(label=layout.label, size=n, stride=n)]
             return FA(layout=Lay(dim=dims, data_offset=0), data=np.array(layout.pack(values)))
 
-        for k in range(steps):
+        for k in reversed(range(steps)) if mixed else range(steps):
             v = run_values(k)
             sec, nsec = divmod(v["stamp_ns"], 10**9)
             header = Header(stamp=Time(sec=sec, nanosec=nsec), frame_id="")
@@ -57,7 +65,8 @@ def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS):
                     effort=np.array([v["u"]]),
                 ),
                 "/fjr_controller/state": record(
-                    CONTROLLER_STATE_LAYOUT, {n: v.get(n, 0.0) for n in CONTROLLER_STATE_LAYOUT.fields} | stamp
+                    state_layout := OLD_STATE_LAYOUT if mixed and k % 3 == 0 else CONTROLLER_STATE_LAYOUT,
+                    {n: v.get(n, 0.0) for n in state_layout.fields} | stamp,
                 ),
                 "/fjr_plant_sim/ground_truth": record(
                     GROUND_TRUTH_LAYOUT,
@@ -65,10 +74,10 @@ def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS):
                 ),
             }
             msgs["/other/joint_chatter"] = msgs["/joint_states"]  # a topic the analysis does not know
+            # Receive time 50 us after the stamp; in mixed mode received in reverse stamp order.
+            received = T0_NS + (steps - k) * 10**6 if mixed else v["stamp_ns"] + 50_000
             for topic in topics:
-                writer.write(
-                    conns[topic], v["stamp_ns"] + 50_000, store.serialize_cdr(msgs[topic], conns[topic].msgtype)
-                )
+                writer.write(conns[topic], received, store.serialize_cdr(msgs[topic], conns[topic].msgtype))
     return path
 
 
@@ -145,6 +154,16 @@ def test_metrics_match_the_raw_messages(tmp_path, storage):
     assert got["max_abs_error"] == pytest.approx(0.2, rel=1e-9)
     assert 0.2 < got["settling_time"] < 0.39
     assert got["m_error_max"] == pytest.approx(0.2 * 2500.0, rel=1e-9)
+
+
+def test_records_of_two_layout_versions_out_of_order(tmp_path):
+    bag = write_bag(tmp_path / "run", steps=500, mixed=True)
+    got = json.loads(fjr("analyze", bag, "--json").stdout)
+    assert got["samples"] == 500
+    assert_metrics_match(got, independent_metrics(bag))
+    assert got["max_abs_error"] == pytest.approx(0.2, rel=1e-9)  # e(0), now the last message of the bag
+    in_order = json.loads(fjr("analyze", write_bag(tmp_path / "in_order", steps=500), "--json").stdout)
+    assert got["settling_time"] == in_order["settling_time"] is not None  # computed in stamp order
 
 
 def test_window_and_band(tmp_path):

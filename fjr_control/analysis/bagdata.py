@@ -122,17 +122,22 @@ def _records(rows: dict[str, _Rows], stamps_needed: bool) -> Records:
         blocks.append((names, block))
         fields.extend(n for n in names if n not in fields)
     total = sum(len(b) for _, b in blocks)
-    columns = {name: np.full(total, np.nan) for name in fields}
-    start = 0
-    for names, block in blocks:
-        for i, name in enumerate(names):
-            columns[name][start : start + len(block)] = block[:, i]
-        start += len(block)
+    if len(blocks) == 1:  # the usual case, one layout: columns are views, no copy
+        names, block = blocks[0]
+        columns = {name: block[:, i] for i, name in enumerate(names)}
+    else:
+        columns = {name: np.full(total, np.nan) for name in fields}
+        start = 0
+        for names, block in blocks:
+            for i, name in enumerate(names):
+                columns[name][start : start + len(block)] = block[:, i]
+            start += len(block)
     if stamps_needed and not {"stamp_sec", "stamp_nanosec"} <= set(columns):
         raise BagReadError("records without stamp_sec/stamp_nanosec fields")
     records = Records(columns)
-    if total:
-        order = np.argsort(records.stamp_ns, kind="stable")
+    stamps = records.stamp_ns if total else None
+    if stamps is not None and np.any(np.diff(stamps) < 0):  # bag order is receive order: usually sorted
+        order = np.argsort(stamps, kind="stable")
         records.columns = {k: v[order] for k, v in columns.items()}
     return records
 
