@@ -40,7 +40,9 @@ from fjr_control.ros_params import accepted, declare_specs, merge_checked, refus
 
 NODE_NAME = "fjr_controller"
 ENABLE_SERVICE = "fjr_controller/enable"
-QOS_DEPTH = 10  # reliable, keep last: lockstep must not lose a message
+# Reliable, keep last: a reader (recorder, probe) that falls behind by fewer than this many
+# messages loses none; the sim does not wait for it, only for the controller.
+QOS_DEPTH = 10_000
 FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the zero-effort last command
 _MODE_CODE = {"asmc": 0.0, "pi": 1.0}
 _FAULTS = ("bad_state", "stale_stamp", "repeated_stamp", "restarts", "non_finite_command")
