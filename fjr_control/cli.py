@@ -10,11 +10,11 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from fjr_control.commands import simulate
+from fjr_control.commands import simulate, sweep
 from fjr_control.core.errors import FjrError
 
 # Each module has register(subparsers), which adds its parser and sets ``handler``.
-COMMANDS = (simulate,)
+COMMANDS = (simulate, sweep)
 
 
 def build_parser() -> argparse.ArgumentParser:

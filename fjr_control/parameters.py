@@ -15,8 +15,9 @@ from typing import Any
 from fjr_control.core.basis import BASIS_TYPES
 from fjr_control.core.controller import CONTROL_MODES, ControllerConfig
 from fjr_control.core.errors import FjrError, InvalidArgumentError
+from fjr_control.core.law import SATURATION_RULES
 from fjr_control.core.plant import PlantParameters
-from fjr_control.core.rig import RigConfig
+from fjr_control.core.rig import VELOCITY_SOURCES, RigConfig
 from fjr_control.core.surface import SURFACES
 
 
@@ -121,6 +122,42 @@ CONTROLLER_SPECS = (
         _C.model_feedforward,
         "add the nominal model's f(x) to f_hat (FAT then learns the residual)",
     ),
+    _non_negative(
+        "adaptation_dead_zone",
+        _C.adaptation_dead_zone,
+        "updates (17) driven by s - d sat(s/d): no adaptation while |s| <= d; 0 = off",
+        "rad/s^3",
+    ),
+    ParamSpec(
+        "adaptation_on_saturation",
+        _C.adaptation_on_saturation,
+        "continue adapting, or freeze the estimates over a step whose command was clipped",
+        choices=SATURATION_RULES,
+    ),
+    _non_negative(
+        "adaptation_leakage",
+        _C.adaptation_leakage,
+        "sigma-modification: the estimates leak back to their initial values at this rate; 0 = off",
+        "1/s",
+    ),
+    _non_negative(
+        "adaptation_normalisation",
+        _C.adaptation_normalisation,
+        "updates (17) divided by 1 + |s|/s0 (bounded rate in big transients); 0 = off",
+        "rad/s^3",
+    ),
+    _non_negative(
+        "accel_bias_gain",
+        _C.accel_bias_gain,
+        "FAT gain of the estimate of the nominal model's error in the link acceleration z3; 0 = off",
+        "rad^-1 s^2",
+    ),
+    _positive(
+        "accel_bias_observer_gain",
+        _C.accel_bias_observer_gain,
+        "gain L of the link-velocity observer that drives that estimate",
+        "1/s",
+    ),
     _non_negative("pi_kp", _C.pi_kp, "PI baseline proportional gain", "N m/rad"),
     _non_negative("pi_ki", _C.pi_ki, "PI baseline integral gain", "N m/(rad s)"),
     ParamSpec("reference_offset", _C.reference_offset, "a of yd = a + b sin(w t)", "rad"),
@@ -158,6 +195,31 @@ SIM_SPECS = (
     ParamSpec("encoder_counts", _R.encoder_counts, "encoder counts per turn on both angles; 0 = exact", "1", low=0),
     ParamSpec("delay_periods", _R.delay_periods, "measurement delay in whole periods", "1", low=0),
     ParamSpec("seed", _R.seed, "seed of the measurement noise", "1", low=0),
+    ParamSpec(
+        "velocity_source",
+        _R.velocity_source,
+        "reported velocities: the plant's (true) or the backward difference of the sensed angles over one period",
+        choices=VELOCITY_SOURCES,
+    ),
+    _non_negative(
+        "velocity_filter_time",
+        _R.velocity_filter_time,
+        "time constant of a first-order low-pass on differenced velocities; 0 = none",
+        "s",
+    ),
+    _non_negative("load_step_time", _R.load_step_time, "time at which the link mass steps", "s"),
+    _positive("load_step_factor", _R.load_step_factor, "link mass multiplier from load_step_time on; 1 = none", "1"),
+    ParamSpec(
+        "load_periodic_amplitude",
+        _R.load_periodic_amplitude,
+        "link mass varies as M (1 + a sin(w t)); this is a",
+        "1",
+        low=0.0,
+        high=0.95,
+    ),
+    ParamSpec(
+        "load_periodic_frequency", _R.load_periodic_frequency, "w of the periodic link-mass variation", "rad/s"
+    ),
     _non_negative("duration", 0.0, "stop cleanly after this much simulated time; 0 = run until stopped", "s"),
 ) + PLANT_SPECS
 
@@ -211,4 +273,10 @@ def rig_config(values: Mapping[str, Any]) -> RigConfig:
         encoder_counts=merged["encoder_counts"],
         delay_periods=merged["delay_periods"],
         seed=merged["seed"],
+        velocity_source=merged["velocity_source"],
+        velocity_filter_time=merged["velocity_filter_time"],
+        load_step_time=merged["load_step_time"],
+        load_step_factor=merged["load_step_factor"],
+        load_periodic_amplitude=merged["load_periodic_amplitude"],
+        load_periodic_frequency=merged["load_periodic_frequency"],
     )

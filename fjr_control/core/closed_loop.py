@@ -2,6 +2,9 @@
 
 The same sampled-data loop the two nodes run in lockstep: at t_k the rig is
 measured, the controller computes u_k, the rig holds u_k over [t_k, t_k+1].
+The measurement carries the stamp of its sampling (``measurement_time``,
+earlier than t_k by the rig's delay); the series ``t``, ``yd`` and ``e`` are
+at rig time, so ``e`` is the true tracking error.
 """
 
 from __future__ import annotations
@@ -54,13 +57,16 @@ def run_closed_loop(
     diverged = False
     for k in range(steps + 1):
         x_meas = rig.measure()
-        out = controller.step(x_meas, rig.time, u_applied=rig.applied_effort if k else None)
+        # Stamped with its sampling time, as a rig would: with a delay the
+        # controller's t lags the rig's, and the true error is taken at rig time.
+        out = controller.step(x_meas, rig.measurement_time, u_applied=rig.applied_effort if k else None)
         f_true, m_true = rig.true_f_m()
+        yd_now = out.yd[0] if rig.measurement_time == rig.time else controller.reference_at(rig.time)
         row = {
-            "t": out.t,
-            "yd": out.yd[0],
+            "t": rig.time,
+            "yd": yd_now,
             "y": rig.x[0],
-            "e": rig.x[0] - out.yd[0],
+            "e": rig.x[0] - yd_now,
             "s": out.s,
             "f_hat": out.f_hat,
             "m_hat": out.m_hat,

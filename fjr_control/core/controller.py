@@ -12,10 +12,13 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from fjr_control.core.basis import BASIS_TYPES, make_basis
+import numpy as np
+
+from fjr_control.core.basis import BASIS_TYPES, FourierBasis, make_basis
+from fjr_control.core.bias import AccelerationBiasEstimator
 from fjr_control.core.coordinates import drift_term, linearising_coordinates
 from fjr_control.core.errors import InvalidArgumentError
-from fjr_control.core.law import AdaptiveSlidingLaw, SlidingGains
+from fjr_control.core.law import SATURATION_RULES, AdaptiveSlidingLaw, SlidingGains
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import PlantParameters, Vector
 from fjr_control.core.reference import SineReference, SmoothStartReference
@@ -26,6 +29,7 @@ CONTROL_MODES = ("asmc", "pi")
 
 # Fields whose change rebuilds the basis and so re-initialises the estimates.
 BASIS_FIELDS = ("basis_type", "basis_count", "basis_period")
+BIAS_FIELDS = ("accel_bias_gain", "accel_bias_observer_gain")
 # Fields that only matter when the reference is built (at the first state).
 REFERENCE_FIELDS = ("reference_offset", "reference_amplitude", "reference_frequency", "reference_ramp_time")
 
@@ -49,6 +53,12 @@ class ControllerConfig:
     m_hat_floor: float = 0.1  # fraction of the nominal m
     m_hat_ceiling: float = 10.0  # fraction of the nominal m
     model_feedforward: bool = False
+    adaptation_dead_zone: float = 0.0  # units of s
+    adaptation_on_saturation: str = "continue"
+    adaptation_leakage: float = 0.0  # 1/s
+    adaptation_normalisation: float = 0.0  # units of s
+    accel_bias_gain: float = 0.0  # gamma_3 of core/bias.py; 0 = no estimate of the z3 model error
+    accel_bias_observer_gain: float = 50.0  # L of core/bias.py, 1/s
     pi_kp: float = 2.0  # N m / rad
     pi_ki: float = 0.001  # N m / (rad s)
     reference_offset: float = 2.0 * math.pi  # rad
@@ -61,16 +71,33 @@ class ControllerConfig:
         choice("control_mode", self.control_mode, CONTROL_MODES)
         choice("basis_type", self.basis_type, BASIS_TYPES)
         choice("surface", self.surface, SURFACES)
+        choice("adaptation_on_saturation", self.adaptation_on_saturation, SATURATION_RULES)
         positive_int("basis_count", self.basis_count)
         for name in ("lambda_", "eta", "basis_period", "boundary_layer", "effort_limit", "m_hat_floor"):
             object.__setattr__(self, name, positive(name.rstrip("_"), getattr(self, name)))
-        for name in ("gamma_f", "gamma_m", "robust_gain", "pi_kp", "pi_ki", "reference_ramp_time"):
+        for name in (
+            "gamma_f",
+            "gamma_m",
+            "robust_gain",
+            "pi_kp",
+            "pi_ki",
+            "reference_ramp_time",
+            "adaptation_dead_zone",
+            "adaptation_leakage",
+            "adaptation_normalisation",
+            "accel_bias_gain",
+        ):
             object.__setattr__(self, name, non_negative(name, getattr(self, name)))
         for name in ("reference_offset", "reference_amplitude", "reference_frequency"):
             object.__setattr__(self, name, finite_scalar(name, getattr(self, name)))
         ceiling = positive("m_hat_ceiling", self.m_hat_ceiling)
         if ceiling <= self.m_hat_floor:
             raise InvalidArgumentError(f"m_hat_ceiling must be > m_hat_floor ({self.m_hat_floor}), got {ceiling}")
+        object.__setattr__(
+            self, "accel_bias_observer_gain", positive("accel_bias_observer_gain", self.accel_bias_observer_gain)
+        )
+        if self.accel_bias_gain > 0.0 and self.basis_type != "fourier":
+            raise InvalidArgumentError("accel_bias_gain > 0 needs basis_type fourier (it uses b' and b'')")
         if not isinstance(self.model_feedforward, bool):
             raise InvalidArgumentError(f"model_feedforward must be a bool, got {self.model_feedforward!r}")
         if not isinstance(self.nominal, PlantParameters):
@@ -87,6 +114,10 @@ class ControllerConfig:
             boundary_layer=self.boundary_layer,
             effort_limit=self.effort_limit,
             surface=self.surface,
+            adaptation_dead_zone=self.adaptation_dead_zone,
+            adaptation_on_saturation=self.adaptation_on_saturation,
+            adaptation_leakage=self.adaptation_leakage,
+            adaptation_normalisation=self.adaptation_normalisation,
         )
 
     def with_values(self, **values: Any) -> ControllerConfig:
@@ -139,6 +170,12 @@ class FlexibleJointController:
             m_floor=c.m_hat_floor * m_nominal,
             m_ceiling=c.m_hat_ceiling * m_nominal,
         )
+        basis = self.law.basis
+        self.bias = (
+            AccelerationBiasEstimator(basis, gain=c.accel_bias_gain, observer_gain=c.accel_bias_observer_gain)
+            if isinstance(basis, FourierBasis)
+            else None
+        )
 
     def restart(self) -> None:
         """Forget the reference start, the estimates and the integrators."""
@@ -146,6 +183,8 @@ class FlexibleJointController:
         self.last_t: float | None = None
         self.reference: SineReference | SmoothStartReference | None = None
         self.law.reset()
+        if self.bias is not None:
+            self.bias.reset()
         self.pi.reset()
 
     @property
@@ -171,6 +210,9 @@ class FlexibleJointController:
             self.law.m_nominal = m_nominal
             self.law.m_floor = config.m_hat_floor * m_nominal
             self.law.m_ceiling = config.m_hat_ceiling * m_nominal
+            if self.bias is not None:
+                self.bias.gain = config.accel_bias_gain
+                self.bias.observer_gain = config.accel_bias_observer_gain
         self.pi.kp, self.pi.ki, self.pi.effort_limit = config.pi_kp, config.pi_ki, config.effort_limit
 
     def _make_reference(self, y0: float) -> SineReference | SmoothStartReference:
@@ -181,6 +223,12 @@ class FlexibleJointController:
         if c.reference_ramp_time > 0.0:
             return SmoothStartReference(base, start=y0, ramp_time=c.reference_ramp_time)
         return base
+
+    def reference_at(self, stamp: float) -> float:
+        """yd at a stamp (s, same clock as ``step``); NaN before the first step."""
+        if self.reference is None or self.start_stamp is None:
+            return math.nan
+        return float(self.reference.derivatives(finite_scalar("stamp", stamp) - self.start_stamp)[0])
 
     def step(self, x: Vector, stamp: float, *, u_applied: float | None = None) -> ControlOutput:
         """One control step for the state x measured at ``stamp`` (s).
@@ -215,6 +263,13 @@ class FlexibleJointController:
                 t, dt, yd, z, e, s, ebar, math.nan, math.nan, u, self.pi.last_raw, 0.0, u != self.pi.last_raw
             )
         f_offset = drift_term(x, c.nominal) if c.model_feedforward else 0.0
+        if self.bias is not None and (c.accel_bias_gain > 0.0 or np.any(self.bias.w)):
+            # z3, z4 corrected by the learnt model error; its second derivative is a known part of z4'.
+            d3, d4, d5 = self.bias.step(float(x[1]), float(z[2]), t, dt)
+            e = e.copy()
+            e[2] -= d3
+            e[3] -= d4
+            f_offset -= d5
         out = self.law.step(e, float(yd[4]), t, dt, f_offset=f_offset, u_applied=u_applied)
         return ControlOutput(
             t, dt, yd, z, e, out.s, out.ebar, out.f_hat, out.m_hat, out.u, out.u_raw, out.u_robust, out.saturated

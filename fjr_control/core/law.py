@@ -16,6 +16,33 @@ m_hat is kept in [floor, ceiling] (fractions of the nominal m) by projecting
 w_m onto the half-space {w : w^T b(t) >= floor} (or <= ceiling) at the
 current t. When the true m(t) lies in that interval the true w_m lies in the
 half-space, so the projection cannot increase |w_m~| and keeps V' <= -eta s^2.
+
+Options for a real rig (all off by default, so the report's law is unchanged).
+What each keeps of the Lyapunov argument (15)-(18):
+
+- ``adaptation_dead_zone`` d > 0: the updates are driven by
+  s_d = s - d sat(s/d) instead of s (zero inside |s| <= d). With
+  V = s_d^2/2 + ... the cancellation of (18) holds outside the layer, so
+  V' <= -eta |s_d| (|s| ...) <= 0 there, and inside it the estimates do not
+  move: noise, quantisation and the approximation error cannot drive them
+  (no parameter drift). Gives up: convergence of s below d (s ends in the layer).
+- ``adaptation_on_saturation: freeze``: no update over a step whose command
+  was clipped (by the law or the motor). While clipped, (13) does not hold
+  (the loop is open), so the update would integrate a wrong gradient and wind
+  up; frozen, V's parameter part is constant, the estimates stay at their last
+  value, and the argument applies again on each unsaturated interval.
+- ``adaptation_leakage`` sigma > 0 (1/s): w' = gamma b s_d - sigma (w - w_0),
+  w_0 the initial estimates (sigma-modification). V' <= -eta s^2 - sigma/2
+  |w~|^2/gamma + sigma/2 |w* - w_0|^2/gamma: uniform ultimate boundedness of
+  s and the estimates whatever the disturbance, at the price of a residual
+  set instead of s -> 0.
+- ``adaptation_normalisation`` s0 > 0 (units of s): the update is divided by
+  1 + |s|/s0, so one step moves an estimate by at most gamma |b| s0 dt however
+  large s is (the initial transient). Exact cancellation in (18) is lost while
+  |s| is comparable to s0 (the parameter term is scaled by 1/(1 + |s|/s0)),
+  but the rate bound keeps the estimates bounded on bounded time; for
+  |s| << s0 the law is (17).
+- The m_hat projection above keeps V' <= -eta s^2 as said.
 """
 
 from __future__ import annotations
@@ -32,6 +59,9 @@ from fjr_control.core.surface import SURFACES, sliding_surface
 from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive
 
 
+SATURATION_RULES = ("continue", "freeze")
+
+
 @dataclass(frozen=True, kw_only=True)
 class SlidingGains:
     """Tuning of the law; every field may change between steps."""
@@ -44,6 +74,10 @@ class SlidingGains:
     boundary_layer: float = 1.0  # phi of sat(s/phi), units of s
     effort_limit: float = 1.0e6  # N m
     surface: str = "proportional"
+    adaptation_dead_zone: float = 0.0  # d, units of s; 0 = off
+    adaptation_on_saturation: str = "continue"  # or "freeze"
+    adaptation_leakage: float = 0.0  # sigma, 1/s
+    adaptation_normalisation: float = 0.0  # s0, units of s; 0 = off
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "lambda_", positive("lambda", self.lambda_))
@@ -54,6 +88,13 @@ class SlidingGains:
         object.__setattr__(self, "boundary_layer", positive("boundary_layer", self.boundary_layer))
         object.__setattr__(self, "effort_limit", positive("effort_limit", self.effort_limit))
         object.__setattr__(self, "surface", choice("surface", self.surface, SURFACES))
+        for name in ("adaptation_dead_zone", "adaptation_leakage", "adaptation_normalisation"):
+            object.__setattr__(self, name, non_negative(name, getattr(self, name)))
+        object.__setattr__(
+            self,
+            "adaptation_on_saturation",
+            choice("adaptation_on_saturation", self.adaptation_on_saturation, SATURATION_RULES),
+        )
 
 
 @dataclass(frozen=True)
@@ -102,8 +143,11 @@ class AdaptiveSlidingLaw:
         self.w_m = np.zeros(self.basis.count)
         # b_0 = 1/sqrt(T) in both bases: a constant c is w_0 = c sqrt(T).
         self.w_m[0] = self.m_nominal * math.sqrt(self.basis.period)
+        self.w_f0 = self.w_f.copy()
+        self.w_m0 = self.w_m.copy()
         self.integral_e = 0.0
         self.last_u = 0.0
+        self.last_saturated = False
 
     def surface(self, e: Vector) -> tuple[float, float]:
         """(s, ebar) of the configured surface for the error vector e (4,)."""
@@ -115,6 +159,24 @@ class AdaptiveSlidingLaw:
             self.w_m += ((self.m_floor - m_hat) / bb) * b
         elif m_hat > self.m_ceiling:
             self.w_m += ((self.m_ceiling - m_hat) / bb) * b
+
+    def _frozen(self, u_prev: float) -> bool:
+        """Freeze rule: the last command was clipped here or by the motor (applied != commanded)."""
+        if self.gains.adaptation_on_saturation != "freeze":
+            return False
+        return self.last_saturated or abs(u_prev) < abs(self.last_u) * (1.0 - 1e-9)
+
+    def _adaptation_signal(self, s: float) -> float:
+        """s, minus its dead-zone part, over the normalisation: what drives (17)."""
+        g = self.gains
+        d = g.adaptation_dead_zone
+        if d > 0.0:
+            s_adapt = s - d * saturation(s / d)
+        else:
+            s_adapt = s
+        if g.adaptation_normalisation > 0.0:
+            s_adapt /= 1.0 + abs(s) / g.adaptation_normalisation
+        return s_adapt
 
     def step(
         self,
@@ -144,11 +206,19 @@ class AdaptiveSlidingLaw:
         s, ebar = self.surface(e)
         b = self.basis.evaluate(t)
         bb = float(b @ b)
-        if dt > 0.0:
+        if dt > 0.0 and not self._frozen(u_prev):
+            s_adapt = self._adaptation_signal(s)
+            if g.adaptation_leakage > 0.0:
+                # Implicit in the leak (stable for any sigma dt): w0 + (w - w0)/(1 + sigma dt).
+                keep = 1.0 / (1.0 + g.adaptation_leakage * dt)
+                if g.gamma_f > 0.0:
+                    self.w_f = self.w_f0 + keep * (self.w_f - self.w_f0)
+                if g.gamma_m > 0.0:
+                    self.w_m = self.w_m0 + keep * (self.w_m - self.w_m0)
             if g.gamma_f > 0.0:
-                self.w_f += (g.gamma_f * s * dt) * b
+                self.w_f += (g.gamma_f * s_adapt * dt) * b
             if g.gamma_m > 0.0:
-                self.w_m += (g.gamma_m * s * u_prev * dt) * b
+                self.w_m += (g.gamma_m * s_adapt * u_prev * dt) * b
         self._project_m(b, bb)
         f_hat = f_offset + float(self.w_f @ b)
         # The projection already keeps m_hat in its bounds; the clamp guards round-off.
@@ -161,6 +231,7 @@ class AdaptiveSlidingLaw:
         else:
             u = max(-g.effort_limit, min(g.effort_limit, u_raw))
         self.last_u = u
+        self.last_saturated = u != u_raw
         return LawOutput(
             u=u,
             u_raw=u_raw,

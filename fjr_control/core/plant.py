@@ -104,11 +104,45 @@ class PlantIntegrator:
         self._h = self.period / self.substeps
 
     def advance(self, x: Vector, u: float) -> Vector:
-        """Return x after one period with torque u (N m) held over it."""
+        """Return x after one period with torque u (N m) held over it.
+
+        The same arithmetic as repeated ``rk4_step`` on Python floats: a
+        period is tens of sub-steps, and small numpy arrays cost more than
+        the four-state arithmetic itself.
+        """
         state = finite_vector("x", x, 4)
         torque = finite_scalar("u", u)
+        p = self.params
+        a, k, c, b = p.gravity_term, p.link_stiffness, p.motor_stiffness, torque / p.rotor_inertia
+        h = self._h
+        sin = math.sin
+        x1, x2, x3, x4 = (float(v) for v in state)
         for _ in range(self.substeps):
-            state = rk4_step(state, torque, self._h, self.params)
+            # Eq. (5) at the four RK4 stages.
+            d1 = x2
+            d2 = -a * sin(x1) - k * (x1 - x3)
+            d3 = x4
+            d4 = c * (x1 - x3) + b
+            y1, y2, y3, y4 = x1 + 0.5 * h * d1, x2 + 0.5 * h * d2, x3 + 0.5 * h * d3, x4 + 0.5 * h * d4
+            e1 = y2
+            e2 = -a * sin(y1) - k * (y1 - y3)
+            e3 = y4
+            e4 = c * (y1 - y3) + b
+            y1, y2, y3, y4 = x1 + 0.5 * h * e1, x2 + 0.5 * h * e2, x3 + 0.5 * h * e3, x4 + 0.5 * h * e4
+            f1 = y2
+            f2 = -a * sin(y1) - k * (y1 - y3)
+            f3 = y4
+            f4 = c * (y1 - y3) + b
+            y1, y2, y3, y4 = x1 + h * f1, x2 + h * f2, x3 + h * f3, x4 + h * f4
+            g1 = y2
+            g2 = -a * sin(y1) - k * (y1 - y3)
+            g3 = y4
+            g4 = c * (y1 - y3) + b
+            x1 += (h / 6.0) * (d1 + 2.0 * e1 + 2.0 * f1 + g1)
+            x2 += (h / 6.0) * (d2 + 2.0 * e2 + 2.0 * f2 + g2)
+            x3 += (h / 6.0) * (d3 + 2.0 * e3 + 2.0 * f3 + g3)
+            x4 += (h / 6.0) * (d4 + 2.0 * e4 + 2.0 * f4 + g4)
+        state = np.array([x1, x2, x3, x4])
         if not np.all(np.isfinite(state)):
             # Only reachable with absurd torques; the caller must not apply it.
             raise FloatingPointError("plant state left the finite numbers")

@@ -1,0 +1,77 @@
+# A real rig at 1 kHz (issue 6): 2 N m motor, 4096-count encoders on both
+# angles, velocities as a rig computes them (backward difference of the
+# quantised angles over one period), one period of measurement delay, and a
+# smooth start from rest at the report's -2 pi initial error.
+#   fjr simulate config/rig_1khz.yaml [--mode pi]
+# The controller's nominal model is exact here; see rig_1khz_model_error.yaml
+# and rig_1khz_periodic_load.yaml for the wrong model and the varying load.
+fjr_controller:
+  ros__parameters:
+    control_mode: asmc
+    # Integral surface (d/dt + lambda)^4 int(e): with a wrong model the
+    # computed z3 is biased, and the integral surface turns what is left of
+    # that bias into ~4 w delta3/lambda^3 instead of 3 delta3/lambda^2.
+    surface: integral
+    lambda: 100.0
+    # eta T = 0.03 at 1 ms: far from the eta T = 2 limit of the discretisation.
+    eta: 30.0
+    basis_type: fourier
+    # 31 functions = harmonics up to 75 rad/s of the reference period.
+    basis_count: 31
+    basis_period: 1.2566370614359172
+    gamma_f: 1000.0
+    gamma_m: 0.0
+    robust_gain: 0.0
+    boundary_layer: 1.0
+    # Estimate of the model error in z3 (core/bias.py).
+    accel_bias_gain: 30.0
+    accel_bias_observer_gain: 20.0
+    # Bounded adaptation (core/law.py): no update over a clipped step.
+    adaptation_on_saturation: freeze
+    adaptation_dead_zone: 0.0
+    adaptation_leakage: 0.0
+    adaptation_normalisation: 0.0
+    effort_limit: 2.0
+    m_hat_floor: 0.5
+    m_hat_ceiling: 2.0
+    # FAT learns the residual of the nominal model, not all of f (~1e7).
+    model_feedforward: true
+    pi_kp: 2.0
+    pi_ki: 0.001
+    reference_offset: 6.283185307179586
+    reference_amplitude: 6.283185307179586
+    reference_frequency: 5.0
+    # From rest at y = 0 to yd = 2 pi + 2 pi sin(5 t) over 1 s: the peak
+    # torque of the start is below 1 N m, half the motor's 2 N m.
+    reference_ramp_time: 1.0
+    mass: 0.2
+    com_length: 0.02
+    link_inertia: 1.35e-4
+    stiffness: 7.47
+    rotor_inertia: 2.16e-3
+    gravity: 9.81
+
+fjr_plant_sim:
+  ros__parameters:
+    mode: lockstep
+    period: 1.0e-3
+    initial_state: [0.0, 0.0, 0.0, 0.0]
+    duration: 8.0
+    effort_limit: 2.0
+    command_timeout: 0.0
+    encoder_counts: 4096
+    velocity_source: difference
+    velocity_filter_time: 0.0
+    delay_periods: 1
+    noise_std: 0.0
+    seed: 0
+    load_step_time: 0.0
+    load_step_factor: 1.0
+    load_periodic_amplitude: 0.0
+    load_periodic_frequency: 0.0
+    mass: 0.2
+    com_length: 0.02
+    link_inertia: 1.35e-4
+    stiffness: 7.47
+    rotor_inertia: 2.16e-3
+    gravity: 9.81

@@ -1,0 +1,77 @@
+"""FAT estimate of the model error in the link acceleration z3 of eq. (7).
+
+The controller computes z3 and z4 from x with *nominal* parameters, so with
+a wrong model (or a load that changes) e'' and e''' of the surface (9) are
+off by delta3(t) = z3_nominal - x2' and its derivative. The update laws (17)
+make the *computed* s go to zero, which then leaves a tracking-error bias of
+about 3 delta3 / lambda^2 that no gain of (17) removes. This module learns
+delta3 as a function of time with the same orthonormal basis (FAT):
+
+    delta3_hat = w_3^T b(t),   delta4_hat = w_3^T b'(t),   delta5_hat = w_3^T b''(t)
+    xi' = z3_nominal - delta3_hat + L (x2 - xi)        (observer of the link velocity)
+    w_3' = -gamma_3 b(t) (x2 - xi)
+
+With eps = x2 - xi and delta3 = w_3*^T b: eps' = -(delta3 - delta3_hat) - L eps,
+so V3 = eps^2/2 + |w_3 - w_3*|^2/(2 gamma_3) has V3' = -L eps^2 <= 0: the
+observer's own Lyapunov argument, independent of the sliding one.
+delta4_hat is the derivative of delta3_hat for frozen w_3 (w_3' is dropped,
+small once learnt). Explicit Euler, like the update laws (17).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fjr_control.core.basis import FourierBasis
+from fjr_control.core.plant import Vector
+from fjr_control.core.validation import finite_scalar, non_negative, positive
+
+
+def fourier_derivatives(basis: FourierBasis, t: float) -> tuple[Vector, Vector, Vector]:
+    """b(t), b'(t), b''(t) of the real Fourier set (same ordering as ``evaluate``)."""
+    b = basis.evaluate(t)
+    period = basis.period
+    theta = 2.0 * math.pi * (t % period) / period
+    scale = math.sqrt(2.0 / period)
+    d1 = np.zeros(basis.count)
+    d2 = np.zeros(basis.count)
+    w_cos = 2.0 * math.pi * basis._k_cos / period
+    w_sin = 2.0 * math.pi * basis._k_sin / period
+    d1[1::2] = -scale * w_cos * np.sin(basis._k_cos * theta)
+    d1[2::2] = scale * w_sin * np.cos(basis._k_sin * theta)
+    d2[1::2] = -(w_cos**2) * b[1::2]
+    d2[2::2] = -(w_sin**2) * b[2::2]
+    return b, d1, d2
+
+
+class AccelerationBiasEstimator:
+    """State (w_3, xi) and one step of the observer above."""
+
+    def __init__(self, basis: FourierBasis, *, gain: float, observer_gain: float) -> None:
+        self.basis = basis
+        self.gain = non_negative("accel_bias_gain", gain)
+        self.observer_gain = positive("accel_bias_observer_gain", observer_gain)
+        self.reset()
+
+    def reset(self) -> None:
+        self.w = np.zeros(self.basis.count)
+        self.xi: float | None = None
+        self._rate = 0.0  # xi' at the last step
+
+    def step(self, x2: float, z3: float, t: float, dt: float) -> tuple[float, float, float]:
+        """Advance over the last ``dt`` and return (delta3_hat, delta4_hat, delta5_hat) at t."""
+        x2 = finite_scalar("x2", x2)
+        z3 = finite_scalar("z3", z3)
+        if self.xi is None:
+            self.xi = x2
+        elif dt > 0.0:
+            self.xi += self._rate * dt
+        eps = x2 - self.xi
+        b, d1, d2 = fourier_derivatives(self.basis, t)
+        if dt > 0.0 and self.gain > 0.0:
+            self.w -= (self.gain * eps * dt) * b
+        delta3 = float(self.w @ b)
+        self._rate = z3 - delta3 + self.observer_gain * eps
+        return delta3, float(self.w @ d1), float(self.w @ d2)
