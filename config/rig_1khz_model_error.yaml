@@ -1,7 +1,7 @@
 # rig_1khz.yaml with a wrong model and a load step (issue 6's target case):
 # the true link inertia is 25 % above the nominal, the spring 20 % below,
-# the link mass 30 % above (so K/I is off by -36 % and the gravity term by
-# +4 %), and at t = 4 s the link mass steps up by a further 50 %.
+# the link mass 30 % above (so the true K/I is 36 % below the nominal and
+# M g L/I 4 % above), and at t = 4 s the link mass steps up by a further 50 %.
 #   fjr simulate config/rig_1khz_model_error.yaml --window 6 8
 fjr_controller:
   ros__parameters:
@@ -21,9 +21,12 @@ fjr_controller:
     gamma_m: 0.0
     robust_gain: 0.0
     boundary_layer: 1.0
-    # Estimate of the model error in z3 (core/bias.py).
-    accel_bias_gain: 30.0
-    accel_bias_observer_gain: 20.0
+    # FAT estimate of the nominal model's error in the link acceleration z3
+    # (core/bias.py): without it, s -> 0 still leaves e biased by the wrong
+    # z3. L >= sqrt(gamma_3 basis_count / basis_period) keeps its observer
+    # loop damped.
+    accel_bias_gain: 100.0
+    accel_bias_observer_gain: 80.0
     # Bounded adaptation (core/law.py): no update over a clipped step.
     adaptation_on_saturation: freeze
     adaptation_dead_zone: 0.0
@@ -39,8 +42,10 @@ fjr_controller:
     reference_offset: 6.283185307179586
     reference_amplitude: 6.283185307179586
     reference_frequency: 5.0
-    # From rest at y = 0 to yd = 2 pi + 2 pi sin(5 t) over 1 s: the peak
-    # torque of the start is below 1 N m, half the motor's 2 N m.
+    # From rest at y = 0 to yd = 2 pi + 2 pi sin(5 t) over 1 s. By inverse
+    # dynamics of (5) this reference needs at most 0.51 N m (0.55 N m with the
+    # heaviest load of the variants; 1.5 N m with a 0.5 s ramp, 0.41 N m for
+    # the sine alone): the rest of the 2 N m is left to the feedback.
     reference_ramp_time: 1.0
     mass: 0.2
     com_length: 0.02

@@ -22,10 +22,11 @@ What each keeps of the Lyapunov argument (15)-(18):
 
 - ``adaptation_dead_zone`` d > 0: the updates are driven by
   s_d = s - d sat(s/d) instead of s (zero inside |s| <= d). With
-  V = s_d^2/2 + ... the cancellation of (18) holds outside the layer, so
-  V' <= -eta |s_d| (|s| ...) <= 0 there, and inside it the estimates do not
-  move: noise, quantisation and the approximation error cannot drive them
-  (no parameter drift). Gives up: convergence of s below d (s ends in the layer).
+  V = s_d^2/2 + |w~|^2/(2 gamma) the cancellation of (18) holds outside the
+  layer (s_d' = s' there), so V' = -eta s s_d <= -eta s_d^2 <= 0, and inside
+  it the estimates do not move: noise, quantisation and the approximation
+  error cannot drive them (no parameter drift). Gives up: convergence of s
+  below d (s ends in the layer).
 - ``adaptation_on_saturation: freeze``: no update over a step whose command
   was clipped (by the law or the motor). While clipped, (13) does not hold
   (the loop is open), so the update would integrate a wrong gradient and wind

@@ -1,0 +1,81 @@
+# rig_1khz_model_error.yaml (wrong model, load step at 4 s) at 2 kHz, with the
+# gains measured for that rate: eta = 100 instead of 30, and the rig filters
+# its differenced velocities (1 ms). One period of measurement delay, as at 1 kHz.
+#   fjr simulate config/rig_2khz.yaml --window 6 8
+fjr_controller:
+  ros__parameters:
+    control_mode: asmc
+    # Integral surface (d/dt + lambda)^4 int(e): with a wrong model the
+    # computed z3 is biased, and the integral surface turns what is left of
+    # that bias into ~4 w delta3/lambda^3 instead of 3 delta3/lambda^2.
+    surface: integral
+    lambda: 100.0
+    # Measured gains for 2 kHz (README "Gains for a real rig"); eta T = 0.05.
+    eta: 100.0
+    basis_type: fourier
+    # 31 functions = harmonics up to 75 rad/s of the reference period.
+    basis_count: 31
+    basis_period: 1.2566370614359172
+    gamma_f: 1000.0
+    gamma_m: 0.0
+    robust_gain: 0.0
+    boundary_layer: 1.0
+    # FAT estimate of the nominal model's error in the link acceleration z3
+    # (core/bias.py): without it, s -> 0 still leaves e biased by the wrong
+    # z3. L >= sqrt(gamma_3 basis_count / basis_period) keeps its observer
+    # loop damped.
+    accel_bias_gain: 100.0
+    accel_bias_observer_gain: 80.0
+    # Bounded adaptation (core/law.py): no update over a clipped step.
+    adaptation_on_saturation: freeze
+    adaptation_dead_zone: 0.0
+    adaptation_leakage: 0.0
+    adaptation_normalisation: 0.0
+    effort_limit: 2.0
+    m_hat_floor: 0.5
+    m_hat_ceiling: 2.0
+    # FAT learns the residual of the nominal model, not all of f (~1e7).
+    model_feedforward: true
+    pi_kp: 2.0
+    pi_ki: 0.001
+    reference_offset: 6.283185307179586
+    reference_amplitude: 6.283185307179586
+    reference_frequency: 5.0
+    # From rest at y = 0 to yd = 2 pi + 2 pi sin(5 t) over 1 s. By inverse
+    # dynamics of (5) this reference needs at most 0.51 N m (0.55 N m with the
+    # heaviest load of the variants; 1.5 N m with a 0.5 s ramp, 0.41 N m for
+    # the sine alone): the rest of the 2 N m is left to the feedback.
+    reference_ramp_time: 1.0
+    mass: 0.2
+    com_length: 0.02
+    link_inertia: 1.35e-4
+    stiffness: 7.47
+    rotor_inertia: 2.16e-3
+    gravity: 9.81
+
+fjr_plant_sim:
+  ros__parameters:
+    mode: lockstep
+    period: 5.0e-4
+    initial_state: [0.0, 0.0, 0.0, 0.0]
+    duration: 8.0
+    effort_limit: 2.0
+    command_timeout: 0.0
+    encoder_counts: 4096
+    velocity_source: difference
+    # At this rate one encoder count per period is a velocity step of
+    # 2 pi / 4096 / T; the rig low-passes the difference over 1 ms.
+    velocity_filter_time: 1.0e-3
+    delay_periods: 1
+    noise_std: 0.0
+    seed: 0
+    load_step_time: 4.0
+    load_step_factor: 1.5
+    load_periodic_amplitude: 0.0
+    load_periodic_frequency: 0.0
+    mass: 0.26
+    com_length: 0.02
+    link_inertia: 1.6875e-4
+    stiffness: 5.976
+    rotor_inertia: 2.16e-3
+    gravity: 9.81
