@@ -60,5 +60,7 @@ def test_estimates_stay_bounded_when_the_effort_saturates_from_t0(model_error):
     m_nominal = config.nominal.input_gain
     assert np.all(m_hat >= config.m_hat_floor * m_nominal * (1 - 1e-12))
     assert np.all(m_hat <= config.m_hat_ceiling * m_nominal * (1 + 1e-12))
-    # f_hat stays of the size of the true f it estimates.
+    # f_hat stays of the size of the true f it estimates, and the link is not lost.
     assert np.max(np.abs(f_hat)) < 10.0 * np.max(np.abs(f))
+    assert np.max(np.abs(f)) < 1e9
+    assert result.rms("e", 6.0, 8.0) < 0.1

@@ -31,7 +31,10 @@ What each keeps of the Lyapunov argument (15)-(18):
   was clipped (by the law or the motor). While clipped, (13) does not hold
   (the loop is open), so the update would integrate a wrong gradient and wind
   up; frozen, V's parameter part is constant, the estimates stay at their last
-  value, and the argument applies again on each unsaturated interval.
+  value, and the argument applies again on each unsaturated interval. The
+  integral of e of the integral surface is frozen too (conditional
+  integration, the usual anti-windup): it would otherwise grow for as long as
+  the motor is clipped and carry the link far past the reference.
 - ``adaptation_leakage`` sigma > 0 (1/s): w' = gamma b s_d - sigma (w - w_0),
   w_0 the initial estimates (sigma-modification). V' <= -eta s^2 - sigma/2
   |w~|^2/gamma + sigma/2 |w* - w_0|^2/gamma: uniform ultimate boundedness of
@@ -202,12 +205,14 @@ class AdaptiveSlidingLaw:
         f_offset = finite_scalar("f_offset", f_offset)
         u_prev = self.last_u if u_applied is None else finite_scalar("u_applied", u_applied)
         g = self.gains
-        if g.surface == "integral":
+        frozen = self._frozen(u_prev)
+        if g.surface == "integral" and not frozen:
+            # Conditional integration: the integral surface winds up like any integrator while clipped.
             self.integral_e += e[0] * dt
         s, ebar = self.surface(e)
         b = self.basis.evaluate(t)
         bb = float(b @ b)
-        if dt > 0.0 and not self._frozen(u_prev):
+        if dt > 0.0 and not frozen:
             s_adapt = self._adaptation_signal(s)
             if g.adaptation_leakage > 0.0:
                 # Implicit in the leak (stable for any sigma dt): w0 + (w - w0)/(1 + sigma dt).
