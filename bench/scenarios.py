@@ -23,7 +23,13 @@ from fjr_control.core import ControllerConfig, run_closed_loop
 from fjr_control.scenario import Scenario, load_scenario
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
-SCENARIOS = ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_load.yaml", "rig_2khz.yaml", "rig_5khz.yaml")
+SCENARIOS = (
+    "rig_1khz.yaml",
+    "rig_1khz_model_error.yaml",
+    "rig_1khz_periodic_load.yaml",
+    "rig_2khz.yaml",
+    "rig_5khz.yaml",
+)
 DURATION = 8.0
 WINDOW = 2.0
 VARIANTS = ("adaptive", "adaptation off", "PI")
@@ -55,7 +61,7 @@ def main(paths: list[str]) -> None:
     with multiprocessing.get_context("spawn").Pool(2) as pool:
         rows = pool.map(measure, jobs, chunksize=1)
     print(f"last {WINDOW:g} s of {DURATION:g} s, offline closed loop")
-    print(f"| scenario | law | RMS error [rad] | max error [rad] | peak effort [N m] | diverged | (b)/(a) RMS |")
+    print("| scenario | law | RMS error [rad] | max error [rad] | peak effort [N m] | diverged | (b)/(a) RMS |")
     print("|---|---|---|---|---|---|---|")
     by_key = {(r[0], r[1]): r for r in rows}
     for label, name, rms, worst, peak, diverged, _ in rows:

@@ -217,9 +217,7 @@ SIM_SPECS = (
         low=0.0,
         high=0.95,
     ),
-    ParamSpec(
-        "load_periodic_frequency", _R.load_periodic_frequency, "w of the periodic link-mass variation", "rad/s"
-    ),
+    ParamSpec("load_periodic_frequency", _R.load_periodic_frequency, "w of the periodic link-mass variation", "rad/s"),
     _non_negative("duration", 0.0, "stop cleanly after this much simulated time; 0 = run until stopped", "s"),
 ) + PLANT_SPECS
 

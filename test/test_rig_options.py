@@ -1,5 +1,6 @@
 """The rig's velocity source, time-varying load and measurement stamps; the law's bounded-adaptation options."""
 
+import itertools
 import math
 
 import numpy as np
@@ -16,6 +17,7 @@ from fjr_control.core import (
     SimulatedRig,
     SlidingGains,
     drift_term,
+    rk4_step,
 )
 from fjr_control.core.bias import AccelerationBiasEstimator, fourier_derivatives
 from fjr_control.parameters import CONTROLLER_SPECS, SIM_SPECS, controller_config, rig_config
@@ -35,7 +37,7 @@ def test_difference_velocity_is_the_backward_difference_of_the_quantised_angles(
     rig = SimulatedRig(RigConfig(period=PERIOD, encoder_counts=4096, velocity_source="difference"))
     q = 2 * math.pi / 4096
     rows = drive(rig, 200)
-    for (prev, _, x_prev), (now, _, x_now) in zip(rows[100:-1], rows[101:], strict=True):
+    for (prev, _, _), (now, _, x_now) in itertools.pairwise(rows[100:]):
         for angle, velocity in ((0, 1), (2, 3)):
             assert now[angle] == q * round(x_now[angle] / q)
             assert now[velocity] == pytest.approx((now[angle] - prev[angle]) / PERIOD, abs=1e-9)
@@ -244,3 +246,13 @@ def test_controller_default_has_every_new_option_off():
     assert c.adaptation_on_saturation == "continue"
     r = RigConfig()
     assert r.velocity_source == "true" and r.load_step_factor == 1.0 and r.load_periodic_amplitude == 0.0
+
+
+def test_float_integrator_is_repeated_rk4_step():
+    params = PlantParameters().scaled(mass=1.3)
+    integrator = PlantIntegrator(params, period=PERIOD)
+    x = np.array([0.3, -2.0, 0.25, 1.5])
+    expected = x.copy()
+    for _ in range(integrator.substeps):
+        expected = rk4_step(expected, 0.7, PERIOD / integrator.substeps, params)
+    np.testing.assert_allclose(integrator.advance(x, 0.7), expected, rtol=1e-14, atol=1e-14)

@@ -57,7 +57,16 @@ class CellResult:
 
     def row(self) -> list[Any]:
         c = self.cell
-        return [c.period, c.lambda_, c.eta, c.gamma_f, self.rms_error, self.max_abs_error, self.peak_effort, self.diverged]
+        return [
+            c.period,
+            c.lambda_,
+            c.eta,
+            c.gamma_f,
+            self.rms_error,
+            self.max_abs_error,
+            self.peak_effort,
+            self.diverged,
+        ]
 
 
 def run_cell(scenario: Scenario, cell: Cell, *, duration: float, window: float, diverge_error: float) -> CellResult:
@@ -108,10 +117,11 @@ def write_csv(path: Path, results: list[CellResult]) -> None:
 
 def write_png(path: Path, results: list[CellResult], *, title: str) -> None:
     """One heat map per (period, gamma): log10 RMS error over lambda x eta, X on diverged cells."""
-    import matplotlib
+    # Imported here: matplotlib costs a second, and only this sub-command plots.
+    import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415
 
     periods = sorted({r.cell.period for r in results}, reverse=True)
     gammas = sorted({r.cell.gamma_f for r in results})
@@ -121,7 +131,11 @@ def write_png(path: Path, results: list[CellResult], *, title: str) -> None:
     finite = [math.log10(r.rms_error) for r in results if not r.diverged and r.rms_error > 0.0]
     low, high = (min(finite), max(finite)) if finite else (-4.0, 0.0)
     fig, axes = plt.subplots(
-        len(periods), len(gammas), figsize=(3.2 * len(gammas) + 1.5, 2.8 * len(periods) + 0.8), squeeze=False
+        len(periods),
+        len(gammas),
+        figsize=(3.2 * len(gammas) + 1.5, 2.8 * len(periods) + 0.8),
+        squeeze=False,
+        layout="constrained",
     )
     image = None
     for i, period in enumerate(periods):
@@ -184,7 +198,8 @@ def _sweep(args: argparse.Namespace) -> int:
         b = best.cell
         print(
             f"best: T = {b.period:g} s, lambda = {b.lambda_:g}, eta = {b.eta:g}, gamma_f = {b.gamma_f:g}: "
-            f"RMS error {best.rms_error:.3g} rad, max {best.max_abs_error:.3g} rad, peak effort {best.peak_effort:.3g} N m"
+            f"RMS error {best.rms_error:.3g} rad, max {best.max_abs_error:.3g} rad, "
+            f"peak effort {best.peak_effort:.3g} N m"
         )
     print(f"wrote {args.csv} and {args.png}")
     return 0

@@ -35,12 +35,14 @@ def fourier_derivatives(basis: FourierBasis, t: float) -> tuple[Vector, Vector, 
     period = basis.period
     theta = 2.0 * math.pi * (t % period) / period
     scale = math.sqrt(2.0 / period)
+    k_cos = np.arange(1, basis.count // 2 + 1, dtype=np.float64)
+    k_sin = np.arange(1, (basis.count - 1) // 2 + 1, dtype=np.float64)
     d1 = np.zeros(basis.count)
     d2 = np.zeros(basis.count)
-    w_cos = 2.0 * math.pi * basis._k_cos / period
-    w_sin = 2.0 * math.pi * basis._k_sin / period
-    d1[1::2] = -scale * w_cos * np.sin(basis._k_cos * theta)
-    d1[2::2] = scale * w_sin * np.cos(basis._k_sin * theta)
+    w_cos = 2.0 * math.pi * k_cos / period
+    w_sin = 2.0 * math.pi * k_sin / period
+    d1[1::2] = -scale * w_cos * np.sin(k_cos * theta)
+    d1[2::2] = scale * w_sin * np.cos(k_sin * theta)
     d2[1::2] = -(w_cos**2) * b[1::2]
     d2[2::2] = -(w_sin**2) * b[2::2]
     return b, d1, d2

@@ -225,7 +225,7 @@ class FlexibleJointController:
         return base
 
     def reference_at(self, stamp: float) -> float:
-        """yd at a stamp (s, same clock as ``step``); NaN before the first step."""
+        """The reference angle yd at a stamp (s, same clock as ``step``); NaN before the first step."""
         if self.reference is None or self.start_stamp is None:
             return math.nan
         return float(self.reference.derivatives(finite_scalar("stamp", stamp) - self.start_stamp)[0])

@@ -62,7 +62,6 @@ from fjr_control.core.plant import Vector
 from fjr_control.core.surface import SURFACES, sliding_surface
 from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive
 
-
 SATURATION_RULES = ("continue", "freeze")
 
 
