@@ -9,8 +9,11 @@ fjr_controller:
     # that bias into ~4 w delta3/lambda^3 instead of 3 delta3/lambda^2.
     surface: integral
     lambda: 100.0
-    # eta T = 0.03 at 1 ms: far from the eta T = 2 limit of the discretisation.
-    eta: 30.0
+    # eta T = 0.1 at 1 ms, far from the eta T = 2 limit of the discretisation.
+    # eta also damps the learning loop of f_hat (p^2 + eta p + gamma_f
+    # basis_count/basis_period): with eta = 30 a stiffer true spring than the
+    # nominal makes it chatter (README "Gains for a real rig").
+    eta: 100.0
     basis_type: fourier
     # 31 functions = harmonics up to 75 rad/s of the reference period.
     basis_count: 31
@@ -28,7 +31,8 @@ fjr_controller:
     # Bounded adaptation (core/law.py): no update over a clipped step.
     adaptation_on_saturation: freeze
     adaptation_dead_zone: 0.0
-    adaptation_leakage: 0.0
+    # sigma-modification: bounded estimates whatever the disturbance (measured: 0.1/s also lowers the error).
+    adaptation_leakage: 0.1
     adaptation_normalisation: 0.0
     effort_limit: 2.0
     m_hat_floor: 0.5

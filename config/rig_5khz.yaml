@@ -29,7 +29,8 @@ fjr_controller:
     # Bounded adaptation (core/law.py): no update over a clipped step.
     adaptation_on_saturation: freeze
     adaptation_dead_zone: 0.0
-    adaptation_leakage: 0.0
+    # sigma-modification: bounded estimates whatever the disturbance (measured: 0.1/s also lowers the error).
+    adaptation_leakage: 0.1
     adaptation_normalisation: 0.0
     effort_limit: 2.0
     m_hat_floor: 0.5
