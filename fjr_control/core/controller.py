@@ -29,7 +29,6 @@ CONTROL_MODES = ("asmc", "pi")
 
 # Fields whose change rebuilds the basis and so re-initialises the estimates.
 BASIS_FIELDS = ("basis_type", "basis_count", "basis_period")
-BIAS_FIELDS = ("accel_bias_gain", "accel_bias_observer_gain")
 # Fields that only matter when the reference is built (at the first state).
 REFERENCE_FIELDS = ("reference_offset", "reference_amplitude", "reference_frequency", "reference_ramp_time")
 
@@ -140,7 +139,7 @@ class ControlOutput:
     dt: float  # s, step length used by the update laws
     yd: Vector  # [yd, yd', yd'', yd''', yd'''']
     z: Vector  # linearised coordinates (nominal parameters)
-    e: Vector  # [e, e', e'', e''']
+    e: Vector  # [e, e', e'', e'''], e'' and e''' corrected by the z3 model-error estimate when it is on
     s: float
     ebar: float
     f_hat: float
