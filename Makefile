@@ -8,7 +8,7 @@ DEPS := $(VENV)/.fjr-deps
 # index exactly as ros2 run expects, so it is re-done whenever a source changes.
 SOURCES := $(shell find fjr_control fjr_plant_sim config resource -type f -not -name '*.pyc')
 
-.PHONY: setup demo test lint clean bench
+.PHONY: setup demo readme-figure test lint clean bench
 
 $(DEPS): requirements.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,8 +23,11 @@ $(STAMP): $(DEPS) setup.py setup.cfg package.xml $(SOURCES)
 setup: $(STAMP)
 
 demo: setup
-	$(VENV)/bin/fjr simulate config/paper.yaml --mode asmc
-	$(VENV)/bin/fjr simulate config/paper.yaml --mode pi
+	$(VENV)/bin/fjr demo --output demo-output --force
+
+# The README's figure, from a demo run.
+readme-figure: demo
+	mkdir -p doc && cp demo-output/fig6_error_compare.png doc/fig6_error_compare.png
 
 lint: setup
 	$(VENV)/bin/ruff check fjr_control fjr_plant_sim test bench
