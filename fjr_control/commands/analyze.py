@@ -21,14 +21,14 @@ from fjr_control.analysis.metrics import DEFAULT_BAND, compute_metrics, format_t
 from fjr_control.core.errors import InvalidArgumentError
 
 
-def _json_safe(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
     """NaN and infinities are not JSON: null instead."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
+        return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, list):
-        return [_json_safe(v) for v in value]
+        return [json_safe(v) for v in value]
     return value
 
 
@@ -55,7 +55,7 @@ def _analyze(args: argparse.Namespace) -> int:
             out["compare"] = results[1]
         if args.plots:
             out["plots"] = plots
-        print(json.dumps(_json_safe(out), allow_nan=False))
+        print(json.dumps(json_safe(out), allow_nan=False))
     else:
         print("\n\n".join(format_table(r) for r in results))
         for path in plots:

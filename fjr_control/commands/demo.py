@@ -19,6 +19,7 @@ from typing import Any
 
 from fjr_control.analysis.bagdata import read_run
 from fjr_control.analysis.metrics import compute_metrics, series
+from fjr_control.commands.analyze import json_safe
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.demo import DemoOptions, RunRecord, run_demo
 from fjr_control.scenario import load_scenario
@@ -31,16 +32,6 @@ def default_scenario() -> Path:
     """config/paper.yaml as installed (share/fjr_control/config), else the checkout's."""
     installed = find_executable("fjr").parents[2] / "share" / "fjr_control" / "config" / "paper.yaml"
     return installed if installed.is_file() else Path("config/paper.yaml")
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_json_safe(v) for v in value]
-    return value
 
 
 def _fmt(value: float | None, unit: str, digits: str = ".3g") -> str:
@@ -172,7 +163,7 @@ def _demo(args: argparse.Namespace) -> int:
     runs = {record.mode: series(read_run(record.bag)) for record in records}
     figures, _ = write_figures(runs["asmc"], output, label="adaptive sliding (FAT)")
     figures.append(write_comparison([("PI baseline", runs["pi"]), ("adaptive sliding (FAT)", runs["asmc"])], output))
-    (output / "metrics.json").write_text(json.dumps(_json_safe(metrics), indent=2, allow_nan=False) + "\n")
+    (output / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n")
     (output / "report.md").write_text(_report(metrics, records, duration, scenario.rig.period))
     print()
     print(f"{'run':6s} {'RMS error [1, T]':>18s} {'max |e| [1, T]':>16s} {'settling':>10s} {'peak effort':>13s}")

@@ -1,0 +1,78 @@
+"""The 1 kHz rig scenario with model error and a load step, over DDS in lockstep.
+
+The same target as the offline test (test_real_rig.py), kept at full length:
+8 s at 1 ms (8,000 round trips), RMS of the true link-angle error below
+5e-3 rad over the last 2 s, every command within the 2 N m limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from nodeprobe import Probe
+from rosutil import PREFIX
+
+from fjr_control.scenario import load_scenario
+from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, Layout
+
+SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz_model_error.yaml"
+
+
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launcher, ros_context):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    scenario = load_scenario(SCENARIO)
+    duration, limit = scenario.duration, scenario.controller.effort_limit
+    assert (scenario.rig.period, duration, limit, scenario.rig.delay_periods) == (1e-3, 8.0, 2.0, 1)
+    probe = Probe(ros_context)
+    try:
+        commands = probe.record(JOINT_COMMANDS, JointState, raw=True)
+        internals = probe.record(CONTROLLER_STATE, Float64MultiArray, raw=True)
+        truth = probe.record(GROUND_TRUTH, Float64MultiArray, raw=True)
+        launcher.start("fjr_controller", "--ros-args", "--params-file", str(SCENARIO))
+        probe.spin_until(
+            lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[:2]),
+            timeout=30.0,
+            what="the controller's publishers",
+        )
+        sim = launcher.start(
+            "fjr_plant_sim", "--ros-args", "--params-file", str(SCENARIO), "-p", "start_subscribers:=2"
+        )
+        probe.spin_until(lambda: not sim.running(), timeout=240.0, what="the 8 s rig run")
+        assert sim.wait(5.0) == 0, sim.output
+        steps = round(duration / scenario.rig.period)
+        probe.spin_until(
+            lambda: len(internals) >= steps and len(truth) >= steps,
+            timeout=30.0,
+            what=f"the last records (got {len(internals)} controller records, {len(truth)} truths)",
+        )
+    finally:
+        probe.close()
+    efforts = np.array([deserialize_message(m, JointState).effort[0] for m in commands])
+    assert np.all(np.isfinite(efforts)) and np.max(np.abs(efforts)) <= limit
+    rows = [deserialize_message(m, Float64MultiArray) for m in internals]
+    ctrl = {}
+    for msg in rows:
+        r = Layout.unpack(msg.layout.dim[0].label, msg.data)
+        ctrl[int(r["stamp_sec"]) * 1_000_000_000 + int(r["stamp_nanosec"])] = r
+    true_x1 = {}
+    for msg in (deserialize_message(m, Float64MultiArray) for m in truth):
+        r = Layout.unpack(msg.layout.dim[0].label, msg.data)
+        true_x1[int(r["stamp_sec"]) * 1_000_000_000 + int(r["stamp_nanosec"])] = r["x1"]
+    # The controller's yd at a state's stamp (the measurement time) against the true angle at that time.
+    t, e_true = [], []
+    for stamp, r in ctrl.items():
+        if stamp in true_x1:
+            t.append(r["t"])
+            e_true.append(true_x1[stamp] - r["yd"])
+    t, e_true = np.array(t), np.array(e_true)
+    window = t >= duration - 2.0
+    assert window.sum() >= 1900, window.sum()
+    rms = float(np.sqrt(np.mean(e_true[window] ** 2)))
+    assert rms < 5e-3, f"RMS true error {rms:.3g} rad over the last 2 s"
+    assert np.max(np.abs(e_true)) < 1.0  # never diverging
