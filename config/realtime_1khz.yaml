@@ -29,6 +29,8 @@ fjr_controller:
     stiffness: 7.47
     rotor_inertia: 2.16e-3
     gravity: 9.81
+    # Answer only the newest state if the controller falls behind (stale states are useless in realtime).
+    state_queue_depth: 1
 
 fjr_plant_sim:
   ros__parameters:

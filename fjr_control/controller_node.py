@@ -88,7 +88,7 @@ class ControllerNode(Node):
             self._ros2_control_pub = self.create_publisher(
                 Float64MultiArray, self._values["ros2_control_topic"], QOS_DEPTH
             )
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, QOS_DEPTH)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, self._values["state_queue_depth"])
         self.create_service(SetBool, ENABLE_SERVICE, self._on_enable)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)

@@ -162,7 +162,7 @@ SIM_SPECS: tuple[ParamSpec, ...] = (
 ) + PLANT_SPECS
 
 # Parameters only the controller node has (not ControllerConfig fields).
-CONTROLLER_NODE_SPECS = (
+CONTROLLER_NODE_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "ros2_control_topic",
         "",
@@ -176,6 +176,17 @@ CONTROLLER_NODE_SPECS = (
         "a state stamp this far before the previous one restarts the controller (t = 0, estimates "
         "re-initialised); smaller steps back are skipped; 0 = never restart",
         "s",
+    ),
+)
+CONTROLLER_NODE_SPECS += (
+    ParamSpec(
+        "state_queue_depth",
+        10,
+        "keep-last depth of the joint_states subscription (reliable); 1 answers only the newest state "
+        "when the controller falls behind a realtime rig",
+        "1",
+        low=1,
+        read_only=True,
     ),
 )
 CONTROLLER_SPECS = CONTROLLER_SPECS + CONTROLLER_NODE_SPECS
