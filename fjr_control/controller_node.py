@@ -192,6 +192,8 @@ class ControllerNode(Node):
             self._publish_command(stamp, 0.0)
             return
         self._publish_command(stamp, out.u)
+        if not self._state_pub.get_subscription_count():
+            return  # nobody records the internals: save building the record
         yd, e = out.yd, out.e
         self._record.data = array.array(
             "d",

@@ -152,11 +152,15 @@ class PlantSimNode(Node):
         self._publish_clock_and_truth()
 
     def _publish_clock_and_truth(self) -> None:
+        # Skipped without subscribers: building and converting them costs a noticeable part of a period.
         rig = self.rig
         stamp = self._state.header.stamp
         if self.mode == "lockstep":
             self._clock_msg.clock = stamp
-            self._clock_pub.publish(self._clock_msg)
+            if self._clock_pub.get_subscription_count():
+                self._clock_pub.publish(self._clock_msg)
+        if not self._truth_pub.get_subscription_count():
+            return
         f, m = rig.true_f_m()
         x = rig.x
         self._truth.data = array.array(
@@ -166,9 +170,7 @@ class PlantSimNode(Node):
 
     def _resend(self) -> None:
         self._state_pub.publish(self._state)
-        if self.mode == "lockstep":
-            self._clock_pub.publish(self._clock_msg)
-        self._truth_pub.publish(self._truth)
+        self._publish_clock_and_truth()
 
     def _sim_stamp(self) -> Time:
         ns = self.rig.step_index * self._period_ns
