@@ -41,6 +41,9 @@ from fjr_control.ros_params import accepted, declare_specs, merge_checked, refus
 NODE_NAME = "fjr_controller"
 ENABLE_SERVICE = "fjr_controller/enable"
 QOS_DEPTH = 10  # reliable, keep last: lockstep must not lose a message
+# Writers keep more: a reliable reader that falls behind under load (a recorder) gets
+# retransmissions only of what is still in the writer's history.
+PUBLISH_DEPTH = 1000
 FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the zero-effort last command
 _MODE_CODE = {"asmc": 0.0, "pi": 1.0}
 _FAULTS = ("bad_state", "stale_stamp", "repeated_stamp", "restarts", "non_finite_command")
@@ -79,8 +82,8 @@ class ControllerNode(Node):
         self._command.name = [topics.MOTOR_JOINT]
         self._command.effort = array.array("d", [0.0])
         self._record = float64_record(topics.CONTROLLER_STATE_LAYOUT.label, len(topics.CONTROLLER_STATE_LAYOUT.fields))
-        self._command_pub = self.create_publisher(JointState, topics.JOINT_COMMANDS, QOS_DEPTH)
-        self._state_pub = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATE, QOS_DEPTH)
+        self._command_pub = self.create_publisher(JointState, topics.JOINT_COMMANDS, PUBLISH_DEPTH)
+        self._state_pub = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATE, PUBLISH_DEPTH)
         self._ros2_control_pub = None
         self._ros2_control_msg = Float64MultiArray()
         self._ros2_control_msg.data = array.array("d", [0.0])

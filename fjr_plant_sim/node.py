@@ -35,7 +35,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from fjr_control import topics
-from fjr_control.controller_node import QOS_DEPTH, float64_record
+from fjr_control.controller_node import PUBLISH_DEPTH, QOS_DEPTH, float64_record
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.rig import SimulatedRig
 from fjr_control.node_runtime import logger, run
@@ -78,8 +78,8 @@ class PlantSimNode(Node):
         self._state.effort = array.array("d", [0.0, 0.0])
         self._truth = float64_record(topics.GROUND_TRUTH_LAYOUT.label, len(topics.GROUND_TRUTH_LAYOUT.fields))
         self._clock_msg = ClockMsg()
-        self._state_pub = self.create_publisher(JointState, topics.JOINT_STATES, QOS_DEPTH)
-        self._truth_pub = self.create_publisher(type(self._truth), topics.GROUND_TRUTH, QOS_DEPTH)
+        self._state_pub = self.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_DEPTH)
+        self._truth_pub = self.create_publisher(type(self._truth), topics.GROUND_TRUTH, PUBLISH_DEPTH)
         self._pending_stamp = (-1, -1)  # (sec, nanosec) of the state waiting for its command
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":

@@ -76,7 +76,7 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
     assert sim.wait(5.0) == 0, sim.output
     probe.spin_until(
         lambda: len(commands) >= periods + 1 and len(internals) >= periods + 1,
-        timeout=30.0,
+        timeout=60.0,
         what=f"the last messages to reach the probe (got {len(states)} states, {len(commands)} commands, "
         f"{len(internals)} records)",
     )
@@ -102,7 +102,7 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
     controller.stop(signal.SIGTERM)
     assert controller.process.returncode == 0, controller.output
     last = probe.spin_until(
-        lambda: len(probe.got[JOINT_COMMANDS]) > periods + 1, timeout=10.0, what="the zero-effort last command"
+        lambda: len(probe.got[JOINT_COMMANDS]) > periods + 1, timeout=30.0, what="the zero-effort last command"
     )
     last = deserialize_message(probe.got[JOINT_COMMANDS][-1], JointState)
     assert last.effort[0] == 0.0 and stamp_ns(last) == periods * 100_000
