@@ -204,6 +204,11 @@ def test_controller_parameters_arming_and_bad_input(launcher, probe):
     (result,) = probe.set_parameters("fjr_controller", m_hat_floor=20.0)  # above the ceiling of 10
     assert not result.successful and "m_hat_ceiling" in result.reason
     assert abs(exchange()) == pytest.approx(2.0)  # still running with the old values
+    # A basis change is accepted while running: the basis is rebuilt, the estimates re-initialised.
+    (result,) = probe.set_parameters("fjr_controller", basis_count=50)
+    assert result.successful
+    assert abs(exchange()) == pytest.approx(2.0)
+    assert "basis changed" in controller.output
 
     # Bad states get no command: NaN, a missing joint, a stamp that does not advance.
     n = len(commands)
@@ -285,3 +290,36 @@ def test_lockstep_sim_stops_with_an_error_without_a_controller(launcher):
     sim = launcher.start("fjr_plant_sim", "--ros-args", "-p", "lockstep_timeout:=1.0")
     assert sim.wait(60.0) == 1
     assert "lockstep_timeout" in sim.output
+
+
+def test_lockstep_sim_waits_for_the_command_with_the_pending_stamp(launcher, probe):
+    """The probe plays the controller: only a valid command stamped t_k advances the sim to t_k+1."""
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import JointState
+
+    states = probe.record(JOINT_STATES, JointState)
+    driver = probe.node.create_publisher(JointState, JOINT_COMMANDS, 10)
+    sim = launcher.start(
+        "fjr_plant_sim", "--ros-args", "-p", "period:=0.001", "-p", "duration:=0.002", "-p", "resend_interval:=5.0"
+    )
+    probe.spin_until(lambda: states, timeout=30.0, what="the first state")
+    assert stamp_ns(states[0]) == 0 and states[0].name == ["link_joint", "motor_joint"]
+
+    def send(u, *, stamp_ns_=0, name="motor_joint"):
+        msg = JointState(name=[name], effort=[u])
+        msg.header.stamp = Time(sec=0, nanosec=stamp_ns_)
+        driver.publish(msg)
+
+    send(1.0, stamp_ns_=5)  # stale stamp
+    send(1.0, name="elbow")  # no motor_joint
+    send(math.nan)  # not finite
+    send(0.5)  # the one that counts
+    probe.spin_until(lambda: len(states) >= 2, timeout=10.0, what="the state at t = 1 ms")
+    assert stamp_ns(states[1]) == 1_000_000 and states[1].effort[1] == 0.5  # applied over [0, 1 ms]
+    assert len(states) == 2  # the bad commands advanced nothing
+    send(20.0, stamp_ns_=1_000_000)
+    probe.spin_until(lambda: len(states) >= 3, timeout=10.0, what="the state at t = 2 ms")
+    assert states[2].effort[1] == 20.0
+    send(0.0, stamp_ns_=2_000_000)  # answers the state at duration: the run ends
+    assert sim.wait(30.0) == 0
+    assert '"stale": 1' in sim.output and '"ignored": 2' in sim.output and '"commands": 3' in sim.output
