@@ -57,8 +57,8 @@ def float64_record(label: str, size: int) -> Float64MultiArray:
     return msg
 
 
-def stamp_seconds(stamp: Time) -> float:
-    return float(stamp.sec) + 1.0e-9 * float(stamp.nanosec)
+def stamp_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 class ControllerNode(Node):
@@ -77,6 +77,7 @@ class ControllerNode(Node):
         self._link = self._motor = -1
         self._last_stamp: Time | None = None
         self._last_stamp_s = -math.inf
+        self._epoch_ns: int | None = None
 
         self._command = JointState()
         self._command.name = [topics.MOTOR_JOINT]
@@ -162,7 +163,12 @@ class ControllerNode(Node):
             self._fault("bad_state", "joint_states with a non-finite value: no command")
             return
         stamp = msg.header.stamp
-        t = stamp_seconds(stamp)
+        ns = stamp_ns(stamp)
+        if self._epoch_ns is None:
+            self._epoch_ns = ns
+        # Seconds since the first stamp, from exact integers: wall-clock stamps (~1.8e9 s) as
+        # doubles would carry ~0.2 us of rounding into every dt.
+        t = (ns - self._epoch_ns) * 1.0e-9
         if self._last_stamp is not None and not t > self._last_stamp_s:
             if t == self._last_stamp_s:
                 self.faults["repeated_stamp"] += 1
