@@ -149,6 +149,17 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
         assert all(r["u_applied"] == m.effort[1] for r, m in zip(rows, states, strict=True))
     assert len(runs[0]) == 501
     assert runs[0] == runs[1]  # bit for bit, noise included (seeded)
+    # And the same closed loop as the offline runner (the core without ROS), up to float round-off.
+    from dataclasses import replace
+
+    from fjr_control.core.closed_loop import run_closed_loop
+    from fjr_control.scenario import load_scenario
+
+    scenario = load_scenario(PAPER)
+    offline = run_closed_loop(scenario.controller, replace(scenario.rig, noise_std=1.0e-4), duration=0.05)
+    true_x = np.array([[r["x1"], r["x2"], r["x3"], r["x4"]] for r in rows])
+    expected = np.column_stack([offline.series[name] for name in ("x1", "x2", "x3", "x4")])
+    assert np.allclose(true_x, expected, rtol=1e-9, atol=1e-12), np.max(np.abs(true_x - expected))
 
 
 def test_controller_parameters_arming_and_bad_input(launcher, probe):
