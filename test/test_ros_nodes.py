@@ -6,7 +6,9 @@ process even when a test fails.
 
 from __future__ import annotations
 
+import json
 import math
+import re
 import signal
 
 import numpy as np
@@ -36,6 +38,11 @@ def probe(ros_context):
 
 def stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def truth_ns(msg) -> int:
+    r = record(msg)
+    return int(r["stamp_sec"]) * 1_000_000_000 + int(r["stamp_nanosec"])
 
 
 def record(msg) -> dict[str, float]:
@@ -72,10 +79,22 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
         "fjr_plant_sim", "--ros-args", "--params-file", PAPER, "-p", "duration:=1.0", "-p", "start_subscribers:=2"
     )
     periods = 10_000  # 1 s at 0.1 ms
+    end_ns = periods * 100_000
     probe.spin_until(lambda: not sim.running(), timeout=150.0, what="the sim to finish its 1 s run")
     assert sim.wait(5.0) == 0, sim.output
+    # The sim's own count: every state it published got its command (it counts only matching ones).
+    summary = json.loads(re.search(r"lockstep: done at t = 1 s; (\{.*\})", sim.output).group(1))
+    assert summary["states"] == summary["commands"] == periods + 1 and summary["ignored"] == 0
+
+    def last_stamp(raw, msg_type):
+        return raw and stamp_ns(deserialize_message(raw[-1], msg_type))
+
+    def last_t(raw):
+        return raw and record(deserialize_message(raw[-1], Float64MultiArray))["t"]
+
+    # Each writer is ordered and reliable: once its last message is here, all of it is.
     probe.spin_until(
-        lambda: len(commands) >= periods + 1 and len(internals) >= periods + 1,
+        lambda: len(states) >= periods + 1 and last_stamp(commands, JointState) == end_ns and last_t(internals) == 1.0,
         timeout=60.0,
         what=f"the last messages to reach the probe (got {len(states)} states, {len(commands)} commands, "
         f"{len(internals)} records)",
@@ -85,27 +104,30 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
     internals = [deserialize_message(m, Float64MultiArray) for m in internals]
     state_stamps = [stamp_ns(m) for m in states]
     command_stamps = [stamp_ns(m) for m in commands]
-    # One state per period, 0 .. 1 s, and exactly one command answering each.
+    # One state per period, 0 .. 1 s (resends only repeat one), one command answering each; the
+    # controller answers a resent state again, so duplicates are at most the sim's resends.
     assert sorted(set(state_stamps)) == [k * 100_000 for k in range(periods + 1)]
-    assert sorted(command_stamps) == sorted(state_stamps), "commands do not answer the states one to one"
+    assert len(state_stamps) - (periods + 1) <= summary["resends"]
+    assert set(command_stamps) <= set(state_stamps)
+    assert len(command_stamps) - len(set(command_stamps)) <= summary["resends"] + summary["stale"]
+    assert len(set(command_stamps)) >= periods  # the probe's command reader may match a moment late
     assert all(m.name == ["motor_joint"] and len(m.effort) == 1 for m in commands)
 
     rows = [record(m) for m in internals]
     t = np.array([r["t"] for r in rows])
     e = np.array([r["e"] for r in rows])
-    assert t[0] == 0.0 and abs(t[-1] - 1.0) < 1e-9
+    assert abs(t[-1] - 1.0) < 1e-9 and np.all(np.diff(t) > 0)
     last_half = e[t >= 0.5]
     rms = float(np.sqrt(np.mean(last_half**2)))
-    assert last_half.size >= periods // 2 and rms < 1e-3, f"RMS error {rms} rad over the last half"
+    assert last_half.size == periods // 2 + 1 and rms < 1e-3, f"RMS error {rms} rad over the last half"
     # The controller keeps running until signalled; then its last command is zero effort.
     assert controller.running()
+    n = len(probe.got[JOINT_COMMANDS])
     controller.stop(signal.SIGTERM)
     assert controller.process.returncode == 0, controller.output
-    last = probe.spin_until(
-        lambda: len(probe.got[JOINT_COMMANDS]) > periods + 1, timeout=30.0, what="the zero-effort last command"
-    )
+    probe.spin_until(lambda: len(probe.got[JOINT_COMMANDS]) > n, timeout=30.0, what="the zero-effort last command")
     last = deserialize_message(probe.got[JOINT_COMMANDS][-1], JointState)
-    assert last.effort[0] == 0.0 and stamp_ns(last) == periods * 100_000
+    assert last.effort[0] == 0.0 and stamp_ns(last) == end_ns
 
 
 def test_lockstep_runs_are_deterministic(launcher, probe):
@@ -137,16 +159,22 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
         )
         probe.spin_until(lambda sim=sim: not sim.running(), timeout=60.0, what="a short lockstep run")
         assert sim.wait(5.0) == 0
+        # The truth of the last state comes last on its (ordered, reliable) writer.
         probe.spin_until(
-            lambda states=states, truth=truth: len(states) >= 501 and len(truth) >= 501, timeout=10.0, what="all states"
+            lambda states=states, truth=truth: len(states) >= 501 and truth and truth_ns(truth[-1]) == 50_000_000,
+            timeout=30.0,
+            what="all states and the last ground truth",
         )
         runs.append([(stamp_ns(m), *m.position, *m.velocity, *m.effort) for m in states])
-        # Ground truth goes with each state: same stamp, the true x before the measurement noise.
+        # Ground truth goes with each state: same stamp, the true x before the measurement noise. The
+        # truth reader may match the sim's writer a little after the run started: compare by stamp.
+        by_stamp = {stamp_ns(m): m for m in states}
         rows = [record(m) for m in truth]
-        assert [int(r["stamp_sec"]) * 10**9 + int(r["stamp_nanosec"]) for r in rows] == [r[0] for r in runs[-1]]
-        noise = np.array([[r["x1"], r["x3"]] for r in rows]) - np.array([m.position for m in states])
+        assert len(rows) >= 250 and all(truth_ns(m) in by_stamp for m in truth)
+        measured = np.array([by_stamp[truth_ns(m)].position for m in truth])
+        noise = np.array([[r["x1"], r["x3"]] for r in rows]) - measured
         assert 0.5e-4 < noise.std() < 2e-4 and rows[-1]["m"] == pytest.approx(7.47 / (1.35e-4 * 2.16e-3))
-        assert all(r["u_applied"] == m.effort[1] for r, m in zip(rows, states, strict=True))
+        assert all(r["u_applied"] == by_stamp[truth_ns(m)].effort[1] for r, m in zip(rows, truth, strict=True))
     assert len(runs[0]) == 501
     assert runs[0] == runs[1]  # bit for bit, noise included (seeded)
     # And the same closed loop as the offline runner (the core without ROS), up to float round-off.
@@ -158,7 +186,8 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
     scenario = load_scenario(PAPER)
     offline = run_closed_loop(scenario.controller, replace(scenario.rig, noise_std=1.0e-4), duration=0.05)
     true_x = np.array([[r["x1"], r["x2"], r["x3"], r["x4"]] for r in rows])
-    expected = np.column_stack([offline.series[name] for name in ("x1", "x2", "x3", "x4")])
+    index = [truth_ns(m) // 100_000 for m in truth]
+    expected = np.column_stack([offline.series[name][index] for name in ("x1", "x2", "x3", "x4")])
     assert np.allclose(true_x, expected, rtol=1e-9, atol=1e-12), np.max(np.abs(true_x - expected))
 
 
