@@ -143,7 +143,7 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
             for topic in (JOINT_STATES, JOINT_COMMANDS, GROUND_TRUTH)
             for arg in ("-r", f"{topic}:=run{run}/{topic}")
         )
-        launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER, *remap)
+        # The sim first (it waits for the controller), so the probe can match its writers before the run.
         sim = launcher.start(
             "fjr_plant_sim",
             "--ros-args",
@@ -157,6 +157,12 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
             "start_subscribers:=2",
             *remap,
         )
+        probe.spin_until(
+            lambda readers=probe.subscriptions[-2:]: all(sub.get_publisher_count() for sub in readers),
+            timeout=30.0,
+            what="the sim's writers",
+        )
+        launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER, *remap)
         probe.spin_until(lambda sim=sim: not sim.running(), timeout=60.0, what="a short lockstep run")
         assert sim.wait(5.0) == 0
         # The truth of the last state comes last on its (ordered, reliable) writer.
