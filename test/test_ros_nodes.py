@@ -171,7 +171,11 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
             timeout=30.0,
             what="all states and the last ground truth",
         )
-        runs.append([(stamp_ns(m), *m.position, *m.velocity, *m.effort) for m in states])
+        # A resent state (its command was slow or lost at start-up) is the same message again.
+        unique = {stamp_ns(m): (stamp_ns(m), *m.position, *m.velocity, *m.effort) for m in reversed(states)}
+        assert len(states) - len(unique) <= json.loads(re.findall(r"\{.*\}", sim.output)[-1])["resends"]
+        assert all((stamp_ns(m), *m.position, *m.velocity, *m.effort) == unique[stamp_ns(m)] for m in states)
+        runs.append(sorted(unique.values()))
         # Ground truth goes with each state: same stamp, the true x before the measurement noise. The
         # truth reader may match the sim's writer a little after the run started: compare by stamp.
         by_stamp = {stamp_ns(m): m for m in states}
