@@ -40,9 +40,10 @@ from fjr_control.ros_params import accepted, declare_specs, merge_checked, refus
 
 NODE_NAME = "fjr_controller"
 ENABLE_SERVICE = "fjr_controller/enable"
-# Reliable, keep last: a reader (recorder, probe) that falls behind by fewer than this many
-# messages loses none; the sim does not wait for it, only for the controller.
-QOS_DEPTH = 10_000
+QOS_DEPTH = 10  # reliable, keep last: lockstep must not lose a message
+# Writers keep more: a reliable reader that falls behind under load (a recorder) gets
+# retransmissions only of what is still in the writer's history.
+PUBLISH_DEPTH = 10_000  # ~1 MB a topic at most; a recorder may lag seconds of a 0.1 ms run
 FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the zero-effort last command
 _MODE_CODE = {"asmc": 0.0, "pi": 1.0}
 _FAULTS = ("bad_state", "stale_stamp", "repeated_stamp", "restarts", "non_finite_command")
@@ -56,8 +57,8 @@ def float64_record(label: str, size: int) -> Float64MultiArray:
     return msg
 
 
-def stamp_seconds(stamp: Time) -> float:
-    return float(stamp.sec) + 1.0e-9 * float(stamp.nanosec)
+def stamp_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 class ControllerNode(Node):
@@ -76,13 +77,14 @@ class ControllerNode(Node):
         self._link = self._motor = -1
         self._last_stamp: Time | None = None
         self._last_stamp_s = -math.inf
+        self._epoch_ns: int | None = None
 
         self._command = JointState()
         self._command.name = [topics.MOTOR_JOINT]
         self._command.effort = array.array("d", [0.0])
         self._record = float64_record(topics.CONTROLLER_STATE_LAYOUT.label, len(topics.CONTROLLER_STATE_LAYOUT.fields))
-        self._command_pub = self.create_publisher(JointState, topics.JOINT_COMMANDS, QOS_DEPTH)
-        self._state_pub = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATE, QOS_DEPTH)
+        self._command_pub = self.create_publisher(JointState, topics.JOINT_COMMANDS, PUBLISH_DEPTH)
+        self._state_pub = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATE, PUBLISH_DEPTH)
         self._ros2_control_pub = None
         self._ros2_control_msg = Float64MultiArray()
         self._ros2_control_msg.data = array.array("d", [0.0])
@@ -90,7 +92,7 @@ class ControllerNode(Node):
             self._ros2_control_pub = self.create_publisher(
                 Float64MultiArray, self._values["ros2_control_topic"], QOS_DEPTH
             )
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, QOS_DEPTH)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, self._values["state_queue_depth"])
         self.create_service(SetBool, ENABLE_SERVICE, self._on_enable)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -161,7 +163,12 @@ class ControllerNode(Node):
             self._fault("bad_state", "joint_states with a non-finite value: no command")
             return
         stamp = msg.header.stamp
-        t = stamp_seconds(stamp)
+        ns = stamp_ns(stamp)
+        if self._epoch_ns is None:
+            self._epoch_ns = ns
+        # Seconds since the first stamp, from exact integers: wall-clock stamps (~1.8e9 s) as
+        # doubles would carry ~0.2 us of rounding into every dt.
+        t = (ns - self._epoch_ns) * 1.0e-9
         if self._last_stamp is not None and not t > self._last_stamp_s:
             if t == self._last_stamp_s:
                 self.faults["repeated_stamp"] += 1
@@ -194,6 +201,8 @@ class ControllerNode(Node):
             self._publish_command(stamp, 0.0)
             return
         self._publish_command(stamp, out.u)
+        if not self._state_pub.get_subscription_count():
+            return  # nobody records the internals: save building the record
         yd, e = out.yd, out.e
         self._record.data = array.array(
             "d",

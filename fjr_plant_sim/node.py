@@ -35,7 +35,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from fjr_control import topics
-from fjr_control.controller_node import QOS_DEPTH, float64_record
+from fjr_control.controller_node import PUBLISH_DEPTH, QOS_DEPTH, float64_record
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.rig import SimulatedRig
 from fjr_control.node_runtime import logger, run
@@ -78,8 +78,8 @@ class PlantSimNode(Node):
         self._state.effort = array.array("d", [0.0, 0.0])
         self._truth = float64_record(topics.GROUND_TRUTH_LAYOUT.label, len(topics.GROUND_TRUTH_LAYOUT.fields))
         self._clock_msg = ClockMsg()
-        self._state_pub = self.create_publisher(JointState, topics.JOINT_STATES, QOS_DEPTH)
-        self._truth_pub = self.create_publisher(type(self._truth), topics.GROUND_TRUTH, QOS_DEPTH)
+        self._state_pub = self.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_DEPTH)
+        self._truth_pub = self.create_publisher(type(self._truth), topics.GROUND_TRUTH, PUBLISH_DEPTH)
         self._pending_stamp = (-1, -1)  # (sec, nanosec) of the state waiting for its command
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":
@@ -152,11 +152,15 @@ class PlantSimNode(Node):
         self._publish_clock_and_truth()
 
     def _publish_clock_and_truth(self) -> None:
+        # Skipped without subscribers: building and converting them costs a noticeable part of a period.
         rig = self.rig
         stamp = self._state.header.stamp
         if self.mode == "lockstep":
             self._clock_msg.clock = stamp
-            self._clock_pub.publish(self._clock_msg)
+            if self._clock_pub.get_subscription_count():
+                self._clock_pub.publish(self._clock_msg)
+        if not self._truth_pub.get_subscription_count():
+            return
         f, m = rig.true_f_m()
         x = rig.x
         self._truth.data = array.array(
@@ -166,9 +170,7 @@ class PlantSimNode(Node):
 
     def _resend(self) -> None:
         self._state_pub.publish(self._state)
-        if self.mode == "lockstep":
-            self._clock_pub.publish(self._clock_msg)
-        self._truth_pub.publish(self._truth)
+        self._publish_clock_and_truth()
 
     def _sim_stamp(self) -> Time:
         ns = self.rig.step_index * self._period_ns

@@ -6,7 +6,9 @@ process even when a test fails.
 
 from __future__ import annotations
 
+import json
 import math
+import re
 import signal
 
 import numpy as np
@@ -36,6 +38,11 @@ def probe(ros_context):
 
 def stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def truth_ns(msg) -> int:
+    r = record(msg)
+    return int(r["stamp_sec"]) * 1_000_000_000 + int(r["stamp_nanosec"])
 
 
 def record(msg) -> dict[str, float]:
@@ -72,11 +79,23 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
         "fjr_plant_sim", "--ros-args", "--params-file", PAPER, "-p", "duration:=1.0", "-p", "start_subscribers:=2"
     )
     periods = 10_000  # 1 s at 0.1 ms
+    end_ns = periods * 100_000
     probe.spin_until(lambda: not sim.running(), timeout=150.0, what="the sim to finish its 1 s run")
     assert sim.wait(5.0) == 0, sim.output
+    # The sim's own count: every state it published got its command (it counts only matching ones).
+    summary = json.loads(re.search(r"lockstep: done at t = 1 s; (\{.*\})", sim.output).group(1))
+    assert summary["states"] == summary["commands"] == periods + 1 and summary["ignored"] == 0
+
+    def last_stamp(raw, msg_type):
+        return raw and stamp_ns(deserialize_message(raw[-1], msg_type))
+
+    def last_t(raw):
+        return raw and record(deserialize_message(raw[-1], Float64MultiArray))["t"]
+
+    # Each writer is ordered and reliable: once its last message is here, all of it is.
     probe.spin_until(
-        lambda: len(commands) >= periods + 1 and len(internals) >= periods + 1,
-        timeout=30.0,
+        lambda: len(states) >= periods + 1 and last_stamp(commands, JointState) == end_ns and last_t(internals) == 1.0,
+        timeout=60.0,
         what=f"the last messages to reach the probe (got {len(states)} states, {len(commands)} commands, "
         f"{len(internals)} records)",
     )
@@ -85,27 +104,30 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
     internals = [deserialize_message(m, Float64MultiArray) for m in internals]
     state_stamps = [stamp_ns(m) for m in states]
     command_stamps = [stamp_ns(m) for m in commands]
-    # One state per period, 0 .. 1 s, and exactly one command answering each.
+    # One state per period, 0 .. 1 s (resends only repeat one), one command answering each; the
+    # controller answers a resent state again, so duplicates are at most the sim's resends.
     assert sorted(set(state_stamps)) == [k * 100_000 for k in range(periods + 1)]
-    assert sorted(command_stamps) == sorted(state_stamps), "commands do not answer the states one to one"
+    assert len(state_stamps) - (periods + 1) <= summary["resends"]
+    assert set(command_stamps) <= set(state_stamps)
+    assert len(command_stamps) - len(set(command_stamps)) <= summary["resends"] + summary["stale"]
+    assert len(set(command_stamps)) >= periods  # the probe's command reader may match a moment late
     assert all(m.name == ["motor_joint"] and len(m.effort) == 1 for m in commands)
 
     rows = [record(m) for m in internals]
     t = np.array([r["t"] for r in rows])
     e = np.array([r["e"] for r in rows])
-    assert t[0] == 0.0 and abs(t[-1] - 1.0) < 1e-9
+    assert abs(t[-1] - 1.0) < 1e-9 and np.all(np.diff(t) > 0)
     last_half = e[t >= 0.5]
     rms = float(np.sqrt(np.mean(last_half**2)))
-    assert last_half.size >= periods // 2 and rms < 1e-3, f"RMS error {rms} rad over the last half"
+    assert last_half.size == periods // 2 + 1 and rms < 1e-3, f"RMS error {rms} rad over the last half"
     # The controller keeps running until signalled; then its last command is zero effort.
     assert controller.running()
+    n = len(probe.got[JOINT_COMMANDS])
     controller.stop(signal.SIGTERM)
     assert controller.process.returncode == 0, controller.output
-    last = probe.spin_until(
-        lambda: len(probe.got[JOINT_COMMANDS]) > periods + 1, timeout=10.0, what="the zero-effort last command"
-    )
+    probe.spin_until(lambda: len(probe.got[JOINT_COMMANDS]) > n, timeout=30.0, what="the zero-effort last command")
     last = deserialize_message(probe.got[JOINT_COMMANDS][-1], JointState)
-    assert last.effort[0] == 0.0 and stamp_ns(last) == periods * 100_000
+    assert last.effort[0] == 0.0 and stamp_ns(last) == end_ns
 
 
 def test_lockstep_runs_are_deterministic(launcher, probe):
@@ -121,7 +143,7 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
             for topic in (JOINT_STATES, JOINT_COMMANDS, GROUND_TRUTH)
             for arg in ("-r", f"{topic}:=run{run}/{topic}")
         )
-        launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER, *remap)
+        # The sim first (it waits for the controller), so the probe can match its writers before the run.
         sim = launcher.start(
             "fjr_plant_sim",
             "--ros-args",
@@ -135,20 +157,48 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
             "start_subscribers:=2",
             *remap,
         )
+        probe.spin_until(
+            lambda readers=probe.subscriptions[-2:]: all(sub.get_publisher_count() for sub in readers),
+            timeout=30.0,
+            what="the sim's writers",
+        )
+        launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER, *remap)
         probe.spin_until(lambda sim=sim: not sim.running(), timeout=60.0, what="a short lockstep run")
         assert sim.wait(5.0) == 0
+        # The truth of the last state comes last on its (ordered, reliable) writer.
         probe.spin_until(
-            lambda states=states, truth=truth: len(states) >= 501 and len(truth) >= 501, timeout=10.0, what="all states"
+            lambda states=states, truth=truth: len(states) >= 501 and truth and truth_ns(truth[-1]) == 50_000_000,
+            timeout=30.0,
+            what="all states and the last ground truth",
         )
-        runs.append([(stamp_ns(m), *m.position, *m.velocity, *m.effort) for m in states])
-        # Ground truth goes with each state: same stamp, the true x before the measurement noise.
+        # A resent state (its command was slow or lost at start-up) is the same message again.
+        unique = {stamp_ns(m): (stamp_ns(m), *m.position, *m.velocity, *m.effort) for m in reversed(states)}
+        assert len(states) - len(unique) <= json.loads(re.findall(r"\{.*\}", sim.output)[-1])["resends"]
+        assert all((stamp_ns(m), *m.position, *m.velocity, *m.effort) == unique[stamp_ns(m)] for m in states)
+        runs.append(sorted(unique.values()))
+        # Ground truth goes with each state: same stamp, the true x before the measurement noise. The
+        # truth reader may match the sim's writer a little after the run started: compare by stamp.
+        by_stamp = {stamp_ns(m): m for m in states}
         rows = [record(m) for m in truth]
-        assert [int(r["stamp_sec"]) * 10**9 + int(r["stamp_nanosec"]) for r in rows] == [r[0] for r in runs[-1]]
-        noise = np.array([[r["x1"], r["x3"]] for r in rows]) - np.array([m.position for m in states])
+        assert len(rows) >= 250 and all(truth_ns(m) in by_stamp for m in truth)
+        measured = np.array([by_stamp[truth_ns(m)].position for m in truth])
+        noise = np.array([[r["x1"], r["x3"]] for r in rows]) - measured
         assert 0.5e-4 < noise.std() < 2e-4 and rows[-1]["m"] == pytest.approx(7.47 / (1.35e-4 * 2.16e-3))
-        assert all(r["u_applied"] == m.effort[1] for r, m in zip(rows, states, strict=True))
+        assert all(r["u_applied"] == by_stamp[truth_ns(m)].effort[1] for r, m in zip(rows, truth, strict=True))
     assert len(runs[0]) == 501
     assert runs[0] == runs[1]  # bit for bit, noise included (seeded)
+    # And the same closed loop as the offline runner (the core without ROS), up to float round-off.
+    from dataclasses import replace
+
+    from fjr_control.core.closed_loop import run_closed_loop
+    from fjr_control.scenario import load_scenario
+
+    scenario = load_scenario(PAPER)
+    offline = run_closed_loop(scenario.controller, replace(scenario.rig, noise_std=1.0e-4), duration=0.05)
+    true_x = np.array([[r["x1"], r["x2"], r["x3"], r["x4"]] for r in rows])
+    index = [truth_ns(m) // 100_000 for m in truth]
+    expected = np.column_stack([offline.series[name][index] for name in ("x1", "x2", "x3", "x4")])
+    assert np.allclose(true_x, expected, rtol=1e-9, atol=1e-12), np.max(np.abs(true_x - expected))
 
 
 def test_controller_parameters_arming_and_bad_input(launcher, probe):
@@ -204,6 +254,11 @@ def test_controller_parameters_arming_and_bad_input(launcher, probe):
     (result,) = probe.set_parameters("fjr_controller", m_hat_floor=20.0)  # above the ceiling of 10
     assert not result.successful and "m_hat_ceiling" in result.reason
     assert abs(exchange()) == pytest.approx(2.0)  # still running with the old values
+    # A basis change is accepted while running: the basis is rebuilt, the estimates re-initialised.
+    (result,) = probe.set_parameters("fjr_controller", basis_count=50)
+    assert result.successful
+    assert abs(exchange()) == pytest.approx(2.0)
+    assert "basis changed" in controller.output
 
     # Bad states get no command: NaN, a missing joint, a stamp that does not advance.
     n = len(commands)
@@ -285,3 +340,36 @@ def test_lockstep_sim_stops_with_an_error_without_a_controller(launcher):
     sim = launcher.start("fjr_plant_sim", "--ros-args", "-p", "lockstep_timeout:=1.0")
     assert sim.wait(60.0) == 1
     assert "lockstep_timeout" in sim.output
+
+
+def test_lockstep_sim_waits_for_the_command_with_the_pending_stamp(launcher, probe):
+    """The probe plays the controller: only a valid command stamped t_k advances the sim to t_k+1."""
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import JointState
+
+    states = probe.record(JOINT_STATES, JointState)
+    driver = probe.node.create_publisher(JointState, JOINT_COMMANDS, 10)
+    sim = launcher.start(
+        "fjr_plant_sim", "--ros-args", "-p", "period:=0.001", "-p", "duration:=0.002", "-p", "resend_interval:=5.0"
+    )
+    probe.spin_until(lambda: states, timeout=30.0, what="the first state")
+    assert stamp_ns(states[0]) == 0 and states[0].name == ["link_joint", "motor_joint"]
+
+    def send(u, *, stamp_ns_=0, name="motor_joint"):
+        msg = JointState(name=[name], effort=[u])
+        msg.header.stamp = Time(sec=0, nanosec=stamp_ns_)
+        driver.publish(msg)
+
+    send(1.0, stamp_ns_=5)  # stale stamp
+    send(1.0, name="elbow")  # no motor_joint
+    send(math.nan)  # not finite
+    send(0.5)  # the one that counts
+    probe.spin_until(lambda: len(states) >= 2, timeout=10.0, what="the state at t = 1 ms")
+    assert stamp_ns(states[1]) == 1_000_000 and states[1].effort[1] == 0.5  # applied over [0, 1 ms]
+    assert len(states) == 2  # the bad commands advanced nothing
+    send(20.0, stamp_ns_=1_000_000)
+    probe.spin_until(lambda: len(states) >= 3, timeout=10.0, what="the state at t = 2 ms")
+    assert states[2].effort[1] == 20.0
+    send(0.0, stamp_ns_=2_000_000)  # answers the state at duration: the run ends
+    assert sim.wait(30.0) == 0
+    assert '"stale": 1' in sim.output and '"ignored": 2' in sim.output and '"commands": 3' in sim.output
