@@ -86,8 +86,8 @@ CONTROLLER_STATE_LAYOUT = Layout(
 GROUND_TRUTH_LAYOUT = Layout(
     "fjr_plant_sim_ground_truth",
     (
-        "stamp_sec",  # of the joint_states message published with it
-        "stamp_nanosec",
+        "stamp_sec",  # rig time of the true state: the stamp of the joint_states published with it,
+        "stamp_nanosec",  # or delay_periods later than that stamp when the measurement is delayed
         "t",  # s of simulated time
         "f",  # true f(x) of eq. (8), rad/s^4
         "m",  # true m = K/(I J)

@@ -67,6 +67,18 @@ class PlantSimNode(Node):
         if self._period_ns < 1:
             raise InvalidArgumentError("period must be at least 1 ns")
         self._last_step = round(values["duration"] / self.period) if values["duration"] > 0.0 else -1
+        # A state is stamped with its measurement time (interfaces.md), delay_periods before the
+        # rig's time; clock and ground truth carry the rig's time. In lockstep the rig first rests
+        # delay_periods at zero effort, so the first state is the one measured at t = 0 (no stamp < 0)
+        # and the run ends with the state measured at t = duration.
+        delay = self.rig.config.delay_periods
+        if self.mode == "lockstep" and delay:
+            for _ in range(delay):
+                self.rig.measure()
+                self.rig.advance(0.0)
+            if self._last_step >= 0:
+                self._last_step += delay
+        self._rig_stamp = Time()
         self.counts: dict[str, float] = dict.fromkeys(
             ("states", "commands", "stale", "ignored", "resends", "timed_out"), 0
         )
@@ -137,9 +149,14 @@ class PlantSimNode(Node):
         return float(u)
 
     def _publish_state(self, stamp: Time) -> None:
-        """Measure and publish the current state with ``stamp`` (once per period)."""
+        """Measure and publish the current state (once per period); ``stamp`` is the rig's time."""
         rig = self.rig
         y = rig.measure()
+        self._rig_stamp = stamp
+        if rig.measurement_time != rig.time:
+            ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+            ns -= round((rig.time - rig.measurement_time) / self.period) * self._period_ns
+            stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
         state = self._state
         state.header.stamp = stamp
         state.position[0], state.position[1] = y[0], y[2]
@@ -154,7 +171,7 @@ class PlantSimNode(Node):
     def _publish_clock_and_truth(self) -> None:
         # Skipped without subscribers: building and converting them costs a noticeable part of a period.
         rig = self.rig
-        stamp = self._state.header.stamp
+        stamp = self._rig_stamp
         if self.mode == "lockstep":
             self._clock_msg.clock = stamp
             if self._clock_pub.get_subscription_count():

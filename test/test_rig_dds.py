@@ -12,7 +12,7 @@ from nodeprobe import Probe
 from rosutil import PREFIX
 
 from fjr_control.scenario import load_scenario
-from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, Layout
+from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES, Layout
 
 SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz_model_error.yaml"
 
@@ -31,12 +31,14 @@ def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launc
     assert (scenario.rig.period, duration, limit, scenario.rig.delay_periods) == (1e-3, 8.0, 2.0, 1)
     probe = Probe(ros_context)
     try:
+        # The probe also reads joint_states, so the sim starts only once both of its readers match.
+        probe.record(JOINT_STATES, JointState, raw=True)
         commands = probe.record(JOINT_COMMANDS, JointState, raw=True)
         internals = probe.record(CONTROLLER_STATE, Float64MultiArray, raw=True)
         truth = probe.record(GROUND_TRUTH, Float64MultiArray, raw=True)
         launcher.start("fjr_controller", "--ros-args", "--params-file", str(SCENARIO))
         probe.spin_until(
-            lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[:2]),
+            lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[1:3]),
             timeout=30.0,
             what="the controller's publishers",
         )
@@ -74,5 +76,8 @@ def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launc
     window = t >= duration - 2.0
     assert window.sum() >= 1900, window.sum()
     rms = float(np.sqrt(np.mean(e_true[window] ** 2)))
+    print(
+        f"rig_1khz_model_error over DDS: RMS true error {rms:.3g} rad over the last 2 s, peak |u| {np.max(np.abs(efforts)):.3g} N m"
+    )
     assert rms < 5e-3, f"RMS true error {rms:.3g} rad over the last 2 s"
     assert np.max(np.abs(e_true)) < 1.0  # never diverging
