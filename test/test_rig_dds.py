@@ -77,7 +77,8 @@ def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launc
     assert window.sum() >= 1900, window.sum()
     rms = float(np.sqrt(np.mean(e_true[window] ** 2)))
     print(
-        f"rig_1khz_model_error over DDS: RMS true error {rms:.3g} rad over the last 2 s, peak |u| {np.max(np.abs(efforts)):.3g} N m"
+        f"rig_1khz_model_error over DDS: RMS true error {rms:.3g} rad over the last 2 s, "
+        f"peak |u| {np.max(np.abs(efforts)):.3g} N m"
     )
     assert rms < 5e-3, f"RMS true error {rms:.3g} rad over the last 2 s"
     assert np.max(np.abs(e_true)) < 1.0  # never diverging
