@@ -13,6 +13,7 @@ import os
 import random
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -108,33 +109,42 @@ class Watcher:
 
 
 class Progress:
-    """One line per run: simulated time against the total, redrawn in place on a terminal."""
+    """Simulated time against the total for every run.
 
-    def __init__(self, label: str, total: float, stream: TextIO) -> None:
-        self.label, self.total, self.stream = label, total, stream
+    On a terminal one line redrawn in place, else a line whenever a run passes another tenth.
+    """
+
+    def __init__(self, labels: tuple[str, ...], total: float, stream: TextIO) -> None:
+        self.total, self.stream = total, stream
+        self.times = dict.fromkeys(labels, 0.0)
         self.tty = stream.isatty()
         self.started = time.monotonic()
+        self._lock = threading.Lock()
         self._last_draw = 0.0
-        self._last_decile = -1
+        self._deciles = dict.fromkeys(labels, -1)
 
-    def update(self, sim_time: float, *, final: bool = False) -> None:
-        fraction = min(1.0, sim_time / self.total) if self.total > 0 else 1.0
+    def update(self, label: str, sim_time: float) -> None:
+        with self._lock:
+            self.times[label] = sim_time
+
+    def _text(self) -> str:
         wall = time.monotonic() - self.started
-        text = (
-            f"  {self.label:5s} t = {sim_time:6.3f} / {self.total:g} s  {100 * fraction:5.1f} %  ({wall:5.1f} s wall)"
-        )
-        if self.tty:
-            now = time.monotonic()
-            if final or now - self._last_draw > 0.2:
-                self.stream.write("\r" + text + ("\n" if final else ""))
-                self.stream.flush()
-                self._last_draw = now
-        else:
-            decile = int(fraction * 10)
-            if decile > self._last_decile or final:
-                self._last_decile = decile
-                self.stream.write(text + "\n")
-                self.stream.flush()
+        parts = [f"{label} t = {t:5.2f} / {self.total:g} s" for label, t in self.times.items()]
+        return "  " + "   ".join(parts) + f"   ({wall:5.1f} s wall)"
+
+    def draw(self, *, final: bool = False) -> None:
+        with self._lock:
+            if self.tty:
+                now = time.monotonic()
+                if final or now - self._last_draw > 0.2:
+                    self.stream.write("\r" + self._text() + ("\n" if final else ""))
+                    self._last_draw = now
+            else:
+                deciles = {k: int(10 * min(1.0, t / self.total)) for k, t in self.times.items()}
+                if final or any(deciles[k] > self._deciles[k] for k in deciles):
+                    self._deciles = deciles
+                    self.stream.write(self._text() + "\n")
+            self.stream.flush()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -144,7 +154,7 @@ class DemoOptions:
     duration: float  # s of simulated time per run
     period: float  # s, the sim's control period (for the stamp of the last state)
     storage: str = "sqlite3"
-    domain_id: int | None = None
+    domain_ids: tuple[int, ...] = ()  # one per mode; default: pick_domain() and the ids after it
     modes: tuple[str, ...] = ("asmc", "pi")
     run_timeout: float = 600.0  # s of wall time per run before the demo gives up
     stream: TextIO = sys.stdout
@@ -164,8 +174,12 @@ def _env(domain: int) -> dict[str, str]:
     return env
 
 
-def _check_alive(processes: dict[str, ManagedProcess], *, except_for: tuple[str, ...] = ()) -> Callable[[], None]:
+def _check_alive(
+    processes: dict[str, ManagedProcess], abort: threading.Event, *, except_for: tuple[str, ...] = ()
+) -> Callable[[], None]:
     def check() -> None:
+        if abort.is_set():
+            raise DemoError("stopped because another run failed")
         for name, process in processes.items():
             if name not in except_for and not process.running():
                 tail = process.output.strip().splitlines()[-3:]
@@ -174,7 +188,9 @@ def _check_alive(processes: dict[str, ManagedProcess], *, except_for: tuple[str,
     return check
 
 
-def run_mode(mode: str, options: DemoOptions, watcher: Watcher, domain: int) -> RunRecord:
+def run_mode(
+    mode: str, options: DemoOptions, watcher: Watcher, domain: int, *, progress: Progress, abort: threading.Event
+) -> RunRecord:
     """One lockstep run of ``mode``: recorder, controller, sim; returns where its bag is."""
     bag = options.output / "bags" / mode
     log_dir = options.output / "logs"
@@ -191,7 +207,7 @@ def run_mode(mode: str, options: DemoOptions, watcher: Watcher, domain: int) -> 
     started = time.monotonic()
     try:
         start("fjr_recorder", "-p", f"output:={bag}", "-p", f"storage:={options.storage}", "-p", "use_sim_time:=true")
-        alive = _check_alive(processes)
+        alive = _check_alive(processes, abort)
         watcher.spin_until(
             lambda: all(watcher.subscribed(t) for t in RECORDED),
             timeout=60.0,
@@ -210,13 +226,12 @@ def run_mode(mode: str, options: DemoOptions, watcher: Watcher, domain: int) -> 
             # Recorder, controller and this watcher: the first state must reach all three.
             "-p", "start_subscribers:=3",
         )  # fmt: skip
-        progress = Progress(mode, options.duration, options.stream)
         watcher.spin_until(
             lambda: not sim.running(),
             timeout=options.run_timeout,
             what=f"the {mode} run to finish",
-            tick=lambda: progress.update(watcher.sim_time),
-            alive=_check_alive(processes, except_for=("fjr_plant_sim",)),
+            tick=lambda: progress.update(mode, watcher.sim_time),
+            alive=_check_alive(processes, abort, except_for=("fjr_plant_sim",)),
         )
         if sim.process.returncode != 0:
             raise DemoError(f"fjr_plant_sim failed ({sim.process.returncode}): {sim.output.strip().splitlines()[-1:]}")
@@ -227,7 +242,7 @@ def run_mode(mode: str, options: DemoOptions, watcher: Watcher, domain: int) -> 
             watcher.spin_until(lambda: watcher.last_command_ns >= final_ns, timeout=30.0, what="the last command")
         except DemoError:
             options.stream.write("  (the demo's watcher did not see the last command; the bag is checked below)\n")
-        progress.update(options.duration, final=True)
+        progress.update(mode, options.duration)
     finally:
         for name in ("fjr_recorder", "fjr_controller", "fjr_plant_sim"):
             if name in processes:
@@ -242,16 +257,64 @@ def run_mode(mode: str, options: DemoOptions, watcher: Watcher, domain: int) -> 
     )
 
 
-def run_demo(options: DemoOptions) -> list[RunRecord]:
-    """Every mode of ``options`` in turn, in one ROS domain on localhost."""
-    domain = options.domain_id if options.domain_id is not None else pick_domain()
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    options.stream.write(f"fjr demo: ROS_DOMAIN_ID={domain}, localhost only; output in {options.output}\n")
+def _run_in_domain(
+    mode: str, domain: int, options: DemoOptions, progress: Progress, abort: threading.Event
+) -> RunRecord:
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     watcher = Watcher(context)
     try:
-        return [run_mode(mode, options, watcher, domain) for mode in options.modes]
+        return run_mode(mode, options, watcher, domain, progress=progress, abort=abort)
     finally:
         watcher.close()
         context.try_shutdown()
+
+
+def run_demo(options: DemoOptions) -> list[RunRecord]:
+    """Every mode of ``options`` at once, each in its own ROS domain on localhost.
+
+    A lockstep run is a ping-pong between two processes, so it keeps about one
+    core busy: two runs side by side use both cores of a small machine.
+    """
+    domains = list(options.domain_ids)
+    if not domains:
+        base = pick_domain()
+        domains = [base + k for k in range(len(options.modes))]
+    if len(domains) < len(options.modes):
+        domains += [domains[-1] + k for k in range(1, len(options.modes) - len(domains) + 1)]
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    where = ", ".join(f"{mode} on ROS_DOMAIN_ID={d}" for mode, d in zip(options.modes, domains, strict=False))
+    options.stream.write(f"fjr demo: {where} (localhost only); output in {options.output}\n")
+    progress = Progress(options.modes, options.duration, options.stream)
+    abort = threading.Event()
+    results: dict[str, RunRecord] = {}
+    errors: list[BaseException] = []
+
+    def worker(mode: str, domain: int) -> None:
+        try:
+            results[mode] = _run_in_domain(mode, domain, options, progress, abort)
+        except BaseException as exc:
+            errors.append(exc)
+            abort.set()
+
+    threads = [
+        threading.Thread(target=worker, args=(mode, domain), name=f"fjr-demo-{mode}", daemon=True)
+        for mode, domain in zip(options.modes, domains, strict=False)
+    ]
+    for thread in threads:
+        thread.start()
+    try:
+        while any(thread.is_alive() for thread in threads):
+            progress.draw()
+            for thread in threads:
+                thread.join(timeout=0.1)
+    except KeyboardInterrupt:
+        abort.set()
+        for thread in threads:
+            thread.join()
+        raise
+    progress.draw(final=True)
+    if errors:
+        first = next((e for e in errors if not (isinstance(e, DemoError) and "another run" in str(e))), errors[0])
+        raise first
+    return [results[mode] for mode in options.modes]

@@ -4,14 +4,19 @@ import json
 import subprocess
 
 from PIL import Image
-from rosutil import executable_path
+from rosutil import executable_path, private_domain
 
 
 def test_demo_writes_bags_figures_metrics_and_report(ros_domain, tmp_path):
     output = tmp_path / "demo"
+    with private_domain() as second_domain:
+        _run_and_check(output, ros_domain, second_domain)
+
+
+def _run_and_check(output, *domains):
     run = subprocess.run(
         [str(executable_path("fjr")), "demo", "--duration", "1.5", "--output", str(output),
-         "--domain-id", str(ros_domain)],
+         "--domain-id", *map(str, domains)],
         capture_output=True, text=True, timeout=600, check=False,
     )  # fmt: skip
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]

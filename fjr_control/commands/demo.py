@@ -153,7 +153,7 @@ def _demo(args: argparse.Namespace) -> int:
         duration=duration,
         period=scenario.rig.period,
         storage=args.storage,
-        domain_id=args.domain_id,
+        domain_ids=tuple(args.domain_id or ()),
     )
     records = run_demo(options)
     print("analysing the bags ...", flush=True)
@@ -190,5 +190,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     cmd.add_argument("--force", action="store_true", help="replace an existing output folder")
     cmd.add_argument("--duration", type=float, help="simulated seconds per run (default: the scenario's, 4 s)")
     cmd.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="bag storage (default sqlite3)")
-    cmd.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID or random)")
+    cmd.add_argument(
+        "--domain-id",
+        type=int,
+        nargs="+",
+        metavar="ID",
+        help="ROS_DOMAIN_ID of the adaptive run (and of the PI run; default: the next id); "
+        "default: $ROS_DOMAIN_ID or a random id in 120..219",
+    )
     cmd.set_defaults(handler=_demo)
