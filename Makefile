@@ -37,8 +37,13 @@ lint: setup
 test: lint
 	$(PY) -m pytest $(PYTEST_ARGS)
 
+# Benchmarks print figures (ratios against a baseline run side by side); none is a test.
 bench: setup
 	$(PY) bench/core_step.py
+	$(PY) bench/lockstep_rate.py
+	$(PY) bench/realtime_latency.py
+	$(PY) bench/analyze_throughput.py
+	$(PY) bench/scenarios.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
