@@ -11,7 +11,12 @@ arrays of the wrong length gets no command (fault counted, throttled
 warning, estimates untouched). A repeat of the last stamp is answered with the
 last command again (a driver that resends its state is not stuck, and no
 second step is taken); a stamp up to ``time_jump_restart`` s before the last
-one is skipped; a bigger jump back restarts the controller.
+one is skipped, unless ``STALE_RESTART`` states in a row are (a new timeline: a
+restarted lockstep sim resending its first state, a bag replayed in a loop);
+a bigger jump back, or a gap forward of more than ``time_jump_restart``,
+restarts the controller at that state (t = 0, estimates re-initialised), so
+no step ever has dt <= 0 or integrates across a gap. Fault counters go out
+once a second on ``diagnostics`` (diagnostic_msgs/DiagnosticArray).
 """
 
 from __future__ import annotations
@@ -23,7 +28,10 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -45,6 +53,9 @@ ENABLE_SERVICE = "fjr_controller/enable"
 QOS_DEPTH = 10_000
 FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the zero-effort last command
 _MODE_CODE = {"asmc": 0.0, "pi": 1.0}
+STALE_RESTART = 3  # states in a row behind the last stamp that mean a new timeline, not a stray message
+DIAGNOSTICS_TOPIC = "diagnostics"
+DIAGNOSTICS_PERIOD = 1.0  # s, steady clock
 _FAULTS = ("bad_state", "stale_stamp", "repeated_stamp", "restarts", "non_finite_command")
 
 
@@ -76,6 +87,8 @@ class ControllerNode(Node):
         self._link = self._motor = -1
         self._last_stamp: Time | None = None
         self._last_stamp_s = -math.inf
+        self._stale_run = 0  # states in a row whose stamp is behind the last one
+        self._reported = dict(self.faults)
 
         self._command = JointState()
         self._command.name = [topics.MOTOR_JOINT]
@@ -92,6 +105,10 @@ class ControllerNode(Node):
             )
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, QOS_DEPTH)
         self.create_service(SetBool, ENABLE_SERVICE, self._on_enable)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        # Steady clock: a paused sim clock must not silence the fault report.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         logger(self).info(
@@ -124,6 +141,8 @@ class ControllerNode(Node):
         if request.data and not self.enabled:
             self.controller.restart()  # the reference starts again at the next state
         self.enabled = bool(request.data)
+        if not self.enabled and self._last_stamp is not None:
+            self._publish_command(self._last_stamp, 0.0)  # a driver holding the last command gets zero now
         response.success = True
         response.message = "armed" if self.enabled else "disarmed: zero effort"
         logger(self).info(response.message)
@@ -162,19 +181,21 @@ class ControllerNode(Node):
             return
         stamp = msg.header.stamp
         t = stamp_seconds(stamp)
+        jump = self._values["time_jump_restart"]
         if self._last_stamp is not None and not t > self._last_stamp_s:
             if t == self._last_stamp_s:
                 self.faults["repeated_stamp"] += 1
                 self._publish_command(self._last_stamp, self._command.effort[0])  # same answer again
                 return
-            jump = self._values["time_jump_restart"]
-            if jump > 0.0 and self._last_stamp_s - t > jump:
-                self.faults["restarts"] += 1
-                logger(self).warn(f"stamp jumped back {self._last_stamp_s - t:.3g} s: controller restarted")
-                self.controller.restart()
+            self._stale_run += 1
+            if (jump > 0.0 and self._last_stamp_s - t > jump) or self._stale_run >= STALE_RESTART:
+                self._restart(f"stamp jumped back {self._last_stamp_s - t:.3g} s")
             else:
                 self._fault("stale_stamp", "joint_states stamp does not advance: skipped")
                 return
+        elif self._last_stamp is not None and jump > 0.0 and t - self._last_stamp_s > jump:
+            self._restart(f"no state for {t - self._last_stamp_s:.3g} s")
+        self._stale_run = 0
         self._last_stamp, self._last_stamp_s = stamp, t
         if not self.enabled:
             self._publish_command(stamp, 0.0)
@@ -224,6 +245,28 @@ class ControllerNode(Node):
             ),
         )
         self._state_pub.publish(self._record)
+
+    def _restart(self, why: str) -> None:
+        self.faults["restarts"] += 1
+        logger(self).warn(f"{why}: controller restarted (t = 0 at this state, estimates re-initialised)")
+        self.controller.restart()
+
+    def _publish_diagnostics(self) -> None:
+        """The fault counters; WARN while new faults came in the last period."""
+        status = DiagnosticStatus(name=f"{self.get_name()}: input", hardware_id=self.get_name())
+        fresh = {k: v - self._reported[k] for k, v in self.faults.items() if v != self._reported[k]}
+        self._reported = dict(self.faults)
+        status.level = DiagnosticStatus.WARN if fresh else DiagnosticStatus.OK
+        status.message = (
+            "faults in the last period: " + ", ".join(f"{k} {v}" for k, v in fresh.items())
+            if fresh
+            else ("armed" if self.enabled else "disarmed")
+        )
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in self.counters().items()]
+        status.values.append(KeyValue(key="armed", value=str(self.enabled).lower()))
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(msg)
 
     def _publish_command(self, stamp: Time, u: float) -> None:
         self._command.header.stamp = stamp
