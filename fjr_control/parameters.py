@@ -184,8 +184,8 @@ SIM_SPECS: tuple[ParamSpec, ...] = (
     _positive("effort_limit", _R.effort_limit, "the torque the motor can give", "N m"),
     _non_negative(
         "command_timeout",
-        0.0,
-        "steady-clock time without a fresh command before zero effort is applied; 0 = never",
+        0.1,  # a dead controller's last command must not be held forever by default
+        "steady-clock time without a fresh command before zero effort is applied; 0 = never (unsafe on a rig)",
         "s",
     ),
     _positive("max_step", _R.max_step, "largest RK4 sub-step of the plant integration", "s"),
@@ -233,8 +233,8 @@ CONTROLLER_NODE_SPECS = (
     _non_negative(
         "time_jump_restart",
         1.0,
-        "a state stamp this far before the previous one restarts the controller (t = 0, estimates "
-        "re-initialised); smaller steps back are skipped; 0 = never restart",
+        "a state stamp this far before or after the previous one restarts the controller (t = 0, estimates "
+        "re-initialised); smaller steps back are skipped (3 in a row restart); 0 = never restart on a jump",
         "s",
     ),
 )
