@@ -105,6 +105,8 @@ class PlantSimNode(Node):
             self._missed = 0
             self._answered_any = False
             self.create_timer(self.period, self._realtime_tick, clock=steady)
+            if values["command_timeout"] == 0.0:
+                logger(self).warn("command_timeout 0: the last command is held forever if the controller stops")
         self._specs = {spec.name: spec for spec in SIM_SPECS}
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -200,6 +202,12 @@ class PlantSimNode(Node):
                 self._last_sent = now
         elif now - self._last_progress > self._values["resend_interval"]:
             self.counts["resends"] += 1
+            logger(self).warn(
+                f"lockstep: waiting for the command stamped t = {self.rig.time:.6g} s "
+                f"({now - self._last_progress:.3g} s so far, stopping after lockstep_timeout = "
+                f"{self._values['lockstep_timeout']:g} s)",
+                throttle_duration_sec=1.0,
+            )
             self._resend()  # its command may have gone to a reader not yet matched
             self._last_sent = now
         if now - self._last_progress > self._values["lockstep_timeout"]:
