@@ -53,3 +53,15 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
     report = yield
     setattr(item, f"rep_{report.when}", report)
     return report
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    """The fault tests' tally: bad inputs fed per kind, commands checked, unsafe commands seen."""
+    faultkit = sys.modules.get("faultkit")
+    if faultkit is None or not (faultkit.FED or faultkit.CHECKED):
+        return
+    write = terminalreporter.write_line
+    write(f"faults fed: {sum(faultkit.FED.values())} bad inputs of {len(faultkit.FED)} kinds")
+    for kind, count in sorted(faultkit.FED.items()):
+        write(f"  {count:6d}  {kind}")
+    write(f"commands checked: {dict(faultkit.CHECKED)}; unsafe: {sum(faultkit.UNSAFE.values())}")

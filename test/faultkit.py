@@ -1,0 +1,92 @@
+"""Shared pieces of the fault tests: JointState builders, the probe fixture, and the tally of
+bad inputs fed and unsafe commands seen (printed at the end of the session by conftest.py)."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import pytest
+from nodeprobe import Probe
+
+# kind of bad input -> how many the tests fed to a node; unsafe commands seen (must stay 0).
+FED: Counter[str] = Counter()
+UNSAFE: Counter[str] = Counter()
+CHECKED: Counter[str] = Counter()  # commands checked for safety, per test group
+
+
+def check_command(u: float, limit: float, group: str) -> bool:
+    """Record one command's safety (finite, within +-limit); return it."""
+    CHECKED[group] += 1
+    safe = math.isfinite(u) and abs(u) <= limit
+    if not safe:
+        UNSAFE[group] += 1
+    return safe
+
+
+@pytest.fixture(name="probe")
+def probe_fixture(ros_context: Any) -> Iterator[Probe]:
+    """An in-test node (import this name into a test module to use the ``probe`` fixture)."""
+    p = Probe(ros_context)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def stamp_ns(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def to_time(ns: int) -> Any:
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def state_msg(
+    stamp_ns_: int,
+    x: Sequence[float] = (0.0, 0.0, 0.0, 0.0),
+    *,
+    names: Sequence[str] = ("link_joint", "motor_joint"),
+    position: Sequence[float] | None = None,
+    velocity: Sequence[float] | None = None,
+    effort: Sequence[float] = (0.0, 0.0),
+) -> Any:
+    from sensor_msgs.msg import JointState
+
+    msg = JointState(
+        name=list(names),
+        position=list((x[0], x[2]) if position is None else position),
+        velocity=list((x[1], x[3]) if velocity is None else velocity),
+        effort=list(effort),
+    )
+    msg.header.stamp = to_time(stamp_ns_)
+    return msg
+
+
+def bad_states(stamp: int) -> list[tuple[str, Any]]:
+    """One state of every bad kind the controller must refuse, all stamped ``stamp``."""
+    out: list[tuple[str, Any]] = []
+    for value, label in ((math.nan, "nan"), (math.inf, "+inf"), (-math.inf, "-inf")):
+        for i in range(4):
+            x = [0.01, 0.0, 0.01, 0.0]
+            x[i] = value
+            out.append((f"state {label} in x{i + 1}", state_msg(stamp, x)))
+    out += [
+        ("state without link_joint", state_msg(stamp, names=("elbow", "motor_joint"))),
+        ("state without motor_joint", state_msg(stamp, names=("link_joint", "elbow"))),
+        ("state without names", state_msg(stamp, names=(), position=(), velocity=(), effort=())),
+        ("state position too short", state_msg(stamp, position=(0.0,))),
+        ("state position too long", state_msg(stamp, position=(0.0, 0.0, 0.0))),
+        ("state velocity too short", state_msg(stamp, velocity=(0.0,))),
+        ("state velocity too long", state_msg(stamp, velocity=(0.0, 0.0, 0.0))),
+    ]
+    return out
+
+
+def monotonic_deadline(seconds: float) -> float:
+    return time.monotonic() + seconds
