@@ -65,3 +65,5 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
     for kind, count in sorted(faultkit.FED.items()):
         write(f"  {count:6d}  {kind}")
     write(f"commands checked: {dict(faultkit.CHECKED)}; unsafe: {sum(faultkit.UNSAFE.values())}")
+    for name, values in faultkit.MEASURED.items():
+        write(f"{name}: " + ", ".join(f"{v:.4f}" for v in values))

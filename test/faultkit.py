@@ -16,6 +16,7 @@ from nodeprobe import Probe
 FED: Counter[str] = Counter()
 UNSAFE: Counter[str] = Counter()
 CHECKED: Counter[str] = Counter()  # commands checked for safety, per test group
+MEASURED: dict[str, list[float]] = {}  # figures for the closing note, e.g. time to zero effort (s)
 
 
 def check_command(u: float, limit: float, group: str) -> bool:
