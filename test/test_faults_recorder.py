@@ -1,0 +1,53 @@
+"""Issue 7, recorder: a disk that fills up after part of the run is recorded gives one error line and
+exit 1, and the part already written stays readable (the recording tests cover an unwritable path and a
+disk full from the first file)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import yaml
+from faultkit import FED
+from rosutil import wait_for
+from test_recorder import TOPICS, check_metadata, read_bag, start_publisher
+
+
+def test_a_disk_full_mid_run_keeps_what_was_written(launcher, tmp_path):
+    # RLIMIT_FSIZE stands in for a full disk (EFBIG past it): the first bag file, a short run,
+    # stays below it; the next one, at about 1 kHz, outgrows it within its split period.
+    limit = 300_000  # bytes per file
+    steps = 100
+    bag = tmp_path / "run"
+    exe = str(Path(sys.prefix) / "lib" / "fjr_control" / "fjr_recorder")
+    wrapper = (
+        "import os, resource, sys; "
+        f"resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit})); "
+        "os.execv(sys.argv[1], sys.argv[1:])"
+    )
+    args = ["--ros-args", "-p", f"output:={bag}", "-p", "split_period:=1.0"]
+    recorder = launcher.start_command("fjr_recorder", [sys.executable, "-c", wrapper, exe, *args])
+    first = start_publisher(launcher, steps)
+    wait_for(lambda: f"published {steps}" in first.output, timeout=60.0, what="the first part published")
+
+    def closed():
+        meta = bag / "metadata.yaml"
+        return meta.exists() and yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]["message_count"]
+
+    wait_for(lambda: closed() == 4 * steps, timeout=30.0, what="the first part closed into the bag")
+    start_publisher(launcher, 0, "--forever")
+    FED["recorder disk full mid-run"] += 1
+    assert recorder.wait(timeout=60.0) == 1
+    errors = [line for line in recorder.output.splitlines() if line.startswith("fjr_recorder:")]
+    assert len(errors) == 1 and errors[0].startswith(f"fjr_recorder: error: cannot write bag {bag}: "), errors
+    assert "Traceback" not in recorder.output
+    check_metadata(bag, "sqlite3")
+    counts, stamps = read_bag(bag)  # readable as it is
+    # Every message of the first part, then a gap-free prefix of the second (files closed before
+    # the disk filled up); only the file being written when it did is lost.
+    assert set(counts) == set(TOPICS)
+    for topic in TOPICS:
+        later = counts[topic] - steps
+        assert later >= 0
+        expected = [1_700_000_000 * 10**9 + k * 10**6 for k in [*range(steps), *range(later)]]
+        assert sorted(stamps[topic]) == sorted(expected), topic
