@@ -82,13 +82,13 @@ class ControllerNode(Node):
         self.controller = FlexibleJointController(controller_config(self._values))
         self.enabled = bool(self._values["start_enabled"])
         self.faults = dict.fromkeys(_FAULTS, 0)
+        self._reported = dict(self.faults)  # as of the last diagnostics message
+        self._stale_run = 0  # states in a row whose stamp is behind the last one
         self.steps = 0
         self._names: list[str] | None = None  # the joint names the indices below belong to
         self._link = self._motor = -1
         self._last_stamp: Time | None = None
         self._last_stamp_s = -math.inf
-        self._stale_run = 0  # states in a row whose stamp is behind the last one
-        self._reported = dict(self.faults)
 
         self._command = JointState()
         self._command.name = [topics.MOTOR_JOINT]
@@ -179,9 +179,9 @@ class ControllerNode(Node):
         if not all(math.isfinite(v) for v in x):
             self._fault("bad_state", "joint_states with a non-finite value: no command")
             return
+        jump = self._values["time_jump_restart"]
         stamp = msg.header.stamp
         t = stamp_seconds(stamp)
-        jump = self._values["time_jump_restart"]
         if self._last_stamp is not None and not t > self._last_stamp_s:
             if t == self._last_stamp_s:
                 self.faults["repeated_stamp"] += 1
