@@ -51,6 +51,7 @@ class Driver:
         self.on = False
         self.u = 1.0
         self.last_sent = math.nan  # monotonic time of the last command sent
+        self.last_sent_ns = 0  # and its system time (the clock of the realtime sim's stamps)
         self.extra: list = []  # (kind, msg) bad commands to send with the next answer
         probe.node.create_subscription(JointState, JOINT_STATES, self._answer, 10)
 
@@ -68,7 +69,7 @@ class Driver:
         while self.extra:
             self.pub.publish(self.extra.pop()[1])
         self.pub.publish(self.command(self.u))
-        self.last_sent = time.monotonic()
+        self.last_sent, self.last_sent_ns = time.monotonic(), time.time_ns()
 
     def wait_ready(self):
         self.probe.spin_until(
@@ -81,18 +82,22 @@ class Driver:
     def spin_until(self, condition, what, timeout=10.0):
         return self.probe.spin_until(condition, timeout=timeout, what=what)
 
-    def time_to_zero(self):
-        """Answer with 1 N m until it is applied, stop, return the time from the last command to the
-        arrival of the first state reporting zero effort (s), checking the hold before it."""
+    def time_to_zero(self, *, by_stamp=True):
+        """Answer with 1 N m until it is applied, stop, return the time from the last command sent to
+        the first state reporting zero effort (s), checking the hold before it. ``by_stamp``: the
+        state's stamp (the sim's system time when it applied zero: exact); else its arrival here
+        (an upper bound, late by however far this process lags)."""
         self.u, self.on = 1.0, True
         start = len(self.states)
         self.spin_until(lambda: len(self.states) > start + 5 and self.applied() == 1.0, "1 N m applied")
         self.on = False
-        last = self.last_sent
+        last, last_ns = self.last_sent, self.last_sent_ns
         first = len(self.states)
         self.spin_until(lambda: self.applied() == 0.0, "zero effort after the timeout")
         zero = len(self.states) - 1
         assert all(m.effort[1] == 1.0 for m in self.states[first:zero]), "zero effort before the timeout"
+        if by_stamp:
+            return (stamp_ns(self.states[zero]) - last_ns) * 1e-9
         return self.state_times[zero] - last
 
 
@@ -153,7 +158,7 @@ def test_a_paused_sim_clock_does_not_defeat_the_command_timeout(launcher, probe)
         return stamp_ns(driver.states[-1]) == 100 * 10**9
 
     driver.spin_until(frozen, "states stamped with the paused clock")
-    times = [driver.time_to_zero() for _ in range(3)]
+    times = [driver.time_to_zero(by_stamp=False) for _ in range(3)]
     assert {stamp_ns(m) for m in driver.states[-20:]} == {100 * 10**9}  # the clock really stood still
     MEASURED.setdefault("realtime sim, paused sim clock: last command -> zero (s)", []).extend(times)
     assert all(TIMEOUT <= t <= TIMEOUT + PERIOD + SLACK for t in times), times
@@ -163,8 +168,7 @@ def test_a_paused_sim_clock_does_not_defeat_the_command_timeout(launcher, probe)
 def test_realtime_sim_goes_on_at_zero_effort_when_the_controller_dies(launcher, probe):
     from sensor_msgs.msg import JointState
 
-    arrivals: list[float] = []
-    probe.node.create_subscription(JointState, JOINT_COMMANDS, lambda m: arrivals.append(time.monotonic()), 100)
+    commands = probe.record(JOINT_COMMANDS, JointState)
     sim = realtime_sim(launcher)
     driver = Driver(probe)  # listens only
     controller = launcher.start(
@@ -177,7 +181,7 @@ def test_realtime_sim_goes_on_at_zero_effort_when_the_controller_dies(launcher, 
         "-p",
         "reference_amplitude:=0.0",
     )
-    driver.spin_until(lambda: len(arrivals) > 40 and driver.states and driver.applied() != 0.0, "driving", 30.0)
+    driver.spin_until(lambda: len(commands) > 40 and driver.states and driver.applied() != 0.0, "driving", 30.0)
     controller.send_signal(signal.SIGKILL)
     controller.wait(10.0)
     FED["controller killed (realtime)"] += 1
@@ -186,9 +190,12 @@ def test_realtime_sim_goes_on_at_zero_effort_when_the_controller_dies(launcher, 
     zero = next(i for i in range(killed, len(driver.states)) if driver.states[i].effort[1] == 0.0)
     assert all(m.effort[1] == 0.0 for m in driver.states[zero:])  # and it stays zero
     assert sim.running()
-    delay = driver.state_times[zero] - arrivals[-1]
-    MEASURED.setdefault("controller SIGKILLed: last command -> zero-effort state (s)", []).append(delay)
-    assert TIMEOUT <= delay <= TIMEOUT + PERIOD + SLACK, delay
+    # From the stamp of the state the last command answered (the command came after it: an upper
+    # bound) to the stamp of the first zero-effort state, both the sim's system time.
+    delay = (stamp_ns(driver.states[zero]) - max(stamp_ns(m) for m in commands)) * 1e-9
+    name = "controller SIGKILLed: stamp answered by the last command -> zero-effort state (s)"
+    MEASURED.setdefault(name, []).append(delay)
+    assert TIMEOUT <= delay <= TIMEOUT + PERIOD + 2 * SLACK, delay  # + the controller's latency
 
 
 def test_lockstep_sim_reports_waiting_then_stops_when_the_controller_dies(launcher, probe):
