@@ -29,13 +29,14 @@ from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from fjr_control import topics
-from fjr_control.controller_node import QOS_DEPTH, float64_record
+from fjr_control.controller_node import FINAL_ACK_TIMEOUT, QOS_DEPTH, float64_record
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.rig import SimulatedRig
 from fjr_control.node_runtime import logger, run
@@ -283,6 +284,13 @@ class PlantSimNode(Node):
 
     def finish(self) -> None:
         summary = self.stats() if self.mode == "realtime" else self.counts
+        # Reliable delivery needs the writers alive until the readers (a recorder that fell
+        # behind) have the last states: leaving at once would lose them silently.
+        deadline = time.monotonic() + FINAL_ACK_TIMEOUT
+        for pub in (self._state_pub, self._truth_pub):
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(seconds=left)):
+                logger(self).warn(f"{pub.topic_name}: the last messages were not acknowledged by every reader")
         logger(self).info("stopping; " + json.dumps(summary))
 
 
