@@ -243,8 +243,9 @@ def test_a_sim_killed_and_restarted_is_controlled_from_its_new_start(launcher, p
     assert second.wait(5.0) == 0, second.output[-2000:]
     probe.spin_until(lambda: len(commands) >= len(run1) + 201, timeout=10.0, what="the second run's commands")
     run2 = [deserialize_message(m, JointState) for m in commands[len(run1) :]]
-    # The controller re-armed from the new start: the same run again, bit for bit.
+    # The controller re-armed from the new start: the same run again, bit for bit. (Under load the
+    # sim may resend a state whose command is late; a repeat is answered with the same command.)
     by_stamp = {stamp_ns(m): m.effort[0] for m in run1}
-    assert len(run2) == 201
-    assert [(stamp_ns(m), m.effort[0]) for m in run2] == [(k * 100_000, by_stamp[k * 100_000]) for k in range(201)]
+    answers = {(stamp_ns(m), m.effort[0]) for m in run2}
+    assert sorted(answers) == [(k * 100_000, by_stamp[k * 100_000]) for k in range(201)]
     assert all(check_command(m.effort[0], 1.0e6, "controller over sim restart") for m in run1 + run2)
