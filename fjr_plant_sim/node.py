@@ -36,7 +36,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from fjr_control import topics
-from fjr_control.controller_node import FINAL_ACK_TIMEOUT, QOS_DEPTH, float64_record
+from fjr_control.controller_node import QOS_DEPTH, float64_record
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.rig import SimulatedRig
 from fjr_control.node_runtime import logger, run
@@ -46,6 +46,7 @@ from fjr_control.ros_params import accepted, declare_specs, merge_checked, refus
 NODE_NAME = "fjr_plant_sim"
 # Everything but command_timeout is fixed for the run (the rig is built once).
 READ_ONLY = tuple(spec.name for spec in SIM_SPECS if spec.name != "command_timeout")
+FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the last states
 
 
 def percentiles(values: Sequence[float]) -> dict[str, float]:
