@@ -45,6 +45,9 @@ class Rig:
             timeout=30.0,
             what="the controller",
         )
+        # A service round trip (no side effect): the controller has then matched this node's
+        # readers created before the client, so its first command is not sent before it knows us.
+        self.probe.get_parameters("fjr_controller", "lambda")
 
     def exchange(self, msg):
         """Publish a state that must be answered; return the command's effort."""
