@@ -29,6 +29,7 @@ from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -45,6 +46,7 @@ from fjr_control.ros_params import accepted, declare_specs, merge_checked, refus
 NODE_NAME = "fjr_plant_sim"
 # Everything but command_timeout is fixed for the run (the rig is built once).
 READ_ONLY = tuple(spec.name for spec in SIM_SPECS if spec.name != "command_timeout")
+FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the last states
 
 
 def percentiles(values: Sequence[float]) -> dict[str, float]:
@@ -117,6 +119,8 @@ class PlantSimNode(Node):
             self._missed = 0
             self._answered_any = False
             self.create_timer(self.period, self._realtime_tick, clock=steady)
+            if values["command_timeout"] == 0.0:
+                logger(self).warn("command_timeout 0: the last command is held forever if the controller stops")
         self._specs = {spec.name: spec for spec in SIM_SPECS}
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -219,6 +223,12 @@ class PlantSimNode(Node):
                 self._last_sent = now
         elif now - self._last_progress > self._values["resend_interval"]:
             self.counts["resends"] += 1
+            logger(self).warn(
+                f"lockstep: waiting for the command stamped t = {self.rig.time:.6g} s "
+                f"({now - self._last_progress:.3g} s so far, stopping after lockstep_timeout = "
+                f"{self._values['lockstep_timeout']:g} s)",
+                throttle_duration_sec=1.0,
+            )
             self._resend()  # its command may have gone to a reader not yet matched
             self._last_sent = now
         if now - self._last_progress > self._values["lockstep_timeout"]:
@@ -294,6 +304,13 @@ class PlantSimNode(Node):
 
     def finish(self) -> None:
         summary = self.stats() if self.mode == "realtime" else self.counts
+        # Reliable delivery needs the writers alive until the readers (a recorder that fell
+        # behind) have the last states: leaving at once would lose them silently.
+        deadline = time.monotonic() + FINAL_ACK_TIMEOUT
+        for pub in (self._state_pub, self._truth_pub):
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(seconds=left)):
+                logger(self).warn(f"{pub.topic_name}: the last messages were not acknowledged by every reader")
         logger(self).info("stopping; " + json.dumps(summary))
 
 
