@@ -13,9 +13,7 @@ last command. Prints both rates and their ratio.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import re
 import statistics
 import subprocess
 import sys
@@ -24,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from node_run import run_controller_and_sim
 
 from fjr_control.core.controller import FlexibleJointController
 from fjr_control.core.rig import SimulatedRig
@@ -127,32 +126,9 @@ def bare_round_trip_rate(n: int, domain: int, workdir: Path, *, extra: bool = Fa
 
 
 def lockstep_rate(periods: int, domain: int) -> dict[str, float]:
-    lib = PREFIX / "lib" / "fjr_control"
-    args = ["--ros-args", "--params-file", str(CONFIG)]
-    controller = subprocess.Popen(
-        [str(lib / "fjr_controller"), *args],
-        env=env(domain),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
+    result: dict[str, float] = run_controller_and_sim(
+        CONFIG, periods * 1.0e-4, env(domain), summary="lockstep: done at", timeout=600
     )
-    try:
-        duration = periods * 1.0e-4
-        out = subprocess.run(
-            [str(lib / "fjr_plant_sim"), *args, "-p", f"duration:={duration!r}"],
-            env=env(domain),
-            capture_output=True,
-            text=True,
-            timeout=600,
-            check=True,
-        )
-    finally:
-        controller.terminate()
-        controller.wait(timeout=10)
-    match = re.search(r"lockstep: done at .*?; (\{.*\})", out.stdout + out.stderr)
-    if not match:
-        raise RuntimeError(f"no summary in the sim's output:\n{out.stdout}{out.stderr}")
-    result: dict[str, float] = json.loads(match.group(1))
     return result
 
 

@@ -12,12 +12,11 @@ whose held command did not answer the previous state. Prints p50/p99/max.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import re
-import subprocess
 import sys
 from pathlib import Path
+
+from node_run import run_controller_and_sim
 
 PREFIX = Path(sys.prefix)
 CONFIG = PREFIX / "share" / "fjr_control" / "config" / "realtime_1khz.yaml"
@@ -29,31 +28,7 @@ def main() -> None:
     parser.add_argument("--domain", type=int, default=80 + os.getpid() % 10)
     args = parser.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    lib = PREFIX / "lib" / "fjr_control"
-    ros_args = ["--ros-args", "--params-file", str(CONFIG)]
-    controller = subprocess.Popen(
-        [str(lib / "fjr_controller"), *ros_args],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    try:
-        out = subprocess.run(
-            [str(lib / "fjr_plant_sim"), *ros_args, "-p", f"duration:={args.duration!r}"],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=args.duration + 120,
-            check=True,
-        )
-    finally:
-        controller.terminate()
-        controller.wait(timeout=10)
-    match = re.search(r"realtime: done; (\{.*\})", out.stdout + out.stderr)
-    if not match:
-        raise RuntimeError(f"no summary in the sim's output:\n{out.stdout}{out.stderr}")
-    stats = json.loads(match.group(1))
+    stats = run_controller_and_sim(CONFIG, args.duration, env, summary="realtime: done", timeout=args.duration + 120)
     us = 1e6
     for name in ("latency", "jitter"):
         p = stats[name]

@@ -4,29 +4,25 @@ disk full from the first file)."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import yaml
 from faultkit import FED
 from rosutil import wait_for
-from test_recorder import TOPICS, check_metadata, read_bag, start_publisher
+from test_recorder import (
+    TOPICS,
+    assert_one_write_error_line,
+    check_metadata,
+    read_bag,
+    start_publisher,
+    start_size_limited_recorder,
+)
 
 
 def test_a_disk_full_mid_run_keeps_what_was_written(launcher, tmp_path):
     # RLIMIT_FSIZE stands in for a full disk (EFBIG past it): the first bag file, a short run,
     # stays below it; the next one, at about 1 kHz, outgrows it within its split period.
-    limit = 300_000  # bytes per file
     steps = 100
     bag = tmp_path / "run"
-    exe = str(Path(sys.prefix) / "lib" / "fjr_control" / "fjr_recorder")
-    wrapper = (
-        "import os, resource, sys; "
-        f"resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit})); "
-        "os.execv(sys.argv[1], sys.argv[1:])"
-    )
-    args = ["--ros-args", "-p", f"output:={bag}", "-p", "split_period:=1.0"]
-    recorder = launcher.start_command("fjr_recorder", [sys.executable, "-c", wrapper, exe, *args])
+    recorder = start_size_limited_recorder(launcher, bag, limit=300_000, split_period=1.0)
     first = start_publisher(launcher, steps)
     wait_for(lambda: f"published {steps}" in first.output, timeout=60.0, what="the first part published")
 
@@ -38,9 +34,7 @@ def test_a_disk_full_mid_run_keeps_what_was_written(launcher, tmp_path):
     start_publisher(launcher, 0, "--forever")
     FED["recorder disk full mid-run"] += 1
     assert recorder.wait(timeout=60.0) == 1
-    errors = [line for line in recorder.output.splitlines() if line.startswith("fjr_recorder:")]
-    assert len(errors) == 1 and errors[0].startswith(f"fjr_recorder: error: cannot write bag {bag}: "), errors
-    assert "Traceback" not in recorder.output
+    assert_one_write_error_line(recorder, bag)
     check_metadata(bag, "sqlite3")
     counts, stamps = read_bag(bag)  # readable as it is
     # Every message of the first part, then a gap-free prefix of the second (files closed before

@@ -134,23 +134,32 @@ def test_an_unwritable_output_gives_one_line(launcher, tmp_path):
     assert errors == [f"fjr_recorder: error: cannot create bag folder {blocker / 'run'}: Not a directory"]
 
 
-def test_a_full_disk_ends_the_recorder_with_one_line_and_a_readable_bag(launcher, tmp_path):
-    # RLIMIT_FSIZE stands in for a full disk: writing past it fails with EFBIG (Python ignores SIGXFSZ).
-    limit = 300_000  # bytes per file: the first open file outgrows it within its split period
-    bag = tmp_path / "run"
+def start_size_limited_recorder(launcher, bag, *, limit, split_period):
+    """The recorder under RLIMIT_FSIZE, which stands in for a full disk: writing past ``limit``
+    bytes per file fails with EFBIG (Python ignores SIGXFSZ)."""
     exe = str(Path(sys.prefix) / "lib" / "fjr_control" / "fjr_recorder")
     wrapper = (
         "import os, resource, sys; "
         f"resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit})); "
         "os.execv(sys.argv[1], sys.argv[1:])"
     )
-    args = ["--ros-args", "-p", f"output:={bag}", "-p", "split_period:=30.0"]
-    recorder = launcher.start_command("fjr_recorder", [sys.executable, "-c", wrapper, exe, *args])
-    start_publisher(launcher, 0, "--forever")
-    assert recorder.wait(timeout=60.0) == 1
+    args = ["--ros-args", "-p", f"output:={bag}", "-p", f"split_period:={split_period}"]
+    return launcher.start_command("fjr_recorder", [sys.executable, "-c", wrapper, exe, *args])
+
+
+def assert_one_write_error_line(recorder, bag):
     errors = [line for line in recorder.output.splitlines() if line.startswith("fjr_recorder:")]
     assert len(errors) == 1 and errors[0].startswith(f"fjr_recorder: error: cannot write bag {bag}: "), errors
     assert "Traceback" not in recorder.output
+
+
+def test_a_full_disk_ends_the_recorder_with_one_line_and_a_readable_bag(launcher, tmp_path):
+    bag = tmp_path / "run"
+    # 300 kB per file: the first open file outgrows it within its split period.
+    recorder = start_size_limited_recorder(launcher, bag, limit=300_000, split_period=30.0)
+    start_publisher(launcher, 0, "--forever")
+    assert recorder.wait(timeout=60.0) == 1
+    assert_one_write_error_line(recorder, bag)
     check_metadata(bag, "sqlite3")
     counts, _ = read_bag(bag)  # the file being written is lost, the bag itself stays valid
     assert sum(counts.values()) == 0

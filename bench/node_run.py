@@ -1,0 +1,40 @@
+"""Shared by the node benchmarks: run fjr_controller and fjr_plant_sim once, return the sim's summary."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+LIB = Path(sys.prefix) / "lib" / "fjr_control"
+
+
+def run_controller_and_sim(config: Path, duration: float, env: dict[str, str], *, summary: str, timeout: float) -> Any:
+    """Both nodes on ``config`` for ``duration`` s of simulated time; the JSON after ``summary`` in the sim's log."""
+    args = ["--ros-args", "--params-file", str(config)]
+    controller = subprocess.Popen(
+        [str(LIB / "fjr_controller"), *args],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        out = subprocess.run(
+            [str(LIB / "fjr_plant_sim"), *args, "-p", f"duration:={duration!r}"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=True,
+        )
+    finally:
+        controller.terminate()
+        controller.wait(timeout=10)
+    match = re.search(summary + r".*?; (\{.*\})", out.stdout + out.stderr)
+    if not match:
+        raise RuntimeError(f"no summary in the sim's output:\n{out.stdout}{out.stderr}")
+    return json.loads(match.group(1))
