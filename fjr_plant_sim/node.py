@@ -46,7 +46,7 @@ from fjr_control.ros_params import accepted, declare_specs, merge_checked, refus
 NODE_NAME = "fjr_plant_sim"
 # Everything but command_timeout is fixed for the run (the rig is built once).
 READ_ONLY = tuple(spec.name for spec in SIM_SPECS if spec.name != "command_timeout")
-FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the last states
+FINAL_ACK_TIMEOUT = 5.0  # s to wait for the readers to acknowledge the last states (a loaded reader may lag)
 
 
 def percentiles(values: Sequence[float]) -> dict[str, float]:

@@ -166,11 +166,15 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
         probe.spin_until(lambda sim=sim: not sim.running(), timeout=60.0, what="a short lockstep run")
         assert sim.wait(5.0) == 0
         # The truth of the last state comes last on its (ordered, reliable) writer.
-        probe.spin_until(
-            lambda states=states, truth=truth: len(states) >= 501 and truth and truth_ns(truth[-1]) == 50_000_000,
-            timeout=30.0,
-            what="all states and the last ground truth",
-        )
+        try:
+            probe.spin_until(
+                lambda states=states, truth=truth: len(states) >= 501 and truth and truth_ns(truth[-1]) == 50_000_000,
+                timeout=30.0,
+                what="all states and the last ground truth",
+            )
+        except TimeoutError as exc:
+            last = truth_ns(truth[-1]) if truth else None
+            raise TimeoutError(f"{exc}: got {len(states)} states, {len(truth)} truths, the last at {last} ns") from exc
         # A resent state (its command was slow or lost at start-up) is the same message again.
         unique = {stamp_ns(m): (stamp_ns(m), *m.position, *m.velocity, *m.effort) for m in reversed(states)}
         assert len(states) - len(unique) <= json.loads(re.findall(r"\{.*\}", sim.output)[-1])["resends"]
