@@ -80,7 +80,7 @@ class Watcher:
         self.last_command_ns = max(self.last_command_ns, stamp_ns)
 
     def subscribed(self, topic: str, count: int = 1) -> bool:
-        # The watcher's own subscriptions are not counted: it subscribes to other topics or is subtracted.
+        # count_subscribers includes the watcher's own reader on the topics it reads: leave it out.
         own = 1 if topic in (topics.JOINT_STATES, topics.JOINT_COMMANDS, topics.CLOCK) else 0
         return self.node.count_subscribers(topic) - own >= count
 
