@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from fjr_control.analysis.bagdata import read_run
-from fjr_control.analysis.metrics import compute_metrics, series
+from fjr_control.analysis.metrics import Series, compute_metrics, series
 from fjr_control.commands.analyze import json_safe
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.demo import DemoOptions, RunRecord, run_demo
@@ -111,7 +111,8 @@ def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, 
     return "\n".join(lines) + "\n"
 
 
-def _analyse(record: RunRecord, duration: float) -> dict[str, Any]:
+def _analyse(record: RunRecord, duration: float) -> tuple[dict[str, Any], Series]:
+    """The run's metrics for metrics.json and its series for the figures, from one read of the bag."""
     run = read_run(record.bag)
     whole = compute_metrics(run)
     converged = compute_metrics(run, window=(CONVERGED_FROM, duration))
@@ -131,7 +132,7 @@ def _analyse(record: RunRecord, duration: float) -> dict[str, Any]:
         out["f_hat_peak"] = max(abs(v) for v in f_hat)
         out["m_hat_min"], out["m_hat_max"] = min(m_hat), max(m_hat)
         out["m_true"] = float(s.m[0])
-    return out
+    return out, s
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -157,10 +158,11 @@ def _demo(args: argparse.Namespace) -> int:
     )
     records = run_demo(options)
     print("analysing the bags ...", flush=True)
-    metrics = {record.mode: _analyse(record, duration) for record in records}
+    analysed = {record.mode: _analyse(record, duration) for record in records}
+    metrics = {mode: m for mode, (m, _) in analysed.items()}
+    runs = {mode: s for mode, (_, s) in analysed.items()}
     from fjr_control.analysis.plots import write_comparison, write_figures  # noqa: PLC0415 - matplotlib is slow
 
-    runs = {record.mode: series(read_run(record.bag)) for record in records}
     figures, _ = write_figures(runs["asmc"], output, label="adaptive sliding (FAT)")
     figures.append(write_comparison([("PI baseline", runs["pi"]), ("adaptive sliding (FAT)", runs["asmc"])], output))
     (output / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n")
