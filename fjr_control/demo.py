@@ -57,16 +57,13 @@ class Watcher:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         reliable = QoSProfile(depth=10_000, reliability=ReliabilityPolicy.RELIABLE)  # type: ignore[no-untyped-call]
-        self.reset()
-        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, 10)
-        self.node.create_subscription(JointState, topics.JOINT_STATES, self._on_state, reliable)
-        self.node.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_command, reliable)
-
-    def reset(self) -> None:
         self.sim_time = 0.0
         self.states = 0
         self.commands = 0
         self.last_command_ns = -1
+        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, 10)
+        self.node.create_subscription(JointState, topics.JOINT_STATES, self._on_state, reliable)
+        self.node.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_command, reliable)
 
     def _on_clock(self, msg: Clock) -> None:
         self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
@@ -196,7 +193,6 @@ def run_mode(
     log_dir = options.output / "logs"
     env = _env(domain)
     scenario = str(options.scenario)
-    watcher.reset()
     processes: dict[str, ManagedProcess] = {}
 
     def start(name: str, *args: str) -> ManagedProcess:
