@@ -40,11 +40,11 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool
 
 from fjr_control import topics
-from fjr_control.core.controller import BASIS_FIELDS, FlexibleJointController
-from fjr_control.core.errors import FjrError
-from fjr_control.node_runtime import logger, run
+from fjr_control.core.controller import FlexibleJointController, Reconfiguration
+from fjr_control.core.errors import EstimateBoundError, FjrError, ImplausibleStateError
+from fjr_control.node_runtime import format_exception, logger, run
 from fjr_control.parameters import CONTROLLER_SPECS, controller_config
-from fjr_control.ros_params import accepted, declare_specs, merge_checked, refused
+from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merge_checked, refused
 
 NODE_NAME = "fjr_controller"
 ENABLE_SERVICE = "fjr_controller/enable"
@@ -57,7 +57,19 @@ _MODE_CODE = {"asmc": 0.0, "pi": 1.0}
 STALE_RESTART = 3  # states in a row behind the last stamp that mean a new timeline, not a stray message
 DIAGNOSTICS_TOPIC = "diagnostics"
 DIAGNOSTICS_PERIOD = 1.0  # s, steady clock
-_FAULTS = ("bad_state", "stale_stamp", "repeated_stamp", "restarts", "non_finite_command")
+_FAULTS = (
+    "bad_state",
+    "stale_stamp",
+    "repeated_stamp",
+    "restarts",
+    "non_finite_command",
+    "implausible_state",
+    "estimate_bound",
+    "step_error",
+    "callback_error",
+)
+# Faults that mean the controller itself failed, not its input: ERROR on diagnostics.
+_ERRORS = frozenset(("estimate_bound", "step_error", "callback_error"))
 
 
 def float64_record(label: str, size: int) -> Float64MultiArray:
@@ -91,6 +103,8 @@ class ControllerNode(Node):
         self._last_stamp: Time | None = None
         self._last_stamp_s = -math.inf
         self._epoch_ns: int | None = None
+        # What the last accepted parameter change built, for the post-set callback to apply.
+        self._pending: tuple[dict[str, Any], Reconfiguration] | None = None
 
         self._command = JointState()
         self._command.name = [topics.MOTOR_JOINT]
@@ -121,21 +135,26 @@ class ControllerNode(Node):
 
     # --- parameters -------------------------------------------------------------
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse a batch unless everything it would build (config, basis, law, limits) builds."""
+        self._pending = None
+        reason = foreign_parameter_error(self, params, self._specs)
+        if reason:
+            return refused(reason)
         try:
-            controller_config(merge_checked(self._specs, self._values, params))
+            values = merge_checked(self._specs, self._values, params)
+            self._pending = (values, self.controller.prepare(controller_config(values)))
         except FjrError as exc:
             return refused(str(exc))
         return accepted()
 
     def _apply_parameters(self, params: list[Parameter]) -> None:
-        values = merge_checked(self._specs, self._values, params)
-        if values == self._values:
+        pending, self._pending = self._pending, None
+        if pending is None or pending[0] == self._values:
             return
-        old = self.controller.config
-        config = controller_config(values)
-        self.controller.reconfigure(config)  # from the next step on
+        values, change = pending
+        self.controller.apply(change)  # from the next step on; built and checked in validation
         self._values = values
-        if any(getattr(old, name) != getattr(config, name) for name in BASIS_FIELDS):
+        if change.rebuild:
             logger(self).info("basis changed: rebuilt, estimates re-initialised (f_hat = 0, m_hat = nominal)")
 
     # --- arming -------------------------------------------------------------------
@@ -163,9 +182,22 @@ class ControllerNode(Node):
 
     def _fault(self, kind: str, text: str) -> None:
         self.faults[kind] += 1
-        logger(self).warn(f"{text} ({kind}: {self.faults[kind]} so far)", throttle_duration_sec=1.0)
+        log = logger(self).error if kind in _ERRORS else logger(self).warn
+        log(f"{text} ({kind}: {self.faults[kind]} so far)", throttle_duration_sec=1.0)
+
+    def callback_failed(self, exc: BaseException) -> None:
+        """The runtime's report of an exception that escaped a callback (rclpy's own included)."""
+        self.faults["callback_error"] += 1
 
     def _on_state(self, msg: JointState) -> None:
+        try:
+            self._control(msg)
+        except Exception as exc:  # whatever failed, the motor gets zero and the node runs on
+            self._fault("step_error", f"control step failed: {format_exception(exc)}; zero effort")
+            self._publish_command(msg.header.stamp, 0.0)
+
+    def _control(self, msg: JointState) -> None:
+        """One state: checked completely before the stamp rules or the law see it."""
         names = msg.name
         position, velocity = msg.position, msg.velocity
         n = len(names)
@@ -180,6 +212,14 @@ class ControllerNode(Node):
         x = (position[i], velocity[i], position[j], velocity[j])
         if not all(math.isfinite(v) for v in x):
             self._fault("bad_state", "joint_states with a non-finite value: no command")
+            return
+        try:
+            state = self.controller.check_state(np.array(x))
+        except ImplausibleStateError as exc:
+            self._fault("implausible_state", f"joint_states outside the rig's envelope: {exc}; no command")
+            return
+        except FjrError as exc:
+            self._fault("bad_state", f"joint_states refused: {exc}; no command")
             return
         jump = self._values["time_jump_restart"]
         stamp = msg.header.stamp
@@ -212,7 +252,11 @@ class ControllerNode(Node):
         if self.controller.started and len(effort) == n and math.isfinite(effort[j]):
             u_applied = float(effort[j])
         try:
-            out = self.controller.step(np.array(x), t, u_applied=u_applied)
+            out = self.controller.step(state, t, u_applied=u_applied)
+        except EstimateBoundError as exc:  # the core has restarted: the next state is a fresh start
+            self._fault("estimate_bound", f"{exc}: controller restarted, zero effort")
+            self._publish_command(stamp, 0.0)
+            return
         except FjrError as exc:  # the core changes nothing when it refuses
             self._fault("bad_state", f"control step refused: {exc}")
             return
@@ -265,7 +309,10 @@ class ControllerNode(Node):
         status = DiagnosticStatus(name=f"{self.get_name()}: input", hardware_id=self.get_name())
         fresh = {k: v - self._reported[k] for k, v in self.faults.items() if v != self._reported[k]}
         self._reported = dict(self.faults)
-        status.level = DiagnosticStatus.WARN if fresh else DiagnosticStatus.OK
+        if _ERRORS.intersection(fresh):
+            status.level = DiagnosticStatus.ERROR
+        else:
+            status.level = DiagnosticStatus.WARN if fresh else DiagnosticStatus.OK
         status.message = (
             "faults in the last period: " + ", ".join(f"{k} {v}" for k, v in fresh.items())
             if fresh

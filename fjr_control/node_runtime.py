@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import signal
 import sys
+import traceback
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from types import FrameType
 from typing import Any, Protocol
 
@@ -32,6 +34,17 @@ class RunnableNode(Protocol):
 
     def finish(self) -> None:
         """Last words before the context goes down (e.g. a zero-effort command)."""
+
+    def callback_failed(self, exc: BaseException) -> None:
+        """Told of an exception that escaped one of the node's callbacks (after it was logged)."""
+
+
+def format_exception(exc: BaseException) -> str:
+    """``Type: message`` and the traceback's frames, innermost last, on one line."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = " <- ".join(f"{Path(f.filename).name}:{f.lineno} {f.name}" for f in reversed(frames))
+    text = f"{type(exc).__name__}: {exc}".replace("\n", " ")
+    return f"{text} [traceback: {where}]" if where else text
 
 
 def logger(node: Node) -> Any:
@@ -61,9 +74,18 @@ def run(name: str, make_node: Callable[[], Node], argv: Sequence[str] | None = N
     runnable: RunnableNode = node  # type: ignore[assignment]
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    errors = 0
     try:
         while not stop.requested and runnable.exit_code is None and ok():
-            executor.spin_once(timeout_sec=POLL)
+            try:
+                executor.spin_once(timeout_sec=POLL)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:  # a node driving a motor keeps serving
+                # rclpy's own services raise here too (a parameter of an unknown type code).
+                errors += 1
+                logger(node).error(f"a callback raised ({errors} so far), still serving: {format_exception(exc)}")
+                runnable.callback_failed(exc)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -87,12 +87,28 @@ def _non_negative(name: str, default: float, description: str, unit: str) -> Par
 
 
 _PLANT = PlantParameters()
+# A physical floor: a micro-motor's rotor is ~1e-8 kg m^2, and I J must not underflow in K/(I J).
+MIN_INERTIA = 1.0e-9  # kg m^2
+# A step at 10,000 terms costs ~0.2 ms here (a fifth of a 1 kHz period), 100,000 cost 3.4 ms.
+MAX_BASIS_COUNT = 10_000
 PLANT_SPECS = (
     _positive("mass", _PLANT.mass, "link mass M", "kg"),
     _positive("com_length", _PLANT.com_length, "distance from the joint to the link's centre of mass L", "m"),
-    _positive("link_inertia", _PLANT.link_inertia, "link inertia I", "kg m^2"),
+    ParamSpec(
+        "link_inertia",
+        _PLANT.link_inertia,
+        "link inertia I (the floor is a tenth of the smallest micro-motor rotor's)",
+        "kg m^2",
+        low=MIN_INERTIA,
+    ),
     _positive("stiffness", _PLANT.stiffness, "joint spring stiffness K", "N m/rad"),
-    _positive("rotor_inertia", _PLANT.rotor_inertia, "rotor inertia J (link side of the gear)", "kg m^2"),
+    ParamSpec(
+        "rotor_inertia",
+        _PLANT.rotor_inertia,
+        "rotor inertia J (link side of the gear; the floor as for I)",
+        "kg m^2",
+        low=MIN_INERTIA,
+    ),
     _positive("gravity", _PLANT.gravity, "gravitational acceleration g", "m/s^2"),
 )
 
@@ -107,7 +123,14 @@ CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
     _positive("lambda", _C.lambda_, "sliding-surface bandwidth lambda of eq. (9)", "1/s"),
     _positive("eta", _C.eta, "reaching gain eta of eq. (12)", "1/s"),
     ParamSpec("basis_type", _C.basis_type, "orthonormal basis of the FAT estimates", choices=BASIS_TYPES),
-    ParamSpec("basis_count", _C.basis_count, "number of orthonormal basis functions", "1", low=1),
+    ParamSpec(
+        "basis_count",
+        _C.basis_count,
+        "number of orthonormal basis functions (the ceiling: a step at 10,000 terms costs ~0.2 ms)",
+        "1",
+        low=1,
+        high=MAX_BASIS_COUNT,
+    ),
     _positive("basis_period", _C.basis_period, "window/period T of the basis", "s"),
     _non_negative("gamma_f", _C.gamma_f, "adaptation gain Q_f^-1 of w_f in eq. (17); 0 freezes f_hat", "1"),
     _non_negative("gamma_m", _C.gamma_m, "adaptation gain Q_m^-1 of w_m in eq. (17); 0 freezes m_hat", "1"),
@@ -172,6 +195,7 @@ CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
 ) + PLANT_SPECS
 
 _R = RigConfig()
+MIN_PERIOD = 1.0e-6  # s: 1 MHz, far above any rig driver; a period in ns must be >= 1
 SIM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "mode",
@@ -179,7 +203,14 @@ SIM_SPECS: tuple[ParamSpec, ...] = (
         "lockstep (wait for each command) or realtime (wall-clock period)",
         choices=("lockstep", "realtime"),
     ),
-    _positive("period", _R.period, "state publishing period = control period", "s"),
+    ParamSpec(
+        "period",
+        _R.period,
+        "state publishing period = control period",
+        "s",
+        low=MIN_PERIOD,
+        high=1.0,
+    ),
     ParamSpec("initial_state", list(_R.initial_state), "x1..x4 at t = 0", "rad, rad/s, rad, rad/s"),
     _positive("effort_limit", _R.effort_limit, "the torque the motor can give", "N m"),
     _non_negative(
@@ -188,7 +219,14 @@ SIM_SPECS: tuple[ParamSpec, ...] = (
         "steady-clock time without a fresh command before zero effort is applied; 0 = never (unsafe on a rig)",
         "s",
     ),
-    _positive("max_step", _R.max_step, "largest RK4 sub-step of the plant integration", "s"),
+    ParamSpec(
+        "max_step",
+        _R.max_step,
+        "largest RK4 sub-step of the plant integration (at most 100,000 sub-steps a period)",
+        "s",
+        low=MIN_PERIOD / 100.0,
+        high=1.0,
+    ),
     _non_negative(
         "noise_std", _R.noise_std, "standard deviation of Gaussian measurement noise on every state", "rad, rad/s"
     ),

@@ -82,6 +82,20 @@ def merge_checked(
     return merged
 
 
+def foreign_parameter_error(node: Node, params: Iterable[Parameter], specs: Mapping[str, ParamSpec]) -> str:
+    """A reason to refuse a batch that names no parameter of this node, or '' if there is none.
+
+    rclpy's own check lets an empty name through (it tests ``any()`` of the
+    undeclared names, and '' is falsy) and would then declare it.
+    """
+    for param in params:
+        if not param.name:
+            return "a parameter name must not be empty"
+        if param.name not in specs and not node.has_parameter(param.name):
+            return f"parameter {param.name!r} is not declared on {node.get_name()}"
+    return ""
+
+
 def refused(reason: str) -> SetParametersResult:
     return SetParametersResult(successful=False, reason=reason)
 

@@ -41,7 +41,7 @@ from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.rig import SimulatedRig
 from fjr_control.node_runtime import logger, run
 from fjr_control.parameters import SIM_SPECS, rig_config
-from fjr_control.ros_params import accepted, declare_specs, merge_checked, refused
+from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merge_checked, refused
 
 NODE_NAME = "fjr_plant_sim"
 # Everything but command_timeout is fixed for the run (the rig is built once).
@@ -63,6 +63,7 @@ class PlantSimNode(Node):
         values = declare_specs(self, SIM_SPECS, read_only=READ_ONLY)
         self._values = values
         self.rig = SimulatedRig(rig_config(values))
+        self._check_buildable()
         self.mode: str = values["mode"]
         self.period: float = values["period"]
         self._period_ns = round(self.period * 1e9)
@@ -82,7 +83,7 @@ class PlantSimNode(Node):
                 self._last_step += delay
         self._rig_stamp = Time()
         self.counts: dict[str, float] = dict.fromkeys(
-            ("states", "commands", "stale", "ignored", "resends", "timed_out"), 0
+            ("states", "commands", "stale", "ignored", "resends", "timed_out", "callback_errors"), 0
         )
 
         self._state = JointState()
@@ -129,12 +130,32 @@ class PlantSimNode(Node):
             + (f", stopping at t = {self._last_step * self.period:g} s" if self._last_step >= 0 else "")
         )
 
+    def _check_buildable(self) -> None:
+        """Refuse at start-up a plant that leaves the finite numbers in its first period at full torque."""
+        rig = self.rig
+        for u in (0.0, rig.config.effort_limit, -rig.config.effort_limit):
+            try:
+                rig.integrator.advance(rig.x, u)
+            except FloatingPointError as exc:
+                raise InvalidArgumentError(
+                    f"these plant parameters leave the finite numbers in one period at {u:g} N m "
+                    "(mass, inertias, stiffness or effort_limit out of any physical range)"
+                ) from exc
+
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        # Only command_timeout changes at run time (the rest is read-only), and it builds nothing.
+        reason = foreign_parameter_error(self, params, self._specs)
+        if reason:
+            return refused(reason)
         try:
             merge_checked(self._specs, self._values, params)
         except FjrError as exc:
             return refused(str(exc))
         return accepted()
+
+    def callback_failed(self, exc: BaseException) -> None:
+        """Counted; the runtime has logged it. The rig's own zero-order hold and timeout stay in force."""
+        self.counts["callback_errors"] += 1
 
     def _apply_parameters(self, params: list[Parameter]) -> None:
         self._values = merge_checked(self._specs, self._values, params)

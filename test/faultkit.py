@@ -12,6 +12,8 @@ from typing import Any
 import pytest
 from nodeprobe import Probe
 
+from fjr_control.topics import CONTROLLER_STATE, JOINT_COMMANDS, JOINT_STATES
+
 # kind of bad input -> how many the tests fed to a node; unsafe commands seen (must stay 0).
 FED: Counter[str] = Counter()
 UNSAFE: Counter[str] = Counter()
@@ -87,6 +89,65 @@ def bad_states(stamp: int) -> list[tuple[str, Any]]:
         ("state velocity too long", state_msg(stamp, velocity=(0.0, 0.0, 0.0))),
     ]
     return out
+
+
+class Rig:
+    """The probe as the rig: publishes states, waits for the commands that answer them."""
+
+    def __init__(self, probe: Any) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        self.probe = probe
+        self.commands = probe.record(JOINT_COMMANDS, JointState)
+        self.records = probe.record(CONTROLLER_STATE, Float64MultiArray)
+        self.diagnostics = probe.record("diagnostics", DiagnosticArray)
+        self.pub = probe.node.create_publisher(JointState, JOINT_STATES, 10)
+
+    def wait_ready(self):
+        self.probe.spin_until(
+            lambda: (
+                self.pub.get_subscription_count() > 0 and all(s.get_publisher_count() for s in self.probe.subscriptions)
+            ),
+            timeout=30.0,
+            what="the controller",
+        )
+        # A service round trip (no side effect): the controller has then matched this node's
+        # readers created before the client, so its first command is not sent before it knows us.
+        self.probe.get_parameters("fjr_controller", "lambda")
+
+    def exchange(self, msg):
+        """Publish a state that must be answered; return the command's effort."""
+        n = len(self.commands)
+        self.pub.publish(msg)
+        self.probe.spin_until(lambda: len(self.commands) > n, timeout=10.0, what="a command")
+        assert len(self.commands) == n + 1
+        command = self.commands[-1]
+        assert stamp_ns(command) == stamp_ns(msg) and list(command.name) == ["motor_joint"]
+        return command.effort[0]
+
+    def sync_records(self, count):
+        self.probe.spin_until(lambda: len(self.records) >= count, timeout=10.0, what=f"{count} records")
+
+    def counter(self, key):
+        """The latest value of a counter in the controller's diagnostics (None before the first)."""
+        for msg in reversed(self.diagnostics):
+            for status in msg.status:
+                for kv in status.values:
+                    if kv.key == key:
+                        return int(kv.value) if kv.value.isdigit() else kv.value
+        return None
+
+
+def set_atomically(probe: Any, node: str, **values: Any) -> Any:
+    from rcl_interfaces.srv import SetParametersAtomically
+    from rclpy.parameter import Parameter
+
+    request = SetParametersAtomically.Request(
+        parameters=[Parameter(name, value=value).to_parameter_msg() for name, value in values.items()]
+    )
+    return probe.call(SetParametersAtomically, f"/{node}/set_parameters_atomically", request).result
 
 
 def monotonic_deadline(seconds: float) -> float:

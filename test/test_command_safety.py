@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fjr_control.core import ControllerConfig, FlexibleJointController, InvalidArgumentError, PlantParameters
+from fjr_control.core.errors import EstimateBoundError, ImplausibleStateError
 
 CASES = 1200
 
@@ -38,6 +39,7 @@ def random_config(rng):
 @pytest.mark.parametrize("seed", range(4))
 def test_command_is_finite_and_within_the_limit(seed):
     rng = np.random.default_rng(seed)
+    answered = refused = 0
     for _ in range(CASES // 4):
         config = random_config(rng)
         controller = FlexibleJointController(config)
@@ -45,13 +47,20 @@ def test_command_is_finite_and_within_the_limit(seed):
         for _ in range(int(rng.integers(1, 30))):
             scale = 10 ** rng.uniform(-3, 3)
             x = rng.normal(0.0, scale, size=4)
-            out = controller.step(x, stamp, u_applied=float(rng.normal(0, config.effort_limit)))
+            stamp += float(10 ** rng.uniform(-5, -1))
+            try:
+                out = controller.step(x, stamp, u_applied=float(rng.normal(0, config.effort_limit)))
+            except (ImplausibleStateError, EstimateBoundError):
+                refused += 1  # no command at all: safe by construction
+                continue
+            answered += 1
             assert math.isfinite(out.u), (config, x)
             assert abs(out.u) <= config.effort_limit
             if config.control_mode == "asmc":
                 nominal_m = config.nominal.input_gain
                 assert out.m_hat >= config.m_hat_floor * nominal_m * (1 - 1e-12)
-            stamp += float(10 ** rng.uniform(-5, -1))
+    # Most random states are inside the envelope, so the property speaks of real commands.
+    assert answered > refused, (answered, refused)
 
 
 def test_a_rejected_step_changes_nothing():

@@ -10,66 +10,18 @@ import signal
 
 import numpy as np
 import pytest
-from faultkit import FED, bad_states, check_command, probe_fixture, stamp_ns, state_msg  # noqa: F401
+from faultkit import FED, Rig, bad_states, check_command, probe_fixture, stamp_ns, state_msg  # noqa: F401
 
 from fjr_control.core import FlexibleJointController
+from fjr_control.core.errors import ImplausibleStateError
 from fjr_control.parameters import controller_config
-from fjr_control.topics import CONTROLLER_STATE, JOINT_COMMANDS, JOINT_STATES, Layout
+from fjr_control.topics import Layout
 
 PERIOD_NS = 100_000  # 0.1 ms; stamps stay below 1 s so t is exact in either stamp arithmetic
 
 
 def record(msg):
     return Layout.unpack(msg.layout.dim[0].label, msg.data)
-
-
-class Rig:
-    """The probe as the rig: publishes states, waits for the commands that answer them."""
-
-    def __init__(self, probe):
-        from diagnostic_msgs.msg import DiagnosticArray
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
-
-        self.probe = probe
-        self.commands = probe.record(JOINT_COMMANDS, JointState)
-        self.records = probe.record(CONTROLLER_STATE, Float64MultiArray)
-        self.diagnostics = probe.record("diagnostics", DiagnosticArray)
-        self.pub = probe.node.create_publisher(JointState, JOINT_STATES, 10)
-
-    def wait_ready(self):
-        self.probe.spin_until(
-            lambda: (
-                self.pub.get_subscription_count() > 0 and all(s.get_publisher_count() for s in self.probe.subscriptions)
-            ),
-            timeout=30.0,
-            what="the controller",
-        )
-        # A service round trip (no side effect): the controller has then matched this node's
-        # readers created before the client, so its first command is not sent before it knows us.
-        self.probe.get_parameters("fjr_controller", "lambda")
-
-    def exchange(self, msg):
-        """Publish a state that must be answered; return the command's effort."""
-        n = len(self.commands)
-        self.pub.publish(msg)
-        self.probe.spin_until(lambda: len(self.commands) > n, timeout=10.0, what="a command")
-        assert len(self.commands) == n + 1
-        command = self.commands[-1]
-        assert stamp_ns(command) == stamp_ns(msg) and list(command.name) == ["motor_joint"]
-        return command.effort[0]
-
-    def sync_records(self, count):
-        self.probe.spin_until(lambda: len(self.records) >= count, timeout=10.0, what=f"{count} records")
-
-    def counter(self, key):
-        """The latest value of a counter in the controller's diagnostics (None before the first)."""
-        for msg in reversed(self.diagnostics):
-            for status in msg.status:
-                for kv in status.values:
-                    if kv.key == key:
-                        return int(kv.value) if kv.value.isdigit() else kv.value
-        return None
 
 
 @pytest.fixture
@@ -232,7 +184,8 @@ def test_random_good_and_bad_states_over_dds_give_only_safe_commands(launcher, r
             "m_hat_floor": float(10 ** rng.uniform(-6, -0.5)),
             "robust_gain": float(rng.choice([0.0, 10 ** rng.uniform(0, 9)])),
         }
-        assert rig.probe.set_parameters("fjr_controller", **params)  # one at a time, each valid
+        results = rig.probe.set_parameters("fjr_controller", **params)  # one at a time, each valid
+        assert all(r.successful for r in results), [r.reason for r in results]
         run = 0
         for _ in range(40):
             stamp += int(rng.integers(1, 2000)) * 1000
@@ -243,14 +196,34 @@ def test_random_good_and_bad_states_over_dds_give_only_safe_commands(launcher, r
                 msg.header.stamp = state_msg(stamp).header.stamp
                 rig.pub.publish(msg)
                 continue
-            run = 0
             x = rng.normal(0.0, 10 ** rng.uniform(-3, 3), size=4)
             effort = (0.0, float(rng.normal(0.0, limit)))
+            if not envelope_holds(params, x):  # outside the rig's envelope: a bad state, no command
+                if run < 5:
+                    run += 1
+                    FED["state outside the envelope"] += 1
+                    rig.pub.publish(state_msg(stamp, x, effort=effort))
+                continue
+            run = 0
             u = rig.exchange(state_msg(stamp, x, effort=effort))
             good += 1
             assert check_command(u, limit, "controller random"), (u, limit, params)
+        # A good state last: the bad ones before it are handled before the parameters change
+        # (topic and parameter service are separate channels, with no order between them).
+        stamp += 1000
+        u = rig.exchange(state_msg(stamp, rng.normal(0.0, 1e-3, size=4)))
+        good += 1
+        assert check_command(u, limit, "controller random"), (u, limit, params)
     assert len(rig.commands) == good
     assert controller.stop(signal.SIGTERM) == 0
+
+
+def envelope_holds(params, x):
+    try:
+        reference(**params).envelope.check(x)
+    except ImplausibleStateError:
+        return False
+    return True
 
 
 def test_command_within_the_limit_with_m_hat_at_its_floor():
@@ -263,7 +236,7 @@ def test_command_within_the_limit_with_m_hat_at_its_floor():
         m_floor = floor * core.config.nominal.input_gain
         t = 0.0
         for _ in range(300):
-            x = rng.normal(0.0, 1.0, size=4)
+            x = rng.normal(0.0, 0.3, size=4)  # inside the 2 N m envelope (deflection 2.7 rad)
             out = core.step(x, t, u_applied=float(rng.choice([-limit, limit])))
             t += 1e-3
             assert math.isfinite(out.u) and abs(out.u) <= limit

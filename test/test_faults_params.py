@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from faultkit import FED, probe_fixture, state_msg  # noqa: F401
+from faultkit import FED, probe_fixture, set_atomically, state_msg  # noqa: F401
 
 from fjr_control.parameters import CONTROLLER_SPECS, SIM_SPECS
 from fjr_control.topics import JOINT_COMMANDS, JOINT_STATES
@@ -28,16 +28,6 @@ CONTROLLER_BAD = {
 
 def all_values(probe, node, names):
     return dict(zip(names, probe.get_parameters(node, *names), strict=True))
-
-
-def set_atomically(probe, node, **values):
-    from rcl_interfaces.srv import SetParametersAtomically
-    from rclpy.parameter import Parameter
-
-    request = SetParametersAtomically.Request(
-        parameters=[Parameter(name, value=value).to_parameter_msg() for name, value in values.items()]
-    )
-    return probe.call(SetParametersAtomically, f"/{node}/set_parameters_atomically", request).result
 
 
 def test_controller_refuses_bad_parameters_and_keeps_every_value(launcher, probe):

@@ -165,7 +165,7 @@ def test_projection_cannot_move_the_estimate_away_from_a_feasible_truth():
         law.w_m = rng.normal(0, 3, size=5)
         t = rng.uniform(0, 2)
         before = np.linalg.norm(law.w_m - w_star)
-        law._project_m(BASIS.evaluate(t), float(BASIS.evaluate(t) @ BASIS.evaluate(t)))
+        law.w_m = law._project_m(law.w_m, BASIS.evaluate(t), float(BASIS.evaluate(t) @ BASIS.evaluate(t)))
         assert np.linalg.norm(law.w_m - w_star) <= before + 1e-12
         assert law.w_m @ BASIS.evaluate(t) >= 0.5 - 1e-12
 

@@ -238,10 +238,13 @@ def test_controller_parameters_arming_and_bad_input(launcher, probe):
     assert abs(u0) > 1e4  # the report's gains: ~1.7e5 N m at t = 0 (effort_limit 1e6)
     probe.spin_until(lambda: ros2_control and ros2_control[-1].data[0] == u0, timeout=10.0, what="ros2_control [u]")
 
-    # A gain changed over the parameter service takes effect at the next step.
-    (result,) = probe.set_parameters("fjr_controller", effort_limit=2.0)
+    # A gain changed over the parameter service takes effect at the next step. LIMIT is below the
+    # report's commands but not so far below that its estimates (f_hat ~ 1e13) pass their bound for it
+    # (core/safety.py): at 2 N m they would, and the controller would restart with zero effort.
+    LIMIT = 1.0e5
+    (result,) = probe.set_parameters("fjr_controller", effort_limit=LIMIT)
     assert result.successful, result.reason
-    assert abs(exchange()) == pytest.approx(2.0)
+    assert abs(exchange()) == pytest.approx(LIMIT)
     (result,) = probe.set_parameters("fjr_controller", eta=1500.0)
     assert result.successful
     assert probe.get_parameters("fjr_controller", "eta") == [1500.0]
@@ -257,11 +260,11 @@ def test_controller_parameters_arming_and_bad_input(launcher, probe):
     assert not result.successful and "read-only" in result.reason
     (result,) = probe.set_parameters("fjr_controller", m_hat_floor=20.0)  # above the ceiling of 10
     assert not result.successful and "m_hat_ceiling" in result.reason
-    assert abs(exchange()) == pytest.approx(2.0)  # still running with the old values
+    assert abs(exchange()) == pytest.approx(LIMIT)  # still running with the old values
     # A basis change is accepted while running: the basis is rebuilt, the estimates re-initialised.
     (result,) = probe.set_parameters("fjr_controller", basis_count=50)
     assert result.successful
-    assert abs(exchange()) == pytest.approx(2.0)
+    assert abs(exchange()) == pytest.approx(LIMIT)
     assert "basis changed" in controller.output
 
     # Bad states get no command: NaN, a missing joint, a stamp that does not advance.

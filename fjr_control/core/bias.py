@@ -21,6 +21,7 @@ small once learnt). Explicit Euler, like the update laws (17).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -48,6 +49,18 @@ def fourier_derivatives(basis: FourierBasis, t: float) -> tuple[Vector, Vector, 
     return b, d1, d2
 
 
+@dataclass(frozen=True)
+class BiasStep:
+    """A proposed step of the estimator: its output and the state it would leave."""
+
+    delta3: float
+    delta4: float
+    delta5: float
+    w: Vector
+    xi: float
+    rate: float
+
+
 class AccelerationBiasEstimator:
     """State (w_3, xi) and one step of the observer above."""
 
@@ -62,18 +75,30 @@ class AccelerationBiasEstimator:
         self.xi: float | None = None
         self._rate = 0.0  # xi' at the last step
 
-    def step(self, x2: float, z3: float, t: float, dt: float) -> tuple[float, float, float]:
-        """Advance over the last ``dt`` and return (delta3_hat, delta4_hat, delta5_hat) at t."""
+    def propose(self, x2: float, z3: float, t: float, dt: float) -> BiasStep:
+        """The step of ``step`` computed without changing the estimator: ``commit`` applies it."""
         x2 = finite_scalar("x2", x2)
         z3 = finite_scalar("z3", z3)
         if self.xi is None:
-            self.xi = x2
+            xi = x2
         elif dt > 0.0:
-            self.xi += self._rate * dt
-        eps = x2 - self.xi
+            xi = self.xi + self._rate * dt
+        else:
+            xi = self.xi
+        eps = x2 - xi
         b, d1, d2 = fourier_derivatives(self.basis, t)
+        w = self.w
         if dt > 0.0 and self.gain > 0.0:
-            self.w -= (self.gain * eps * dt) * b
-        delta3 = float(self.w @ b)
-        self._rate = z3 - delta3 + self.observer_gain * eps
-        return delta3, float(self.w @ d1), float(self.w @ d2)
+            w = w - (self.gain * eps * dt) * b
+        delta3 = float(w @ b)
+        rate = z3 - delta3 + self.observer_gain * eps
+        return BiasStep(delta3, float(w @ d1), float(w @ d2), w=w, xi=xi, rate=rate)
+
+    def commit(self, proposal: BiasStep) -> tuple[float, float, float]:
+        """Apply a step of ``propose``; return its (delta3_hat, delta4_hat, delta5_hat)."""
+        self.w, self.xi, self._rate = proposal.w, proposal.xi, proposal.rate
+        return proposal.delta3, proposal.delta4, proposal.delta5
+
+    def step(self, x2: float, z3: float, t: float, dt: float) -> tuple[float, float, float]:
+        """Advance over the last ``dt`` and return (delta3_hat, delta4_hat, delta5_hat) at t."""
+        return self.commit(self.propose(x2, z3, t, dt))

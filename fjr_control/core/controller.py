@@ -17,12 +17,13 @@ import numpy as np
 from fjr_control.core.basis import BASIS_TYPES, FourierBasis, make_basis
 from fjr_control.core.bias import AccelerationBiasEstimator
 from fjr_control.core.coordinates import drift_term, linearising_coordinates
-from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
 from fjr_control.core.law import SATURATION_RULES, AdaptiveSlidingLaw, SlidingGains
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import PlantParameters, Vector
 from fjr_control.core.reference import SineReference, SmoothStartReference
-from fjr_control.core.surface import SURFACES
+from fjr_control.core.safety import EstimateBounds, SafetyEnvelope
+from fjr_control.core.surface import SURFACES, sliding_surface
 from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive, positive_int
 
 CONTROL_MODES = ("asmc", "pi")
@@ -151,30 +152,43 @@ class ControlOutput:
 
 
 class FlexibleJointController:
-    """Measured state + stamp in, torque out; the reference starts at the first state."""
+    """Measured state + stamp in, torque out; the reference starts at the first state.
+
+    Every step is a transaction (doc/control-law.md, "Safety of a step"): the
+    state is checked completely (finite, inside the envelope of
+    core/safety.py, every derived quantity finite) and the law, the bias
+    estimator and the PI integrator compute their next state without changing
+    anything; only then is it committed. A refused state leaves the controller
+    as if it had never seen it. A step that would leave the learnt state past
+    the bounds of core/safety.py restarts the controller and raises
+    EstimateBoundError: it can never sit on the rail with runaway estimates.
+    """
 
     def __init__(self, config: ControllerConfig) -> None:
         self.config = config
-        self._build_law()
+        self.law, self.bias = self._build_law(config)
         self.pi = PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
+        self.envelope, self.bounds = safety_limits(config)
         self.restart()
 
-    def _build_law(self) -> None:
-        c = self.config
+    @staticmethod
+    def _build_law(config: ControllerConfig) -> tuple[AdaptiveSlidingLaw, AccelerationBiasEstimator | None]:
+        c = config
         m_nominal = c.nominal.input_gain
-        self.law = AdaptiveSlidingLaw(
+        law = AdaptiveSlidingLaw(
             c.gains,
             make_basis(c.basis_type, count=c.basis_count, period=c.basis_period),
             m_nominal=m_nominal,
             m_floor=c.m_hat_floor * m_nominal,
             m_ceiling=c.m_hat_ceiling * m_nominal,
         )
-        basis = self.law.basis
-        self.bias = (
+        basis = law.basis
+        bias = (
             AccelerationBiasEstimator(basis, gain=c.accel_bias_gain, observer_gain=c.accel_bias_observer_gain)
             if isinstance(basis, FourierBasis)
             else None
         )
+        return law, bias
 
     def restart(self) -> None:
         """Forget the reference start, the estimates and the integrators."""
@@ -190,19 +204,39 @@ class FlexibleJointController:
     def started(self) -> bool:
         return self.start_stamp is not None
 
-    def reconfigure(self, config: ControllerConfig) -> None:
-        """Apply new settings from the next step on.
+    def prepare(self, config: ControllerConfig) -> Reconfiguration:
+        """Build everything ``config`` needs (basis, law, safety limits) without applying it.
 
-        Gains take effect at once and keep the estimates. A change of the
-        basis (type, count or period) rebuilds it and re-initialises the
-        estimates to f_hat = 0, m_hat = nominal. A change of the nominal
-        parameters changes z, f_offset and the projection bounds; the
-        estimates are kept. Reference settings apply at the next restart.
+        Raises InvalidArgumentError with a reason when it cannot be built; a
+        node calls this in its parameter validation, so an accepted change
+        cannot fail when applied.
         """
         old = self.config
+        rebuild = any(getattr(old, name) != getattr(config, name) for name in BASIS_FIELDS)
+        try:
+            law, bias = self._build_law(config) if rebuild else (None, None)
+            if not rebuild:
+                # The same checks the law makes on its own, for the values reconfigure() sets.
+                m_nominal = config.nominal.input_gain
+                positive("m_nominal", m_nominal)
+                positive("m_floor", config.m_hat_floor * m_nominal)
+                if not math.isfinite(config.m_hat_ceiling * m_nominal):
+                    raise InvalidArgumentError(
+                        f"m_hat_ceiling * K/(I J) = {config.m_hat_ceiling * m_nominal} is not finite"
+                    )
+                PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
+            limits = safety_limits(config)
+        except (ArithmeticError, MemoryError) as exc:
+            raise InvalidArgumentError(f"these settings cannot be built: {type(exc).__name__}: {exc}") from exc
+        return Reconfiguration(config=config, rebuild=rebuild, law=law, bias=bias, limits=limits)
+
+    def apply(self, change: Reconfiguration) -> None:
+        """Apply a ``prepare``d configuration from the next step on (see ``reconfigure``)."""
+        config = change.config
         self.config = config
-        if any(getattr(old, name) != getattr(config, name) for name in BASIS_FIELDS):
-            self._build_law()
+        if change.rebuild:
+            assert change.law is not None
+            self.law, self.bias = change.law, change.bias
         else:
             m_nominal = config.nominal.input_gain
             self.law.gains = config.gains
@@ -213,6 +247,18 @@ class FlexibleJointController:
                 self.bias.gain = config.accel_bias_gain
                 self.bias.observer_gain = config.accel_bias_observer_gain
         self.pi.kp, self.pi.ki, self.pi.effort_limit = config.pi_kp, config.pi_ki, config.effort_limit
+        self.envelope, self.bounds = change.limits
+
+    def reconfigure(self, config: ControllerConfig) -> None:
+        """Apply new settings from the next step on.
+
+        Gains take effect at once and keep the estimates. A change of the
+        basis (type, count or period) rebuilds it and re-initialises the
+        estimates to f_hat = 0, m_hat = nominal. A change of the nominal
+        parameters changes z, f_offset and the projection bounds; the
+        estimates are kept. Reference settings apply at the next restart.
+        """
+        self.apply(self.prepare(config))
 
     def _make_reference(self, y0: float) -> SineReference | SmoothStartReference:
         c = self.config
@@ -229,47 +275,123 @@ class FlexibleJointController:
             return math.nan
         return float(self.reference.derivatives(finite_scalar("stamp", stamp) - self.start_stamp)[0])
 
+    def check_state(self, x: Vector) -> Vector:
+        """``x`` as a float64 (4,) if a step may use it; raise InvalidArgumentError otherwise.
+
+        Refused: non-finite values, a state outside the envelope of
+        core/safety.py (ImplausibleStateError), and a state whose z of (7) or
+        f of (8) under the nominal model is not finite. Changes nothing.
+        """
+        x = finite_vector("x", x, 4)
+        self.envelope.check(x)
+        nominal = self.config.nominal
+        z = linearising_coordinates(x, nominal)
+        f = drift_term(x, nominal)
+        if not (np.all(np.isfinite(z)) and math.isfinite(f)):
+            raise InvalidArgumentError(f"x = {x.tolist()} gives a non-finite z = {z.tolist()} or f = {f}")
+        return x
+
     def step(self, x: Vector, stamp: float, *, u_applied: float | None = None) -> ControlOutput:
         """One control step for the state x measured at ``stamp`` (s).
 
         The first call sets t = 0. Later stamps must increase: a repeated or
-        earlier stamp raises InvalidArgumentError and changes nothing.
+        earlier stamp raises InvalidArgumentError and changes nothing; so does
+        any state ``check_state`` refuses. EstimateBoundError: the step would
+        have left the estimates past their bounds; the controller has restarted.
         """
-        x = finite_vector("x", x, 4)
+        x = self.check_state(x)
         stamp = finite_scalar("stamp", stamp)
+        c = self.config
         if self.start_stamp is None:
             t = 0.0
             dt = 0.0
+            reference = self._make_reference(float(x[0]))
         else:
             t = stamp - self.start_stamp
-            assert self.last_t is not None
+            assert self.last_t is not None and self.reference is not None
             dt = t - self.last_t
             if not dt > 0.0:
                 raise InvalidArgumentError(f"stamp {stamp} does not advance past the previous one (dt = {dt})")
-        if self.start_stamp is None:
-            self.start_stamp = stamp
-            self.reference = self._make_reference(float(x[0]))
-        assert self.reference is not None
-        self.last_t = t
-        c = self.config
-        yd = self.reference.derivatives(t)
+            reference = self.reference
+        if u_applied is not None:
+            u_applied = finite_scalar("u_applied", u_applied)
+        yd = reference.derivatives(t)
         z = linearising_coordinates(x, c.nominal)
-        e = z - yd[:4]
+        e = finite_vector("e", z - yd[:4], 4)
         if c.control_mode == "pi":
-            s, ebar = self.law.surface(e)
-            u = self.pi.step(float(e[0]), dt)
+            s, ebar = sliding_surface(c.surface, e, self.law.integral_e, c.lambda_)
+            pi_step = self.pi.propose(float(e[0]), dt)
+            self._commit(stamp, t, reference)
+            u = self.pi.commit(pi_step)
             return ControlOutput(
                 t, dt, yd, z, e, s, ebar, math.nan, math.nan, u, self.pi.last_raw, 0.0, u != self.pi.last_raw
             )
         f_offset = drift_term(x, c.nominal) if c.model_feedforward else 0.0
+        bias_step = None
         if self.bias is not None and (c.accel_bias_gain > 0.0 or np.any(self.bias.w)):
             # z3, z4 corrected by the learnt model error; its second derivative is a known part of z4'.
-            d3, d4, d5 = self.bias.step(float(x[1]), float(z[2]), t, dt)
+            bias_step = self.bias.propose(float(x[1]), float(z[2]), t, dt)
             e = e.copy()
-            e[2] -= d3
-            e[3] -= d4
-            f_offset -= d5
-        out = self.law.step(e, float(yd[4]), t, dt, f_offset=f_offset, u_applied=u_applied)
+            e[2] -= bias_step.delta3
+            e[3] -= bias_step.delta4
+            f_offset -= bias_step.delta5
+        law_step = self.law.propose(e, float(yd[4]), t, dt, f_offset=f_offset, u_applied=u_applied)
+        try:
+            self.bounds.check(
+                w_f=law_step.w_f,
+                w_m=law_step.w_m,
+                integral_term=c.lambda_**4 * law_step.integral_e,
+                period=self.law.basis.period,
+                w_3=None if bias_step is None else bias_step.w,
+                xi=None if bias_step is None else bias_step.xi,
+            )
+        except EstimateBoundError:
+            self.restart()
+            raise
+        self._commit(stamp, t, reference)
+        if bias_step is not None:
+            assert self.bias is not None
+            self.bias.commit(bias_step)
+        out = self.law.commit(law_step)
         return ControlOutput(
             t, dt, yd, z, e, out.s, out.ebar, out.f_hat, out.m_hat, out.u, out.u_raw, out.u_robust, out.saturated
         )
+
+    def _commit(self, stamp: float, t: float, reference: SineReference | SmoothStartReference) -> None:
+        if self.start_stamp is None:
+            self.start_stamp = stamp
+            self.reference = reference
+        self.last_t = t
+
+
+@dataclass(frozen=True)
+class Reconfiguration:
+    """What ``FlexibleJointController.prepare`` built for a new configuration."""
+
+    config: ControllerConfig
+    rebuild: bool  # the basis changed: a new law and bias estimator (estimates re-initialised)
+    law: AdaptiveSlidingLaw | None
+    bias: AccelerationBiasEstimator | None
+    limits: tuple[SafetyEnvelope, EstimateBounds]
+
+
+def safety_limits(config: ControllerConfig) -> tuple[SafetyEnvelope, EstimateBounds]:
+    """The state envelope and the estimate bounds of core/safety.py for ``config``."""
+    envelope = SafetyEnvelope.from_model(
+        config.nominal,
+        effort_limit=config.effort_limit,
+        reference_offset=config.reference_offset,
+        reference_amplitude=config.reference_amplitude,
+        reference_frequency=config.reference_frequency,
+    )
+    bounds = EstimateBounds.from_config(
+        nominal=config.nominal,
+        envelope=envelope,
+        effort_limit=config.effort_limit,
+        m_ceiling=config.m_hat_ceiling * config.nominal.input_gain,
+        eta=config.eta,
+    )
+    for name, value in (*vars(envelope).items(), *vars(bounds).items()):
+        if not (math.isfinite(value) and value > 0.0):
+            raise InvalidArgumentError(f"these settings give a safety limit {name} of {value!r}")
+    return envelope, bounds

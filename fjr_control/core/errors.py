@@ -21,3 +21,11 @@ class ScenarioError(FjrError):
 
 class DivergenceError(FjrError, ArithmeticError):
     """A closed-loop run left the finite numbers."""
+
+
+class ImplausibleStateError(InvalidArgumentError):
+    """A measured state is finite but outside the rig's physical envelope (core/safety.py)."""
+
+
+class EstimateBoundError(FjrError, ArithmeticError):
+    """A step would leave the estimates or the integral beyond their bound; the controller restarted."""

@@ -114,6 +114,16 @@ class LawOutput:
     saturated: bool
 
 
+@dataclass(frozen=True)
+class LawStep:
+    """A proposed step: its output and the learnt state it would leave (nothing applied yet)."""
+
+    output: LawOutput
+    w_f: Vector
+    w_m: Vector
+    integral_e: float
+
+
 def saturation(value: float) -> float:
     """sat(v) = v for |v| <= 1, sign(v) otherwise: the boundary-layer sgn of (25)."""
     return max(-1.0, min(1.0, value))
@@ -156,12 +166,14 @@ class AdaptiveSlidingLaw:
         """(s, ebar) of the configured surface for the error vector e (4,)."""
         return sliding_surface(self.gains.surface, e, self.integral_e, self.gains.lambda_)
 
-    def _project_m(self, b: Vector, bb: float) -> None:
-        m_hat = float(self.w_m @ b)
+    def _project_m(self, w_m: Vector, b: Vector, bb: float) -> Vector:
+        """w_m projected onto {w : floor <= w^T b <= ceiling} (a new array when it moves)."""
+        m_hat = float(w_m @ b)
         if m_hat < self.m_floor:
-            self.w_m += ((self.m_floor - m_hat) / bb) * b
-        elif m_hat > self.m_ceiling:
-            self.w_m += ((self.m_ceiling - m_hat) / bb) * b
+            return w_m + ((self.m_floor - m_hat) / bb) * b
+        if m_hat > self.m_ceiling:
+            return w_m + ((self.m_ceiling - m_hat) / bb) * b
+        return w_m
 
     def _frozen(self, u_prev: float) -> bool:
         """Freeze rule: the last command was clipped here or by the motor (applied != commanded)."""
@@ -181,6 +193,81 @@ class AdaptiveSlidingLaw:
             s_adapt /= 1.0 + abs(s) / g.adaptation_normalisation
         return s_adapt
 
+    def propose(
+        self,
+        e: Vector,
+        yd4: float,
+        t: float,
+        dt: float,
+        *,
+        f_offset: float = 0.0,
+        u_applied: float | None = None,
+    ) -> LawStep:
+        """The step of ``step`` computed without changing the law: ``commit`` applies it.
+
+        A caller that refuses the step (a bound of core/safety.py) drops the
+        proposal, and the law is as if it had never seen the state.
+        """
+        e = finite_vector("e", e, 4)
+        yd4 = finite_scalar("yd4", yd4)
+        dt = non_negative("dt", dt)
+        f_offset = finite_scalar("f_offset", f_offset)
+        u_prev = self.last_u if u_applied is None else finite_scalar("u_applied", u_applied)
+        g = self.gains
+        frozen = self._frozen(u_prev)
+        integral_e = self.integral_e
+        if g.surface == "integral" and not frozen:
+            # Conditional integration: the integral surface winds up like any integrator while clipped.
+            integral_e += float(e[0]) * dt
+        s, ebar = sliding_surface(g.surface, e, integral_e, g.lambda_)
+        b = self.basis.evaluate(t)
+        bb = float(b @ b)
+        w_f, w_m = self.w_f, self.w_m
+        if dt > 0.0 and not frozen:
+            s_adapt = self._adaptation_signal(s)
+            if g.adaptation_leakage > 0.0:
+                # Implicit in the leak (stable for any sigma dt): w0 + (w - w0)/(1 + sigma dt).
+                keep = 1.0 / (1.0 + g.adaptation_leakage * dt)
+                if g.gamma_f > 0.0:
+                    w_f = self.w_f0 + keep * (w_f - self.w_f0)
+                if g.gamma_m > 0.0:
+                    w_m = self.w_m0 + keep * (w_m - self.w_m0)
+            if g.gamma_f > 0.0:
+                w_f = w_f + (g.gamma_f * s_adapt * dt) * b
+            if g.gamma_m > 0.0:
+                w_m = w_m + (g.gamma_m * s_adapt * u_prev * dt) * b
+        w_m = self._project_m(w_m, b, bb)
+        f_hat = f_offset + float(w_f @ b)
+        # The projection already keeps m_hat in its bounds; the clamp guards round-off.
+        m_hat = min(max(float(w_m @ b), self.m_floor), self.m_ceiling)
+        u_robust = -g.robust_gain * saturation(s / g.boundary_layer)
+        u_raw = (-f_hat + yd4 - ebar - g.eta * s + u_robust) / m_hat
+        if not math.isfinite(u_raw):
+            # Estimates blew up: command nothing rather than an arbitrary rail.
+            u = 0.0
+        else:
+            u = max(-g.effort_limit, min(g.effort_limit, u_raw))
+        output = LawOutput(
+            u=u,
+            u_raw=u_raw,
+            u_robust=u_robust,
+            s=s,
+            ebar=ebar,
+            f_hat=f_hat,
+            m_hat=m_hat,
+            saturated=u != u_raw,
+        )
+        return LawStep(output=output, w_f=w_f, w_m=w_m, integral_e=integral_e)
+
+    def commit(self, proposal: LawStep) -> LawOutput:
+        """Apply a step of ``propose`` (the latest one: proposals do not compose)."""
+        self.w_f = proposal.w_f
+        self.w_m = proposal.w_m
+        self.integral_e = proposal.integral_e
+        self.last_u = proposal.output.u
+        self.last_saturated = proposal.output.saturated
+        return proposal.output
+
     def step(
         self,
         e: Vector,
@@ -196,54 +283,6 @@ class AdaptiveSlidingLaw:
         ``e`` = [e, e', e'', e'''] (rad, rad/s, ...), ``yd4`` = yd'''' (rad/s^4),
         ``f_offset`` a known part of f added to f_hat (the nominal model, or 0),
         ``u_applied`` the torque applied over the last step if measured
-        (default: the last command of this law).
+        (default: the last command of this law). Same as ``commit(propose(...))``.
         """
-        e = finite_vector("e", e, 4)
-        yd4 = finite_scalar("yd4", yd4)
-        dt = non_negative("dt", dt)
-        f_offset = finite_scalar("f_offset", f_offset)
-        u_prev = self.last_u if u_applied is None else finite_scalar("u_applied", u_applied)
-        g = self.gains
-        frozen = self._frozen(u_prev)
-        if g.surface == "integral" and not frozen:
-            # Conditional integration: the integral surface winds up like any integrator while clipped.
-            self.integral_e += e[0] * dt
-        s, ebar = self.surface(e)
-        b = self.basis.evaluate(t)
-        bb = float(b @ b)
-        if dt > 0.0 and not frozen:
-            s_adapt = self._adaptation_signal(s)
-            if g.adaptation_leakage > 0.0:
-                # Implicit in the leak (stable for any sigma dt): w0 + (w - w0)/(1 + sigma dt).
-                keep = 1.0 / (1.0 + g.adaptation_leakage * dt)
-                if g.gamma_f > 0.0:
-                    self.w_f = self.w_f0 + keep * (self.w_f - self.w_f0)
-                if g.gamma_m > 0.0:
-                    self.w_m = self.w_m0 + keep * (self.w_m - self.w_m0)
-            if g.gamma_f > 0.0:
-                self.w_f += (g.gamma_f * s_adapt * dt) * b
-            if g.gamma_m > 0.0:
-                self.w_m += (g.gamma_m * s_adapt * u_prev * dt) * b
-        self._project_m(b, bb)
-        f_hat = f_offset + float(self.w_f @ b)
-        # The projection already keeps m_hat in its bounds; the clamp guards round-off.
-        m_hat = min(max(float(self.w_m @ b), self.m_floor), self.m_ceiling)
-        u_robust = -g.robust_gain * saturation(s / g.boundary_layer)
-        u_raw = (-f_hat + yd4 - ebar - g.eta * s + u_robust) / m_hat
-        if not math.isfinite(u_raw):
-            # Estimates blew up: command nothing rather than an arbitrary rail.
-            u = 0.0
-        else:
-            u = max(-g.effort_limit, min(g.effort_limit, u_raw))
-        self.last_u = u
-        self.last_saturated = u != u_raw
-        return LawOutput(
-            u=u,
-            u_raw=u_raw,
-            u_robust=u_robust,
-            s=s,
-            ebar=ebar,
-            f_hat=f_hat,
-            m_hat=m_hat,
-            saturated=u != u_raw,
-        )
+        return self.commit(self.propose(e, yd4, t, dt, f_offset=f_offset, u_applied=u_applied))

@@ -20,12 +20,20 @@ class PIController:
         self.integral = 0.0
         self.last_raw = 0.0
 
+    def propose(self, error: float, dt: float) -> tuple[float, float, float]:
+        """(u, raw, integral) of ``step`` without changing the controller; ``commit`` applies it."""
+        error = finite_scalar("error", error)
+        integral = self.integral + error * non_negative("dt", dt)
+        raw = -(self.kp * error + self.ki * integral)
+        if not math.isfinite(raw):
+            return 0.0, raw, integral
+        return max(-self.effort_limit, min(self.effort_limit, raw)), raw, integral
+
+    def commit(self, proposal: tuple[float, float, float]) -> float:
+        """Apply a step of ``propose``; return its clipped torque (N m)."""
+        u, self.last_raw, self.integral = proposal
+        return u
+
     def step(self, error: float, dt: float) -> float:
         """Integrate the error over dt (s), return the clipped torque (N m)."""
-        error = finite_scalar("error", error)
-        self.integral += error * non_negative("dt", dt)
-        raw = -(self.kp * error + self.ki * self.integral)
-        self.last_raw = raw
-        if not math.isfinite(raw):
-            return 0.0
-        return max(-self.effort_limit, min(self.effort_limit, raw))
+        return self.commit(self.propose(error, dt))

@@ -12,9 +12,12 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import NDArray
 
+from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.validation import finite_scalar, finite_vector, positive, positive_int
 
 Vector = NDArray[np.float64]
+# RK4 sub-steps of one period at most: 1e5 is ~0.1 s of Python work a period, already useless for a sim.
+MAX_SUBSTEPS = 100_000
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -31,26 +34,48 @@ class PlantParameters:
     def __post_init__(self) -> None:
         for item in fields(self):
             object.__setattr__(self, item.name, positive(item.name, getattr(self, item.name)))
+        # Each value may be in range while a ratio of (5) or (8) overflows or underflows
+        # (I = 5e-324 makes K/(I J) infinite): refuse the set, not the first step.
+        for name in ("gravity_term", "link_stiffness", "motor_stiffness", "input_gain"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise InvalidArgumentError(
+                    f"these plant parameters make {name} of eq. (5)/(8) {value!r} "
+                    f"(M {self.mass:g}, L {self.com_length:g}, I {self.link_inertia:g}, "
+                    f"K {self.stiffness:g}, J {self.rotor_inertia:g}, g {self.gravity:g})"
+                )
 
     @property
     def gravity_term(self) -> float:
         """M g L / I, s^-2."""
-        return self.mass * self.gravity * self.com_length / self.link_inertia
+        try:
+            return self.mass * self.gravity * self.com_length / self.link_inertia
+        except ZeroDivisionError:
+            return math.inf
 
     @property
     def link_stiffness(self) -> float:
         """K / I, s^-2."""
-        return self.stiffness / self.link_inertia
+        try:
+            return self.stiffness / self.link_inertia
+        except ZeroDivisionError:
+            return math.inf
 
     @property
     def motor_stiffness(self) -> float:
         """K / J, s^-2."""
-        return self.stiffness / self.rotor_inertia
+        try:
+            return self.stiffness / self.rotor_inertia
+        except ZeroDivisionError:
+            return math.inf
 
     @property
     def input_gain(self) -> float:
         """M = K / (I J) of eq. (8), 1/(kg m^2 s^2 ...) so that z4' = f + m u."""
-        return self.stiffness / (self.link_inertia * self.rotor_inertia)
+        try:
+            return self.stiffness / (self.link_inertia * self.rotor_inertia)
+        except ZeroDivisionError:  # I J underflows to 0
+            return math.inf
 
     def scaled(self, **factors: float) -> PlantParameters:
         """Return a copy with the named parameters multiplied by the given factors."""
@@ -99,7 +124,12 @@ class PlantIntegrator:
         self.params = params
         self.period = positive("period", period)
         if substeps is None:
-            substeps = max(1, math.ceil(self.period / positive("max_step", max_step) - 1e-9))
+            ratio = self.period / positive("max_step", max_step)
+            if not ratio <= MAX_SUBSTEPS:
+                raise InvalidArgumentError(
+                    f"period / max_step must be <= {MAX_SUBSTEPS} RK4 sub-steps a period, got {ratio:.3g}"
+                )
+            substeps = max(1, math.ceil(ratio - 1e-9))
         self.substeps = positive_int("substeps", substeps)
         self._h = self.period / self.substeps
 

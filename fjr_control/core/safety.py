@@ -1,0 +1,173 @@
+r"""What the controller refuses before it lets a state or a step change anything.
+
+Two guards, both derived from the configuration (the nominal model of eq. (5),
+the effort limit, the reference and the gains), so that a rig owner has
+nothing to tune for them (doc/control-law.md, "Safety of a step"):
+
+1. **A plausibility envelope on the measured state.** A state is refused
+   (no command, nothing updated) when it lies outside
+
+   .. math::
+
+       |x_1 - x_3| \le \delta_{max} = R_x \frac{u_{max} + M g L}{K}, \qquad
+       |x_1|, |x_3| \le |a| + |b| + \delta_{max} + P, \qquad
+       |x_2|, |x_4| \le R_x (|b| w + \omega_n \delta_{max}),
+
+   with :math:`\omega_n = \sqrt{K (1/I + 1/J)}` the spring's natural
+   frequency and yd = a + b sin(w t) the reference. In steady state the spring
+   carries at most the motor's torque plus gravity, so :math:`\delta_{max}`
+   is R_x = 10 times the largest deflection the motor can hold; a deflection
+   released through the spring cannot give a velocity much above
+   :math:`\omega_n \delta`; P = 10 turns is the margin on the angles (a
+   single link on a cable or a hard stop makes no ten turns past its working
+   range). The envelope is generous: it is there to catch absurd values
+   (1e6 rad, 1e200 rad/s), not to clip a real transient.
+
+2. **A bound on the learnt state.** A step is refused, and the controller
+   restarts (estimates re-initialised, t = 0 at the next state), when it would
+   leave the estimates beyond what any useful command needs. With orthonormal
+   bases :math:`\|w\| / \sqrt{T}` is the RMS over one basis period of the
+   estimate :math:`w^T b(t)`, and the bounds are
+
+   .. math::
+
+       \frac{\|w_f\|}{\sqrt T} \le R_w\, \bar m\, u_{max}, \qquad
+       \frac{\|w_m\|}{\sqrt T} \le R_w\, \bar m, \qquad
+       \lambda^4 |\textstyle\int e| \le R_w \frac{\bar m\, u_{max}}{\eta},
+
+       \frac{\|w_3\|}{\sqrt T} \le R_w\, a_{max}, \qquad
+       |\xi| \le R_w\, v_{max},
+
+   where :math:`\bar m` is the m_hat ceiling, :math:`\bar m u_{max}` the
+   largest f the law can cancel within the limit (12), :math:`\bar m
+   u_{max}/\eta` the |s| at which the reaching term alone asks for the full
+   torque, :math:`a_{max} = (K \delta_{max} + M g L) / I` the largest link
+   acceleration inside the envelope and :math:`v_{max}` its velocity limit.
+   R_w = 1000: an estimate past it asks for a thousand times the motor's
+   torque, a controller that can only sit on the rail. Over 4 s of the
+   report's experiment and of every rig scenario the largest ratio of a learnt
+   quantity to its bound is 5e-4, and of a measured state to its envelope
+   0.16 (bench/safety_margins.py prints them), so neither guard fires on a
+   working controller.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fjr_control.core.errors import EstimateBoundError, ImplausibleStateError
+from fjr_control.core.plant import PlantParameters, Vector
+
+ENVELOPE_MARGIN = 10.0  # R_x
+ANGLE_MARGIN = 10 * 2.0 * math.pi  # P, rad: ten turns
+ESTIMATE_MARGIN = 1000.0  # R_w
+
+
+@dataclass(frozen=True, kw_only=True)
+class SafetyEnvelope:
+    """The plausible measured states (rad, rad/s) of a rig; see the module docstring."""
+
+    position_limit: float  # rad, on |x1| and |x3|
+    velocity_limit: float  # rad/s, on |x2| and |x4|
+    deflection_limit: float  # rad, on |x1 - x3|
+
+    @classmethod
+    def from_model(
+        cls,
+        nominal: PlantParameters,
+        *,
+        effort_limit: float,
+        reference_offset: float,
+        reference_amplitude: float,
+        reference_frequency: float,
+    ) -> SafetyEnvelope:
+        """The envelope of the module docstring for a nominal model, a torque limit (N m) and yd."""
+        gravity_torque = nominal.mass * nominal.gravity * nominal.com_length
+        deflection = ENVELOPE_MARGIN * (effort_limit + gravity_torque) / nominal.stiffness
+        omega_n = math.sqrt(nominal.stiffness * (1.0 / nominal.link_inertia + 1.0 / nominal.rotor_inertia))
+        reach = abs(reference_offset) + abs(reference_amplitude)
+        return cls(
+            position_limit=reach + deflection + ANGLE_MARGIN,
+            velocity_limit=ENVELOPE_MARGIN * (abs(reference_amplitude * reference_frequency) + omega_n * deflection),
+            deflection_limit=deflection,
+        )
+
+    def check(self, x: Vector) -> None:
+        """Raise ImplausibleStateError naming the first limit that ``x`` (finite, (4,)) breaks."""
+        x1, x2, x3, x4 = (float(v) for v in x)
+        for name, value, limit in (
+            ("x1 (link angle)", x1, self.position_limit),
+            ("x3 (motor angle)", x3, self.position_limit),
+            ("x2 (link velocity)", x2, self.velocity_limit),
+            ("x4 (motor velocity)", x4, self.velocity_limit),
+            ("x1 - x3 (spring deflection)", x1 - x3, self.deflection_limit),
+        ):
+            if not abs(value) <= limit:
+                raise ImplausibleStateError(f"{name} = {value:.6g} is outside the plausible +-{limit:.6g}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class EstimateBounds:
+    """Largest admissible learnt state; see the module docstring for each bound."""
+
+    f_rms: float  # rad/s^4, on |w_f| / sqrt(T)
+    m_rms: float  # rad/(N m s^4), on |w_m| / sqrt(T)
+    integral_term: float  # units of s, on lambda^4 |int e|
+    bias_rms: float  # rad/s^2, on |w_3| / sqrt(T)
+    observer_velocity: float  # rad/s, on |xi|
+
+    @classmethod
+    def from_config(
+        cls,
+        *,
+        nominal: PlantParameters,
+        envelope: SafetyEnvelope,
+        effort_limit: float,
+        m_ceiling: float,
+        eta: float,
+    ) -> EstimateBounds:
+        """Bounds from the nominal model, the envelope, the torque limit (N m), the m_hat ceiling and eta."""
+        f_full = m_ceiling * effort_limit
+        accel = (
+            nominal.stiffness * envelope.deflection_limit + nominal.mass * nominal.gravity * nominal.com_length
+        ) / nominal.link_inertia
+        return cls(
+            f_rms=ESTIMATE_MARGIN * f_full,
+            m_rms=ESTIMATE_MARGIN * m_ceiling,
+            integral_term=ESTIMATE_MARGIN * f_full / eta,
+            bias_rms=ESTIMATE_MARGIN * accel,
+            observer_velocity=ESTIMATE_MARGIN * envelope.velocity_limit,
+        )
+
+    def ratios(
+        self,
+        *,
+        w_f: Vector,
+        w_m: Vector,
+        integral_term: float,
+        period: float,
+        w_3: Vector | None = None,
+        xi: float | None = None,
+    ) -> dict[str, float]:
+        """Each learnt quantity over its bound (NaN for a non-finite one): > 1 means out of bounds."""
+        root = math.sqrt(period)
+        values = {
+            "w_f": float(np.linalg.norm(w_f)) / root / self.f_rms,
+            "w_m": float(np.linalg.norm(w_m)) / root / self.m_rms,
+            "integral": abs(integral_term) / self.integral_term,
+        }
+        if w_3 is not None:
+            values["w_3"] = float(np.linalg.norm(w_3)) / root / self.bias_rms
+        if xi is not None:
+            values["xi"] = abs(xi) / self.observer_velocity
+        return {k: (v if math.isfinite(v) else math.nan) for k, v in values.items()}
+
+    def check(self, **state: object) -> None:
+        """Raise EstimateBoundError naming each quantity of ``ratios(**state)`` past (or not within) 1."""
+        ratios = self.ratios(**state)  # type: ignore[arg-type]
+        over = [f"{k} at {v:.3g} of its bound" for k, v in ratios.items() if not v <= 1.0]
+        if over:
+            raise EstimateBoundError("estimates out of bounds: " + ", ".join(over))
