@@ -6,17 +6,15 @@ Event driven: each ``joint_states`` message is one control step and one
 time of the law is the message stamp, so the node works the same with
 ``use_sim_time`` and with wall time.
 
-Bad input never reaches the motor: a state with NaN/inf, a missing joint or
-arrays of the wrong length gets no command (fault counted, throttled
-warning, estimates untouched). A repeat of the last stamp is answered with the
-last command again (a driver that resends its state is not stuck, and no
-second step is taken); a stamp up to ``time_jump_restart`` s before the last
-one is skipped, unless ``STALE_RESTART`` states in a row are (a new timeline: a
-restarted lockstep sim resending its first state, a bag replayed in a loop);
-a bigger jump back, or a gap forward of more than ``time_jump_restart``,
-restarts the controller at that state (t = 0, estimates re-initialised), so
-no step ever has dt <= 0 or integrates across a gap. Fault counters go out
-once a second on ``diagnostics`` (diagnostic_msgs/DiagnosticArray).
+Message -> call -> message: the rules live in the core, ROS-free and unit
+tested: a state is refused unless FlexibleJointController.check_state accepts
+it (finite, inside the envelope of core/safety.py), then core/stamps.py says
+what its stamp means (a step, a repeat answered with the last command, a
+stale stamp skipped, or a restart), then the controller steps. A refused
+state gets no command and changes nothing. Fault counters go out once a
+second on ``diagnostics`` (diagnostic_msgs/DiagnosticArray), at ERROR when
+the controller itself failed (estimates past their bound, a step or a
+callback that raised).
 """
 
 from __future__ import annotations
@@ -42,9 +40,10 @@ from std_srvs.srv import SetBool
 from fjr_control import topics
 from fjr_control.core.controller import FlexibleJointController, Reconfiguration
 from fjr_control.core.errors import EstimateBoundError, FjrError, ImplausibleStateError
+from fjr_control.core.stamps import StampAction, StampPolicy
 from fjr_control.node_runtime import format_exception, logger, run
-from fjr_control.parameters import CONTROLLER_SPECS, controller_config
-from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merge_checked, refused
+from fjr_control.parameters import CONTROLLER_SPECS, ControllerNodeSettings, controller_settings
+from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merged, refused
 
 NODE_NAME = "fjr_controller"
 ENABLE_SERVICE = "fjr_controller/enable"
@@ -54,7 +53,6 @@ QOS_DEPTH = 10  # reliable, keep last: lockstep must not lose a message
 PUBLISH_DEPTH = 10_000  # ~1 MB a topic at most; a recorder may lag seconds of a 0.1 ms run
 FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the zero-effort last command
 _MODE_CODE = {"asmc": 0.0, "pi": 1.0}
-STALE_RESTART = 3  # states in a row behind the last stamp that mean a new timeline, not a stray message
 DIAGNOSTICS_TOPIC = "diagnostics"
 DIAGNOSTICS_PERIOD = 1.0  # s, steady clock
 _FAULTS = (
@@ -92,19 +90,18 @@ class ControllerNode(Node):
         self.exit_code: int | None = None
         self._specs = {spec.name: spec for spec in CONTROLLER_SPECS}
         self._values = declare_specs(self, CONTROLLER_SPECS)
-        self.controller = FlexibleJointController(controller_config(self._values))
-        self.enabled = bool(self._values["start_enabled"])
+        config, self.settings = controller_settings(self._values)
+        self.controller = FlexibleJointController(config)
+        self.enabled = self.settings.start_enabled
         self.faults = dict.fromkeys(_FAULTS, 0)
         self._reported = dict(self.faults)  # as of the last diagnostics message
-        self._stale_run = 0  # states in a row whose stamp is behind the last one
+        self.stamps = StampPolicy()
         self.steps = 0
         self._names: list[str] | None = None  # the joint names the indices below belong to
         self._link = self._motor = -1
-        self._last_stamp: Time | None = None
-        self._last_stamp_s = -math.inf
-        self._epoch_ns: int | None = None
+        self._last_stamp: Time | None = None  # of the last state stepped on
         # What the last accepted parameter change built, for the post-set callback to apply.
-        self._pending: tuple[dict[str, Any], Reconfiguration] | None = None
+        self._pending: tuple[dict[str, Any], ControllerNodeSettings, Reconfiguration] | None = None
 
         self._command = JointState()
         self._command.name = [topics.MOTOR_JOINT]
@@ -115,11 +112,11 @@ class ControllerNode(Node):
         self._ros2_control_pub = None
         self._ros2_control_msg = Float64MultiArray()
         self._ros2_control_msg.data = array.array("d", [0.0])
-        if self._values["ros2_control_topic"]:
+        if self.settings.ros2_control_topic:
             self._ros2_control_pub = self.create_publisher(
-                Float64MultiArray, self._values["ros2_control_topic"], QOS_DEPTH
+                Float64MultiArray, self.settings.ros2_control_topic, QOS_DEPTH
             )
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, self._values["state_queue_depth"])
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, self.settings.state_queue_depth)
         self.create_service(SetBool, ENABLE_SERVICE, self._on_enable)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         # Steady clock: a paused sim clock must not silence the fault report.
@@ -130,7 +127,7 @@ class ControllerNode(Node):
         logger(self).info(
             f"{self.controller.config.control_mode} controller ready, "
             f"{'armed' if self.enabled else 'disarmed'}: {topics.JOINT_STATES} -> {topics.JOINT_COMMANDS}"
-            + (f" and {self._values['ros2_control_topic']}" if self._ros2_control_pub else "")
+            + (f" and {self.settings.ros2_control_topic}" if self._ros2_control_pub else "")
         )
 
     # --- parameters -------------------------------------------------------------
@@ -141,8 +138,9 @@ class ControllerNode(Node):
         if reason:
             return refused(reason)
         try:
-            values = merge_checked(self._specs, self._values, params)
-            self._pending = (values, self.controller.prepare(controller_config(values)))
+            values = merged(self._specs, self._values, params)
+            config, settings = controller_settings(values)  # the one check of every value
+            self._pending = (values, settings, self.controller.prepare(config))
         except FjrError as exc:
             return refused(str(exc))
         return accepted()
@@ -151,9 +149,10 @@ class ControllerNode(Node):
         pending, self._pending = self._pending, None
         if pending is None or pending[0] == self._values:
             return
-        values, change = pending
-        self.controller.apply(change)  # from the next step on; built and checked in validation
-        self._values = values
+        values, settings, change = pending
+        # The one point where the settings change: from the next step on, built and checked above.
+        self.controller.apply(change)
+        self._values, self.settings = values, settings
         if change.rebuild:
             logger(self).info("basis changed: rebuilt, estimates re-initialised (f_hat = 0, m_hat = nominal)")
 
@@ -221,29 +220,20 @@ class ControllerNode(Node):
         except FjrError as exc:
             self._fault("bad_state", f"joint_states refused: {exc}; no command")
             return
-        jump = self._values["time_jump_restart"]
         stamp = msg.header.stamp
-        ns = stamp_ns(stamp)
-        if self._epoch_ns is None:
-            self._epoch_ns = ns
-        # Seconds since the first stamp, from exact integers: wall-clock stamps (~1.8e9 s) as
-        # doubles would carry ~0.2 us of rounding into every dt.
-        t = (ns - self._epoch_ns) * 1.0e-9
-        if self._last_stamp is not None and not t > self._last_stamp_s:
-            if t == self._last_stamp_s:
-                self.faults["repeated_stamp"] += 1
-                self._publish_command(self._last_stamp, self._command.effort[0])  # same answer again
-                return
-            self._stale_run += 1
-            if (jump > 0.0 and self._last_stamp_s - t > jump) or self._stale_run >= STALE_RESTART:
-                self._restart(f"stamp jumped back {self._last_stamp_s - t:.3g} s")
-            else:
-                self._fault("stale_stamp", "joint_states stamp does not advance: skipped")
-                return
-        elif self._last_stamp is not None and jump > 0.0 and t - self._last_stamp_s > jump:
-            self._restart(f"no state for {t - self._last_stamp_s:.3g} s")
-        self._stale_run = 0
-        self._last_stamp, self._last_stamp_s = stamp, t
+        decision = self.stamps.decide(stamp_ns(stamp), jump=self.settings.time_jump_restart)
+        if decision.action is StampAction.REPEAT:
+            self.faults["repeated_stamp"] += 1
+            self._publish_command(stamp, self._command.effort[0])  # same answer again
+            return
+        self.stamps.commit(decision)
+        if decision.action is StampAction.SKIP:
+            self._fault("stale_stamp", decision.why)
+            return
+        if decision.action is StampAction.RESTART:
+            self._restart(decision.why)
+        t = decision.t
+        self._last_stamp = stamp
         if not self.enabled:
             self._publish_command(stamp, 0.0)
             return

@@ -1,9 +1,11 @@
 """ROS parameters from the ParamSpecs of fjr_control.parameters (the rclpy side).
 
 ``declare_specs`` declares every spec with a ParameterDescriptor (description
-with the unit, a range where the spec has one, read-only where asked);
-``merge_checked`` is the whole-batch check an on-set-parameters callback
-runs: a batch with one bad value changes nothing.
+with the unit, a range where the spec has one, read-only where asked) and
+returns the values; ``merged`` is the batch an on-set-parameters callback
+sees, laid over the current values. Neither checks a value: the node builds
+its config objects from the values, which is the one check (core/spec.py), so
+a batch with one bad value changes nothing.
 """
 
 from __future__ import annotations
@@ -24,9 +26,9 @@ from fjr_control.parameters import ParamSpec
 _INT64_MAX = 2**63 - 1
 
 
-def descriptor(spec: ParamSpec, *, read_only: bool = False) -> ParameterDescriptor:
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     """The descriptor of one spec; an open lower bound (> 0) is left to the spec's own check."""
-    desc = ParameterDescriptor(description=spec.full_description, read_only=read_only or spec.read_only)
+    desc = ParameterDescriptor(description=spec.full_description, read_only=spec.read_only)
     if spec.choices:
         desc.additional_constraints = f"one of: {', '.join(spec.choices)}"
     if spec.low is not None and type(spec.default) is float:
@@ -45,17 +47,16 @@ def plain(value: Any) -> Any:
     return value
 
 
-def declare_specs(node: Node, specs: Iterable[ParamSpec], *, read_only: Iterable[str] = ()) -> dict[str, Any]:
-    """Declare each spec (overrides from --params-file / -p apply); return name -> checked value.
+def declare_specs(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
+    """Declare each spec (overrides from --params-file / -p apply); return name -> value.
 
     Raises InvalidArgumentError with a one-line reason for a value of the wrong
-    type or out of range, naming the parameter.
+    type or outside the descriptor's range, naming the parameter.
     """
-    frozen = set(read_only)
     values: dict[str, Any] = {}
     for spec in specs:
         try:
-            param = node.declare_parameter(spec.name, spec.default, descriptor(spec, read_only=spec.name in frozen))
+            param = node.declare_parameter(spec.name, spec.default, descriptor(spec))
         except InvalidParameterTypeException as exc:
             raise InvalidArgumentError(
                 f"parameter {spec.name} must be of type {type(spec.default).__name__} "
@@ -63,23 +64,20 @@ def declare_specs(node: Node, specs: Iterable[ParamSpec], *, read_only: Iterable
             ) from exc
         except InvalidParameterValueException as exc:
             raise InvalidArgumentError(f"parameter {spec.name}: {exc}") from exc
-        values[spec.name] = spec.check(plain(param.value))
+        values[spec.name] = plain(param.value)
     return values
 
 
-def merge_checked(
-    specs: Mapping[str, ParamSpec], current: Mapping[str, Any], params: Iterable[Parameter]
-) -> dict[str, Any]:
-    """``current`` with the batch applied, each value checked against its spec.
+def merged(specs: Mapping[str, ParamSpec], current: Mapping[str, Any], params: Iterable[Parameter]) -> dict[str, Any]:
+    """``current`` with the batch laid over it (values unchecked: building the configs checks them).
 
     Parameters that are not ours (use_sim_time, ...) are left to their owners.
     """
-    merged = dict(current)
+    out = dict(current)
     for param in params:
-        spec = specs.get(param.name)
-        if spec is not None:
-            merged[param.name] = spec.check(plain(param.value))
-    return merged
+        if param.name in specs:
+            out[param.name] = plain(param.value)
+    return out
 
 
 def foreign_parameter_error(node: Node, params: Iterable[Parameter], specs: Mapping[str, ParamSpec]) -> str:

@@ -17,10 +17,10 @@ from typing import Any
 
 import yaml
 
-from fjr_control.core.controller import ControllerConfig
+from fjr_control.core.config import ControllerConfig
 from fjr_control.core.errors import FjrError, ScenarioError
 from fjr_control.core.rig import RigConfig
-from fjr_control.parameters import SIM_SPECS, checked, controller_config, rig_config
+from fjr_control.parameters import controller_config, sim_settings
 
 CONTROLLER_NODE = "fjr_controller"
 SIM_NODE = "fjr_plant_sim"
@@ -46,10 +46,8 @@ def _section(document: dict[str, Any], node: str, path: Path) -> dict[str, Any]:
 
 def from_params(controller_params: dict[str, Any], sim_params: dict[str, Any], path: Path | None = None) -> Scenario:
     try:
-        sim = checked(SIM_SPECS, sim_params)
-        return Scenario(
-            path, controller_params, sim_params, controller_config(controller_params), rig_config(sim), sim["duration"]
-        )
+        rig, sim = sim_settings(sim_params)
+        return Scenario(path, controller_params, sim_params, controller_config(controller_params), rig, sim.duration)
     except FjrError as exc:
         where = f"{path}: " if path else ""
         raise ScenarioError(f"{where}{exc}") from exc

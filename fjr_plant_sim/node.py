@@ -40,12 +40,10 @@ from fjr_control.controller_node import PUBLISH_DEPTH, QOS_DEPTH, float64_record
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.rig import SimulatedRig
 from fjr_control.node_runtime import logger, run
-from fjr_control.parameters import SIM_SPECS, rig_config
-from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merge_checked, refused
+from fjr_control.parameters import SIM_SPECS, SimNodeSettings, sim_settings
+from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merged, refused
 
 NODE_NAME = "fjr_plant_sim"
-# Everything but command_timeout is fixed for the run (the rig is built once).
-READ_ONLY = tuple(spec.name for spec in SIM_SPECS if spec.name != "command_timeout")
 FINAL_ACK_TIMEOUT = 5.0  # s to wait for the readers to acknowledge the last states (a loaded reader may lag)
 
 
@@ -60,16 +58,16 @@ class PlantSimNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         self.exit_code: int | None = None
-        values = declare_specs(self, SIM_SPECS, read_only=READ_ONLY)
-        self._values = values
-        self.rig = SimulatedRig(rig_config(values))
+        self._values = declare_specs(self, SIM_SPECS)  # read-only but SIM_RECONFIGURABLE
+        rig, self.settings = sim_settings(self._values)
+        self.rig = SimulatedRig(rig)
         self._check_buildable()
-        self.mode: str = values["mode"]
-        self.period: float = values["period"]
+        self.mode: str = self.settings.mode
+        self.period: float = rig.period
         self._period_ns = round(self.period * 1e9)
         if self._period_ns < 1:
             raise InvalidArgumentError("period must be at least 1 ns")
-        self._last_step = round(values["duration"] / self.period) if values["duration"] > 0.0 else -1
+        self._last_step = round(self.settings.duration / self.period) if self.settings.duration > 0.0 else -1
         # A state is stamped with its measurement time (interfaces.md), delay_periods before the
         # rig's time; clock and ground truth carry the rig's time. In lockstep the rig first rests
         # delay_periods at zero effort, so the first state is the one measured at t = 0 (no stamp < 0)
@@ -106,7 +104,7 @@ class PlantSimNode(Node):
             self._started_at = math.nan
             self._last_progress = time.monotonic()
             self._last_sent = 0.0
-            self.create_timer(values["resend_interval"], self._lockstep_watchdog, clock=steady)
+            self.create_timer(self.settings.resend_interval, self._lockstep_watchdog, clock=steady)
         else:
             self._commands = self.create_subscription(
                 JointState, topics.JOINT_COMMANDS, self._on_realtime_command, QOS_DEPTH
@@ -120,9 +118,10 @@ class PlantSimNode(Node):
             self._missed = 0
             self._answered_any = False
             self.create_timer(self.period, self._realtime_tick, clock=steady)
-            if values["command_timeout"] == 0.0:
+            if self.settings.command_timeout == 0.0:
                 logger(self).warn("command_timeout 0: the last command is held forever if the controller stops")
         self._specs = {spec.name: spec for spec in SIM_SPECS}
+        self._pending: tuple[dict[str, Any], SimNodeSettings] | None = None
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         logger(self).info(
@@ -148,7 +147,8 @@ class PlantSimNode(Node):
         if reason:
             return refused(reason)
         try:
-            merge_checked(self._specs, self._values, params)
+            values = merged(self._specs, self._values, params)
+            self._pending = (values, sim_settings(values)[1])  # the one check of every value
         except FjrError as exc:
             return refused(str(exc))
         return accepted()
@@ -158,7 +158,9 @@ class PlantSimNode(Node):
         self.counts["callback_errors"] += 1
 
     def _apply_parameters(self, params: list[Parameter]) -> None:
-        self._values = merge_checked(self._specs, self._values, params)
+        if self._pending is not None:
+            self._values, self.settings = self._pending
+            self._pending = None
 
     # --- shared -----------------------------------------------------------------
     def _command_effort(self, msg: JointState) -> float | None:
@@ -237,27 +239,27 @@ class PlantSimNode(Node):
         now = time.monotonic()
         if not self._started:
             subscribers = self._state_pub.get_subscription_count()
-            if subscribers >= self._values["start_subscribers"] and self._commands.get_publisher_count() > 0:
+            if subscribers >= self.settings.start_subscribers and self._commands.get_publisher_count() > 0:
                 self._started = True
                 self._started_at = self._last_progress = now
                 self._publish_state(self._sim_stamp())
                 self._last_sent = now
-        elif now - self._last_progress > self._values["resend_interval"]:
+        elif now - self._last_progress > self.settings.resend_interval:
             self.counts["resends"] += 1
             logger(self).warn(
                 f"lockstep: waiting for the command stamped t = {self.rig.time:.6g} s "
                 f"({now - self._last_progress:.3g} s so far, stopping after lockstep_timeout = "
-                f"{self._values['lockstep_timeout']:g} s)",
+                f"{self.settings.lockstep_timeout:g} s)",
                 throttle_duration_sec=1.0,
             )
             self._resend()  # its command may have gone to a reader not yet matched
             self._last_sent = now
-        if now - self._last_progress > self._values["lockstep_timeout"]:
+        if now - self._last_progress > self.settings.lockstep_timeout:
             self.counts["timed_out"] += 1
             self._stop(
                 1,
                 f"lockstep: no command stamped t = {self.rig.time:.6g} s within lockstep_timeout = "
-                f"{self._values['lockstep_timeout']:g} s (is fjr_controller running on this ROS_DOMAIN_ID?)",
+                f"{self.settings.lockstep_timeout:g} s (is fjr_controller running on this ROS_DOMAIN_ID?)",
             )
 
     def _on_lockstep_command(self, msg: JointState) -> None:
@@ -300,7 +302,7 @@ class PlantSimNode(Node):
             self._intervals.append(now - self._tick_at)
             if self._answered_any and self._held_stamp != self._pending_stamp:
                 self._missed += 1
-            timeout = self._values["command_timeout"]
+            timeout = self.settings.command_timeout
             stale = timeout > 0.0 and now - self._held_at > timeout
             if stale and self._held_at > -math.inf:
                 self.counts["timed_out"] += 1

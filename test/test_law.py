@@ -8,10 +8,10 @@ import pytest
 
 from fjr_control.core import (
     AdaptiveSlidingLaw,
+    ControllerConfig,
     FourierBasis,
     InvalidArgumentError,
     SineReference,
-    SlidingGains,
     integral_surface,
     proportional_surface,
 )
@@ -50,7 +50,7 @@ def ideal_run(gains, *, dt, duration, w_f=W_F, w_m=W_M):
     return np.array(s_values), np.array(v_values), law
 
 
-GAINS = SlidingGains(lambda_=2.0, eta=5.0, gamma_f=1.0, gamma_m=0.02, effort_limit=1e9)
+GAINS = ControllerConfig(lambda_=2.0, eta=5.0, gamma_f=1.0, gamma_m=0.02, effort_limit=1e9)
 
 
 def test_lyapunov_function_does_not_increase_and_s_goes_to_zero():
@@ -123,7 +123,7 @@ def test_proportional_surface_is_lambda_cubed_binomial():
 
 
 def fresh_law(**gains):
-    return AdaptiveSlidingLaw(SlidingGains(**gains), BASIS, m_nominal=2.0, m_floor=0.5, m_ceiling=10.0)
+    return AdaptiveSlidingLaw(ControllerConfig(**gains), BASIS, m_nominal=2.0, m_floor=0.5, m_ceiling=10.0)
 
 
 def test_robust_term_opposes_s():
@@ -173,13 +173,13 @@ def test_projection_cannot_move_the_estimate_away_from_a_feasible_truth():
 @pytest.mark.parametrize(
     "call",
     [
-        lambda: SlidingGains(lambda_=0.0),
-        lambda: SlidingGains(lambda_=-700.0),
-        lambda: SlidingGains(eta=math.nan),
-        lambda: SlidingGains(gamma_f=-1.0),
-        lambda: SlidingGains(effort_limit=0.0),
-        lambda: SlidingGains(surface="cubic"),
-        lambda: AdaptiveSlidingLaw(SlidingGains(), BASIS, m_nominal=1.0, m_floor=2.0, m_ceiling=1.0),
+        lambda: ControllerConfig(lambda_=0.0),
+        lambda: ControllerConfig(lambda_=-700.0),
+        lambda: ControllerConfig(eta=math.nan),
+        lambda: ControllerConfig(gamma_f=-1.0),
+        lambda: ControllerConfig(effort_limit=0.0),
+        lambda: ControllerConfig(surface="cubic"),
+        lambda: AdaptiveSlidingLaw(ControllerConfig(), BASIS, m_nominal=1.0, m_floor=2.0, m_ceiling=1.0),
         lambda: fresh_law().step(np.array([0.0, 0.0, np.nan, 0.0]), 0.0, 0.0, 0.0),
         lambda: fresh_law().step(np.zeros(3), 0.0, 0.0, 0.0),
         lambda: fresh_law().step(np.zeros(4), 0.0, 0.0, -1e-3),

@@ -84,7 +84,7 @@ def test_vector_field_is_eq_5():
         (lambda: PlantIntegrator(PARAMS, period=1e-3).advance([0.0] * 4, math.nan), "u must be finite"),
         (lambda: PlantParameters(mass=-1.0), "mass must be > 0"),
         (lambda: PlantParameters(stiffness=math.inf), "stiffness must be finite"),
-        (lambda: PlantParameters(gravity="9.81x"), "gravity must be a number"),
+        (lambda: PlantParameters(gravity="9.81x"), "gravity must be of type float"),  # one rule, one wording
     ],
 )
 def test_bad_arguments_are_refused(call, message):

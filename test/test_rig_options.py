@@ -15,7 +15,6 @@ from fjr_control.core import (
     PlantParameters,
     RigConfig,
     SimulatedRig,
-    SlidingGains,
     drift_term,
     rk4_step,
 )
@@ -162,7 +161,7 @@ BASIS = FourierBasis(count=5, period=2.0)
 
 
 def law(**gains):
-    return AdaptiveSlidingLaw(SlidingGains(**gains), BASIS, m_nominal=2.0, m_floor=0.5, m_ceiling=10.0)
+    return AdaptiveSlidingLaw(ControllerConfig(**gains), BASIS, m_nominal=2.0, m_floor=0.5, m_ceiling=10.0)
 
 
 def test_dead_zone_stops_adaptation_inside_and_subtracts_the_layer_outside():
@@ -186,7 +185,7 @@ def test_normalisation_bounds_the_step_of_an_estimate():
 def test_leakage_pulls_the_estimates_back_to_their_initial_values():
     leak = law(gamma_f=0.0, gamma_m=0.0, adaptation_leakage=2.0)
     leak.w_f[:] = 1.0
-    leak.gains = SlidingGains(gamma_f=1e-300, gamma_m=0.0, adaptation_leakage=2.0)
+    leak.gains = ControllerConfig(gamma_f=1e-300, gamma_m=0.0, adaptation_leakage=2.0)
     for k in range(1, 501):
         leak.step(np.zeros(4), 0.0, k * 1e-3, 1e-3)
     assert np.all(np.abs(leak.w_f - np.exp(-2.0 * 0.5)) < 2e-3)

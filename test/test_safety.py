@@ -212,9 +212,11 @@ def test_prepare_then_apply_is_reconfigure():
     assert a.step(x, 0.0).u == b.step(x, 0.0).u
 
 
-def test_inertias_that_underflow_are_refused_by_the_plant_model_too():
-    with pytest.raises(InvalidArgumentError, match="input_gain"):
+def test_the_plant_model_refuses_inertias_below_the_floor_and_ratios_that_overflow():
+    with pytest.raises(InvalidArgumentError, match="link_inertia must be >= 1e-09"):
         PlantParameters(link_inertia=1e-200, rotor_inertia=1e-200)
+    with pytest.raises(InvalidArgumentError, match="input_gain of eq"):
+        PlantParameters(stiffness=1e295, link_inertia=1e-9, rotor_inertia=1e-9)  # K/I finite, K/(I J) not
     with pytest.raises(InvalidArgumentError, match="gravity_term"):
         PlantParameters(mass=1e308)
 

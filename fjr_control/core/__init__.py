@@ -6,10 +6,11 @@ restated in control-law.md.
 
 from fjr_control.core.basis import FourierBasis, LegendreBasis, make_basis
 from fjr_control.core.closed_loop import RunResult, run_closed_loop
-from fjr_control.core.controller import ControllerConfig, ControlOutput, FlexibleJointController
+from fjr_control.core.config import ControllerConfig
+from fjr_control.core.controller import ControlOutput, FlexibleJointController
 from fjr_control.core.coordinates import drift_term, input_gain, linearising_coordinates
 from fjr_control.core.errors import DivergenceError, FjrError, InvalidArgumentError, ScenarioError
-from fjr_control.core.law import AdaptiveSlidingLaw, LawOutput, SlidingGains
+from fjr_control.core.law import AdaptiveSlidingLaw, LawOutput
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import PlantIntegrator, PlantParameters, rk4_step, vector_field
 from fjr_control.core.reference import SineReference, SmoothStartReference
@@ -35,7 +36,6 @@ __all__ = [
     "ScenarioError",
     "SimulatedRig",
     "SineReference",
-    "SlidingGains",
     "SmoothStartReference",
     "drift_term",
     "input_gain",

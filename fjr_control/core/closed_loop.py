@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fjr_control.core.controller import ControllerConfig, FlexibleJointController
+from fjr_control.core.config import ControllerConfig
+from fjr_control.core.controller import FlexibleJointController
 from fjr_control.core.errors import DivergenceError
 from fjr_control.core.rig import RigConfig, SimulatedRig
 from fjr_control.core.validation import positive

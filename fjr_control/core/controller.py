@@ -9,124 +9,22 @@ baseline (``pi``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
-from fjr_control.core.basis import BASIS_TYPES, FourierBasis, make_basis
+from fjr_control.core.basis import FourierBasis, make_basis
 from fjr_control.core.bias import AccelerationBiasEstimator
+from fjr_control.core.config import BASIS_FIELDS, ControllerConfig
 from fjr_control.core.coordinates import drift_term, linearising_coordinates
 from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
-from fjr_control.core.law import SATURATION_RULES, AdaptiveSlidingLaw, SlidingGains
+from fjr_control.core.law import AdaptiveSlidingLaw
 from fjr_control.core.pi import PIController
-from fjr_control.core.plant import PlantParameters, Vector
+from fjr_control.core.plant import Vector
 from fjr_control.core.reference import SineReference, SmoothStartReference
 from fjr_control.core.safety import EstimateBounds, SafetyEnvelope
-from fjr_control.core.surface import SURFACES, sliding_surface
-from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive, positive_int
-
-CONTROL_MODES = ("asmc", "pi")
-
-# Fields whose change rebuilds the basis and so re-initialises the estimates.
-BASIS_FIELDS = ("basis_type", "basis_count", "basis_period")
-# Fields that only matter when the reference is built (at the first state).
-REFERENCE_FIELDS = ("reference_offset", "reference_amplitude", "reference_frequency", "reference_ramp_time")
-
-
-@dataclass(frozen=True, kw_only=True)
-class ControllerConfig:
-    """Every tuning knob of the controller; names follow the ROS parameters."""
-
-    control_mode: str = "asmc"
-    lambda_: float = 700.0  # 1/s
-    eta: float = 2000.0  # 1/s
-    basis_type: str = "fourier"
-    basis_count: int = 300
-    basis_period: float = 2.0 * math.pi / 5.0  # s
-    gamma_f: float = 1.0
-    gamma_m: float = 1.0
-    robust_gain: float = 0.0
-    boundary_layer: float = 1.0
-    surface: str = "proportional"
-    effort_limit: float = 1.0e6  # N m
-    m_hat_floor: float = 0.1  # fraction of the nominal m
-    m_hat_ceiling: float = 10.0  # fraction of the nominal m
-    model_feedforward: bool = False
-    adaptation_dead_zone: float = 0.0  # units of s
-    adaptation_on_saturation: str = "continue"
-    adaptation_leakage: float = 0.0  # 1/s
-    adaptation_normalisation: float = 0.0  # units of s
-    accel_bias_gain: float = 0.0  # gamma_3 of core/bias.py; 0 = no estimate of the z3 model error
-    accel_bias_observer_gain: float = 50.0  # L of core/bias.py, 1/s
-    pi_kp: float = 2.0  # N m / rad
-    pi_ki: float = 0.001  # N m / (rad s)
-    reference_offset: float = 2.0 * math.pi  # rad
-    reference_amplitude: float = 2.0 * math.pi  # rad
-    reference_frequency: float = 5.0  # rad/s
-    reference_ramp_time: float = 0.0  # s; > 0 starts smoothly from the measured angle
-    nominal: PlantParameters = field(default_factory=PlantParameters)
-
-    def __post_init__(self) -> None:
-        choice("control_mode", self.control_mode, CONTROL_MODES)
-        choice("basis_type", self.basis_type, BASIS_TYPES)
-        choice("surface", self.surface, SURFACES)
-        choice("adaptation_on_saturation", self.adaptation_on_saturation, SATURATION_RULES)
-        positive_int("basis_count", self.basis_count)
-        for name in ("lambda_", "eta", "basis_period", "boundary_layer", "effort_limit", "m_hat_floor"):
-            object.__setattr__(self, name, positive(name.rstrip("_"), getattr(self, name)))
-        for name in (
-            "gamma_f",
-            "gamma_m",
-            "robust_gain",
-            "pi_kp",
-            "pi_ki",
-            "reference_ramp_time",
-            "adaptation_dead_zone",
-            "adaptation_leakage",
-            "adaptation_normalisation",
-            "accel_bias_gain",
-        ):
-            object.__setattr__(self, name, non_negative(name, getattr(self, name)))
-        for name in ("reference_offset", "reference_amplitude", "reference_frequency"):
-            object.__setattr__(self, name, finite_scalar(name, getattr(self, name)))
-        ceiling = positive("m_hat_ceiling", self.m_hat_ceiling)
-        if ceiling <= self.m_hat_floor:
-            raise InvalidArgumentError(f"m_hat_ceiling must be > m_hat_floor ({self.m_hat_floor}), got {ceiling}")
-        object.__setattr__(
-            self, "accel_bias_observer_gain", positive("accel_bias_observer_gain", self.accel_bias_observer_gain)
-        )
-        if self.accel_bias_gain > 0.0 and self.basis_type != "fourier":
-            raise InvalidArgumentError("accel_bias_gain > 0 needs basis_type fourier (it uses b' and b'')")
-        if not isinstance(self.model_feedforward, bool):
-            raise InvalidArgumentError(f"model_feedforward must be a bool, got {self.model_feedforward!r}")
-        if not isinstance(self.nominal, PlantParameters):
-            raise InvalidArgumentError("nominal must be a PlantParameters")
-
-    @property
-    def gains(self) -> SlidingGains:
-        return SlidingGains(
-            lambda_=self.lambda_,
-            eta=self.eta,
-            gamma_f=self.gamma_f,
-            gamma_m=self.gamma_m,
-            robust_gain=self.robust_gain,
-            boundary_layer=self.boundary_layer,
-            effort_limit=self.effort_limit,
-            surface=self.surface,
-            adaptation_dead_zone=self.adaptation_dead_zone,
-            adaptation_on_saturation=self.adaptation_on_saturation,
-            adaptation_leakage=self.adaptation_leakage,
-            adaptation_normalisation=self.adaptation_normalisation,
-        )
-
-    def with_values(self, **values: Any) -> ControllerConfig:
-        """A validated copy with some fields changed (unknown names refused)."""
-        known = {item.name for item in fields(self)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise InvalidArgumentError(f"unknown controller settings: {', '.join(unknown)}")
-        return replace(self, **values)
+from fjr_control.core.surface import sliding_surface
+from fjr_control.core.validation import finite_scalar, finite_vector, positive
 
 
 @dataclass(frozen=True)
@@ -176,7 +74,7 @@ class FlexibleJointController:
         c = config
         m_nominal = c.nominal.input_gain
         law = AdaptiveSlidingLaw(
-            c.gains,
+            c,
             make_basis(c.basis_type, count=c.basis_count, period=c.basis_period),
             m_nominal=m_nominal,
             m_floor=c.m_hat_floor * m_nominal,
@@ -239,7 +137,7 @@ class FlexibleJointController:
             self.law, self.bias = change.law, change.bias
         else:
             m_nominal = config.nominal.input_gain
-            self.law.gains = config.gains
+            self.law.gains = config
             self.law.m_nominal = m_nominal
             self.law.m_floor = config.m_hat_floor * m_nominal
             self.law.m_ceiling = config.m_hat_ceiling * m_nominal

@@ -57,47 +57,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from fjr_control.core.basis import FourierBasis, LegendreBasis
+from fjr_control.core.config import ControllerConfig
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.plant import Vector
-from fjr_control.core.surface import SURFACES, sliding_surface
-from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive
-
-SATURATION_RULES = ("continue", "freeze")
-
-
-@dataclass(frozen=True, kw_only=True)
-class SlidingGains:
-    """Tuning of the law; every field may change between steps."""
-
-    lambda_: float = 700.0  # surface bandwidth, 1/s
-    eta: float = 2000.0  # reaching gain, 1/s
-    gamma_f: float = 1.0  # Q_f^-1, adaptation gain of w_f
-    gamma_m: float = 1.0  # Q_m^-1, adaptation gain of w_m
-    robust_gain: float = 0.0  # delta of (24): bound on the approximation error, units of s'
-    boundary_layer: float = 1.0  # phi of sat(s/phi), units of s
-    effort_limit: float = 1.0e6  # N m
-    surface: str = "proportional"
-    adaptation_dead_zone: float = 0.0  # d, units of s; 0 = off
-    adaptation_on_saturation: str = "continue"  # or "freeze"
-    adaptation_leakage: float = 0.0  # sigma, 1/s
-    adaptation_normalisation: float = 0.0  # s0, units of s; 0 = off
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "lambda_", positive("lambda", self.lambda_))
-        object.__setattr__(self, "eta", positive("eta", self.eta))
-        object.__setattr__(self, "gamma_f", non_negative("gamma_f", self.gamma_f))
-        object.__setattr__(self, "gamma_m", non_negative("gamma_m", self.gamma_m))
-        object.__setattr__(self, "robust_gain", non_negative("robust_gain", self.robust_gain))
-        object.__setattr__(self, "boundary_layer", positive("boundary_layer", self.boundary_layer))
-        object.__setattr__(self, "effort_limit", positive("effort_limit", self.effort_limit))
-        object.__setattr__(self, "surface", choice("surface", self.surface, SURFACES))
-        for name in ("adaptation_dead_zone", "adaptation_leakage", "adaptation_normalisation"):
-            object.__setattr__(self, name, non_negative(name, getattr(self, name)))
-        object.__setattr__(
-            self,
-            "adaptation_on_saturation",
-            choice("adaptation_on_saturation", self.adaptation_on_saturation, SATURATION_RULES),
-        )
+from fjr_control.core.surface import sliding_surface
+from fjr_control.core.validation import finite_scalar, finite_vector, non_negative, positive
 
 
 @dataclass(frozen=True)
@@ -130,11 +94,15 @@ def saturation(value: float) -> float:
 
 
 class AdaptiveSlidingLaw:
-    """State (w_f, w_m, the integral of e, the last torque) and one step of (12)/(17)."""
+    """State (w_f, w_m, the integral of e, the last torque) and one step of (12)/(17).
+
+    ``gains`` is the controller's configuration (core/config.py): the law reads lambda_, eta,
+    gamma_f, gamma_m, the robust term, the surface, the effort limit and the rig options from it.
+    """
 
     def __init__(
         self,
-        gains: SlidingGains,
+        gains: ControllerConfig,
         basis: FourierBasis | LegendreBasis,
         *,
         m_nominal: float,

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.spec import check_fields, param
 from fjr_control.core.validation import finite_scalar, finite_vector, positive, positive_int
 
 Vector = NDArray[np.float64]
@@ -20,22 +21,32 @@ Vector = NDArray[np.float64]
 MAX_SUBSTEPS = 100_000
 
 
+# A physical floor: a micro-motor's rotor is ~1e-8 kg m^2, and I J must not underflow in K/(I J).
+MIN_INERTIA = 1.0e-9  # kg m^2
+
+
 @dataclass(frozen=True, kw_only=True)
 class PlantParameters:
     """Physical parameters of the rig (SI units); defaults are the report's (section 4)."""
 
-    mass: float = 0.2  # M, kg
-    com_length: float = 0.02  # L, m (centre of mass)
-    link_inertia: float = 1.35e-4  # I, kg m^2
-    stiffness: float = 7.47  # K, N m/rad
-    rotor_inertia: float = 2.16e-3  # J, kg m^2
-    gravity: float = 9.81  # g, m/s^2
+    mass: float = param(0.2, "link mass M", "kg", positive=True)
+    com_length: float = param(0.02, "distance from the joint to the link's centre of mass L", "m", positive=True)
+    link_inertia: float = param(
+        1.35e-4,
+        "link inertia I (the floor is a tenth of the smallest micro-motor rotor's)",
+        "kg m^2",
+        low=MIN_INERTIA,
+    )
+    stiffness: float = param(7.47, "joint spring stiffness K", "N m/rad", positive=True)
+    rotor_inertia: float = param(
+        2.16e-3, "rotor inertia J (link side of the gear; the floor as for I)", "kg m^2", low=MIN_INERTIA
+    )
+    gravity: float = param(9.81, "gravitational acceleration g", "m/s^2", positive=True)
 
     def __post_init__(self) -> None:
-        for item in fields(self):
-            object.__setattr__(self, item.name, positive(item.name, getattr(self, item.name)))
-        # Each value may be in range while a ratio of (5) or (8) overflows or underflows
-        # (I = 5e-324 makes K/(I J) infinite): refuse the set, not the first step.
+        check_fields(self)
+        # Each value may be in range while a ratio of (5) or (8) overflows
+        # (K = 1e308 makes K/(I J) infinite): refuse the set, not the first step.
         for name in ("gravity_term", "link_stiffness", "motor_stiffness", "input_gain"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):

@@ -35,49 +35,57 @@ import numpy as np
 from fjr_control.core.coordinates import drift_term
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.plant import PlantIntegrator, PlantParameters, Vector
-from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive
+from fjr_control.core.spec import check_fields, param
+from fjr_control.core.validation import finite_scalar
 
 VELOCITY_SOURCES = ("true", "difference")
 
 
+MIN_PERIOD = 1.0e-6  # s: 1 MHz, far above any rig driver; a period in ns must be >= 1
+
+
 @dataclass(frozen=True, kw_only=True)
 class RigConfig:
-    """The rig a simulation stands in for."""
+    """The rig a simulation stands in for; ROS names as the fields' (``plant``: PlantParameters' own)."""
 
-    period: float = 1.0e-4  # s, control period
-    initial_state: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    period: float = param(1.0e-4, "state publishing period = control period", "s", low=MIN_PERIOD, high=1.0)
+    initial_state: tuple[float, float, float, float] = param(
+        (0.0, 0.0, 0.0, 0.0), "x1..x4 at t = 0", "rad, rad/s, rad, rad/s"
+    )
     plant: PlantParameters = field(default_factory=PlantParameters)
-    effort_limit: float = 1.0e6  # N m
-    max_step: float = 2.5e-5  # s, largest RK4 sub-step
-    noise_std: float = 0.0  # rad (and rad/s), Gaussian, on every measured state
-    encoder_counts: int = 0  # counts per turn on both angles, 0 = exact
-    delay_periods: int = 0  # whole periods between measurement and publication
-    seed: int = 0
-    velocity_source: str = "true"  # "true" or "difference" of the sensed angles
-    velocity_filter_time: float = 0.0  # s, low-pass time constant of the differenced velocities, 0 = none
-    load_step_time: float = 0.0  # s, when the mass steps (used when load_step_factor != 1)
-    load_step_factor: float = 1.0  # M multiplier from load_step_time on
-    load_periodic_amplitude: float = 0.0  # fraction of M, in [0, 1)
-    load_periodic_frequency: float = 0.0  # rad/s
+    effort_limit: float = param(1.0e6, "the torque the motor can give", "N m", positive=True)
+    max_step: float = param(
+        2.5e-5,
+        "largest RK4 sub-step of the plant integration (at most 100,000 sub-steps a period)",
+        "s",
+        low=MIN_PERIOD / 100.0,
+        high=1.0,
+    )
+    noise_std: float = param(
+        0.0, "standard deviation of Gaussian measurement noise on every state", "rad, rad/s", low=0.0
+    )
+    encoder_counts: int = param(0, "encoder counts per turn on both angles; 0 = exact", "1", low=0)
+    delay_periods: int = param(0, "measurement delay in whole periods", "1", low=0)
+    seed: int = param(0, "seed of the measurement noise", "1", low=0)
+    velocity_source: str = param(
+        "true",
+        "reported velocities: the plant's (true) or the backward difference of the sensed angles over one period",
+        choices=VELOCITY_SOURCES,
+    )
+    velocity_filter_time: float = param(
+        0.0, "time constant of a first-order low-pass on differenced velocities; 0 = none", "s", low=0.0
+    )
+    load_step_time: float = param(0.0, "time at which the link mass steps", "s", low=0.0)
+    load_step_factor: float = param(1.0, "link mass multiplier from load_step_time on; 1 = none", "1", positive=True)
+    load_periodic_amplitude: float = param(
+        0.0, "link mass varies as M (1 + a sin(w t)); this is a", "1", low=0.0, high=0.95
+    )
+    load_periodic_frequency: float = param(0.0, "w of the periodic link-mass variation", "rad/s")
 
     def __post_init__(self) -> None:
-        positive("period", self.period)
-        finite_vector("initial_state", self.initial_state, 4)
-        positive("effort_limit", self.effort_limit)
-        positive("max_step", self.max_step)
-        non_negative("noise_std", self.noise_std)
-        for name in ("encoder_counts", "delay_periods", "seed"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise InvalidArgumentError(f"{name} must be an integer >= 0, got {value!r}")
-        choice("velocity_source", self.velocity_source, VELOCITY_SOURCES)
-        non_negative("velocity_filter_time", self.velocity_filter_time)
-        non_negative("load_step_time", self.load_step_time)
-        positive("load_step_factor", self.load_step_factor)
-        amplitude = non_negative("load_periodic_amplitude", self.load_periodic_amplitude)
-        if amplitude >= 1.0:
-            raise InvalidArgumentError(f"load_periodic_amplitude must be < 1 (M stays > 0), got {amplitude}")
-        finite_scalar("load_periodic_frequency", self.load_periodic_frequency)
+        check_fields(self)
+        if not isinstance(self.plant, PlantParameters):
+            raise InvalidArgumentError("plant must be a PlantParameters")
 
     def mass_factor(self, t: float) -> float:
         """M(t) / M of the time-varying load at rig time t (s)."""

@@ -1,0 +1,119 @@
+"""ControllerConfig: every tuning knob of the controller, declared once (core/spec.py).
+
+Each field carries its ROS name, unit, range and description; the ROS
+parameters, their descriptors, the README's tables and the one check of each
+value all come from these declarations. The law (core/law.py) reads its gains
+from this object directly, so no second copy of a field exists.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+from fjr_control.core.basis import BASIS_TYPES
+from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.plant import PlantParameters
+from fjr_control.core.spec import check_fields, param
+from fjr_control.core.surface import SURFACES
+
+CONTROL_MODES = ("asmc", "pi")
+SATURATION_RULES = ("continue", "freeze")
+
+# Fields whose change rebuilds the basis and so re-initialises the estimates.
+BASIS_FIELDS = ("basis_type", "basis_count", "basis_period")
+# Fields that only matter when the reference is built (at the first state).
+REFERENCE_FIELDS = ("reference_offset", "reference_amplitude", "reference_frequency", "reference_ramp_time")
+
+# A step at 10,000 terms costs ~0.2 ms here (a fifth of a 1 kHz period), 100,000 cost 3.4 ms.
+MAX_BASIS_COUNT = 10_000
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerConfig:
+    """Every tuning knob of the controller; ROS names as the fields' (``lambda_`` is ``lambda``)."""
+
+    control_mode: str = param(
+        "asmc", "control law: adaptive sliding (asmc) or the report's PI baseline", choices=CONTROL_MODES
+    )
+    lambda_: float = param(700.0, "sliding-surface bandwidth lambda of eq. (9)", "1/s", name="lambda", positive=True)
+    eta: float = param(2000.0, "reaching gain eta of eq. (12)", "1/s", positive=True)
+    basis_type: str = param("fourier", "orthonormal basis of the FAT estimates", choices=BASIS_TYPES)
+    basis_count: int = param(
+        300,
+        "number of orthonormal basis functions (the ceiling: a step at 10,000 terms costs ~0.2 ms)",
+        "1",
+        low=1,
+        high=MAX_BASIS_COUNT,
+    )
+    basis_period: float = param(2.0 * math.pi / 5.0, "window/period T of the basis", "s", positive=True)
+    gamma_f: float = param(1.0, "adaptation gain Q_f^-1 of w_f in eq. (17); 0 freezes f_hat", "1", low=0.0)
+    gamma_m: float = param(1.0, "adaptation gain Q_m^-1 of w_m in eq. (17); 0 freezes m_hat", "1", low=0.0)
+    robust_gain: float = param(0.0, "robust term gain delta of eq. (24); 0 turns it off", "rad/s^4", low=0.0)
+    boundary_layer: float = param(1.0, "boundary layer phi of sat(s/phi) in the robust term", "rad/s^3", positive=True)
+    surface: str = param("proportional", "sliding surface: eq. (9) or its integral variant", choices=SURFACES)
+    effort_limit: float = param(1.0e6, "the command is clipped to +-effort_limit", "N m", positive=True)
+    m_hat_floor: float = param(0.1, "lower bound of m_hat as a fraction of the nominal K/(I J)", "1", positive=True)
+    m_hat_ceiling: float = param(10.0, "upper bound of m_hat as a fraction of the nominal K/(I J)", "1", positive=True)
+    model_feedforward: bool = param(False, "add the nominal model's f(x) to f_hat (FAT then learns the residual)")
+    adaptation_dead_zone: float = param(
+        0.0,
+        "updates (17) driven by s - d sat(s/d): no adaptation while |s| <= d; 0 = off",
+        "rad/s^3",
+        low=0.0,
+    )
+    adaptation_on_saturation: str = param(
+        "continue",
+        "continue adapting, or freeze the estimates over a step whose command was clipped",
+        choices=SATURATION_RULES,
+    )
+    adaptation_leakage: float = param(
+        0.0,
+        "sigma-modification: the estimates leak back to their initial values at this rate; 0 = off",
+        "1/s",
+        low=0.0,
+    )
+    adaptation_normalisation: float = param(
+        0.0,
+        "updates (17) divided by 1 + |s|/s0 (bounded rate in big transients); 0 = off",
+        "rad/s^3",
+        low=0.0,
+    )
+    accel_bias_gain: float = param(
+        0.0,
+        "FAT gain of the estimate of the nominal model's error in the link acceleration z3; 0 = off",
+        "rad^-1 s^2",
+        low=0.0,
+    )
+    accel_bias_observer_gain: float = param(
+        50.0, "gain L of the link-velocity observer that drives that estimate", "1/s", positive=True
+    )
+    pi_kp: float = param(2.0, "PI baseline proportional gain", "N m/rad", low=0.0)
+    pi_ki: float = param(0.001, "PI baseline integral gain", "N m/(rad s)", low=0.0)
+    reference_offset: float = param(2.0 * math.pi, "a of yd = a + b sin(w t)", "rad")
+    reference_amplitude: float = param(2.0 * math.pi, "b of yd = a + b sin(w t)", "rad")
+    reference_frequency: float = param(5.0, "w of yd = a + b sin(w t)", "rad/s")
+    reference_ramp_time: float = param(
+        0.0, "smooth start from the measured angle over this time; 0 = the report's step", "s", low=0.0
+    )
+    nominal: PlantParameters = field(default_factory=PlantParameters)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if self.m_hat_ceiling <= self.m_hat_floor:
+            raise InvalidArgumentError(
+                f"m_hat_ceiling must be > m_hat_floor ({self.m_hat_floor}), got {self.m_hat_ceiling}"
+            )
+        if self.accel_bias_gain > 0.0 and self.basis_type != "fourier":
+            raise InvalidArgumentError("accel_bias_gain > 0 needs basis_type fourier (it uses b' and b'')")
+        if not isinstance(self.nominal, PlantParameters):
+            raise InvalidArgumentError("nominal must be a PlantParameters")
+
+    def with_values(self, **values: Any) -> ControllerConfig:
+        """A validated copy with some fields changed (unknown names refused)."""
+        known = {item.name for item in fields(self)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise InvalidArgumentError(f"unknown controller settings: {', '.join(unknown)}")
+        return replace(self, **values)
