@@ -1,4 +1,4 @@
-"""What the adaptation buys on a real rig: the table of README "Gains for a real rig".
+"""What the adaptation buys on a real rig: the tables of doc/benchmarks.md.
 
 For each scenario of config/: RMS and max tracking error over the last 2 s
 of an 8 s offline run, peak effort and divergence, for (a) the adaptive law

@@ -12,7 +12,7 @@ fjr_controller:
     # eta T = 0.1 at 1 ms, far from the eta T = 2 limit of the discretisation.
     # eta also damps the learning loop of f_hat (p^2 + eta p + gamma_f
     # basis_count/basis_period): with eta = 30 a stiffer true spring than the
-    # nominal makes it chatter (README "Gains for a real rig").
+    # nominal makes it chatter (doc/real-rig.md).
     eta: 100.0
     basis_type: fourier
     # 31 functions = harmonics up to 75 rad/s of the reference period.

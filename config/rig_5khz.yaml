@@ -10,7 +10,7 @@ fjr_controller:
     # that bias into ~4 w delta3/lambda^3 instead of 3 delta3/lambda^2.
     surface: integral
     lambda: 100.0
-    # Measured gains for 5 kHz (README "Gains for a real rig"); eta T = 0.02.
+    # Measured gains for 5 kHz (doc/real-rig.md); eta T = 0.02.
     eta: 100.0
     basis_type: fourier
     # 31 functions = harmonics up to 75 rad/s of the reference period.

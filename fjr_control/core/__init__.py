@@ -1,7 +1,7 @@
 """The numerical core of fjr_control: numpy only, no ROS.
 
 Equation numbers refer to the project report NSC 90-2212-E-011-056 as
-restated in control-law.md.
+restated in doc/control-law.md.
 """
 
 from fjr_control.core.basis import FourierBasis, LegendreBasis, make_basis

@@ -37,7 +37,7 @@ class Basis(Protocol):
 class FourierBasis:
     """Real Fourier set: 1/sqrt(T), sqrt(2/T) cos(2 pi k t/T), sqrt(2/T) sin(2 pi k t/T).
 
-    Ordered b_0, then cos and sin of k = 1, 2, ... interleaved (control-law.md section 6).
+    Ordered b_0, then cos and sin of k = 1, 2, ... interleaved (doc/control-law.md, section 6).
     """
 
     def __init__(self, *, count: int, period: float):

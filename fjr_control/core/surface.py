@@ -28,7 +28,7 @@ def integral_surface(e: Vector, integral_e: float, lambda_: float) -> tuple[floa
     """The surface whose ebar the report prints: s = (d/dt + lambda)^4 of the integral of e.
 
     s = e''' + 4 l e'' + 6 l^2 e' + 4 l^3 e + l^4 int(e);
-    ebar = 4 l e''' + 6 l^2 e'' + 4 l^3 e' + l^4 e (control-law.md section 3).
+    ebar = 4 l e''' + 6 l^2 e'' + 4 l^3 e' + l^4 e (doc/control-law.md, sections 5 and 10).
     """
     lam = lambda_
     s = e[3] + 4.0 * lam * e[2] + 6.0 * lam**2 * e[1] + 4.0 * lam**3 * e[0] + lam**4 * integral_e
