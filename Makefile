@@ -8,7 +8,7 @@ DEPS := $(VENV)/.fjr-deps
 # index exactly as ros2 run expects, so it is re-done whenever a source changes.
 SOURCES := $(shell find fjr_control fjr_plant_sim config resource -type f -not -name '*.pyc')
 
-.PHONY: setup demo readme-figure test lint clean bench
+.PHONY: setup demo readme-figure readme-params test lint clean bench
 
 $(DEPS): requirements.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,10 @@ demo: setup
 # The README's figure, from a demo run.
 readme-figure: demo
 	mkdir -p doc && cp demo-output/fig6_error_compare.png doc/fig6_error_compare.png
+
+# The README's parameter tables, from the parameter specs (test/test_parameter_docs.py fails when they differ).
+readme-params: setup
+	$(PY) -m fjr_control.parameter_docs README.md
 
 lint: setup
 	$(VENV)/bin/ruff check fjr_control fjr_plant_sim test bench

@@ -272,6 +272,8 @@ SIM_NODE_SPECS += (
     ),
 )
 SIM_SPECS = SIM_SPECS + SIM_NODE_SPECS
+# The sim parameters that may change while it runs; every other one is fixed (the rig is built once).
+SIM_RECONFIGURABLE = ("command_timeout",)
 
 # ROS parameter name -> ControllerConfig field, where they differ.
 _CONTROLLER_FIELD = {"lambda": "lambda_"}

@@ -40,12 +40,12 @@ from fjr_control.controller_node import PUBLISH_DEPTH, QOS_DEPTH, float64_record
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.rig import SimulatedRig
 from fjr_control.node_runtime import logger, run
-from fjr_control.parameters import SIM_SPECS, rig_config
+from fjr_control.parameters import SIM_RECONFIGURABLE, SIM_SPECS, rig_config
 from fjr_control.ros_params import accepted, declare_specs, merge_checked, refused
 
 NODE_NAME = "fjr_plant_sim"
 # Everything but command_timeout is fixed for the run (the rig is built once).
-READ_ONLY = tuple(spec.name for spec in SIM_SPECS if spec.name != "command_timeout")
+READ_ONLY = tuple(spec.name for spec in SIM_SPECS if spec.name not in SIM_RECONFIGURABLE)
 FINAL_ACK_TIMEOUT = 5.0  # s to wait for the readers to acknowledge the last states (a loaded reader may lag)
 
 
@@ -69,7 +69,7 @@ class PlantSimNode(Node):
         if self._period_ns < 1:
             raise InvalidArgumentError("period must be at least 1 ns")
         self._last_step = round(values["duration"] / self.period) if values["duration"] > 0.0 else -1
-        # A state is stamped with its measurement time (interfaces.md), delay_periods before the
+        # A state is stamped with its measurement time (doc/interfaces.md, "Stamps"), delay_periods before the
         # rig's time; clock and ground truth carry the rig's time. In lockstep the rig first rests
         # delay_periods at zero effort, so the first state is the one measured at t = 0 (no stamp < 0)
         # and the run ends with the state measured at t = duration.

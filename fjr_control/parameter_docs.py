@@ -1,0 +1,198 @@
+"""The README's parameter tables, rendered from the parameter specs (no rclpy here).
+
+Each node's table has one row per spec: name, type, default, unit, range or
+choices, read-only, description. Only these attributes of a spec are read:
+``name``, ``default`` (which fixes the type), ``unit``, ``low``/``high``,
+``choices``, ``full_description`` and ``read_only``, so the renderer does not
+depend on where the specs live. The description column is the text of the
+parameter's descriptor (what ``ros2 param describe`` prints), without the
+unit and range suffix that the other columns already show.
+
+``make readme-params`` rewrites the README between the marker comments::
+
+    python -m fjr_control.parameter_docs [--check] [README.md]
+
+``--check`` changes nothing and exits 1 when the tables are out of date.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fjr_control.core.errors import FjrError
+from fjr_control.parameters import CONTROLLER_SPECS, RECORDER_SPECS, SIM_RECONFIGURABLE, SIM_SPECS
+
+BEGIN = "<!-- parameters:begin -->"
+END = "<!-- parameters:end -->"
+HEADER = ("name", "type", "default", "unit", "range", "read-only", "description")
+
+
+@dataclass(frozen=True)
+class NodeTable:
+    """One node's parameters: its specs, and names the node makes read-only beyond the specs' own flag."""
+
+    node: str
+    specs: tuple[Any, ...]
+    read_only: frozenset[str] = frozenset()
+
+
+def node_tables() -> tuple[NodeTable, ...]:
+    """The three nodes' tables, in the README's order."""
+    sim_read_only = frozenset(spec.name for spec in SIM_SPECS if spec.name not in SIM_RECONFIGURABLE)
+    return (
+        NodeTable("fjr_controller", CONTROLLER_SPECS),
+        NodeTable("fjr_plant_sim", SIM_SPECS, sim_read_only),
+        NodeTable("fjr_recorder", RECORDER_SPECS),
+    )
+
+
+def type_name(default: Any) -> str:
+    """The ROS parameter type of a default value (bool before int: bool is an int in Python)."""
+    if isinstance(default, bool):
+        return "bool"
+    if isinstance(default, int):
+        return "integer"
+    if isinstance(default, float):
+        return "double"
+    if isinstance(default, str):
+        return "string"
+    if isinstance(default, (list, tuple)) and default and all(isinstance(v, float) for v in default):
+        return f"double[{len(default)}]"  # the spec's check refuses any other length
+    if isinstance(default, (list, tuple)) and all(isinstance(v, str) for v in default):
+        return "string[]"
+    raise FjrError(f"no ROS parameter type for the default {default!r}")
+
+
+def _yaml_scalar(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        # Quoted where YAML would read something else: '' and 'true' (velocity_source) are strings.
+        return value if value and yaml.safe_load(value) == value else f"'{value}'"
+    return repr(value)  # floats keep their decimal point: -p lambda:=700 is refused, 700.0 is not
+
+
+def default_text(default: Any) -> str:
+    """The default as it is written in a parameter YAML file."""
+    if isinstance(default, (list, tuple)):
+        return "[" + ", ".join(_yaml_scalar(v) for v in default) + "]"
+    return _yaml_scalar(default)
+
+
+def range_text(spec: Any) -> str:
+    """``one of: a, b``, ``> 0``, ``>= 0, <= 0.95`` or empty, as the descriptor states it."""
+    if spec.choices:
+        return "one of: " + ", ".join(spec.choices)
+    if spec.low is None:
+        return ""
+    text = f"{'>' if getattr(spec, 'low_open', False) else '>='} {spec.low:g}"
+    if spec.high is not None:
+        text += f", <= {spec.high:g}"
+    return text
+
+
+def description_text(spec: Any) -> str:
+    """The descriptor's text without the `` [unit]`` and `` (range)`` suffixes the other columns show."""
+    text = str(spec.full_description)
+    suffix = f" ({range_text(spec)})" if range_text(spec) else ""
+    if suffix and text.endswith(suffix):
+        text = text[: -len(suffix)]
+    if spec.unit and text.endswith(f" [{spec.unit}]"):
+        text = text[: -len(f" [{spec.unit}]")]
+    return text
+
+
+def _cell(text: str) -> str:
+    """Text safe in a table cell: a bar would end the cell, <date> would vanish as an HTML tag."""
+    return re.sub(r"<(?=[A-Za-z/!])", "&lt;", text.replace("|", "\\|"))
+
+
+def _code(text: str) -> str:
+    return f"`{text}`" if text else ""
+
+
+def render_row(spec: Any, *, read_only: bool = False) -> str:
+    cells = (
+        _code(spec.name),
+        type_name(spec.default),
+        _code(default_text(spec.default)),
+        _cell(spec.unit),
+        _cell(range_text(spec)),
+        "yes" if read_only or spec.read_only else "",
+        _cell(description_text(spec)),
+    )
+    return "| " + " | ".join(cells) + " |"
+
+
+def render_table(specs: Iterable[Any], *, read_only: Iterable[str] = ()) -> str:
+    """A markdown table with one row per spec; names in ``read_only`` are marked read-only too."""
+    frozen = set(read_only)
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines += [render_row(spec, read_only=spec.name in frozen) for spec in specs]
+    return "\n".join(lines)
+
+
+def render(tables: Sequence[NodeTable] | None = None) -> str:
+    """Every node's table under its node name: what goes between the README's markers."""
+    blocks = []
+    for table in node_tables() if tables is None else tables:
+        blocks.append(f"`{table.node}`:\n\n{render_table(table.specs, read_only=table.read_only)}")
+    return "\n\n".join(blocks)
+
+
+def replace_between_markers(text: str, body: str) -> str:
+    """``text`` with everything between BEGIN and END replaced by ``body``; FjrError without both markers."""
+    start = text.find(BEGIN)
+    end = text.find(END)
+    if start < 0 or end < 0 or end < start:
+        raise FjrError(f"the README needs the markers {BEGIN} and {END}, in that order")
+    return text[: start + len(BEGIN)] + "\n" + body + "\n" + text[end:]
+
+
+def tables_in(text: str) -> str:
+    """What stands between the markers now (without the newlines next to them)."""
+    start = text.find(BEGIN)
+    end = text.find(END)
+    if start < 0 or end < 0 or end < start:
+        raise FjrError(f"the README needs the markers {BEGIN} and {END}, in that order")
+    return text[start + len(BEGIN) : end].strip("\n")
+
+
+def update_readme(path: Path, *, check: bool = False) -> bool:
+    """Rewrite the tables in ``path`` (unless ``check``); True if they were out of date."""
+    text = path.read_text()
+    stale = tables_in(text) != render()
+    if stale and not check:
+        path.write_text(replace_between_markers(text, render()))
+    return stale
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m fjr_control.parameter_docs", description="Rewrite the README's parameter tables."
+    )
+    parser.add_argument("readme", type=Path, nargs="?", default=Path("README.md"))
+    parser.add_argument("--check", action="store_true", help="change nothing; exit 1 if the tables are out of date")
+    args = parser.parse_args(argv)
+    try:
+        stale = update_readme(args.readme, check=args.check)
+    except (OSError, FjrError) as exc:
+        print(f"parameter_docs: error: {exc}", file=sys.stderr)
+        return 2
+    if args.check and stale:
+        print(f"{args.readme}: the parameter tables are out of date; run `make readme-params`", file=sys.stderr)
+        return 1
+    print(f"{args.readme}: parameter tables {'rewritten' if stale else 'already up to date'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
