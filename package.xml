@@ -21,7 +21,7 @@
   <!-- Python libraries, by their rosdep keys (ros/rosdistro rosdep/python.yaml). -->
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <!-- rosbags has no Debian package: its rosdep key installs it with pip. -->
+  <!-- rosdep knows no system package of rosbags: this key installs it with pip. -->
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

@@ -14,7 +14,7 @@ PACKAGES = ("fjr_control", "fjr_plant_sim")
 PYTHON_ROSDEP_KEYS = {
     "matplotlib": "python3-matplotlib",
     "numpy": "python3-numpy",
-    "rosbags": "python3-rosbags-pip",  # no Debian package; the key installs it with pip
+    "rosbags": "python3-rosbags-pip",  # no system package in rosdep; the key installs it with pip
     "yaml": "python3-yaml",
 }
 # ROS packages that do not follow the *_msgs / *_srvs / *_interfaces naming, for a machine
