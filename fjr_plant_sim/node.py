@@ -68,7 +68,7 @@ class PlantSimNode(Node):
         if self._period_ns < 1:
             raise InvalidArgumentError("period must be at least 1 ns")
         self._last_step = round(self.settings.duration / self.period) if self.settings.duration > 0.0 else -1
-        # A state is stamped with its measurement time (interfaces.md), delay_periods before the
+        # A state is stamped with its measurement time (doc/interfaces.md, "Stamps"), delay_periods before the
         # rig's time; clock and ground truth carry the rig's time. In lockstep the rig first rests
         # delay_periods at zero effort, so the first state is the one measured at t = 0 (no stamp < 0)
         # and the run ends with the state measured at t = duration.
