@@ -42,6 +42,15 @@ from fjr_control.core.rig import SimulatedRig
 from fjr_control.node_runtime import logger, run
 from fjr_control.parameters import SIM_SPECS, SimNodeSettings, sim_settings
 from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merged, refused
+from fjr_plant_sim.sequencing import (
+    Command,
+    LockstepPacer,
+    RealtimeHold,
+    Watchdog,
+    command_effort,
+    measurement_stamp_ns,
+    preroll,
+)
 
 NODE_NAME = "fjr_plant_sim"
 FINAL_ACK_TIMEOUT = 5.0  # s to wait for the readers to acknowledge the last states (a loaded reader may lag)
@@ -72,11 +81,8 @@ class PlantSimNode(Node):
         # rig's time; clock and ground truth carry the rig's time. In lockstep the rig first rests
         # delay_periods at zero effort, so the first state is the one measured at t = 0 (no stamp < 0)
         # and the run ends with the state measured at t = duration.
-        delay = self.rig.config.delay_periods
-        if self.mode == "lockstep" and delay:
-            for _ in range(delay):
-                self.rig.measure()
-                self.rig.advance(0.0)
+        if self.mode == "lockstep":
+            delay = preroll(self.rig)
             if self._last_step >= 0:
                 self._last_step += delay
         self._rig_stamp = Time()
@@ -93,30 +99,24 @@ class PlantSimNode(Node):
         self._clock_msg = ClockMsg()
         self._state_pub = self.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_DEPTH)
         self._truth_pub = self.create_publisher(type(self._truth), topics.GROUND_TRUTH, PUBLISH_DEPTH)
-        self._pending_stamp = (-1, -1)  # (sec, nanosec) of the state waiting for its command
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":
             self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, 10)
             self._commands = self.create_subscription(
                 JointState, topics.JOINT_COMMANDS, self._on_lockstep_command, QOS_DEPTH
             )
-            self._started = False
-            self._started_at = math.nan
-            self._last_progress = time.monotonic()
-            self._last_sent = 0.0
+            self.pacer = LockstepPacer(
+                start_subscribers=self.settings.start_subscribers,
+                resend_interval=self.settings.resend_interval,
+                lockstep_timeout=self.settings.lockstep_timeout,
+                now=time.monotonic(),
+            )
             self.create_timer(self.settings.resend_interval, self._lockstep_watchdog, clock=steady)
         else:
             self._commands = self.create_subscription(
                 JointState, topics.JOINT_COMMANDS, self._on_realtime_command, QOS_DEPTH
             )
-            self._held = 0.0  # N m, latest valid command
-            self._held_at = -math.inf  # steady time it arrived
-            self._held_stamp = (-2, -2)
-            self._tick_at: float | None = None
-            self._intervals: list[float] = []
-            self._latencies: list[float] = []
-            self._missed = 0
-            self._answered_any = False
+            self.hold = RealtimeHold(command_timeout=self.settings.command_timeout)
             self.create_timer(self.period, self._realtime_tick, clock=steady)
             if self.settings.command_timeout == 0.0:
                 logger(self).warn("command_timeout 0: the last command is held forever if the controller stops")
@@ -161,35 +161,30 @@ class PlantSimNode(Node):
         if self._pending is not None:
             self._values, self.settings = self._pending
             self._pending = None
+            if self.mode == "realtime":
+                self.hold.command_timeout = self.settings.command_timeout
 
     # --- shared -----------------------------------------------------------------
     def _command_effort(self, msg: JointState) -> float | None:
         """The motor_joint effort of a command, or None (counted) if it is unusable."""
-        try:
-            u = msg.effort[msg.name.index(topics.MOTOR_JOINT)]
-        except (ValueError, IndexError):
+        u = command_effort(msg.name, msg.effort, joint=topics.MOTOR_JOINT)
+        if u is None:
             self.counts["ignored"] += 1
-            return None
-        if not math.isfinite(u):
-            self.counts["ignored"] += 1
-            return None
-        return float(u)
+        return u
 
     def _publish_state(self, stamp: Time) -> None:
         """Measure and publish the current state (once per period); ``stamp`` is the rig's time."""
         rig = self.rig
         y = rig.measure()
         self._rig_stamp = stamp
-        if rig.measurement_time != rig.time:
-            ns = stamp.sec * 1_000_000_000 + stamp.nanosec
-            ns -= round((rig.time - rig.measurement_time) / self.period) * self._period_ns
-            stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        ns = measurement_stamp_ns(stamp.sec * 1_000_000_000 + stamp.nanosec, rig, self._period_ns)
+        stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
         state = self._state
         state.header.stamp = stamp
         state.position[0], state.position[1] = y[0], y[2]
         state.velocity[0], state.velocity[1] = y[1], y[3]
         state.effort[1] = rig.applied_effort
-        self._pending_stamp = (stamp.sec, stamp.nanosec)
+        (self.pacer if self.mode == "lockstep" else self.hold).sent(ns)
         self.counts["states"] += 1
         # The state first: the controller computes while the clock and the truth go out.
         self._state_pub.publish(state)
@@ -237,24 +232,21 @@ class PlantSimNode(Node):
     # --- lockstep ---------------------------------------------------------------
     def _lockstep_watchdog(self) -> None:
         now = time.monotonic()
-        if not self._started:
-            subscribers = self._state_pub.get_subscription_count()
-            if subscribers >= self.settings.start_subscribers and self._commands.get_publisher_count() > 0:
-                self._started = True
-                self._started_at = self._last_progress = now
-                self._publish_state(self._sim_stamp())
-                self._last_sent = now
-        elif now - self._last_progress > self.settings.resend_interval:
+        action = self.pacer.on_watchdog(
+            now, subscribers=self._state_pub.get_subscription_count(), commanders=self._commands.get_publisher_count()
+        )
+        if action is Watchdog.START:
+            self._publish_state(self._sim_stamp())
+        elif action is Watchdog.RESEND:
             self.counts["resends"] += 1
             logger(self).warn(
                 f"lockstep: waiting for the command stamped t = {self.rig.time:.6g} s "
-                f"({now - self._last_progress:.3g} s so far, stopping after lockstep_timeout = "
+                f"({now - self.pacer.last_progress:.3g} s so far, stopping after lockstep_timeout = "
                 f"{self.settings.lockstep_timeout:g} s)",
                 throttle_duration_sec=1.0,
             )
             self._resend()  # its command may have gone to a reader not yet matched
-            self._last_sent = now
-        if now - self._last_progress > self.settings.lockstep_timeout:
+        elif action is Watchdog.TIMEOUT:
             self.counts["timed_out"] += 1
             self._stop(
                 1,
@@ -266,19 +258,22 @@ class PlantSimNode(Node):
         if self.exit_code is not None:
             return
         stamp = msg.header.stamp
-        if (stamp.sec, stamp.nanosec) != self._pending_stamp:
+        ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        if ns != self.pacer.pending_ns:  # before its effort: a stale command is not "ignored"
             self.counts["stale"] += 1
             return
+        now = time.monotonic()
         u = self._command_effort(msg)
-        if u is None:
+        action = self.pacer.on_command(ns, u, now, last=self.rig.step_index == self._last_step)
+        if action is Command.IGNORED:
             return  # wait for a usable one (resend / timeout)
         self.counts["commands"] += 1
-        self._last_progress = time.monotonic()
-        if self.rig.step_index == self._last_step:
-            wall = time.monotonic() - self._started_at
+        if action is Command.DONE:
+            wall = now - self.pacer.started_at
             self.counts["periods_per_s"] = round(self.rig.step_index / wall, 1) if wall > 0 else 0
             self._stop(0, f"lockstep: done at t = {self.rig.time:.6g} s; " + json.dumps(self.counts))
             return
+        assert u is not None
         if self._advance(u):
             self._publish_state(self._sim_stamp())
 
@@ -289,26 +284,18 @@ class PlantSimNode(Node):
             return
         self.counts["commands"] += 1
         stamp = msg.header.stamp
-        key = (stamp.sec, stamp.nanosec)
-        if key != self._held_stamp:  # the first answer to a state, late or not
-            now = self.get_clock().now().nanoseconds
-            self._latencies.append((now - (stamp.sec * 1_000_000_000 + stamp.nanosec)) * 1e-9)
-        self._held, self._held_at, self._held_stamp = u, time.monotonic(), key
-        self._answered_any = True
+        self.hold.on_command(
+            u,
+            stamp.sec * 1_000_000_000 + stamp.nanosec,
+            now=time.monotonic(),
+            now_ns=self.get_clock().now().nanoseconds,
+        )
 
     def _realtime_tick(self) -> None:
-        now = time.monotonic()
-        if self._tick_at is not None:
-            self._intervals.append(now - self._tick_at)
-            if self._answered_any and self._held_stamp != self._pending_stamp:
-                self._missed += 1
-            timeout = self.settings.command_timeout
-            stale = timeout > 0.0 and now - self._held_at > timeout
-            if stale and self._held_at > -math.inf:
-                self.counts["timed_out"] += 1
-            if not self._advance(0.0 if stale else self._held):
-                return
-        self._tick_at = now
+        u = self.hold.tick(time.monotonic())
+        self.counts["timed_out"] = self.hold.timed_out
+        if u is not None and not self._advance(u):
+            return
         if self._last_step >= 0 and self.rig.step_index >= self._last_step:
             self._stop(0, "realtime: done; " + json.dumps(self.stats()))
             return
@@ -316,13 +303,14 @@ class PlantSimNode(Node):
 
     def stats(self) -> dict[str, Any]:
         """Realtime figures: state-to-command latency (s), period jitter (s), missed periods."""
-        jitter = [abs(dt - self.period) for dt in self._intervals]
+        hold = self.hold
+        jitter = [abs(dt - self.period) for dt in hold.intervals]
         return {
             **self.counts,
-            "latency": percentiles(self._latencies),
+            "latency": percentiles(hold.latencies),
             "jitter": percentiles(jitter),
-            "missed_periods": self._missed,
-            "periods": len(self._intervals),
+            "missed_periods": hold.missed,
+            "periods": len(hold.intervals),
         }
 
     def finish(self) -> None:
