@@ -25,8 +25,8 @@ import numpy as np
 from node_run import run_controller_and_sim
 
 from fjr_control.core.controller import FlexibleJointController
-from fjr_control.core.rig import SimulatedRig
 from fjr_control.scenario import load_scenario
+from fjr_plant_sim.rig import SimulatedRig
 
 PREFIX = Path(sys.prefix)
 CONFIG = PREFIX / "share" / "fjr_control" / "config" / "paper.yaml"

@@ -1,6 +1,6 @@
 """How close a working controller comes to the safety limits of core/safety.py.
 
-For each scenario, an offline closed loop (as core/closed_loop.py) records,
+For each scenario, an offline closed loop (as fjr_control/closed_loop.py) records,
 over every step, the largest ratio of each learnt quantity to its bound
 (EstimateBounds.ratios) and of each measured state to its envelope limit.
 A ratio near 1 would mean the guard could restart a working controller; the
@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_control.core import FlexibleJointController, SimulatedRig
+from fjr_control.core import FlexibleJointController
 from fjr_control.scenario import load_scenario
+from fjr_plant_sim.rig import SimulatedRig
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 SCENARIOS = (

@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_control.core import ControllerConfig, run_closed_loop
+from fjr_control.closed_loop import run_closed_loop
+from fjr_control.core import ControllerConfig
 from fjr_control.scenario import Scenario, load_scenario
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"

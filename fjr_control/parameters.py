@@ -20,8 +20,8 @@ from typing import Any
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.plant import PlantParameters
-from fjr_control.core.rig import RigConfig
 from fjr_control.core.spec import ParamSpec, check_fields, from_values, param, specs
+from fjr_plant_sim.rig import RigConfig
 
 __all__ = [
     "CONTROLLER_SPECS",

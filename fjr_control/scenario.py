@@ -19,8 +19,8 @@ import yaml
 
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.errors import FjrError, ScenarioError
-from fjr_control.core.rig import RigConfig
 from fjr_control.parameters import controller_config, sim_settings
+from fjr_plant_sim.rig import RigConfig
 
 CONTROLLER_NODE = "fjr_controller"
 SIM_NODE = "fjr_plant_sim"

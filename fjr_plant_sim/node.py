@@ -38,10 +38,10 @@ from sensor_msgs.msg import JointState
 from fjr_control import topics
 from fjr_control.controller_node import PUBLISH_DEPTH, QOS_DEPTH, float64_record
 from fjr_control.core.errors import FjrError, InvalidArgumentError
-from fjr_control.core.rig import SimulatedRig
 from fjr_control.node_runtime import logger, run
 from fjr_control.parameters import SIM_SPECS, SimNodeSettings, sim_settings
 from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merged, refused
+from fjr_plant_sim.rig import SimulatedRig
 from fjr_plant_sim.sequencing import (
     Command,
     LockstepPacer,

@@ -27,7 +27,7 @@ import enum
 import math
 from collections.abc import Sequence
 
-from fjr_control.core.rig import SimulatedRig
+from fjr_plant_sim.rig import SimulatedRig
 
 MOTOR_JOINT = "motor_joint"
 

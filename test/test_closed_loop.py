@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fjr_control.core import ControllerConfig, FlexibleJointController, InvalidArgumentError, run_closed_loop
+from fjr_control.closed_loop import run_closed_loop
+from fjr_control.core import ControllerConfig, FlexibleJointController, InvalidArgumentError
 from fjr_control.scenario import load_scenario
 
 PAPER = Path(__file__).resolve().parents[1] / "config" / "paper.yaml"

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fjr_control.core import run_closed_loop
+from fjr_control.closed_loop import run_closed_loop
 from fjr_control.scenario import load_scenario
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"

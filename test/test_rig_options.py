@@ -13,13 +13,12 @@ from fjr_control.core import (
     InvalidArgumentError,
     PlantIntegrator,
     PlantParameters,
-    RigConfig,
-    SimulatedRig,
     drift_term,
     rk4_step,
 )
 from fjr_control.core.bias import AccelerationBiasEstimator, fourier_derivatives
 from fjr_control.parameters import CONTROLLER_SPECS, SIM_SPECS, controller_config, rig_config
+from fjr_plant_sim.rig import RigConfig, SimulatedRig
 
 PERIOD = 1.0e-3
 

@@ -194,7 +194,7 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
     # And the same closed loop as the offline runner (the core without ROS), up to float round-off.
     from dataclasses import replace
 
-    from fjr_control.core.closed_loop import run_closed_loop
+    from fjr_control.closed_loop import run_closed_loop
     from fjr_control.scenario import load_scenario
 
     scenario = load_scenario(PAPER)

@@ -166,7 +166,7 @@ def test_every_learnt_quantity_is_bounded(name, quantity):
 
 def test_the_bounds_hold_over_the_reports_experiment():
     """The bound is far above what a working controller learns: 0.5 s of the report's run."""
-    from fjr_control.core import SimulatedRig
+    from fjr_plant_sim.rig import SimulatedRig
 
     scenario = load_scenario("config/paper.yaml")
     rig = SimulatedRig(scenario.rig)

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from fjr_control.core import RigConfig, SimulatedRig
+from fjr_plant_sim.rig import RigConfig, SimulatedRig
 from fjr_plant_sim.sequencing import (
     Command,
     LockstepPacer,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_control.core.closed_loop import SERIES, RunResult, run_closed_loop
+from fjr_control.closed_loop import SERIES, RunResult, run_closed_loop
 from fjr_control.scenario import load_scenario
 
 

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from fjr_control.core.closed_loop import run_closed_loop
+from fjr_control.closed_loop import run_closed_loop
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.validation import positive
 from fjr_control.scenario import Scenario, load_scenario

@@ -5,7 +5,6 @@ restated in doc/control-law.md.
 """
 
 from fjr_control.core.basis import FourierBasis, LegendreBasis, make_basis
-from fjr_control.core.closed_loop import RunResult, run_closed_loop
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import ControlOutput, FlexibleJointController
 from fjr_control.core.coordinates import drift_term, input_gain, linearising_coordinates
@@ -14,7 +13,6 @@ from fjr_control.core.law import AdaptiveSlidingLaw, LawOutput
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import PlantIntegrator, PlantParameters, rk4_step, vector_field
 from fjr_control.core.reference import SineReference, SmoothStartReference
-from fjr_control.core.rig import RigConfig, SimulatedRig
 from fjr_control.core.surface import integral_surface, proportional_surface, sliding_surface
 
 __all__ = [
@@ -31,10 +29,7 @@ __all__ = [
     "PIController",
     "PlantIntegrator",
     "PlantParameters",
-    "RigConfig",
-    "RunResult",
     "ScenarioError",
-    "SimulatedRig",
     "SineReference",
     "SmoothStartReference",
     "drift_term",
@@ -44,7 +39,6 @@ __all__ = [
     "make_basis",
     "proportional_surface",
     "rk4_step",
-    "run_closed_loop",
     "sliding_surface",
     "vector_field",
 ]

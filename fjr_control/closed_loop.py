@@ -19,8 +19,8 @@ from numpy.typing import NDArray
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import FlexibleJointController
 from fjr_control.core.errors import DivergenceError
-from fjr_control.core.rig import RigConfig, SimulatedRig
 from fjr_control.core.validation import positive
+from fjr_plant_sim.rig import RigConfig, SimulatedRig
 
 SERIES = ("t", "yd", "y", "e", "s", "f_hat", "m_hat", "f", "m", "u", "u_raw", "x1", "x2", "x3", "x4")
 
