@@ -30,4 +30,3 @@ def test_importing_the_core_loads_no_ros():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=CORE.parents[1])
     assert out.stdout.strip() == "[]"
-
