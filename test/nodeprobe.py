@@ -51,13 +51,27 @@ class Probe:
 
         return wait_for(step, timeout=timeout, what=what, poll=0.0)
 
-    def call(self, srv_type: Any, name: str, request: Any, *, timeout: float = 20.0) -> Any:
+    def call(self, srv_type: Any, name: str, request: Any, *, timeout: float = 20.0, attempts: int = 4) -> Any:
+        """Call a service; the request is sent again when no reply came within ``timeout / attempts``.
+
+        ``service_is_ready`` only says the server reads requests: under load its reply writer may not
+        yet have matched this client's reader, and that first reply is lost (seen once in a full run).
+        The parameter services are idempotent, so sending the same request again is safe.
+        """
         client = self.node.create_client(srv_type, name)
         try:
             self.spin_until(client.service_is_ready, timeout=timeout, what=f"service {name}")
-            future = client.call_async(request)
-            self.spin_until(future.done, timeout=timeout, what=f"a reply from {name}")
-            return future.result()
+            for attempt in range(attempts):
+                future = client.call_async(request)
+                try:
+                    self.spin_until(future.done, timeout=timeout / attempts, what=f"a reply from {name}")
+                except TimeoutError:
+                    client.remove_pending_request(future)
+                    if attempt == attempts - 1:
+                        raise
+                    continue
+                return future.result()
+            raise AssertionError("unreachable")
         finally:
             self.node.destroy_client(client)
 
