@@ -31,8 +31,10 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool
@@ -41,6 +43,7 @@ from fjr_control import topics
 from fjr_control.core.controller import FlexibleJointController, Reconfiguration
 from fjr_control.core.errors import EstimateBoundError, FjrError, ImplausibleStateError
 from fjr_control.core.stamps import StampAction, StampPolicy
+from fjr_control.lifecycle import FAILURE, SUCCESS, current_state, transition
 from fjr_control.node_runtime import format_exception, logger, run
 from fjr_control.parameters import CONTROLLER_SPECS, ControllerNodeSettings, controller_settings
 from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merged, refused
@@ -82,17 +85,26 @@ def stamp_ns(stamp: Time) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-class ControllerNode(Node):
-    """joint_states in, joint_commands (+ the law's internals) out."""
+class ControllerNode(LifecycleNode):
+    """joint_states in, joint_commands (+ the law's internals) out; a managed (lifecycle) node.
+
+    unconfigured: parameters declared, nothing built, no topic but diagnostics.
+    configure: every parameter checked (the one check), the basis and law built, topics created.
+    inactive: every state answered with zero effort (see ``on_deactivate``).
+    activate: the reference and the estimates start afresh at the next state.
+    """
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         self.exit_code: int | None = None
         self._specs = {spec.name: spec for spec in CONTROLLER_SPECS}
         self._values = declare_specs(self, CONTROLLER_SPECS)
-        config, self.settings = controller_settings(self._values)
-        self.controller = FlexibleJointController(config)
-        self.enabled = self.settings.start_enabled
+        # Built by on_configure, dropped by on_cleanup.
+        self.controller: FlexibleJointController | None = None
+        self.settings: ControllerNodeSettings | None = None
+        self._configure_error: FjrError | None = None
+        self.active = False
+        self.enabled = bool(self._values["start_enabled"])
         self.faults = dict.fromkeys(_FAULTS, 0)
         self._reported = dict(self.faults)  # as of the last diagnostics message
         self.stamps = StampPolicy()
@@ -101,22 +113,18 @@ class ControllerNode(Node):
         self._link = self._motor = -1
         self._last_stamp: Time | None = None  # of the last state stepped on
         # What the last accepted parameter change built, for the post-set callback to apply.
-        self._pending: tuple[dict[str, Any], ControllerNodeSettings, Reconfiguration] | None = None
+        self._pending: tuple[dict[str, Any], ControllerNodeSettings, Reconfiguration | None] | None = None
 
         self._command = JointState()
         self._command.name = [topics.MOTOR_JOINT]
         self._command.effort = array.array("d", [0.0])
         self._record = float64_record(topics.CONTROLLER_STATE_LAYOUT.label, len(topics.CONTROLLER_STATE_LAYOUT.fields))
-        self._command_pub = self.create_publisher(JointState, topics.JOINT_COMMANDS, PUBLISH_DEPTH)
-        self._state_pub = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATE, PUBLISH_DEPTH)
-        self._ros2_control_pub = None
+        self._command_pub: Publisher | None = None
+        self._state_pub: Publisher | None = None
+        self._ros2_control_pub: Publisher | None = None
+        self._state_sub: Subscription | None = None
         self._ros2_control_msg = Float64MultiArray()
         self._ros2_control_msg.data = array.array("d", [0.0])
-        if self.settings.ros2_control_topic:
-            self._ros2_control_pub = self.create_publisher(
-                Float64MultiArray, self.settings.ros2_control_topic, QOS_DEPTH
-            )
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, self.settings.state_queue_depth)
         self.create_service(SetBool, ENABLE_SERVICE, self._on_enable)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         # Steady clock: a paused sim clock must not silence the fault report.
@@ -124,11 +132,109 @@ class ControllerNode(Node):
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        logger(self).info(
-            f"{self.controller.config.control_mode} controller ready, "
-            f"{'armed' if self.enabled else 'disarmed'}: {topics.JOINT_STATES} -> {topics.JOINT_COMMANDS}"
-            + (f" and {self.settings.ros2_control_topic}" if self._ros2_control_pub else "")
+        if self._values["autostart"]:
+            self.trigger_configure()  # type: ignore[no-untyped-call]
+            if self._configure_error is not None:
+                raise self._configure_error  # as before managed nodes: a bad parameter file exits at once
+            self.trigger_activate()  # type: ignore[no-untyped-call]
+        else:
+            logger(self).info("unconfigured: waiting for the configure transition (autostart false)")
+
+    # --- lifecycle ------------------------------------------------------------------
+    @transition
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Check every parameter (the one check), build the basis and law, create the topics."""
+        self._configure_error = None
+        try:
+            config, settings = controller_settings(self._values)
+            controller = FlexibleJointController(config)
+        except FjrError as exc:
+            self._configure_error = exc
+            logger(self).error(f"configure refused: {exc}")
+            return FAILURE
+        self.controller, self.settings = controller, settings
+        self.enabled = settings.start_enabled
+        self._command_pub = self.create_publisher(JointState, topics.JOINT_COMMANDS, PUBLISH_DEPTH)
+        self._state_pub = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATE, PUBLISH_DEPTH)
+        if settings.ros2_control_topic:
+            self._ros2_control_pub = self.create_publisher(Float64MultiArray, settings.ros2_control_topic, QOS_DEPTH)
+        self._state_sub = self.create_subscription(
+            JointState, topics.JOINT_STATES, self._on_state, settings.state_queue_depth
         )
+        logger(self).info(
+            f"{config.control_mode} controller configured, {'armed' if self.enabled else 'disarmed'}: "
+            f"{topics.JOINT_STATES} -> {topics.JOINT_COMMANDS}"
+            + (f" and {settings.ros2_control_topic}" if self._ros2_control_pub else "")
+        )
+        return SUCCESS
+
+    @transition
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Answer states with the law from the next one on; it starts afresh there (t = 0)."""
+        assert self.controller is not None  # the state machine activates only a configured node
+        self.controller.restart()
+        self.stamps = StampPolicy()  # the pause is no time jump
+        self.active = True
+        logger(self).info("active: the reference starts at the next state")
+        return SUCCESS
+
+    @transition
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Zero effort at once, then every state answered with zero effort.
+
+        Zeros rather than silence: a driver that holds its last command holds zero, a lockstep rig
+        keeps stepping, and a rig's command watchdog sees a live controller that chose zero.
+        """
+        self.active = False
+        self._zero_now()
+        logger(self).info("inactive: zero effort to every state")
+        return SUCCESS
+
+    @transition
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Drop what configure built; no topic but diagnostics until the next configure."""
+        self._destroy_topics()
+        self.controller = self.settings = None
+        logger(self).info("unconfigured")
+        return SUCCESS
+
+    @transition
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Zero effort (acknowledged by the readers), then the node ends."""
+        self.active = False
+        self._zero_now(wait=True)
+        if self.exit_code is None:
+            self.exit_code = 0
+        return SUCCESS
+
+    @transition
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """A transition failed: zero effort, drop what was built, back to unconfigured."""
+        self.active = False
+        self._zero_now()
+        self._destroy_topics()
+        self.controller = self.settings = None
+        logger(self).error("a transition failed: unconfigured, zero effort sent")
+        return SUCCESS
+
+    def _destroy_topics(self) -> None:
+        for pub in (self._command_pub, self._state_pub, self._ros2_control_pub):
+            if pub is not None:
+                self.destroy_publisher(pub)
+        if self._state_sub is not None:
+            self.destroy_subscription(self._state_sub)
+        self._command_pub = self._state_pub = self._ros2_control_pub = None
+        self._state_sub = None
+        self._names = None
+
+    def _zero_now(self, *, wait: bool = False) -> None:
+        """Zero effort for the last stamp seen (a driver holding the last command gets zero now)."""
+        if self._last_stamp is None or self._command_pub is None:
+            return
+        self._publish_command(self._last_stamp, 0.0)
+        # Reliable delivery needs the writer alive until the readers have it.
+        if wait and not self._command_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT)):
+            logger(self).warn("the zero-effort last command was not acknowledged by every reader")
 
     # --- parameters -------------------------------------------------------------
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -140,7 +246,8 @@ class ControllerNode(Node):
         try:
             values = merged(self._specs, self._values, params)
             config, settings = controller_settings(values)  # the one check of every value
-            self._pending = (values, settings, self.controller.prepare(config))
+            change = None if self.controller is None else self.controller.prepare(config)
+            self._pending = (values, settings, change)
         except FjrError as exc:
             return refused(str(exc))
         return accepted()
@@ -150,6 +257,9 @@ class ControllerNode(Node):
         if pending is None or pending[0] == self._values:
             return
         values, settings, change = pending
+        if change is None or self.controller is None:  # unconfigured: configure builds from the values
+            self._values = values
+            return
         # The one point where the settings change: from the next step on, built and checked above.
         self.controller.apply(change)
         self._values, self.settings = values, settings
@@ -158,13 +268,16 @@ class ControllerNode(Node):
 
     # --- arming -------------------------------------------------------------------
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        if request.data and not self.enabled:
+        """A shortcut inside the lifecycle: the law drives the motor only while active and armed."""
+        if request.data and not self.enabled and self.controller is not None:
             self.controller.restart()  # the reference starts again at the next state
         self.enabled = bool(request.data)
-        if not self.enabled and self._last_stamp is not None:
-            self._publish_command(self._last_stamp, 0.0)  # a driver holding the last command gets zero now
+        if not self.enabled:
+            self._zero_now()
         response.success = True
         response.message = "armed" if self.enabled else "disarmed: zero effort"
+        if not self.active:
+            response.message += f" (lifecycle state {current_state(self)}: zero effort until active)"
         logger(self).info(response.message)
         return response
 
@@ -197,6 +310,9 @@ class ControllerNode(Node):
 
     def _control(self, msg: JointState) -> None:
         """One state: checked completely before the stamp rules or the law see it."""
+        controller, settings = self.controller, self.settings
+        if controller is None or settings is None:
+            return  # unconfigured (the subscription goes with cleanup; a state already taken is dropped)
         names = msg.name
         position, velocity = msg.position, msg.velocity
         n = len(names)
@@ -213,7 +329,7 @@ class ControllerNode(Node):
             self._fault("bad_state", "joint_states with a non-finite value: no command")
             return
         try:
-            state = self.controller.check_state(np.array(x))
+            state = controller.check_state(np.array(x))
         except ImplausibleStateError as exc:
             self._fault("implausible_state", f"joint_states outside the rig's envelope: {exc}; no command")
             return
@@ -221,7 +337,7 @@ class ControllerNode(Node):
             self._fault("bad_state", f"joint_states refused: {exc}; no command")
             return
         stamp = msg.header.stamp
-        decision = self.stamps.decide(stamp_ns(stamp), jump=self.settings.time_jump_restart)
+        decision = self.stamps.decide(stamp_ns(stamp), jump=settings.time_jump_restart)
         if decision.action is StampAction.REPEAT:
             self.faults["repeated_stamp"] += 1
             self._publish_command(stamp, self._command.effort[0])  # same answer again
@@ -234,15 +350,15 @@ class ControllerNode(Node):
             self._restart(decision.why)
         t = decision.t
         self._last_stamp = stamp
-        if not self.enabled:
+        if not (self.active and self.enabled):
             self._publish_command(stamp, 0.0)
             return
         effort = msg.effort
         u_applied = None
-        if self.controller.started and len(effort) == n and math.isfinite(effort[j]):
+        if controller.started and len(effort) == n and math.isfinite(effort[j]):
             u_applied = float(effort[j])
         try:
-            out = self.controller.step(state, t, u_applied=u_applied)
+            out = controller.step(state, t, u_applied=u_applied)
         except EstimateBoundError as exc:  # the core has restarted: the next state is a fresh start
             self._fault("estimate_bound", f"{exc}: controller restarted, zero effort")
             self._publish_command(stamp, 0.0)
@@ -256,7 +372,7 @@ class ControllerNode(Node):
             self._publish_command(stamp, 0.0)
             return
         self._publish_command(stamp, out.u)
-        if not self._state_pub.get_subscription_count():
+        if self._state_pub is None or not self._state_pub.get_subscription_count():
             return  # nobody records the internals: save building the record
         yd, e = out.yd, out.e
         self._record.data = array.array(
@@ -284,7 +400,7 @@ class ControllerNode(Node):
                 out.u_raw,
                 out.u_robust,
                 1.0 if out.saturated else 0.0,
-                _MODE_CODE[self.controller.config.control_mode],
+                _MODE_CODE[controller.config.control_mode],
             ),
         )
         self._state_pub.publish(self._record)
@@ -292,7 +408,8 @@ class ControllerNode(Node):
     def _restart(self, why: str) -> None:
         self.faults["restarts"] += 1
         logger(self).warn(f"{why}: controller restarted (t = 0 at this state, estimates re-initialised)")
-        self.controller.restart()
+        if self.controller is not None:
+            self.controller.restart()
 
     def _publish_diagnostics(self) -> None:
         """The fault counters; WARN while new faults came in the last period."""
@@ -303,18 +420,22 @@ class ControllerNode(Node):
             status.level = DiagnosticStatus.ERROR
         else:
             status.level = DiagnosticStatus.WARN if fresh else DiagnosticStatus.OK
+        lifecycle = current_state(self)
         status.message = (
             "faults in the last period: " + ", ".join(f"{k} {v}" for k, v in fresh.items())
             if fresh
-            else ("armed" if self.enabled else "disarmed")
+            else (("armed" if self.enabled else "disarmed") if lifecycle == "active" else lifecycle)
         )
         status.values = [KeyValue(key=k, value=str(v)) for k, v in self.counters().items()]
         status.values.append(KeyValue(key="armed", value=str(self.enabled).lower()))
+        status.values.append(KeyValue(key="lifecycle_state", value=lifecycle))
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(msg)
 
     def _publish_command(self, stamp: Time, u: float) -> None:
+        if self._command_pub is None:
+            return  # unconfigured: no command topic
         self._command.header.stamp = stamp
         self._command.effort[0] = u
         self._command_pub.publish(self._command)
@@ -323,13 +444,11 @@ class ControllerNode(Node):
             self._ros2_control_pub.publish(self._ros2_control_msg)
 
     def finish(self) -> None:
-        """The last command is zero effort (for the last stamp seen)."""
-        if self._last_stamp is not None:
-            self._publish_command(self._last_stamp, 0.0)
-            # Reliable delivery needs the writer alive until the readers have it.
-            acked = self._command_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT))
-            if not acked:
-                logger(self).warn("the zero-effort last command was not acknowledged by every reader")
+        """The shutdown transition (unless it came already): the last command is zero effort."""
+        if current_state(self) != "finalized":
+            self.trigger_shutdown()  # type: ignore[no-untyped-call]
+            if current_state(self) != "finalized":  # the transition failed: zero effort all the same
+                self._zero_now(wait=True)
         logger(self).info(
             f"stopping after {self.steps} steps; last command zero effort; faults: "
             + ", ".join(f"{k} {v}" for k, v in self.faults.items())

@@ -49,7 +49,17 @@ class ControllerNodeSettings:
         "also publish std_msgs/Float64MultiArray [u] on this topic (e.g. effort_controller/commands); '' = off",
         read_only=True,
     )
-    start_enabled: bool = param(True, "armed at start; fjr_controller/enable (std_srvs/SetBool) arms and disarms")
+    autostart: bool = param(
+        True,
+        "configure and activate at start (as an unmanaged node); false: wait in unconfigured for the lifecycle "
+        "transitions (ros2 lifecycle set /fjr_controller configure, then activate)",
+        read_only=True,
+    )
+    start_enabled: bool = param(
+        True,
+        "armed at configure; fjr_controller/enable (std_srvs/SetBool) arms and disarms (a shortcut: the law "
+        "drives the motor only while active and armed)",
+    )
     time_jump_restart: float = param(
         1.0,
         "a state stamp this far before or after the previous one restarts the controller (t = 0, estimates "

@@ -1,0 +1,131 @@
+"""Issue 13, part 1: fjr_controller as a managed node, driven over DDS with the real lifecycle services
+(lifecycle_msgs/srv/ChangeState and GetState, as ``ros2 lifecycle set`` calls them) and watched on
+its TransitionEvent topic. The in-test probe is the rig; commands are compared bit for bit with the
+core, started at the first state after activation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from faultkit import Rig, probe_fixture, stamp_ns, state_msg  # noqa: F401
+
+from fjr_control.core import FlexibleJointController
+from fjr_control.parameters import controller_config
+
+PERIOD_NS = 100_000
+X = np.array([0.02, 0.1, 0.02, 0.1])
+
+
+def change_state(probe, label):
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    request = ChangeState.Request(transition=Transition(label=label))
+    return probe.call(ChangeState, "/fjr_controller/change_state", request).success
+
+
+def get_state(probe):
+    from lifecycle_msgs.srv import GetState
+
+    return probe.call(GetState, "/fjr_controller/get_state", GetState.Request()).current_state.label
+
+
+def wait_for_commands(rig):
+    rig.probe.spin_until(
+        lambda: rig.pub.get_subscription_count() > 0 and rig.commands_sub.get_publisher_count() > 0,
+        timeout=30.0,
+        what="the configured controller's topics",
+    )
+    rig.probe.get_parameters("fjr_controller", "lambda")  # the round trip of Rig.wait_ready
+
+
+def test_transitions_over_the_lifecycle_services(launcher, probe):
+    from lifecycle_msgs.msg import TransitionEvent
+
+    events = probe.record("/fjr_controller/transition_event", TransitionEvent)
+    rig = Rig(probe)
+    rig.commands_sub = probe.subscriptions[0]  # joint_commands
+    controller = launcher.start("fjr_controller", "--ros-args", "-p", "autostart:=false")
+    assert get_state(probe) == "unconfigured"
+    assert rig.pub.get_subscription_count() == 0  # nothing built: no state is read
+
+    assert change_state(probe, "configure")
+    assert get_state(probe) == "inactive"
+    wait_for_commands(rig)
+    for k in range(3):  # inactive: zero effort to every state, no step taken
+        assert rig.exchange(state_msg(k * PERIOD_NS, X)) == 0.0
+    assert len(rig.records) == 0
+
+    assert change_state(probe, "activate")
+    assert get_state(probe) == "active"
+    core = FlexibleJointController(controller_config({}))
+    for k in range(3, 8):  # the reference starts at the first state after activation
+        u = rig.exchange(state_msg(k * PERIOD_NS, X))
+        # The probe reports zero applied effort (state_msg's default), as the core is told here.
+        expected = core.step(X, k * PERIOD_NS * 1e-9, u_applied=0.0 if core.started else None)
+        assert u == expected.u and u != 0.0
+
+    # Deactivate: zero effort at once for the last stamp, then zero to every state.
+    n = len(rig.commands)
+    assert change_state(probe, "deactivate")
+    probe.spin_until(lambda: len(rig.commands) > n, timeout=10.0, what="the zero command on deactivate")
+    assert rig.commands[-1].effort[0] == 0.0 and stamp_ns(rig.commands[-1]) == 7 * PERIOD_NS
+    assert rig.exchange(state_msg(8 * PERIOD_NS, X)) == 0.0
+
+    # Activated again: a fresh start (t = 0, estimates re-initialised), however long the pause was.
+    assert change_state(probe, "activate")
+    fresh = FlexibleJointController(controller_config({}))
+    stamp = 5_000_000_000  # 5 s later: no time-jump restart counted, the pause is not a jump
+    assert rig.exchange(state_msg(stamp, X)) == fresh.step(X, stamp * 1e-9).u
+
+    # A transition not allowed from here is refused and changes nothing.
+    assert not change_state(probe, "cleanup")
+    assert get_state(probe) == "active"
+    assert change_state(probe, "deactivate") and change_state(probe, "cleanup")
+    assert get_state(probe) == "unconfigured"
+    probe.spin_until(lambda: rig.pub.get_subscription_count() == 0, timeout=10.0, what="joint_states dropped")
+
+    probe.spin_until(lambda: len(events) >= 12, timeout=10.0, what="12 transition events")
+    labels = [(e.start_state.label, e.goal_state.label) for e in events]
+    for step in (
+        ("unconfigured", "configuring"),
+        ("configuring", "inactive"),
+        ("inactive", "activating"),
+        ("activating", "active"),
+        ("active", "deactivating"),
+        ("deactivating", "inactive"),
+        ("inactive", "cleaningup"),
+        ("cleaningup", "unconfigured"),
+    ):
+        assert step in labels, labels
+
+    # Shutdown over the service ends the process cleanly.
+    assert change_state(probe, "shutdown")
+    assert controller.wait(10.0) == 0, controller.output
+
+
+def test_configure_refuses_bad_parameters_and_succeeds_once_fixed(launcher, probe):
+    controller = launcher.start("fjr_controller", "--ros-args", "-p", "autostart:=false", "-p", "lambda:=0.0")
+    assert get_state(probe) == "unconfigured"
+    assert not change_state(probe, "configure")
+    assert get_state(probe) == "unconfigured"
+    # Unconfigured, a parameter change is checked as always (a bad one is refused) and kept.
+    assert not probe.set_parameters("fjr_controller", **{"lambda": -1.0})[0].successful
+    results = probe.set_parameters("fjr_controller", **{"lambda": 700.0})
+    assert results[0].successful, results[0].reason
+    assert change_state(probe, "configure") and change_state(probe, "activate")
+    assert get_state(probe) == "active"
+    assert controller.running
+    assert "configure refused" in controller.output
+
+
+def test_autostart_runs_as_before_and_a_signal_shuts_down_with_zero_effort(launcher, probe):
+    rig = Rig(probe)
+    controller = launcher.start("fjr_controller")
+    rig.wait_ready()
+    assert get_state(probe) == "active"
+    for k in range(3):
+        assert rig.exchange(state_msg(k * PERIOD_NS, X)) != 0.0
+    assert controller.stop() == 0, controller.output
+    probe.spin_until(lambda: rig.commands[-1].effort[0] == 0.0, timeout=10.0, what="the last zero command")
+    assert stamp_ns(rig.commands[-1]) == 2 * PERIOD_NS
