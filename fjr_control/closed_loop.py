@@ -48,12 +48,18 @@ def run_closed_loop(
     duration: float,
     on_step: Callable[[int, int], None] | None = None,
     raise_on_divergence: bool = False,
+    controller: FlexibleJointController | None = None,
 ) -> RunResult:
-    """Run ``duration`` s; stop early (``diverged``) if the state leaves the finite numbers."""
+    """Run ``duration`` s; stop early (``diverged``) if the state leaves the finite numbers.
+
+    ``controller``: run this one (e.g. warm-started, core/warmstart.py) instead of a fresh one built
+    from ``controller_config``; it is restarted by its first step only if it was never started.
+    """
     duration = positive("duration", duration)
     steps = round(duration / rig_config.period)
     rig = SimulatedRig(rig_config)
-    controller = FlexibleJointController(controller_config)
+    if controller is None:
+        controller = FlexibleJointController(controller_config)
     data = {name: np.full(steps + 1, np.nan) for name in SERIES}
     diverged = False
     for k in range(steps + 1):

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import array
 import math
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -40,8 +41,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool
 
 from fjr_control import topics
+from fjr_control.core import warmstart
 from fjr_control.core.controller import FlexibleJointController, Reconfiguration
-from fjr_control.core.errors import EstimateBoundError, FjrError, ImplausibleStateError
+from fjr_control.core.errors import EstimateBoundError, EstimatesFileError, FjrError, ImplausibleStateError
 from fjr_control.core.stamps import StampAction, StampPolicy
 from fjr_control.lifecycle import FAILURE, SUCCESS, current_state, transition
 from fjr_control.node_runtime import format_exception, logger, run
@@ -173,6 +175,7 @@ class ControllerNode(LifecycleNode):
         """Answer states with the law from the next one on; it starts afresh there (t = 0)."""
         assert self.controller is not None  # the state machine activates only a configured node
         self.controller.restart()
+        self._warm_start()
         self.stamps = StampPolicy()  # the pause is no time jump
         self.active = True
         logger(self).info("active: the reference starts at the next state")
@@ -187,6 +190,7 @@ class ControllerNode(LifecycleNode):
         """
         self.active = False
         self._zero_now()
+        self._save_estimates()
         logger(self).info("inactive: zero effort to every state")
         return SUCCESS
 
@@ -200,9 +204,11 @@ class ControllerNode(LifecycleNode):
 
     @transition
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Zero effort (acknowledged by the readers), then the node ends."""
-        self.active = False
+        """Zero effort (acknowledged by the readers), the learnt state saved if active, then the node ends."""
+        was_active, self.active = self.active, False
         self._zero_now(wait=True)
+        if was_active:
+            self._save_estimates()
         if self.exit_code is None:
             self.exit_code = 0
         return SUCCESS
@@ -216,6 +222,38 @@ class ControllerNode(LifecycleNode):
         self.controller = self.settings = None
         logger(self).error("a transition failed: unconfigured, zero effort sent")
         return SUCCESS
+
+    # --- warm start (core/warmstart.py) -----------------------------------------------
+    def _warm_start(self) -> None:
+        """Load a compatible learnt-state file into the (restarted) controller; else a cold start."""
+        path = self.settings.estimates_file if self.settings is not None else ""
+        if not path or self.controller is None:
+            return
+        if not os.path.exists(path):
+            logger(self).info(f"no learnt state in {path} yet: cold start")
+            return
+        try:
+            differ = warmstart.restore(self.controller, warmstart.load(path))
+        except EstimatesFileError as exc:
+            logger(self).warn(f"learnt state refused, cold start: {exc}")
+            return
+        logger(self).info(
+            f"warm start from {path}"
+            + (f" (learnt with other {', '.join(differ)})" if differ else "")
+            + f"; estimates held until t = {self.controller.hold_estimates_until:g} s"
+        )
+
+    def _save_estimates(self) -> None:
+        """Write the learnt state, if the controller stepped since it was activated (else keep the file)."""
+        path = self.settings.estimates_file if self.settings is not None else ""
+        if not path or self.controller is None or not self.controller.started:
+            return
+        try:
+            warmstart.save(path, warmstart.capture(self.controller))
+        except EstimatesFileError as exc:
+            logger(self).error(f"learnt state not saved: {exc}")
+            return
+        logger(self).info(f"learnt state saved to {path}")
 
     def _destroy_topics(self) -> None:
         for pub in (self._command_pub, self._state_pub, self._ros2_control_pub):

@@ -60,6 +60,11 @@ class ControllerNodeSettings:
         "armed at configure; fjr_controller/enable (std_srvs/SetBool) arms and disarms (a shortcut: the law "
         "drives the motor only while active and armed)",
     )
+    estimates_file: str = param(
+        "",
+        "warm start: the learnt state is written to this file (JSON, atomically) on deactivate and shutdown, "
+        "and loaded on activate when compatible (same basis, nominal model, feedforward, surface); '' = off",
+    )
     time_jump_restart: float = param(
         1.0,
         "a state stamp this far before or after the previous one restarts the controller (t = 0, estimates "

@@ -129,3 +129,71 @@ def test_autostart_runs_as_before_and_a_signal_shuts_down_with_zero_effort(launc
     assert controller.stop() == 0, controller.output
     probe.spin_until(lambda: rig.commands[-1].effort[0] == 0.0, timeout=10.0, what="the last zero command")
     assert stamp_ns(rig.commands[-1]) == 2 * PERIOD_NS
+
+
+def test_warm_start_round_trip_corrupt_and_incompatible_files(launcher, probe, tmp_path):
+    from dataclasses import replace
+
+    from fjr_control.core import warmstart
+
+    path = tmp_path / "learnt.json"
+    rig = Rig(probe)
+    controller = launcher.start("fjr_controller", "--ros-args", "-p", f"estimates_file:={path}")
+    rig.wait_ready()
+    config = controller_config({})
+    core = FlexibleJointController(config)
+    rng = np.random.default_rng(13)
+    stamp, u_prev = 0, None
+
+    def exchange(core):
+        # The node's time is (stamp - first stamp since activation) * 1e-9: fed the same, the core
+        # is bit for bit the node's.
+        nonlocal stamp, u_prev
+        stamp += PERIOD_NS
+        if not core.started:
+            exchange.epoch = stamp
+        x = rng.normal(0.0, 0.01, size=4)
+        u = rig.exchange(state_msg(stamp, x, effort=(0.0, u_prev or 0.0)))
+        t = (stamp - exchange.epoch) * 1e-9
+        assert u == core.step(x, t, u_applied=u_prev if core.started else None).u
+        u_prev = u
+        return u
+
+    for _ in range(20):
+        exchange(core)
+    assert np.any(core.law.w_f != 0.0)
+    # Deactivate writes the learnt state: exactly the core's.
+    assert change_state(probe, "deactivate")
+    probe.spin_until(path.exists, timeout=10.0, what="the learnt-state file")
+    saved = warmstart.load(path)
+    assert np.array_equal(saved.w_f, core.law.w_f) and np.array_equal(saved.w_m, core.law.w_m)
+    assert saved.integral_e == core.law.integral_e
+
+    # Activate loads it: the node answers as a core restored from the file.
+    assert change_state(probe, "activate")
+    warm = FlexibleJointController(config)
+    warmstart.restore(warm, saved)
+    u_prev = None
+    for _ in range(3):
+        exchange(warm)
+
+    # A corrupt file: one line, and a cold start (answers as a fresh core).
+    assert change_state(probe, "deactivate")
+    path.write_text('{"format": "fjr_control learnt state", "version": 1, "w_f": [1.0,')
+    assert change_state(probe, "activate")
+    u_prev = None
+    exchange(FlexibleJointController(config))
+    assert "learnt state refused, cold start" in controller.output
+
+    # An incompatible file (another basis): refused, cold start.
+    assert change_state(probe, "deactivate")
+    other = FlexibleJointController(replace(config, basis_count=config.basis_count + 2))
+    warmstart.save(path, warmstart.capture(other))
+    assert change_state(probe, "activate")
+    u_prev = None
+    cold = FlexibleJointController(config)
+    exchange(cold)
+    exchange(cold)
+    assert controller.output.count("learnt state refused, cold start") == 2
+    assert "basis_count" in controller.output
+    assert controller.running

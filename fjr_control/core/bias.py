@@ -75,8 +75,11 @@ class AccelerationBiasEstimator:
         self.xi: float | None = None
         self._rate = 0.0  # xi' at the last step
 
-    def propose(self, x2: float, z3: float, t: float, dt: float) -> BiasStep:
-        """The step of ``step`` computed without changing the estimator: ``commit`` applies it."""
+    def propose(self, x2: float, z3: float, t: float, dt: float, *, adapt: bool = True) -> BiasStep:
+        """The step of ``step`` computed without changing the estimator: ``commit`` applies it.
+
+        ``adapt=False`` holds w_3 (the observer xi runs on).
+        """
         x2 = finite_scalar("x2", x2)
         z3 = finite_scalar("z3", z3)
         if self.xi is None:
@@ -88,7 +91,7 @@ class AccelerationBiasEstimator:
         eps = x2 - xi
         b, d1, d2 = fourier_derivatives(self.basis, t)
         w = self.w
-        if dt > 0.0 and self.gain > 0.0:
+        if dt > 0.0 and self.gain > 0.0 and adapt:
             w = w - (self.gain * eps * dt) * b
         delta3 = float(w @ b)
         rate = z3 - delta3 + self.observer_gain * eps

@@ -93,6 +93,8 @@ class FlexibleJointController:
         self.start_stamp: float | None = None
         self.last_t: float | None = None
         self.reference: SineReference | SmoothStartReference | None = None
+        # A warm start (core/warmstart.py) holds the loaded estimates until this t (s).
+        self.hold_estimates_until = 0.0
         self.law.reset()
         if self.bias is not None:
             self.bias.reset()
@@ -228,12 +230,14 @@ class FlexibleJointController:
         bias_step = None
         if self.bias is not None and (c.accel_bias_gain > 0.0 or np.any(self.bias.w)):
             # z3, z4 corrected by the learnt model error; its second derivative is a known part of z4'.
-            bias_step = self.bias.propose(float(x[1]), float(z[2]), t, dt)
+            bias_step = self.bias.propose(float(x[1]), float(z[2]), t, dt, adapt=t >= self.hold_estimates_until)
             e = e.copy()
             e[2] -= bias_step.delta3
             e[3] -= bias_step.delta4
             f_offset -= bias_step.delta5
-        law_step = self.law.propose(e, float(yd[4]), t, dt, f_offset=f_offset, u_applied=u_applied)
+        law_step = self.law.propose(
+            e, float(yd[4]), t, dt, f_offset=f_offset, u_applied=u_applied, adapt=t >= self.hold_estimates_until
+        )
         try:
             self.bounds.check(
                 w_f=law_step.w_f,

@@ -29,3 +29,7 @@ class ImplausibleStateError(InvalidArgumentError):
 
 class EstimateBoundError(FjrError, ArithmeticError):
     """A step would leave the estimates or the integral beyond their bound; the controller restarted."""
+
+
+class EstimatesFileError(FjrError):
+    """A learnt-state file (core/warmstart.py) cannot be read, is corrupt, or belongs to another setup."""

@@ -170,8 +170,11 @@ class AdaptiveSlidingLaw:
         *,
         f_offset: float = 0.0,
         u_applied: float | None = None,
+        adapt: bool = True,
     ) -> LawStep:
         """The step of ``step`` computed without changing the law: ``commit`` applies it.
+
+        ``adapt=False`` holds w_f and w_m (a warm start's smooth start, core/warmstart.py).
 
         A caller that refuses the step (a bound of core/safety.py) drops the
         proposal, and the law is as if it had never seen the state.
@@ -191,7 +194,7 @@ class AdaptiveSlidingLaw:
         b = self.basis.evaluate(t)
         bb = float(b @ b)
         w_f, w_m = self.w_f, self.w_m
-        if dt > 0.0 and not frozen:
+        if dt > 0.0 and not frozen and adapt:
             s_adapt = self._adaptation_signal(s)
             if g.adaptation_leakage > 0.0:
                 # Implicit in the leak (stable for any sigma dt): w0 + (w - w0)/(1 + sigma dt).
