@@ -48,6 +48,7 @@ bench: setup
 	$(PY) bench/realtime_latency.py
 	$(PY) bench/analyze_throughput.py
 	$(PY) bench/scenarios.py
+	$(PY) bench/warm_start.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
