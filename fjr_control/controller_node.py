@@ -44,6 +44,7 @@ from fjr_control import topics
 from fjr_control.core import warmstart
 from fjr_control.core.controller import FlexibleJointController, Reconfiguration
 from fjr_control.core.errors import EstimateBoundError, EstimatesFileError, FjrError, ImplausibleStateError
+from fjr_control.core.safety import ImplausibleRun
 from fjr_control.core.stamps import StampAction, StampPolicy
 from fjr_control.lifecycle import FAILURE, SUCCESS, current_state, transition
 from fjr_control.node_runtime import format_exception, logger, run
@@ -107,6 +108,7 @@ class ControllerNode(LifecycleNode):
         self._configure_error: FjrError | None = None
         self.active = False
         self.enabled = bool(self._values["start_enabled"])
+        self.implausible = ImplausibleRun(0)  # the disarm rule, from implausible_disarm at configure
         self.faults = dict.fromkeys(_FAULTS, 0)
         self._reported = dict(self.faults)  # as of the last diagnostics message
         self.stamps = StampPolicy()
@@ -156,6 +158,7 @@ class ControllerNode(LifecycleNode):
             return FAILURE
         self.controller, self.settings = controller, settings
         self.enabled = settings.start_enabled
+        self.implausible = ImplausibleRun(settings.implausible_disarm)
         self._command_pub = self.create_publisher(JointState, topics.JOINT_COMMANDS, PUBLISH_DEPTH)
         self._state_pub = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATE, PUBLISH_DEPTH)
         if settings.ros2_control_topic:
@@ -175,6 +178,7 @@ class ControllerNode(LifecycleNode):
         """Answer states with the law from the next one on; it starts afresh there (t = 0)."""
         assert self.controller is not None  # the state machine activates only a configured node
         self.controller.restart()
+        self.implausible.reset()  # re-activation is what re-arms a controller the envelope disarmed
         self._warm_start()
         self.stamps = StampPolicy()  # the pause is no time jump
         self.active = True
@@ -301,6 +305,7 @@ class ControllerNode(LifecycleNode):
         # The one point where the settings change: from the next step on, built and checked above.
         self.controller.apply(change)
         self._values, self.settings = values, settings
+        self.implausible.limit = settings.implausible_disarm
         if change.rebuild:
             logger(self).info("basis changed: rebuilt, estimates re-initialised (f_hat = 0, m_hat = nominal)")
 
@@ -370,10 +375,17 @@ class ControllerNode(LifecycleNode):
             state = controller.check_state(np.array(x))
         except ImplausibleStateError as exc:
             self._fault("implausible_state", f"joint_states outside the rig's envelope: {exc}; no command")
+            if self.implausible.refused():
+                self._zero_now()
+                logger(self).error(
+                    f"{self.implausible.run} states in a row outside the envelope: disarmed to zero effort "
+                    "until activated again (ros2 lifecycle set /fjr_controller deactivate, then activate)"
+                )
             return
         except FjrError as exc:
             self._fault("bad_state", f"joint_states refused: {exc}; no command")
             return
+        self.implausible.accepted()
         stamp = msg.header.stamp
         decision = self.stamps.decide(stamp_ns(stamp), jump=settings.time_jump_restart)
         if decision.action is StampAction.REPEAT:
@@ -388,7 +400,7 @@ class ControllerNode(LifecycleNode):
             self._restart(decision.why)
         t = decision.t
         self._last_stamp = stamp
-        if not (self.active and self.enabled):
+        if not (self.active and self.enabled) or self.implausible.tripped:
             self._publish_command(stamp, 0.0)
             return
         effort = msg.effort
@@ -454,12 +466,13 @@ class ControllerNode(LifecycleNode):
         status = DiagnosticStatus(name=f"{self.get_name()}: input", hardware_id=self.get_name())
         fresh = {k: v - self._reported[k] for k, v in self.faults.items() if v != self._reported[k]}
         self._reported = dict(self.faults)
-        if _ERRORS.intersection(fresh):
+        if _ERRORS.intersection(fresh) or self.implausible.tripped:
             status.level = DiagnosticStatus.ERROR
         else:
             status.level = DiagnosticStatus.WARN if fresh else DiagnosticStatus.OK
         lifecycle = current_state(self)
-        status.message = (
+        tripped = "disarmed by implausible states until activated again; " if self.implausible.tripped else ""
+        status.message = tripped + (
             "faults in the last period: " + ", ".join(f"{k} {v}" for k, v in fresh.items())
             if fresh
             else (("armed" if self.enabled else "disarmed") if lifecycle == "active" else lifecycle)
@@ -467,6 +480,7 @@ class ControllerNode(LifecycleNode):
         status.values = [KeyValue(key=k, value=str(v)) for k, v in self.counters().items()]
         status.values.append(KeyValue(key="armed", value=str(self.enabled).lower()))
         status.values.append(KeyValue(key="lifecycle_state", value=lifecycle))
+        status.values.append(KeyValue(key="envelope_disarmed", value=str(self.implausible.tripped).lower()))
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(msg)

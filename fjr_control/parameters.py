@@ -65,6 +65,13 @@ class ControllerNodeSettings:
         "warm start: the learnt state is written to this file (JSON, atomically) on deactivate and shutdown, "
         "and loaded on activate when compatible (same basis, nominal model, feedforward, surface); '' = off",
     )
+    implausible_disarm: int = param(
+        100,
+        "this many states in a row outside the envelope (position_limit, velocity_limit, deflection_limit) "
+        "disarm the controller to zero effort, ERROR on diagnostics, until it is activated again; 0 = never",
+        "1",
+        low=0,
+    )
     time_jump_restart: float = param(
         1.0,
         "a state stamp this far before or after the previous one restarts the controller (t = 0, estimates "

@@ -97,6 +97,16 @@ class ControllerConfig:
     reference_ramp_time: float = param(
         0.0, "smooth start from the measured angle over this time; 0 = the report's step", "s", low=0.0
     )
+    # The rig's envelope (core/safety.py): a state outside it gets no command. 0 = derived from the model.
+    position_limit: float = param(
+        0.0, "plausible |x1| and |x3|; 0 = derived from the nominal model, limit and reference", "rad", low=0.0
+    )
+    velocity_limit: float = param(
+        0.0, "plausible |x2| and |x4|; 0 = derived from the nominal model, limit and reference", "rad/s", low=0.0
+    )
+    deflection_limit: float = param(
+        0.0, "plausible spring deflection |x1 - x3|; 0 = derived from the nominal model and limit", "rad", low=0.0
+    )
     nominal: PlantParameters = field(default_factory=PlantParameters)
 
     def __post_init__(self) -> None:

@@ -285,6 +285,10 @@ def safety_limits(config: ControllerConfig) -> tuple[SafetyEnvelope, EstimateBou
         reference_offset=config.reference_offset,
         reference_amplitude=config.reference_amplitude,
         reference_frequency=config.reference_frequency,
+    ).overridden(
+        position_limit=config.position_limit,
+        velocity_limit=config.velocity_limit,
+        deflection_limit=config.deflection_limit,
     )
     bounds = EstimateBounds.from_config(
         nominal=config.nominal,

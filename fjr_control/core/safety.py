@@ -53,12 +53,13 @@ nothing to tune for them (doc/control-law.md, "Safety of a step"):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from fjr_control.core.errors import EstimateBoundError, ImplausibleStateError
+from fjr_control.core.errors import EstimateBoundError, ImplausibleStateError, InvalidArgumentError
 from fjr_control.core.plant import PlantParameters, Vector
 
 ENVELOPE_MARGIN = 10.0  # R_x
@@ -94,6 +95,12 @@ class SafetyEnvelope:
             velocity_limit=ENVELOPE_MARGIN * (abs(reference_amplitude * reference_frequency) + omega_n * deflection),
             deflection_limit=deflection,
         )
+
+    def overridden(self, *, position_limit: float, velocity_limit: float, deflection_limit: float) -> SafetyEnvelope:
+        """A copy with each limit that is > 0 replaced (a rig's own figures; 0 keeps the derived one)."""
+        given = {"position_limit": position_limit, "velocity_limit": velocity_limit}
+        given["deflection_limit"] = deflection_limit
+        return dataclasses.replace(self, **{k: float(v) for k, v in given.items() if v > 0.0})
 
     def check(self, x: Vector) -> None:
         """Raise ImplausibleStateError naming the first limit that ``x`` (finite, (4,)) breaks."""
@@ -171,3 +178,33 @@ class EstimateBounds:
         over = [f"{k} at {v:.3g} of its bound" for k, v in ratios.items() if not v <= 1.0]
         if over:
             raise EstimateBoundError("estimates out of bounds: " + ", ".join(over))
+
+
+class ImplausibleRun:
+    """The rule that disarms a controller fed implausible states: ``limit`` refused in a row trip it.
+
+    An accepted state ends the run; once tripped it stays tripped until ``reset`` (the node's
+    re-activation). ``limit`` 0: never trips.
+    """
+
+    def __init__(self, limit: int) -> None:
+        if limit < 0:
+            raise InvalidArgumentError(f"limit must be >= 0, got {limit}")
+        self.limit = limit
+        self.run = 0
+        self.tripped = False
+
+    def refused(self) -> bool:
+        """Count one implausible state; True when this one trips the rule."""
+        self.run += 1
+        if self.limit and not self.tripped and self.run >= self.limit:
+            self.tripped = True
+            return True
+        return False
+
+    def accepted(self) -> None:
+        self.run = 0
+
+    def reset(self) -> None:
+        self.run = 0
+        self.tripped = False
