@@ -10,11 +10,11 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from fjr_control.commands import analyze, demo, simulate, sweep
+from fjr_control.commands import analyze, demo, identify, simulate, sweep
 from fjr_control.core.errors import FjrError
 
 # Each module has register(subparsers), which adds its parser and sets ``handler``.
-COMMANDS = (simulate, analyze, demo, sweep)
+COMMANDS = (simulate, analyze, demo, sweep, identify)
 
 
 def build_parser() -> argparse.ArgumentParser:

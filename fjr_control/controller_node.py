@@ -53,7 +53,7 @@ QOS_DEPTH = 10  # reliable, keep last: lockstep must not lose a message
 # retransmissions only of what is still in the writer's history.
 PUBLISH_DEPTH = 10_000  # ~1 MB a topic at most; a recorder may lag seconds of a 0.1 ms run
 FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the zero-effort last command
-_MODE_CODE = {"asmc": 0.0, "pi": 1.0}
+_MODE_CODE = {"asmc": 0.0, "pi": 1.0, "excitation": 2.0}
 STALE_RESTART = 3  # states in a row behind the last stamp that mean a new timeline, not a stray message
 DIAGNOSTICS_TOPIC = "diagnostics"
 DIAGNOSTICS_PERIOD = 1.0  # s, steady clock

@@ -169,6 +169,48 @@ CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
         "smooth start from the measured angle over this time; 0 = the report's step",
         "s",
     ),
+    # control_mode excitation: the identification run of the bring-up (core/excitation.py, issue 14).
+    _positive("excitation_amplitude", _C.excitation_amplitude, "excitation: peak torque of the chirp", "N m"),
+    _positive("excitation_band_low", _C.excitation_band_low, "excitation: start frequency of the sweep", "Hz"),
+    _positive(
+        "excitation_band_high", _C.excitation_band_high, "excitation: end frequency of the sweep (> band_low)", "Hz"
+    ),
+    _positive(
+        "excitation_duration",
+        _C.excitation_duration,
+        "excitation: length of the sweep; zero effort after it",
+        "s",
+    ),
+    _positive(
+        "excitation_angle",
+        _C.excitation_angle,
+        "excitation: target link excursion of the slow part of the sweep (amplitude (I + J) (2 pi f)^2 angle)",
+        "rad",
+    ),
+    _non_negative(
+        "excitation_hold_bandwidth",
+        _C.excitation_hold_bandwidth,
+        "excitation: bandwidth of the slow PD hold of the motor angle (nominal model); 0 = no hold",
+        "rad/s",
+    ),
+    _positive(
+        "excitation_angle_limit",
+        _C.excitation_angle_limit,
+        "excitation envelope: link angle from its start angle; beyond it zero effort and the run ends",
+        "rad",
+    ),
+    _positive(
+        "excitation_velocity_limit",
+        _C.excitation_velocity_limit,
+        "excitation envelope: link and motor velocity; beyond it zero effort and the run ends",
+        "rad/s",
+    ),
+    _positive(
+        "excitation_deflection_limit",
+        _C.excitation_deflection_limit,
+        "excitation envelope: spring deflection |x1 - x3|; beyond it zero effort and the run ends",
+        "rad",
+    ),
 ) + PLANT_SPECS
 
 _R = RigConfig()
@@ -219,6 +261,12 @@ SIM_SPECS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec("load_periodic_frequency", _R.load_periodic_frequency, "w of the periodic link-mass variation", "rad/s"),
     _non_negative("duration", 0.0, "stop cleanly after this much simulated time; 0 = run until stopped", "s"),
+    _non_negative(
+        "link_friction", _R.link_friction, "viscous friction b1 on the link (torque -b1 x2); 0 = none", "N m s/rad"
+    ),
+    _non_negative(
+        "motor_friction", _R.motor_friction, "viscous friction b3 on the motor (torque -b3 x4); 0 = none", "N m s/rad"
+    ),
 ) + PLANT_SPECS
 
 # Parameters only the controller node has (not ControllerConfig fields).
@@ -333,6 +381,8 @@ def rig_config(values: Mapping[str, Any]) -> RigConfig:
         load_step_factor=merged["load_step_factor"],
         load_periodic_amplitude=merged["load_periodic_amplitude"],
         load_periodic_frequency=merged["load_periodic_frequency"],
+        link_friction=merged["link_friction"],
+        motor_friction=merged["motor_friction"],
     )
 
 

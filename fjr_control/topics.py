@@ -79,7 +79,7 @@ CONTROLLER_STATE_LAYOUT = Layout(
         "u_raw",  # N m, before the limit
         "u_robust",  # robust term of eq. (23)
         "saturated",  # 1 if the limit was active
-        "mode",  # 0 asmc, 1 pi
+        "mode",  # 0 asmc, 1 pi, 2 excitation
     ),
 )
 

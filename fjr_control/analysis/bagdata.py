@@ -244,3 +244,53 @@ def _read(reader: Any, path: Path, wanted: set[str]) -> RunData:
         order = np.argsort(stamps, kind="stable")
         run.joint_stamp_ns, run.joint_position = stamps[order], np.frombuffer(js_y, dtype=np.float64)[order]
     return run
+
+
+@dataclass
+class JointStates:
+    """The ``joint_states`` topic of a bag: stamps and the positions of both joints (NaN where absent)."""
+
+    stamp_ns: NDArray[np.int64]
+    link_position: Array
+    motor_position: Array
+
+
+def read_joint_states(path: Path | str) -> JointStates | None:
+    """The link and motor angles of every ``joint_states`` message, in stamp order; None without the topic.
+
+    For the identification (analysis/identify.py), which needs the motor angle that ``read_run`` skips.
+    """
+    path = Path(path)
+    reader = _open_reader(path)
+    try:
+        connections = [c for c in reader.connections if _match(c.topic) == JOINT_STATES]
+        for connection in connections:
+            if connection.msgtype != _TYPES[JOINT_STATES]:
+                raise BagReadError(
+                    f"topic {connection.topic} has type {connection.msgtype}, expected {_TYPES[JOINT_STATES]}"
+                )
+        if not connections:
+            return None
+        stamps, link, motor = array("q"), array("d"), array("d")
+        for connection, _, raw in reader.messages(connections=connections):
+            js = joint_state(raw)
+            if js is None:
+                msg = reader.deserialize(raw, connection.msgtype)
+                js = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.name, msg.position, None)
+            stamp_ns, names, position, _ = js
+            stamps.append(stamp_ns)
+            link.append(_joint_value(position, list(names), LINK_JOINT))
+            motor.append(_joint_value(position, list(names), MOTOR_JOINT))
+    except BagReadError:
+        raise
+    except Exception as exc:
+        raise BagReadError(f"cannot read bag {path}: {_reason(exc)}") from exc
+    finally:
+        reader.close()
+    if not stamps:
+        return None
+    stamp = np.frombuffer(stamps, dtype=np.int64)
+    order = np.argsort(stamp, kind="stable")
+    return JointStates(
+        stamp[order], np.frombuffer(link, dtype=np.float64)[order], np.frombuffer(motor, dtype=np.float64)[order]
+    )

@@ -18,6 +18,7 @@ from fjr_control.core.basis import BASIS_TYPES, FourierBasis, make_basis
 from fjr_control.core.bias import AccelerationBiasEstimator
 from fjr_control.core.coordinates import drift_term, linearising_coordinates
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.excitation import ExcitationRun, ExcitationSettings
 from fjr_control.core.law import SATURATION_RULES, AdaptiveSlidingLaw, SlidingGains
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import PlantParameters, Vector
@@ -25,7 +26,7 @@ from fjr_control.core.reference import SineReference, SmoothStartReference
 from fjr_control.core.surface import SURFACES
 from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive, positive_int
 
-CONTROL_MODES = ("asmc", "pi")
+CONTROL_MODES = ("asmc", "pi", "excitation")
 
 # Fields whose change rebuilds the basis and so re-initialises the estimates.
 BASIS_FIELDS = ("basis_type", "basis_count", "basis_period")
@@ -64,9 +65,28 @@ class ControllerConfig:
     reference_amplitude: float = 2.0 * math.pi  # rad
     reference_frequency: float = 5.0  # rad/s
     reference_ramp_time: float = 0.0  # s; > 0 starts smoothly from the measured angle
+    # control_mode excitation (core/excitation.py, issue 14): the bring-up's identification run.
+    excitation_amplitude: float = ExcitationSettings.amplitude  # N m
+    excitation_band_low: float = ExcitationSettings.band_low  # Hz
+    excitation_band_high: float = ExcitationSettings.band_high  # Hz
+    excitation_duration: float = ExcitationSettings.duration  # s
+    excitation_angle: float = ExcitationSettings.angle  # rad
+    excitation_hold_bandwidth: float = ExcitationSettings.hold_bandwidth  # rad/s
+    excitation_angle_limit: float = ExcitationSettings.angle_limit  # rad
+    excitation_velocity_limit: float = ExcitationSettings.velocity_limit  # rad/s
+    excitation_deflection_limit: float = ExcitationSettings.deflection_limit  # rad
     nominal: PlantParameters = field(default_factory=PlantParameters)
 
+    @property
+    def excitation(self) -> ExcitationSettings:
+        """The ``excitation_*`` fields as the settings of core/excitation.py (validated there)."""
+        prefix = "excitation_"
+        return ExcitationSettings(
+            **{item.name[len(prefix) :]: getattr(self, item.name) for item in fields(self) if item.name.startswith(prefix)}
+        )
+
     def __post_init__(self) -> None:
+        self.excitation  # noqa: B018 (validates the excitation settings)
         choice("control_mode", self.control_mode, CONTROL_MODES)
         choice("basis_type", self.basis_type, BASIS_TYPES)
         choice("surface", self.surface, SURFACES)
@@ -133,6 +153,8 @@ class ControlOutput:
     """One control step: the command and the internals a user debugs the law with.
 
     In ``pi`` mode s, ebar are still the surface of the error; f_hat and m_hat are NaN.
+    In ``excitation`` mode yd is the link angle at the start of the run (held),
+    s, ebar, f_hat and m_hat are NaN.
     """
 
     t: float  # s since the reference start
@@ -157,6 +179,7 @@ class FlexibleJointController:
         self.config = config
         self._build_law()
         self.pi = PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
+        self.excitation_run = ExcitationRun(config.excitation, config.nominal, effort_limit=config.effort_limit)
         self.restart()
 
     def _build_law(self) -> None:
@@ -185,6 +208,7 @@ class FlexibleJointController:
         if self.bias is not None:
             self.bias.reset()
         self.pi.reset()
+        self.excitation_run.restart()
 
     @property
     def started(self) -> bool:
@@ -213,6 +237,8 @@ class FlexibleJointController:
                 self.bias.gain = config.accel_bias_gain
                 self.bias.observer_gain = config.accel_bias_observer_gain
         self.pi.kp, self.pi.ki, self.pi.effort_limit = config.pi_kp, config.pi_ki, config.effort_limit
+        if (config.excitation, config.nominal, config.effort_limit) != (old.excitation, old.nominal, old.effort_limit):
+            self.excitation_run = ExcitationRun(config.excitation, config.nominal, effort_limit=config.effort_limit)
 
     def _make_reference(self, y0: float) -> SineReference | SmoothStartReference:
         c = self.config
@@ -261,6 +287,11 @@ class FlexibleJointController:
             return ControlOutput(
                 t, dt, yd, z, e, s, ebar, math.nan, math.nan, u, self.pi.last_raw, 0.0, u != self.pi.last_raw
             )
+        if c.control_mode == "excitation":  # issue 14: the identification run, no tracking (core/excitation.py)
+            ex = self.excitation_run.step(x, t)
+            yd = np.array([self.excitation_run.start_angle, 0.0, 0.0, 0.0, 0.0])
+            nan = math.nan
+            return ControlOutput(t, dt, yd, z, z - yd[:4], nan, nan, nan, nan, ex.u, ex.u_raw, 0.0, ex.saturated)
         f_offset = drift_term(x, c.nominal) if c.model_feedforward else 0.0
         if self.bias is not None and (c.accel_bias_gain > 0.0 or np.any(self.bias.w)):
             # z3, z4 corrected by the learnt model error; its second derivative is a known part of z4'.

@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import NDArray
 
-from fjr_control.core.validation import finite_scalar, finite_vector, positive, positive_int
+from fjr_control.core.validation import finite_scalar, finite_vector, non_negative, positive, positive_int
 
 Vector = NDArray[np.float64]
 
@@ -88,15 +88,28 @@ def rk4_step(x: Vector, u: float, h: float, params: PlantParameters) -> Vector:
 class PlantIntegrator:
     """Advances eq. (5) by one control period under a zero-order-hold torque.
 
+    ``link_friction`` b1 and ``motor_friction`` b3 (N m s/rad, default 0) add
+    the viscous torques -b1 x2 and -b3 x4 of a simulated rig to eq. (5).
+
     The period is split into ``substeps`` RK4 steps; the default keeps each
     sub-step at or below ``max_step`` (s), which for the report's rig
     (sqrt(K/I) ~ 235 rad/s) gives a global error far below sensor resolution.
     """
 
     def __init__(
-        self, params: PlantParameters, *, period: float, max_step: float = 2.5e-5, substeps: int | None = None
+        self,
+        params: PlantParameters,
+        *,
+        period: float,
+        max_step: float = 2.5e-5,
+        substeps: int | None = None,
+        link_friction: float = 0.0,
+        motor_friction: float = 0.0,
     ) -> None:
         self.params = params
+        # Viscous friction of a simulated rig, N m s/rad: -b1 x2 on the link, -b3 x4 on the motor (0 = eq. (5)).
+        self.link_friction = non_negative("link_friction", link_friction)
+        self.motor_friction = non_negative("motor_friction", motor_friction)
         self.period = positive("period", period)
         if substeps is None:
             substeps = max(1, math.ceil(self.period / positive("max_step", max_step) - 1e-9))
@@ -114,30 +127,32 @@ class PlantIntegrator:
         torque = finite_scalar("u", u)
         p = self.params
         a, k, c, b = p.gravity_term, p.link_stiffness, p.motor_stiffness, torque / p.rotor_inertia
+        # Friction per unit inertia, 1/s; with 0 the sums below are those of eq. (5) bit for bit.
+        d_1, d_3 = self.link_friction / p.link_inertia, self.motor_friction / p.rotor_inertia
         h = self._h
         sin = math.sin
         x1, x2, x3, x4 = (float(v) for v in state)
         for _ in range(self.substeps):
             # Eq. (5) at the four RK4 stages.
             d1 = x2
-            d2 = -a * sin(x1) - k * (x1 - x3)
+            d2 = -a * sin(x1) - k * (x1 - x3) - d_1 * x2
             d3 = x4
-            d4 = c * (x1 - x3) + b
+            d4 = c * (x1 - x3) + b - d_3 * x4
             y1, y2, y3, y4 = x1 + 0.5 * h * d1, x2 + 0.5 * h * d2, x3 + 0.5 * h * d3, x4 + 0.5 * h * d4
             e1 = y2
-            e2 = -a * sin(y1) - k * (y1 - y3)
+            e2 = -a * sin(y1) - k * (y1 - y3) - d_1 * y2
             e3 = y4
-            e4 = c * (y1 - y3) + b
+            e4 = c * (y1 - y3) + b - d_3 * y4
             y1, y2, y3, y4 = x1 + 0.5 * h * e1, x2 + 0.5 * h * e2, x3 + 0.5 * h * e3, x4 + 0.5 * h * e4
             f1 = y2
-            f2 = -a * sin(y1) - k * (y1 - y3)
+            f2 = -a * sin(y1) - k * (y1 - y3) - d_1 * y2
             f3 = y4
-            f4 = c * (y1 - y3) + b
+            f4 = c * (y1 - y3) + b - d_3 * y4
             y1, y2, y3, y4 = x1 + h * f1, x2 + h * f2, x3 + h * f3, x4 + h * f4
             g1 = y2
-            g2 = -a * sin(y1) - k * (y1 - y3)
+            g2 = -a * sin(y1) - k * (y1 - y3) - d_1 * y2
             g3 = y4
-            g4 = c * (y1 - y3) + b
+            g4 = c * (y1 - y3) + b - d_3 * y4
             x1 += (h / 6.0) * (d1 + 2.0 * e1 + 2.0 * f1 + g1)
             x2 += (h / 6.0) * (d2 + 2.0 * e2 + 2.0 * f2 + g2)
             x3 += (h / 6.0) * (d3 + 2.0 * e3 + 2.0 * f3 + g3)

@@ -12,6 +12,10 @@ period, optionally through a first-order low-pass of time constant
 ``velocity_filter_time`` (discrete: v += T/(tau + T) (v_diff - v)). With 4096
 counts per turn a difference at 1 ms is quantised to 1.53 rad/s.
 
+Friction (``link_friction`` b1, ``motor_friction`` b3, default 0): viscous
+torques -b1 x2 on the link and -b3 x4 on the motor added to eq. (5), as a
+real rig has; the controller's nominal model has none.
+
 Load (the link mass M of eq. (5), i.e. the gravity torque M g L; I is held):
 M(t) = M * (``load_step_factor`` if t >= ``load_step_time``)
        * (1 + ``load_periodic_amplitude`` sin(``load_periodic_frequency`` t)),
@@ -59,6 +63,8 @@ class RigConfig:
     load_step_factor: float = 1.0  # M multiplier from load_step_time on
     load_periodic_amplitude: float = 0.0  # fraction of M, in [0, 1)
     load_periodic_frequency: float = 0.0  # rad/s
+    link_friction: float = 0.0  # N m s/rad, viscous friction b1 on the link, 0 = none
+    motor_friction: float = 0.0  # N m s/rad, viscous friction b3 on the motor, 0 = none
 
     def __post_init__(self) -> None:
         positive("period", self.period)
@@ -78,6 +84,8 @@ class RigConfig:
         if amplitude >= 1.0:
             raise InvalidArgumentError(f"load_periodic_amplitude must be < 1 (M stays > 0), got {amplitude}")
         finite_scalar("load_periodic_frequency", self.load_periodic_frequency)
+        non_negative("link_friction", self.link_friction)
+        non_negative("motor_friction", self.motor_friction)
 
     def mass_factor(self, t: float) -> float:
         """M(t) / M of the time-varying load at rig time t (s)."""
@@ -94,7 +102,13 @@ class SimulatedRig:
 
     def __init__(self, config: RigConfig) -> None:
         self.config = config
-        self.integrator = PlantIntegrator(config.plant, period=config.period, max_step=config.max_step)
+        self.integrator = PlantIntegrator(
+            config.plant,
+            period=config.period,
+            max_step=config.max_step,
+            link_friction=config.link_friction,
+            motor_friction=config.motor_friction,
+        )
         self._rng = np.random.default_rng(config.seed)
         self.reset()
 

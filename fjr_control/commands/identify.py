@@ -1,0 +1,143 @@
+"""``fjr identify``: the nominal model of a rig from one recorded excitation run.
+
+    fjr identify BAG [--json] [--output FILE.yaml] [--window T0 T1] [--plot FILE.png]
+
+reads ``joint_states`` (both angles) and ``joint_commands`` from BAG, fits
+I, K, J, M g L and the viscous frictions of eq. (5) (analysis/identify.py)
+and prints each with its standard deviation, the delay found and the fit
+residual. ``--output`` writes the controller's nominal model as a ROS
+parameter file (``fjr_controller: ros__parameters:``) for ``--params-file``.
+M g L maps to ``mass`` with ``com_length`` and ``gravity`` at their defaults
+(0.02 m, 9.81 m/s^2): the law and its coordinates (7)-(8) use only the
+product M g L. A bag that cannot identify ends with one line and exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from fjr_control.analysis.bagdata import read_joint_states, read_run
+from fjr_control.analysis.identify import PARAMETERS, UNITS, Identification, identify, samples_from_bag
+from fjr_control.commands.analyze import json_safe
+from fjr_control.core.errors import FjrError, InvalidArgumentError
+from fjr_control.core.plant import PlantParameters
+from fjr_control.topics import CONTROLLER_STATE, JOINT_COMMANDS
+
+_DEFAULT = PlantParameters()
+
+
+def nominal_parameters(result: Identification) -> dict[str, float]:
+    """The controller's nominal-model parameters (PLANT_SPECS names) from an identification."""
+    values = {name: result.estimates[name].value for name in ("link_inertia", "stiffness", "rotor_inertia")}
+    values["mass"] = result.mgl / (_DEFAULT.gravity * _DEFAULT.com_length)
+    values["com_length"] = _DEFAULT.com_length
+    values["gravity"] = _DEFAULT.gravity
+    return values
+
+
+def parameter_file(result: Identification, bag: Path) -> str:
+    """The text of a ``--params-file`` with the identified nominal model."""
+    e = result.estimates
+    lines = [
+        f"# Nominal model identified by `fjr identify` from {bag}",
+        f"# ({result.samples} states, {result.duration:.3g} s, delay {result.delay_periods} periods,"
+        f" residual {result.residual_rms:.3g} rad).",
+        "# M g L = {:.6g} N m is written as mass with com_length and gravity at their defaults:".format(result.mgl),
+        "# the law uses only the product. Friction (not in the controller's model):",
+        f"#   link_friction {e['link_friction'].value:.4g} +- {e['link_friction'].std:.2g} N m s/rad,"
+        f" motor_friction {e['motor_friction'].value:.4g} +- {e['motor_friction'].std:.2g} N m s/rad",
+        "# Use after the scenario's file: --params-file SCENARIO.yaml --params-file THIS.yaml",
+        "fjr_controller:",
+        "  ros__parameters:",
+    ]
+    lines += [f"    {name}: {value!r}" for name, value in nominal_parameters(result).items()]
+    return "\n".join(lines) + "\n"
+
+
+def format_result(result: Identification) -> str:
+    rows = [f"{'parameter':<16}{'value':>14}{'std':>12}{'std %':>8}  unit"]
+    for name in PARAMETERS:
+        e = result.estimates[name]
+        rel = 100.0 * e.std / abs(e.value) if e.value else math.inf
+        rel_text = f"{rel:8.2f}" if name in PARAMETERS[:4] else f"{'':>8}"
+        rows.append(f"{name:<16}{e.value:>14.6g}{e.std:>12.3g}{rel_text}  {UNITS[name]}")
+    rows.append(
+        f"delay {result.delay_periods} periods; output-error residual {result.residual_rms:.3g} rad RMS "
+        f"({100.0 * result.fit_ratio:.3g} % of the motion); {result.samples} states over {result.duration:.3g} s"
+    )
+    return "\n".join(rows)
+
+
+def write_figure(result: Identification, path: Path) -> Path:
+    """Measured against simulated angles (each fitted segment from its own start) and their difference."""
+    # matplotlib is imported only when a figure is asked for.
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    s = result.series
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for ax, name, label in ((axes[0], "y1", "link angle x1"), (axes[1], "y3", "motor angle x3")):
+        ax.plot(s["t"], s[name], ".", ms=1.5, color="0.4", label="measured")
+        ax.plot(s["t"], s[name + "_sim"], "-", lw=0.7, color="tab:red", label="simulated (identified model)")
+        ax.set_ylabel(f"{label} (rad)")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[2].plot(s["t"], s["y1"] - s["y1_sim"], lw=0.6, label="link")
+    axes[2].plot(s["t"], s["y3"] - s["y3_sim"], lw=0.6, label="motor")
+    axes[2].set_ylabel("measured - simulated (rad)")
+    axes[2].set_xlabel("t (s since the first state)")
+    axes[2].legend(loc="upper right", fontsize=8)
+    fig.suptitle("fjr identify: measured against simulated response")
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=120)
+    except OSError as exc:
+        raise FjrError(f"cannot write {path}: {exc.strerror or exc}") from exc
+    finally:
+        plt.close(fig)
+    return path
+
+
+def _identify(args: argparse.Namespace) -> int:
+    window = tuple(args.window) if args.window else None
+    if window is not None and not (math.isfinite(window[0]) and math.isfinite(window[1]) and window[0] < window[1]):
+        raise InvalidArgumentError(f"--window needs finite T0 < T1, got {window[0]:g} {window[1]:g}")
+    states = read_joint_states(args.bag)
+    run = read_run(args.bag, topics=(JOINT_COMMANDS, CONTROLLER_STATE)) if states is not None else None
+    result = identify(samples_from_bag(states, run, window=window))
+    if args.output:
+        try:
+            args.output.write_text(parameter_file(result, args.bag))
+        except OSError as exc:
+            raise FjrError(f"cannot write {args.output}: {exc.strerror or exc}") from exc
+    if args.plot:
+        write_figure(result, args.plot)
+    if args.json:
+        out: dict[str, object] = dict(result.as_dict())
+        out["delay_periods"] = result.delay_periods
+        out["residual_rms"] = result.residual_rms
+        out["fit_ratio"] = result.fit_ratio
+        out["samples"] = result.samples
+        print(json.dumps(json_safe(out), allow_nan=False))
+    else:
+        print(format_result(result))
+        for path in (args.output, args.plot):
+            if path:
+                print(f"wrote {path}")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    cmd = subparsers.add_parser("identify", help="the nominal model (I, K, J, M g L) from a recorded excitation run")
+    cmd.add_argument("bag", type=Path, help="rosbag2 folder with joint_states and joint_commands")
+    cmd.add_argument("--json", action="store_true", help="print one JSON object: {name: {value, std}} in SI units")
+    cmd.add_argument("--output", type=Path, metavar="FILE.yaml", help="write the nominal model as a --params-file")
+    cmd.add_argument(
+        "--window", type=float, nargs=2, metavar=("T0", "T1"), help="use [T0, T1], s since the first state"
+    )
+    cmd.add_argument("--plot", type=Path, metavar="FILE.png", help="figure of measured against simulated angles")
+    cmd.set_defaults(handler=_identify)
