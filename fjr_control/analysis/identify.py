@@ -55,7 +55,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.analysis.bagdata import JointStates, RunData
+from fjr_control.core.controller import ControllerConfig, FlexibleJointController
 from fjr_control.core.errors import FjrError
+from fjr_control.core.rig import RigConfig, SimulatedRig
 
 Array = NDArray[np.float64]
 
@@ -509,3 +511,30 @@ def samples_from_bag(
         if in_window.any():
             saturated = float(np.mean(flags[in_window] > 0.5))
     return RunSamples(period=period, t=t[keep], y1=y1[keep], y3=y3[keep], u=u[keep], saturated_fraction=saturated)
+
+
+def offline_excitation_run(controller: ControllerConfig, rig: RigConfig, *, duration: float | None = None) -> RunSamples:
+    """The samples a recorded lockstep run of ``controller`` against the simulated ``rig`` would give.
+
+    As fjr_plant_sim does in lockstep: the rig first rests ``delay_periods`` at zero effort, so the
+    first state is the one measured at t = 0; each state is stamped with its measurement time and
+    answered by a command with that stamp. ``duration`` defaults to the excitation's plus 1 s.
+    """
+    if duration is None:
+        duration = controller.excitation_duration + 1.0
+    sim = SimulatedRig(rig)
+    for _ in range(rig.delay_periods):
+        sim.measure()
+        sim.advance(0.0)
+    law = FlexibleJointController(controller)
+    steps = round(duration / rig.period) + 1
+    y1, y3, u, clipped = np.empty(steps), np.empty(steps), np.empty(steps), 0
+    for k in range(steps):
+        x = sim.measure()
+        out = law.step(x, k * rig.period, u_applied=sim.applied_effort if k else None)
+        y1[k], y3[k], u[k] = x[0], x[2], out.u
+        clipped += bool(out.saturated)
+        sim.advance(out.u)
+    return RunSamples(
+        period=rig.period, t=np.arange(steps) * rig.period, y1=y1, y3=y3, u=u, saturated_fraction=clipped / steps
+    )

@@ -24,7 +24,7 @@ from fjr_control.analysis.identify import PARAMETERS, UNITS, Identification, ide
 from fjr_control.commands.analyze import json_safe
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.plant import PlantParameters
-from fjr_control.topics import CONTROLLER_STATE, JOINT_COMMANDS
+from fjr_control.topics import CONTROLLER_STATE, JOINT_COMMANDS, JOINT_STATES
 
 _DEFAULT = PlantParameters()
 
@@ -107,7 +107,7 @@ def _identify(args: argparse.Namespace) -> int:
     if window is not None and not (math.isfinite(window[0]) and math.isfinite(window[1]) and window[0] < window[1]):
         raise InvalidArgumentError(f"--window needs finite T0 < T1, got {window[0]:g} {window[1]:g}")
     states = read_joint_states(args.bag)
-    run = read_run(args.bag, topics=(JOINT_COMMANDS, CONTROLLER_STATE)) if states is not None else None
+    run = read_run(args.bag, topics=(JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE)) if states is not None else None
     result = identify(samples_from_bag(states, run, window=window))
     if args.output:
         try:

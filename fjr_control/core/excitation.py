@@ -56,7 +56,7 @@ EXCITATION_STATES = ("running", "done", "stopped")
 class ExcitationSettings:
     """The knobs of an excitation run (names as the ROS parameters without ``excitation_``)."""
 
-    amplitude: float = 1.0  # N m, peak of the chirp torque
+    amplitude: float = 0.5  # N m, peak of the chirp torque
     band_low: float = 0.5  # Hz, start frequency of the sweep
     band_high: float = 80.0  # Hz, end frequency of the sweep
     duration: float = 20.0  # s
@@ -64,7 +64,7 @@ class ExcitationSettings:
     hold_bandwidth: float = 2.0  # rad/s, of the link position hold; 0 = no hold
     angle_limit: float = 1.5  # rad, from the start angle
     velocity_limit: float = 100.0  # rad/s, link and motor
-    deflection_limit: float = 0.25  # rad, |x1 - x3|
+    deflection_limit: float = 0.35  # rad, |x1 - x3|
 
     def __post_init__(self) -> None:
         for name in ("amplitude", "band_low", "band_high", "duration", "angle"):
