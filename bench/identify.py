@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_control.analysis.identify import PARAMETERS, offline_excitation_run, identify
+from fjr_control.analysis.identify import PARAMETERS, identify, offline_excitation_run
 from fjr_control.core import ControllerConfig, PlantParameters, RigConfig, run_closed_loop
 from fjr_control.scenario import load_scenario
 
@@ -128,7 +128,8 @@ def main() -> None:
                 for n in ("link_friction", "motor_friction")
             ]
             print(
-                f"{name:<32}{seed:>5}" + "".join(f"{c:>17}" for c in cells)
+                f"{name:<32}{seed:>5}"
+                + "".join(f"{c:>17}" for c in cells)
                 + "".join(f"{c:>20}" for c in fric)
                 + f"{result.delay_periods:>6}{elapsed:>6.1f}s",
                 flush=True,

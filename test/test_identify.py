@@ -93,14 +93,16 @@ def write_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joint
                     effort=np.zeros(2),
                 ),
                 "/joint_commands": JS(
-                    header=header, name=["motor_joint"], position=np.array([]), velocity=np.array([]),
+                    header=header,
+                    name=["motor_joint"],
+                    position=np.array([]),
+                    velocity=np.array([]),
                     effort=np.array([samples.u[k]]),
-                ),  # fmt: skip
+                ),
             }
             if saturated is not None:
-                values = dict.fromkeys(CONTROLLER_STATE_LAYOUT.fields, 0.0) | {
-                    "stamp_sec": sec, "stamp_nanosec": nsec, "saturated": float(saturated[k]),
-                }  # fmt: skip
+                flags = {"stamp_sec": sec, "stamp_nanosec": nsec, "saturated": float(saturated[k])}
+                values = dict.fromkeys(CONTROLLER_STATE_LAYOUT.fields, 0.0) | flags
                 dims = [Dim(label=CONTROLLER_STATE_LAYOUT.label, size=n_fields, stride=n_fields)]
                 msgs["/fjr_controller/state"] = FA(
                     layout=Lay(dim=dims, data_offset=0), data=np.array(CONTROLLER_STATE_LAYOUT.pack(values))

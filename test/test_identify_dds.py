@@ -5,12 +5,15 @@ separate processes; then ``fjr identify`` on the recorded bag meets the 3 % boun
 import json
 import signal
 
+import pytest
 from nodeprobe import Probe
+from rosutil import PREFIX
 from test_analyze import fjr
 from test_identify import TRUE, TRUE_B1, TRUE_B3, truth
 
 from fjr_control.topics import JOINT_COMMANDS, JOINT_STATES
 
+SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz.yaml"
 DURATION = 21.0  # s: the default 20 s sweep and 1 s of its free response
 
 
@@ -34,12 +37,16 @@ def test_an_excitation_run_recorded_over_dds_identifies_the_rig(launcher, ros_co
         commands = probe.record(JOINT_COMMANDS, JointState)
         recorder = launcher.start("fjr_recorder", "--ros-args", "-p", f"output:={bag}")
         probe.spin_until(
-            lambda: probe.node.count_subscribers(JOINT_STATES) >= 1 and probe.node.count_subscribers(JOINT_COMMANDS) >= 2,
+            lambda: (
+                probe.node.count_subscribers(JOINT_STATES) >= 1 and probe.node.count_subscribers(JOINT_COMMANDS) >= 2
+            ),
             timeout=60.0,
             what="fjr_recorder to subscribe",
         )
         # The controller's defaults: the nominal model is the (wrong) default one, 2 N m as on the real rig.
-        controller = launcher.start("fjr_controller", "--ros-args", "-p", "control_mode:=excitation", "-p", "effort_limit:=2.0")
+        controller = launcher.start(
+            "fjr_controller", "--ros-args", "-p", "control_mode:=excitation", "-p", "effort_limit:=2.0"
+        )
         probe.spin_until(
             lambda: probe.node.count_subscribers(JOINT_STATES) >= 2, timeout=60.0, what="fjr_controller to subscribe"
         )
@@ -62,6 +69,22 @@ def test_an_excitation_run_recorded_over_dds_identifies_the_rig(launcher, ros_co
     out = fjr("identify", bag, "--json", "--output", tmp_path / "nominal.yaml")
     result = json.loads(out.stdout)
     errors = {name: result[name]["value"] / value - 1.0 for name, value in truth().items()}
-    print("fjr identify over DDS, error against the truth: " + ", ".join(f"{k} {100 * v:+.3f} %" for k, v in errors.items()))
+    print(
+        "fjr identify over DDS, error against the truth: "
+        + ", ".join(f"{k} {100 * v:+.3f} %" for k, v in errors.items())
+    )
     assert all(abs(v) < 0.03 for v in errors.values()), errors
     assert result["delay_periods"] == 1
+    # The bring-up's last step: the scenario's gains with the identified model, as --params-file takes it.
+    names = ("link_inertia", "stiffness", "rotor_inertia", "mass", "lambda", "effort_limit")
+    launcher.start(
+        "fjr_controller", "--ros-args", "--params-file", str(SCENARIO), "--params-file", str(tmp_path / "nominal.yaml")
+    )
+    probe = Probe(ros_context, "probe2")
+    try:
+        values = dict(zip(names, probe.get_parameters("fjr_controller", *names), strict=True))
+    finally:
+        probe.close()
+    assert values["stiffness"] == result["stiffness"]["value"]
+    assert values["mass"] * 9.81 * 0.02 == pytest.approx(result["mgl"]["value"], rel=1e-12)
+    assert (values["lambda"], values["effort_limit"]) == (100.0, 2.0)  # the rest from the scenario

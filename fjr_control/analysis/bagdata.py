@@ -273,11 +273,16 @@ def read_joint_states(path: Path | str) -> JointStates | None:
             return None
         stamps, link, motor = array("q"), array("d"), array("d")
         for connection, _, raw in reader.messages(connections=connections):
-            js = joint_state(raw)
-            if js is None:
+            decoded = joint_state(raw)
+            if decoded is None:
                 msg = reader.deserialize(raw, connection.msgtype)
-                js = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.name, msg.position, None)
-            stamp_ns, names, position, _ = js
+                stamp_ns, names, position = (
+                    msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+                    msg.name,
+                    msg.position,
+                )
+            else:
+                stamp_ns, names, position, _ = decoded
             stamps.append(stamp_ns)
             link.append(_joint_value(position, list(names), LINK_JOINT))
             motor.append(_joint_value(position, list(names), MOTOR_JOINT))

@@ -1,12 +1,12 @@
-"""Identification of the nominal model of eq. (5) from one recorded run (numpy only, no ROS).
+r"""Identification of the nominal model of eq. (5) from one recorded run (numpy only, no ROS).
 
 The model, eq. (5) with viscous friction b1 on the link and b3 on the motor,
 written in torques:
 
 .. math::
 
-    I \\ddot x_1 + M g L \\sin x_1 + K (x_1 - x_3) + b_1 \\dot x_1 = 0, \\qquad
-    J \\ddot x_3 - K (x_1 - x_3) + b_3 \\dot x_3 = u
+    I \ddot x_1 + M g L \sin x_1 + K (x_1 - x_3) + b_1 \dot x_1 = 0, \qquad
+    J \ddot x_3 - K (x_1 - x_3) + b_3 \dot x_3 = u
 
 The data are the sampled angles y1 ~ x1, y3 ~ x3 (quantised, noisy) and the
 command u_k, held over one period and applied ``delay`` periods after the
@@ -24,7 +24,7 @@ Two stages:
 
 1. Least squares on filtered derivatives (a state-variable filter): both
    sides of the two equations go through the same filter
-   :math:`F(s) = \\omega_f^4/(s + \\omega_f)^4`, whose states give the
+   :math:`F(s) = \omega_f^4/(s + \omega_f)^4`, whose states give the
    filtered angle and its first two derivatives without differencing a
    quantised signal. Angles and sin(y1) are filtered as piecewise linear,
    u as piecewise constant (as it is applied), each discretised exactly. The
@@ -39,8 +39,8 @@ Two stages:
    none of the first stage's filter discretisation error.
 
 The uncertainty of each value is the standard deviation from the
-Gauss-Newton covariance :math:`\\hat\\sigma^2 (J^T J)^{-1}` (the Schur
-complement over the initial states), with :math:`\\hat\\sigma^2` the
+Gauss-Newton covariance :math:`\hat\sigma^2 (J^T J)^{-1}` (the Schur
+complement over the initial states), with :math:`\hat\sigma^2` the
 residual variance. Quantisation residuals are not white, so it is an
 indication, not a guarantee: bench/identify.py compares it with the real
 errors.
@@ -218,7 +218,7 @@ def least_squares_stage(samples: RunSamples, *, delay: int, omega: float) -> tup
     scale[scale == 0.0] = 1.0
     theta, *_ = np.linalg.lstsq(a / scale, b, rcond=None)
     theta = theta / scale
-    residual = float(np.linalg.norm(a @ theta - b) / max(np.linalg.norm(b), 1e-300))
+    residual = float(np.linalg.norm(a @ theta - b)) / max(float(np.linalg.norm(b)), 1e-300)
     return theta, residual
 
 
@@ -400,11 +400,13 @@ def check_samples(samples: RunSamples) -> None:
         )
     u = samples.u[np.isfinite(samples.u)]
     if u.size == 0 or float(np.std(u)) < 1e-4:
-        raise IdentificationError("no excitation: the command is constant (run the controller with control_mode excitation)")
-    for name, y in (("link", samples.y1), ("motor", samples.y3)):
-        y = y[np.isfinite(y)]
-        if float(np.ptp(y)) < 1e-2:
-            raise IdentificationError(f"no excitation: the {name} angle moved {float(np.ptp(y)):.3g} rad in all")
+        raise IdentificationError(
+            "no excitation: the command is constant (run the controller with control_mode excitation)"
+        )
+    for name, angle in (("link", samples.y1), ("motor", samples.y3)):
+        moved = float(np.ptp(angle[np.isfinite(angle)]))
+        if moved < 1e-2:
+            raise IdentificationError(f"no excitation: the {name} angle moved {moved:.3g} rad in all")
 
 
 def identify(samples: RunSamples, *, filter_bandwidth: float | None = None) -> Identification:
@@ -419,17 +421,12 @@ def identify(samples: RunSamples, *, filter_bandwidth: float | None = None) -> I
     first = dict(zip(PARAMETERS, (float(v) for v in theta), strict=True))
     if not np.all(theta[:4] > 0.0):
         bad = [name for name, v in zip(PARAMETERS[:4], theta[:4], strict=True) if not v > 0]
-        raise IdentificationError(
-            f"no usable excitation: the least-squares fit gives non-positive {', '.join(bad)}"
-        )
+        raise IdentificationError(f"no usable excitation: the least-squares fit gives non-positive {', '.join(bad)}")
     covariance = np.full((6, 6), math.nan)
-    sigma = math.nan
     seg: _Segments | None = None
     x0 = np.zeros((4, 0))
     for segment_time in SEGMENT_TIMES:
-        theta, covariance, sigma, seg, x0 = output_error_stage(
-            samples, theta, delay=delay, segment_time=segment_time
-        )
+        theta, covariance, _, seg, x0 = output_error_stage(samples, theta, delay=delay, segment_time=segment_time)
     assert seg is not None
     std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
     estimates = {name: Estimate(float(v), float(s)) for name, v, s in zip(PARAMETERS, theta, std, strict=True)}
@@ -442,7 +439,11 @@ def identify(samples: RunSamples, *, filter_bandwidth: float | None = None) -> I
         )
     nseg = len(seg.starts)
     s1, s3 = simulate_segments(
-        np.repeat(theta[:, None], nseg, axis=1), x0, seg.u, samples.period, max(1, math.ceil(samples.period / MAX_SUBSTEP - 1e-9))
+        np.repeat(theta[:, None], nseg, axis=1),
+        x0,
+        seg.u,
+        samples.period,
+        max(1, math.ceil(samples.period / MAX_SUBSTEP - 1e-9)),
     )
     motion = np.concatenate([seg.y1 - seg.y1.mean(axis=0), seg.y3 - seg.y3.mean(axis=0)])
     residuals = np.concatenate([s1 - seg.y1, s3 - seg.y3])
@@ -510,10 +511,19 @@ def samples_from_bag(
         in_window = np.ones(len(flags), dtype=bool) if window is None else (s_t >= window[0]) & (s_t <= window[1])
         if in_window.any():
             saturated = float(np.mean(flags[in_window] > 0.5))
-    return RunSamples(period=period, t=t[keep], y1=y1[keep], y3=y3[keep], u=u[keep], saturated_fraction=saturated)
+    return RunSamples(
+        period=period,
+        t=np.asarray(t[keep], dtype=np.float64),
+        y1=y1[keep],
+        y3=y3[keep],
+        u=u[keep],
+        saturated_fraction=saturated,
+    )
 
 
-def offline_excitation_run(controller: ControllerConfig, rig: RigConfig, *, duration: float | None = None) -> RunSamples:
+def offline_excitation_run(
+    controller: ControllerConfig, rig: RigConfig, *, duration: float | None = None
+) -> RunSamples:
     """The samples a recorded lockstep run of ``controller`` against the simulated ``rig`` would give.
 
     As fjr_plant_sim does in lockstep: the rig first rests ``delay_periods`` at zero effort, so the
@@ -536,5 +546,10 @@ def offline_excitation_run(controller: ControllerConfig, rig: RigConfig, *, dura
         clipped += bool(out.saturated)
         sim.advance(out.u)
     return RunSamples(
-        period=rig.period, t=np.arange(steps) * rig.period, y1=y1, y3=y3, u=u, saturated_fraction=clipped / steps
+        period=rig.period,
+        t=np.arange(steps, dtype=np.float64) * rig.period,
+        y1=y1,
+        y3=y3,
+        u=u,
+        saturated_fraction=clipped / steps,
     )

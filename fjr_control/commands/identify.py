@@ -45,7 +45,7 @@ def parameter_file(result: Identification, bag: Path) -> str:
         f"# Nominal model identified by `fjr identify` from {bag}",
         f"# ({result.samples} states, {result.duration:.3g} s, delay {result.delay_periods} periods,"
         f" residual {result.residual_rms:.3g} rad).",
-        "# M g L = {:.6g} N m is written as mass with com_length and gravity at their defaults:".format(result.mgl),
+        f"# M g L = {result.mgl:.6g} N m is written as mass with com_length and gravity at their defaults:",
         "# the law uses only the product. Friction (not in the controller's model):",
         f"#   link_friction {e['link_friction'].value:.4g} +- {e['link_friction'].std:.2g} N m s/rad,"
         f" motor_friction {e['motor_friction'].value:.4g} +- {e['motor_friction'].std:.2g} N m s/rad",

@@ -82,7 +82,11 @@ class ControllerConfig:
         """The ``excitation_*`` fields as the settings of core/excitation.py (validated there)."""
         prefix = "excitation_"
         return ExcitationSettings(
-            **{item.name[len(prefix) :]: getattr(self, item.name) for item in fields(self) if item.name.startswith(prefix)}
+            **{
+                item.name[len(prefix) :]: getattr(self, item.name)
+                for item in fields(self)
+                if item.name.startswith(prefix)
+            }
         )
 
     def __post_init__(self) -> None:

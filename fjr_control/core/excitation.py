@@ -1,14 +1,14 @@
-"""The excitation run of the bring-up (``control_mode: excitation``): a torque that identifies eq. (5).
+r"""The excitation run of the bring-up (``control_mode: excitation``): a torque that identifies eq. (5).
 
 The motor torque is a logarithmic chirp (swept sine) from ``band_low`` to
 ``band_high`` (Hz) over ``duration`` (s), tapered in and out, plus a slow
-position hold of the link:
+position hold that keeps the link in range:
 
 .. math::
 
-    u(t) = w(t)\\, a(f(t)) \\sin\\varphi(t) + u_h, \\qquad
-    f(t) = f_0 r^{t/D}, \\quad r = f_1/f_0, \\quad
-    \\varphi(t) = \\frac{2\\pi f_0 D}{\\ln r}\\,(r^{t/D} - 1)
+    u(t) = w(t)\, a(f(t)) \sin\varphi(t) + u_h, \qquad
+    f(t) = f_0 r^{t/D}, \quad r = f_1/f_0, \quad
+    \varphi(t) = \frac{2\pi f_0 D}{\ln r}\,(r^{t/D} - 1)
 
 with w a raised-cosine taper over ``TAPER_FRACTION`` of the duration at each
 end. The amplitude follows the nominal rigid-body impedance so that the slow
@@ -17,18 +17,18 @@ is limited by ``amplitude`` (N m):
 
 .. math::
 
-    a(f) = \\min\\bigl(a_{max},\\; (I + J) (2\\pi f)^2 \\theta\\bigr)
+    a(f) = \min\bigl(a_{max},\; (I + J) (2\pi f)^2 \theta\bigr)
 
 The hold is a PD law on the motor angle towards its angle at the start
 (collocated, so it damps the spring mode instead of destabilising it as a
 delayed link-angle feedback would; the link follows the motor through the
 spring at low frequency),
-:math:`u_h = -k_p (x_1 - x_{1,0}) - k_d x_2` with :math:`k_p = (I + J)
-\\omega_h^2 + \\max(0, -2 M g L \\cos x_{1,0})` (gravity adds stiffness
-:math:`M g L \\cos x_{1,0}` about the start angle: the hold adds what a
+:math:`u_h = M g L \sin x_{1,0} - k_p (x_3 - x_{3,0}) - k_d x_4` with :math:`k_p = (I + J)
+\omega_h^2 + \max(0, -2 M g L \cos x_{1,0})` (gravity adds stiffness
+:math:`M g L \cos x_{1,0}` about the start angle: the hold adds what a
 destabilising gravity takes away, with a factor 2 of margin for a nominal
-M g L that is too low) and :math:`k_d = 2 (I + J) \\omega_h`; a static
-:math:`M g L \\sin x_{1,0}` holds the start angle against gravity. All gains
+M g L that is too low) and :math:`k_d = 2 (I + J) \omega_h`; the static
+:math:`M g L \sin x_{1,0}` holds the start angle against gravity. All gains
 come from the controller's nominal model. The identification reads the
 command actually sent, so the hold does not bias it.
 
