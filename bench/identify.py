@@ -12,8 +12,9 @@ Then the rig_1khz scenario (config/rig_1khz.yaml) against the true rig with
 three nominal models: the exact one, the identified ones (one per seed) and
 the defaults (the guess before identification): RMS of the true link-angle
 error over the last 2 s of the 8 s run. That RMS is a chaotic function of
-the model (quantised angles, a clipped command): a nominal model 1e-6 off
-the exact one already moves it by up to ~20 %. So the exact model's figure
+the model (quantised angles, a clipped command): nominal models 1e-6 off
+the exact one already spread it by up to +-11 % about their mean (and the
+exact model itself may lie outside that spread). So the exact model's figure
 is the mean over ``EXACT_DRAWS`` models within 1e-6 of it (with min-max),
 and the ratio compares the mean of the identified models' runs with that.
 

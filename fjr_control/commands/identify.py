@@ -19,6 +19,8 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
+
 from fjr_control.analysis.bagdata import read_joint_states, read_run
 from fjr_control.analysis.identify import PARAMETERS, UNITS, Identification, identify, samples_from_bag
 from fjr_control.commands.analyze import json_safe
@@ -80,7 +82,11 @@ def write_figure(result: Identification, path: Path) -> Path:
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     s = result.series
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    fig = plt.figure(figsize=(9, 9))
+    grid = fig.add_gridspec(4, 1)
+    axes = [fig.add_subplot(grid[0])]
+    axes += [fig.add_subplot(grid[i], sharex=axes[0]) for i in (1, 2)]
+    zoom = fig.add_subplot(grid[3])
     for ax, name, label in ((axes[0], "y1", "link angle x1"), (axes[1], "y3", "motor angle x3")):
         ax.plot(s["t"], s[name], ".", ms=1.5, color="0.4", label="measured")
         ax.plot(s["t"], s[name + "_sim"], "-", lw=0.7, color="tab:red", label="simulated (identified model)")
@@ -91,6 +97,14 @@ def write_figure(result: Identification, path: Path) -> Path:
     axes[2].set_ylabel("measured - simulated (rad)")
     axes[2].set_xlabel("t (s since the first state)")
     axes[2].legend(loc="upper right", fontsize=8)
+    # A zoom where the spring deflects most: the fast mode that fixes K, I and J.
+    centre = float(s["t"][int(np.argmax(np.abs(s["y1"] - s["y3"])))])
+    near = np.abs(s["t"] - centre) <= 0.1
+    zoom.plot(s["t"][near], s["y1"][near] - s["y3"][near], ".", ms=2.5, color="0.4", label="measured")
+    zoom.plot(s["t"][near], s["y1_sim"][near] - s["y3_sim"][near], "-", lw=0.9, color="tab:red", label="simulated")
+    zoom.set_ylabel("x1 - x3 (rad)")
+    zoom.set_xlabel("t (s), zoom at the largest spring deflection")
+    zoom.legend(loc="upper right", fontsize=8)
     fig.suptitle("fjr identify: measured against simulated response")
     fig.tight_layout()
     try:
