@@ -5,12 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from fjr_control.analysis.identify import offline_excitation_run
 from fjr_control.core.controller import ControllerConfig, FlexibleJointController
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.excitation import ExcitationRun, ExcitationSettings, chirp
 from fjr_control.core.plant import PlantParameters
-from fjr_control.core.rig import RigConfig
+from fjr_control.core.rig import RigConfig, SimulatedRig
 from fjr_control.parameters import controller_config
 
 NOMINAL = PlantParameters()
@@ -122,12 +121,22 @@ def test_the_defaults_give_a_complete_run_at_2_nm_within_30_s():
     config = ControllerConfig(control_mode="excitation", effort_limit=2.0)
     assert config.excitation_duration + 1.0 <= 30.0
     for factors in ({}, {"link_inertia": 0.7, "stiffness": 0.7, "rotor_inertia": 1.2}):
-        rig = RigConfig(**{**RIG_1KHZ.__dict__, "plant": NOMINAL.scaled(**factors)})
-        samples = offline_excitation_run(config, rig)
-        controller_run = FlexibleJointController(config)  # the envelope was never left: check by replaying
-        for k in range(len(samples.t)):
-            controller_run.step(np.array([samples.y1[k], 0.0, samples.y3[k], 0.0]), samples.t[k])
-        assert controller_run.excitation_run.state == "done", controller_run.excitation_run.reason
-        assert np.max(np.abs(samples.u)) <= 2.0 and samples.saturated_fraction == 0.0
-        assert np.all(samples.u[samples.t > config.excitation_duration + 1e-3] == 0.0)
-        assert np.ptp(samples.y1 - samples.y3) > 0.05  # the spring mode was excited
+        rig = SimulatedRig(RigConfig(**{**RIG_1KHZ.__dict__, "plant": NOMINAL.scaled(**factors)}))
+        controller = FlexibleJointController(config)
+        steps = round((config.excitation_duration + 1.0) / 1e-3)
+        u, x = np.empty(steps), np.empty((steps, 4))
+        for k in range(steps):
+            out = controller.step(rig.measure(), rig.measurement_time)
+            u[k], x[k] = out.u, rig.x
+            assert not out.saturated
+            rig.advance(out.u)
+        run = controller.excitation_run
+        assert run.state == "done", run.reason  # the envelope was never left
+        assert np.max(np.abs(u)) <= 2.0
+        t = np.arange(steps) * 1e-3
+        assert np.all(u[t > config.excitation_duration + 2e-3] == 0.0)  # zero effort after the run
+        # The true motion stayed inside the envelope with margin, and the spring mode was excited.
+        s = config.excitation
+        assert np.max(np.abs(x[:, 0] - x[0, 0])) < 0.5 * s.angle_limit
+        assert np.max(np.abs(x[:, [1, 3]])) < 0.6 * s.velocity_limit
+        assert 0.05 < np.max(np.abs(x[:, 0] - x[:, 2])) < 0.8 * s.deflection_limit
