@@ -100,6 +100,12 @@ def test_the_controller_runs_the_excitation_and_the_parameters_reach_it():
         out = controller.step(x, 10.0 + k * 1e-3)
         assert out.t == pytest.approx(k * 1e-3) and out.u == reference.step(x, out.t).u
         assert math.isnan(out.f_hat) and out.yd[0] == controller.excitation_run.start_angle
+    # A parameter change applies at once but never revives a run the envelope stopped.
+    controller.step(np.array([0.0, 0.0, 0.5, 0.0]), 10.5)  # deflection 0.5 rad: out
+    assert controller.excitation_run.state == "stopped"
+    controller.reconfigure(config.with_values(excitation_deflection_limit=1.0, excitation_amplitude=0.3))
+    assert controller.excitation_run.settings.amplitude == 0.3
+    assert controller.step(np.zeros(4), 10.6).u == 0.0 and controller.excitation_run.state == "stopped"
     controller.restart()  # a restart (arming, a time jump) starts a new run
     assert controller.excitation_run.start_angle is None
 

@@ -242,7 +242,9 @@ class FlexibleJointController:
                 self.bias.observer_gain = config.accel_bias_observer_gain
         self.pi.kp, self.pi.ki, self.pi.effort_limit = config.pi_kp, config.pi_ki, config.effort_limit
         if (config.excitation, config.nominal, config.effort_limit) != (old.excitation, old.nominal, old.effort_limit):
-            self.excitation_run = ExcitationRun(config.excitation, config.nominal, effort_limit=config.effort_limit)
+            self.excitation_run = self.excitation_run.reconfigured(
+                config.excitation, config.nominal, effort_limit=config.effort_limit
+            )
 
     def _make_reference(self, y0: float) -> SineReference | SmoothStartReference:
         c = self.config

@@ -126,6 +126,19 @@ class ExcitationRun:
         self.reason = ""  # why the run stopped early (the envelope limit left)
         self._kp = self._kd = self._gravity_hold = 0.0
 
+    def reconfigured(
+        self, settings: ExcitationSettings, nominal: PlantParameters, *, effort_limit: float
+    ) -> ExcitationRun:
+        """A run with new settings that continues this one: same start angles and, once ended, still ended.
+
+        A parameter change must never restart a run the envelope has stopped.
+        """
+        run = ExcitationRun(settings, nominal, effort_limit=effort_limit)
+        run.state, run.reason = self.state, self.reason
+        if self.start_angle is not None:
+            run._start(self.start_angle, self.start_motor_angle)
+        return run
+
     def _start(self, x1: float, x3: float) -> None:
         p, s = self.nominal, self.settings
         inertia = p.link_inertia + p.rotor_inertia
