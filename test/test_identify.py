@@ -11,6 +11,7 @@ from test_analyze import fjr
 
 from fjr_control.analysis.identify import (
     PARAMETERS,
+    IdentificationError,
     RunSamples,
     identify,
     least_squares_stage,
@@ -158,7 +159,7 @@ def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, excitat
     bag = write_bag(tmp_path / "run", excitation_run)
     out = fjr("identify", bag, "--json", "--output", tmp_path / "nominal.yaml", "--plot", tmp_path / "fit.png")
     result = json.loads(out.stdout)
-    assert set(PARAMETERS) <= set(result)
+    assert set(result) == {*PARAMETERS, "fit"} and result["fit"]["delay_periods"] == 1
     for name in PARAMETERS:  # the bag holds the same samples: the same numbers
         assert set(result[name]) == {"value", "std"}
         assert result[name]["value"] == pytest.approx(identified.estimates[name].value, rel=1e-9, abs=1e-15)
@@ -214,3 +215,18 @@ def test_a_window_too_short_is_refused(tmp_path, excitation_run):
     bag = write_bag(tmp_path / "bag", excitation_run)
     out = fjr("identify", bag, "--window", "1", "2.5", check=False)
     assert out.returncode == 2 and "too short" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_a_sweep_that_misses_the_spring_mode_is_refused():
+    # 0.5-2 Hz moves the link as a rigid pendulum only: K, I and J are not in the data.
+    rig = RigConfig(
+        period=1e-3, effort_limit=2.0, encoder_counts=4096, velocity_source="difference", delay_periods=1,
+        noise_std=5e-4,
+    )  # fmt: skip
+    config = ControllerConfig(
+        control_mode="excitation", effort_limit=2.0, excitation_band_high=2.0, excitation_duration=6.0
+    )
+    samples = offline_excitation_run(config, rig)
+    assert np.ptp(samples.y1) > 0.1  # it moved, but not the spring
+    with pytest.raises(IdentificationError, match=r"excitation|does not identify"):
+        identify(samples)

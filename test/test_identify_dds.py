@@ -74,7 +74,7 @@ def test_an_excitation_run_recorded_over_dds_identifies_the_rig(launcher, ros_co
         + ", ".join(f"{k} {100 * v:+.3f} %" for k, v in errors.items())
     )
     assert all(abs(v) < 0.03 for v in errors.values()), errors
-    assert result["delay_periods"] == 1
+    assert result["fit"]["delay_periods"] == 1
     # The bring-up's last step: the scenario's gains with the identified model, as --params-file takes it.
     names = ("link_inertia", "stiffness", "rotor_inertia", "mass", "lambda", "effort_limit")
     launcher.start(

@@ -132,10 +132,13 @@ def _identify(args: argparse.Namespace) -> int:
         write_figure(result, args.plot)
     if args.json:
         out: dict[str, object] = dict(result.as_dict())
-        out["delay_periods"] = result.delay_periods
-        out["residual_rms"] = result.residual_rms
-        out["fit_ratio"] = result.fit_ratio
-        out["samples"] = result.samples
+        out["fit"] = {
+            "delay_periods": result.delay_periods,
+            "residual_rms": result.residual_rms,
+            "fit_ratio": result.fit_ratio,
+            "samples": result.samples,
+            "duration": result.duration,
+        }
         print(json.dumps(json_safe(out), allow_nan=False))
     else:
         print(format_result(result))
