@@ -19,6 +19,7 @@ from typing import Any
 
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.excitation import ExcitationSettings
 from fjr_control.core.plant import PlantParameters
 from fjr_control.core.spec import ParamSpec, check_fields, from_values, param, specs
 from fjr_plant_sim.rig import RigConfig
@@ -106,7 +107,9 @@ class SimNodeSettings:
 SIM_RECONFIGURABLE = ("command_timeout",)
 
 PLANT_SPECS = specs(PlantParameters)
-CONTROLLER_SPECS: tuple[ParamSpec, ...] = specs(ControllerConfig) + PLANT_SPECS + specs(ControllerNodeSettings)
+CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
+    specs(ControllerConfig) + specs(ExcitationSettings) + PLANT_SPECS + specs(ControllerNodeSettings)
+)
 _SIM_ALL = specs(SimNodeSettings)[:1] + specs(RigConfig) + PLANT_SPECS + specs(SimNodeSettings)[1:]
 SIM_SPECS: tuple[ParamSpec, ...] = tuple(
     ParamSpec(**{**vars(spec), "read_only": spec.name not in SIM_RECONFIGURABLE}) for spec in _SIM_ALL
@@ -131,7 +134,8 @@ def controller_settings(values: Mapping[str, Any]) -> tuple[ControllerConfig, Co
     """The controller's config and node settings from ROS-named values (missing ones: defaults)."""
     _known(CONTROLLER_SPECS, values)
     nominal = _built(from_values, PlantParameters, values)
-    return _built(from_values, ControllerConfig, values, nominal=nominal), _built(
+    excitation = _built(from_values, ExcitationSettings, values)
+    return _built(from_values, ControllerConfig, values, nominal=nominal, excitation=excitation), _built(
         from_values, ControllerNodeSettings, values
     )
 

@@ -12,6 +12,10 @@ period, optionally through a first-order low-pass of time constant
 ``velocity_filter_time`` (discrete: v += T/(tau + T) (v_diff - v)). With 4096
 counts per turn a difference at 1 ms is quantised to 1.53 rad/s.
 
+Friction (``link_friction`` b1, ``motor_friction`` b3, default 0): viscous
+torques -b1 x2 on the link and -b3 x4 on the motor added to eq. (5), as a
+real rig has; the controller's nominal model has none.
+
 Load (the link mass M of eq. (5), i.e. the gravity torque M g L; I is held):
 M(t) = M * (``load_step_factor`` if t >= ``load_step_time``)
        * (1 + ``load_periodic_amplitude`` sin(``load_periodic_frequency`` t)),
@@ -81,6 +85,10 @@ class RigConfig:
         0.0, "link mass varies as M (1 + a sin(w t)); this is a", "1", low=0.0, high=0.95
     )
     load_periodic_frequency: float = param(0.0, "w of the periodic link-mass variation", "rad/s")
+    link_friction: float = param(0.0, "viscous friction b1 on the link (torque -b1 x2); 0 = none", "N m s/rad", low=0.0)
+    motor_friction: float = param(
+        0.0, "viscous friction b3 on the motor (torque -b3 x4); 0 = none", "N m s/rad", low=0.0
+    )
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -102,7 +110,13 @@ class SimulatedRig:
 
     def __init__(self, config: RigConfig) -> None:
         self.config = config
-        self.integrator = PlantIntegrator(config.plant, period=config.period, max_step=config.max_step)
+        self.integrator = PlantIntegrator(
+            config.plant,
+            period=config.period,
+            max_step=config.max_step,
+            link_friction=config.link_friction,
+            motor_friction=config.motor_friction,
+        )
         self._rng = np.random.default_rng(config.seed)
         self.reset()
 

@@ -14,11 +14,12 @@ from typing import Any
 
 from fjr_control.core.basis import BASIS_TYPES
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.excitation import ExcitationSettings
 from fjr_control.core.plant import PlantParameters
 from fjr_control.core.spec import check_fields, param
 from fjr_control.core.surface import SURFACES
 
-CONTROL_MODES = ("asmc", "pi")
+CONTROL_MODES = ("asmc", "pi", "excitation")
 SATURATION_RULES = ("continue", "freeze")
 
 # Fields whose change rebuilds the basis and so re-initialises the estimates.
@@ -35,7 +36,9 @@ class ControllerConfig:
     """Every tuning knob of the controller; ROS names as the fields' (``lambda_`` is ``lambda``)."""
 
     control_mode: str = param(
-        "asmc", "control law: adaptive sliding (asmc) or the report's PI baseline", choices=CONTROL_MODES
+        "asmc",
+        "control law: adaptive sliding (asmc), the report's PI baseline, or the identification run (excitation)",
+        choices=CONTROL_MODES,
     )
     lambda_: float = param(700.0, "sliding-surface bandwidth lambda of eq. (9)", "1/s", name="lambda", positive=True)
     eta: float = param(2000.0, "reaching gain eta of eq. (12)", "1/s", positive=True)
@@ -98,6 +101,8 @@ class ControllerConfig:
         0.0, "smooth start from the measured angle over this time; 0 = the report's step", "s", low=0.0
     )
     nominal: PlantParameters = field(default_factory=PlantParameters)
+    # control_mode excitation: the identification run of the bring-up (core/excitation.py, issue 14).
+    excitation: ExcitationSettings = field(default_factory=ExcitationSettings)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -109,6 +114,8 @@ class ControllerConfig:
             raise InvalidArgumentError("accel_bias_gain > 0 needs basis_type fourier (it uses b' and b'')")
         if not isinstance(self.nominal, PlantParameters):
             raise InvalidArgumentError("nominal must be a PlantParameters")
+        if not isinstance(self.excitation, ExcitationSettings):
+            raise InvalidArgumentError("excitation must be an ExcitationSettings")
 
     def with_values(self, **values: Any) -> ControllerConfig:
         """A validated copy with some fields changed (unknown names refused)."""

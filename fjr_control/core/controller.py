@@ -18,6 +18,7 @@ from fjr_control.core.bias import AccelerationBiasEstimator
 from fjr_control.core.config import BASIS_FIELDS, ControllerConfig
 from fjr_control.core.coordinates import drift_term, linearising_coordinates
 from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
+from fjr_control.core.excitation import ExcitationRun
 from fjr_control.core.law import AdaptiveSlidingLaw
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import Vector
@@ -32,6 +33,8 @@ class ControlOutput:
     """One control step: the command and the internals a user debugs the law with.
 
     In ``pi`` mode s, ebar are still the surface of the error; f_hat and m_hat are NaN.
+    In ``excitation`` mode yd is the link angle at the start of the run (held),
+    s, ebar, f_hat and m_hat are NaN.
     """
 
     t: float  # s since the reference start
@@ -67,6 +70,7 @@ class FlexibleJointController:
         self.law, self.bias = self._build_law(config)
         self.pi = PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
         self.envelope, self.bounds = safety_limits(config)
+        self.excitation_run = ExcitationRun(config.excitation, config.nominal, effort_limit=config.effort_limit)
         self.restart()
 
     @staticmethod
@@ -97,6 +101,7 @@ class FlexibleJointController:
         if self.bias is not None:
             self.bias.reset()
         self.pi.reset()
+        self.excitation_run.restart()
 
     @property
     def started(self) -> bool:
@@ -123,6 +128,7 @@ class FlexibleJointController:
                         f"m_hat_ceiling * K/(I J) = {config.m_hat_ceiling * m_nominal} is not finite"
                     )
                 PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
+            ExcitationRun(config.excitation, config.nominal, effort_limit=config.effort_limit)
             limits = safety_limits(config)
         except (ArithmeticError, MemoryError) as exc:
             raise InvalidArgumentError(f"these settings cannot be built: {type(exc).__name__}: {exc}") from exc
@@ -131,7 +137,7 @@ class FlexibleJointController:
     def apply(self, change: Reconfiguration) -> None:
         """Apply a ``prepare``d configuration from the next step on (see ``reconfigure``)."""
         config = change.config
-        self.config = config
+        old, self.config = self.config, config
         if change.rebuild:
             assert change.law is not None
             self.law, self.bias = change.law, change.bias
@@ -145,6 +151,11 @@ class FlexibleJointController:
                 self.bias.gain = config.accel_bias_gain
                 self.bias.observer_gain = config.accel_bias_observer_gain
         self.pi.kp, self.pi.ki, self.pi.effort_limit = config.pi_kp, config.pi_ki, config.effort_limit
+        if (config.excitation, config.nominal, config.effort_limit) != (old.excitation, old.nominal, old.effort_limit):
+            # A parameter change keeps the run's start angles and never revives a run that has ended.
+            self.excitation_run = self.excitation_run.reconfigured(
+                config.excitation, config.nominal, effort_limit=config.effort_limit
+            )
         self.envelope, self.bounds = change.limits
 
     def reconfigure(self, config: ControllerConfig) -> None:
@@ -224,6 +235,12 @@ class FlexibleJointController:
             return ControlOutput(
                 t, dt, yd, z, e, s, ebar, math.nan, math.nan, u, self.pi.last_raw, 0.0, u != self.pi.last_raw
             )
+        if c.control_mode == "excitation":  # issue 14: the identification run, no tracking (core/excitation.py)
+            self._commit(stamp, t, reference)  # the state passed every check: the run's step is its commit
+            ex = self.excitation_run.step(x, t)
+            yd = np.array([self.excitation_run.start_angle, 0.0, 0.0, 0.0, 0.0])
+            nan = math.nan
+            return ControlOutput(t, dt, yd, z, z - yd[:4], nan, nan, nan, nan, ex.u, ex.u_raw, 0.0, ex.saturated)
         f_offset = drift_term(x, c.nominal) if c.model_feedforward else 0.0
         bias_step = None
         if self.bias is not None and (c.accel_bias_gain > 0.0 or np.any(self.bias.w)):
