@@ -15,6 +15,7 @@ from typing import Any
 from fjr_control.core.basis import BASIS_TYPES
 from fjr_control.core.controller import CONTROL_MODES, ControllerConfig
 from fjr_control.core.errors import FjrError, InvalidArgumentError
+from fjr_control.core.estimator import STATE_ESTIMATORS
 from fjr_control.core.law import SATURATION_RULES
 from fjr_control.core.plant import PlantParameters
 from fjr_control.core.rig import VELOCITY_SOURCES, RigConfig
@@ -169,6 +170,41 @@ CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
         "smooth start from the measured angle over this time; 0 = the report's step",
         "s",
     ),
+    # State estimator (core/estimator.py, issue 16).
+    ParamSpec(
+        "state_estimator",
+        _C.state_estimator,
+        "estimate the state from the measured angles and the applied torque before the law uses it; none = as "
+        "measured, kalman = Kalman filter on the nominal linear model, tracking = model-free per angle",
+        choices=STATE_ESTIMATORS,
+    ),
+    ParamSpec(
+        "state_estimator_encoder_counts",
+        _C.state_estimator_encoder_counts,
+        "resolution of the rig's angle sensors (sets the estimator's measurement noise with the next one)",
+        "counts/turn",
+        low=1,
+    ),
+    _non_negative(
+        "state_estimator_angle_noise",
+        _C.state_estimator_angle_noise,
+        "std of the angle noise beyond quantisation the estimator expects",
+        "counts",
+    ),
+    _positive(
+        "state_estimator_torque_noise",
+        _C.state_estimator_torque_noise,
+        "std of the torque the nominal model misses on the link and on the rotor (the estimator's process noise)",
+        "N m",
+    ),
+    ParamSpec(
+        "state_estimator_delay_periods",
+        _C.state_estimator_delay_periods,
+        "the rig's measurement delay: the estimator pairs each interval with the torque reported this many steps "
+        "earlier",
+        "periods",
+        low=0,
+    ),
 ) + PLANT_SPECS
 
 _R = RigConfig()
@@ -206,6 +242,12 @@ SIM_SPECS: tuple[ParamSpec, ...] = (
         _R.velocity_filter_time,
         "time constant of a first-order low-pass on differenced velocities; 0 = none",
         "s",
+    ),
+    _non_negative(
+        "angle_noise_counts",
+        _R.angle_noise_counts,
+        "standard deviation of Gaussian noise added to both angles before quantisation (needs encoder_counts > 0)",
+        "counts",
     ),
     _non_negative("load_step_time", _R.load_step_time, "time at which the link mass steps", "s"),
     _positive("load_step_factor", _R.load_step_factor, "link mass multiplier from load_step_time on; 1 = none", "1"),
@@ -329,6 +371,7 @@ def rig_config(values: Mapping[str, Any]) -> RigConfig:
         seed=merged["seed"],
         velocity_source=merged["velocity_source"],
         velocity_filter_time=merged["velocity_filter_time"],
+        angle_noise_counts=merged["angle_noise_counts"],
         load_step_time=merged["load_step_time"],
         load_step_factor=merged["load_step_factor"],
         load_periodic_amplitude=merged["load_periodic_amplitude"],

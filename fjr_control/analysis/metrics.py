@@ -106,6 +106,29 @@ def settling_time(t: Array, e: Array, band: float) -> float | None:
     return float(t[last + 1]) if last + 1 < t.size else None
 
 
+def command_chatter(t: Array, u: Array, saturated: Array | None = None) -> dict[str, float | None]:
+    r"""Chatter of a command series: its total variation per second and the share of clipped steps.
+
+    .. math:: \mathrm{TV}/s = \frac{\sum_k |u_{k+1} - u_k|}{t_{N-1} - t_0}
+
+    (N m/s; a smooth command of amplitude A at frequency w gives 2 A w / pi,
+    noise of std sigma at period T about 2 sigma / (sqrt(pi) T)).
+    ``saturated`` (nonzero = the command was clipped) gives the clipped share;
+    without it that share is None. Non-finite samples are dropped.
+    """
+    keep = np.isfinite(t) & np.isfinite(u)
+    t_k, u_k = t[keep], u[keep]
+    out: dict[str, float | None] = {"u_total_variation_rate": None, "clipped_share": None}
+    if t_k.size >= 2 and t_k[-1] > t_k[0]:
+        out["u_total_variation_rate"] = float(np.sum(np.abs(np.diff(u_k))) / (t_k[-1] - t_k[0]))
+    if saturated is not None:
+        flags = saturated[keep]
+        flags = flags[np.isfinite(flags)]
+        if flags.size:
+            out["clipped_share"] = float(np.mean(flags != 0.0))
+    return out
+
+
 def compute_metrics(
     run: RunData, *, window: tuple[float, float] | None = None, band: float = DEFAULT_BAND
 ) -> dict[str, Any]:
@@ -128,6 +151,8 @@ def compute_metrics(
         "f_error_max": None,
         "m_error_rms": None,
         "m_error_max": None,
+        "u_total_variation_rate": None,
+        "clipped_share": None,
     }
     e = s.e
     if s.t is not None and e is not None:
@@ -142,6 +167,12 @@ def compute_metrics(
         out["peak_effort"], out["rms_effort"] = _max_abs(u_w), _rms(u_w)
         if out["duration"] is None and s.u_t.size:
             out["duration"] = float(s.u_t[-1] - s.u_t[0])
+    if run.state is not None and len(run.state) and s.t is not None:
+        # The controller's own record: its command and whether it was clipped, at each step.
+        u_state, clipped = run.state.get("u"), run.state.get("saturated")
+        if u_state is not None:
+            keep = _in_window(s.t, window)
+            out.update(command_chatter(s.t[keep], u_state[keep], None if clipped is None else clipped[keep]))
     if s.est_t is not None:
         keep = _in_window(s.est_t, window)
         if s.f_hat is not None and s.f is not None:
@@ -161,6 +192,8 @@ _NEEDS = {
     "f_error_max": GROUND_TRUTH,
     "m_error_rms": GROUND_TRUTH,
     "m_error_max": GROUND_TRUTH,
+    "u_total_variation_rate": CONTROLLER_STATE,
+    "clipped_share": CONTROLLER_STATE,
 }
 _ROWS = (
     ("rms_error", "RMS link-angle error", "rad"),
@@ -172,6 +205,8 @@ _ROWS = (
     ("f_error_max", "max |f_hat - f|", "rad/s^4"),
     ("m_error_rms", "RMS m_hat - m", "rad/(N m s^4)"),
     ("m_error_max", "max |m_hat - m|", "rad/(N m s^4)"),
+    ("u_total_variation_rate", "command total variation rate", "N m/s"),
+    ("clipped_share", "share of clipped steps", "1"),
 )
 
 

@@ -18,6 +18,7 @@ from fjr_control.core.basis import BASIS_TYPES, FourierBasis, make_basis
 from fjr_control.core.bias import AccelerationBiasEstimator
 from fjr_control.core.coordinates import drift_term, linearising_coordinates
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.estimator import STATE_ESTIMATORS, EstimatorProposal, EstimatorSettings, StateEstimator
 from fjr_control.core.law import SATURATION_RULES, AdaptiveSlidingLaw, SlidingGains
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import PlantParameters, Vector
@@ -30,6 +31,14 @@ CONTROL_MODES = ("asmc", "pi")
 # Fields whose change rebuilds the basis and so re-initialises the estimates.
 BASIS_FIELDS = ("basis_type", "basis_count", "basis_period")
 # Fields that only matter when the reference is built (at the first state).
+# Fields whose change rebuilds the state estimator (it restarts from the next measurement).
+ESTIMATOR_FIELDS = (
+    "state_estimator",
+    "state_estimator_encoder_counts",
+    "state_estimator_angle_noise",
+    "state_estimator_torque_noise",
+    "state_estimator_delay_periods",
+)
 REFERENCE_FIELDS = ("reference_offset", "reference_amplitude", "reference_frequency", "reference_ramp_time")
 
 
@@ -64,6 +73,12 @@ class ControllerConfig:
     reference_amplitude: float = 2.0 * math.pi  # rad
     reference_frequency: float = 5.0  # rad/s
     reference_ramp_time: float = 0.0  # s; > 0 starts smoothly from the measured angle
+    # State estimator (core/estimator.py): x_measured -> x_hat before z of eq. (7); "none" = x as measured.
+    state_estimator: str = "none"
+    state_estimator_encoder_counts: int = 4096  # counts per turn of the rig's angle sensors
+    state_estimator_angle_noise: float = 0.5  # counts, std of the angle noise beyond quantisation
+    state_estimator_torque_noise: float = 0.04  # N m, std of the torque the nominal model misses
+    state_estimator_delay_periods: int = 1  # the rig's measurement delay, periods
     nominal: PlantParameters = field(default_factory=PlantParameters)
 
     def __post_init__(self) -> None:
@@ -101,6 +116,19 @@ class ControllerConfig:
             raise InvalidArgumentError(f"model_feedforward must be a bool, got {self.model_feedforward!r}")
         if not isinstance(self.nominal, PlantParameters):
             raise InvalidArgumentError("nominal must be a PlantParameters")
+        choice("state_estimator", self.state_estimator, STATE_ESTIMATORS)
+        if self.state_estimator != "none":
+            self.estimator_settings()
+
+    def estimator_settings(self) -> EstimatorSettings:
+        """The estimator's settings (validated); only meaningful when state_estimator is not none."""
+        return EstimatorSettings(
+            kind=self.state_estimator,
+            encoder_counts=self.state_estimator_encoder_counts,
+            angle_noise=self.state_estimator_angle_noise,
+            torque_noise=self.state_estimator_torque_noise,
+            delay_periods=self.state_estimator_delay_periods,
+        )
 
     @property
     def gains(self) -> SlidingGains:
@@ -157,7 +185,12 @@ class FlexibleJointController:
         self.config = config
         self._build_law()
         self.pi = PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
+        self._build_estimator()
         self.restart()
+
+    def _build_estimator(self) -> None:
+        c = self.config
+        self.estimator = StateEstimator(c.estimator_settings(), c.nominal) if c.state_estimator != "none" else None
 
     def _build_law(self) -> None:
         c = self.config
@@ -185,6 +218,8 @@ class FlexibleJointController:
         if self.bias is not None:
             self.bias.reset()
         self.pi.reset()
+        if self.estimator is not None:
+            self.estimator.reset()
 
     @property
     def started(self) -> bool:
@@ -213,6 +248,11 @@ class FlexibleJointController:
                 self.bias.gain = config.accel_bias_gain
                 self.bias.observer_gain = config.accel_bias_observer_gain
         self.pi.kp, self.pi.ki, self.pi.effort_limit = config.pi_kp, config.pi_ki, config.effort_limit
+        if (
+            any(getattr(old, name) != getattr(config, name) for name in ESTIMATOR_FIELDS)
+            or old.nominal != config.nominal
+        ):
+            self._build_estimator()
 
     def _make_reference(self, y0: float) -> SineReference | SmoothStartReference:
         c = self.config
@@ -253,11 +293,20 @@ class FlexibleJointController:
         self.last_t = t
         c = self.config
         yd = self.reference.derivatives(t)
+        # --- state estimator (issue 16): x_measured -> x_hat; committed once the step has its command.
+        proposal: EstimatorProposal | None = None
+        if self.estimator is not None:
+            # The learnt z3 model error (core/bias.py) is a known input of the link acceleration.
+            d3 = float(self.bias.w @ self.law.basis.evaluate(t)) if self.bias is not None else 0.0
+            proposal = self.estimator.propose(x, dt, u_applied=u_applied, link_accel_correction=d3)
+            x = proposal.x_hat
+        # ---
         z = linearising_coordinates(x, c.nominal)
         e = z - yd[:4]
         if c.control_mode == "pi":
             s, ebar = self.law.surface(e)
             u = self.pi.step(float(e[0]), dt)
+            self._commit_estimate(proposal, u)
             return ControlOutput(
                 t, dt, yd, z, e, s, ebar, math.nan, math.nan, u, self.pi.last_raw, 0.0, u != self.pi.last_raw
             )
@@ -270,6 +319,12 @@ class FlexibleJointController:
             e[3] -= d4
             f_offset -= d5
         out = self.law.step(e, float(yd[4]), t, dt, f_offset=f_offset, u_applied=u_applied)
+        self._commit_estimate(proposal, out.u)
         return ControlOutput(
             t, dt, yd, z, e, out.s, out.ebar, out.f_hat, out.m_hat, out.u, out.u_raw, out.u_robust, out.saturated
         )
+
+    def _commit_estimate(self, proposal: EstimatorProposal | None, u: float) -> None:
+        """The step is accepted: the estimator takes its proposal (issue 16's transactional rule)."""
+        if proposal is not None and self.estimator is not None:
+            self.estimator.commit(proposal, u_command=u)

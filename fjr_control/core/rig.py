@@ -5,6 +5,12 @@ simulate the same thing. The motor clips the torque to its own
 ``effort_limit``; measurements may carry seeded Gaussian noise, encoder
 quantisation, and a delay of whole periods.
 
+Angle noise (``angle_noise_counts``, the std in encoder counts, seeded by
+``seed``): Gaussian noise added to both angles before quantisation, as
+jitter, electrical noise or a lower-grade sensor would; a rig that
+differences its angles then reports velocities with sqrt(2) times that noise
+over the period (1.5 rad/s for one count of 4096 at 1 kHz).
+
 Velocities (``velocity_source``): ``true`` reports the plant's x2, x4 (plus
 noise); ``difference`` reports what a rig without tachometers computes, the
 backward difference of the two sensed (noisy, quantised) angles over one
@@ -55,6 +61,7 @@ class RigConfig:
     seed: int = 0
     velocity_source: str = "true"  # "true" or "difference" of the sensed angles
     velocity_filter_time: float = 0.0  # s, low-pass time constant of the differenced velocities, 0 = none
+    angle_noise_counts: float = 0.0  # counts (std), Gaussian, on both angles before quantisation
     load_step_time: float = 0.0  # s, when the mass steps (used when load_step_factor != 1)
     load_step_factor: float = 1.0  # M multiplier from load_step_time on
     load_periodic_amplitude: float = 0.0  # fraction of M, in [0, 1)
@@ -72,6 +79,9 @@ class RigConfig:
                 raise InvalidArgumentError(f"{name} must be an integer >= 0, got {value!r}")
         choice("velocity_source", self.velocity_source, VELOCITY_SOURCES)
         non_negative("velocity_filter_time", self.velocity_filter_time)
+        non_negative("angle_noise_counts", self.angle_noise_counts)
+        if self.angle_noise_counts > 0.0 and self.encoder_counts == 0:
+            raise InvalidArgumentError("angle_noise_counts > 0 needs encoder_counts > 0 (it is in counts)")
         non_negative("load_step_time", self.load_step_time)
         positive("load_step_factor", self.load_step_factor)
         amplitude = non_negative("load_periodic_amplitude", self.load_periodic_amplitude)
@@ -147,6 +157,10 @@ class SimulatedRig:
             y += self._rng.normal(0.0, c.noise_std, size=4)
         if c.encoder_counts > 0:
             q = 2.0 * math.pi / c.encoder_counts
+            if c.angle_noise_counts > 0.0:
+                # Sensor noise (jitter, electrical noise) enters before the counter quantises.
+                y[0] += q * c.angle_noise_counts * self._rng.standard_normal()
+                y[2] += q * c.angle_noise_counts * self._rng.standard_normal()
             y[0] = q * np.round(y[0] / q)
             y[2] = q * np.round(y[2] / q)
         if c.velocity_source == "difference":

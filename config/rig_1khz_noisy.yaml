@@ -1,0 +1,96 @@
+# rig_1khz.yaml with noisy angles (issue 16): Gaussian noise of one encoder
+# count (std) on both angles before the 4096-count quantisation, the model
+# wrong (true I +20 %, K -20 %, M +30 % against the nominal) and the link mass
+# stepping up by 50 % at t = 4 s. The controller estimates the state with a
+# Kalman filter on the nominal model (core/estimator.py, doc/estimator.md)
+# instead of using the differenced velocities the rig sends.
+#   fjr simulate config/rig_1khz_noisy.yaml --window 6 8
+fjr_controller:
+  ros__parameters:
+    control_mode: asmc
+    # Integral surface (d/dt + lambda)^4 int(e): with a wrong model the
+    # computed z3 is biased, and the integral surface turns what is left of
+    # that bias into ~4 w delta3/lambda^3 instead of 3 delta3/lambda^2.
+    surface: integral
+    lambda: 100.0
+    # eta T = 0.1 at 1 ms, far from the eta T = 2 limit of the discretisation.
+    # eta also damps the learning loop of f_hat (p^2 + eta p + gamma_f
+    # basis_count/basis_period): with eta = 30 a stiffer true spring than the
+    # nominal makes it chatter (README "Gains for a real rig").
+    eta: 100.0
+    basis_type: fourier
+    # 31 functions = harmonics up to 75 rad/s of the reference period.
+    basis_count: 31
+    basis_period: 1.2566370614359172
+    gamma_f: 1000.0
+    gamma_m: 0.0
+    robust_gain: 0.0
+    boundary_layer: 1.0
+    # FAT estimate of the nominal model's error in the link acceleration z3
+    # (core/bias.py): without it, s -> 0 still leaves e biased by the wrong
+    # z3. L >= sqrt(gamma_3 basis_count / basis_period) keeps its observer
+    # loop damped.
+    accel_bias_gain: 100.0
+    accel_bias_observer_gain: 80.0
+    # Bounded adaptation (core/law.py): no update over a clipped step.
+    adaptation_on_saturation: freeze
+    adaptation_dead_zone: 0.0
+    # sigma-modification: bounded estimates whatever the disturbance (measured: 0.1/s also lowers the error).
+    adaptation_leakage: 0.1
+    adaptation_normalisation: 0.0
+    effort_limit: 2.0
+    m_hat_floor: 0.5
+    m_hat_ceiling: 2.0
+    # FAT learns the residual of the nominal model, not all of f (~1e7).
+    model_feedforward: true
+    pi_kp: 2.0
+    pi_ki: 0.001
+    reference_offset: 6.283185307179586
+    reference_amplitude: 6.283185307179586
+    reference_frequency: 5.0
+    # From rest at y = 0 to yd = 2 pi + 2 pi sin(5 t) over 1 s. By inverse
+    # dynamics of (5) this reference needs at most 0.51 N m (0.55 N m with the
+    # heaviest load of the variants; 1.5 N m with a 0.5 s ramp, 0.41 N m for
+    # the sine alone): the rest of the 2 N m is left to the feedback.
+    reference_ramp_time: 1.0
+    # Kalman filter on the nominal linear part of (5), tuned by what the rig's
+    # sensors are: 4096 counts per turn, 1 count of noise, 1 period of delay.
+    # torque_noise: the torque the nominal model misses; here mostly gravity,
+    # (0.39 - 0.2) kg g L = 0.037 N m once the load has stepped.
+    state_estimator: kalman
+    state_estimator_encoder_counts: 4096
+    state_estimator_angle_noise: 1.0
+    state_estimator_torque_noise: 0.04
+    state_estimator_delay_periods: 1
+    mass: 0.2
+    com_length: 0.02
+    link_inertia: 1.35e-4
+    stiffness: 7.47
+    rotor_inertia: 2.16e-3
+    gravity: 9.81
+
+fjr_plant_sim:
+  ros__parameters:
+    mode: lockstep
+    period: 1.0e-3
+    initial_state: [0.0, 0.0, 0.0, 0.0]
+    duration: 8.0
+    effort_limit: 2.0
+    command_timeout: 0.0
+    encoder_counts: 4096
+    velocity_source: difference
+    velocity_filter_time: 0.0
+    delay_periods: 1
+    noise_std: 0.0
+    angle_noise_counts: 1.0
+    seed: 0
+    load_step_time: 4.0
+    load_step_factor: 1.5
+    load_periodic_amplitude: 0.0
+    load_periodic_frequency: 0.0
+    mass: 0.26
+    com_length: 0.02
+    link_inertia: 1.62e-4
+    stiffness: 5.976
+    rotor_inertia: 2.16e-3
+    gravity: 9.81

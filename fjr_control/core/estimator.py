@@ -1,0 +1,312 @@
+r"""State estimators: the measured angles and the applied torque in, the state x the law uses out.
+
+The law of eqs. (7)-(12) differentiates the state: z3 = -a sin x1 - k (x1 - x3)
+multiplies the spring deflection by k = K/I (5.5e4 s^-2 for the report's
+rig), and z4 uses both velocities. A rig that differences its angles sends
+velocities whose noise is sqrt(2) sigma_theta / T (1.5 rad/s for one count of
+4096 per turn at 1 kHz); fed to the law they reach s, and the FAT estimates
+(17) learn them. An estimator replaces the measured x by x_hat before the
+linearising coordinates are computed (``state_estimator`` of the controller;
+``none`` passes x through).
+
+Both estimators here are discrete Kalman filters on a linear model with the
+two angles as measurements, y = H x + v, H = [[1, 0, 0, 0], [0, 0, 1, 0]]:
+
+.. math::
+
+    \hat x^-_k = \Phi \hat x_{k-1} + \Gamma_u u_{k-1} + \Gamma_g g(\hat x_{k-1}),
+    \qquad P^-_k = \Phi P_{k-1} \Phi^T + Q,
+
+    K_k = P^-_k H^T (H P^-_k H^T + R)^{-1},\qquad
+    \hat x_k = \hat x^-_k + K_k (y_k - H \hat x^-_k),\qquad
+    P_k = (I - K_k H) P^-_k (I - K_k H)^T + K_k R K_k^T.
+
+- ``kalman``: the nominal linear part of eq. (5), x' = A x + B u + e2 g(x1),
+
+  .. math::
+
+      A = \begin{pmatrix} 0 & 1 & 0 & 0 \\ -K/I & 0 & K/I & 0 \\
+      0 & 0 & 0 & 1 \\ K/J & 0 & -K/J & 0 \end{pmatrix},\quad
+      B = (0, 0, 0, 1/J)^T,\quad g(x_1) = -\frac{M g L}{I} \sin x_1,
+
+  with the gravity torque a known input held over the period (zero-order
+  hold, like the torque). Phi, Gamma_u, Gamma_g come from the exponential of
+  the augmented matrix [[A, B, e2], [0, 0, 0]] T.
+- ``tracking``: a model-free tracking differentiator, each angle a double
+  integrator (theta'' = white noise) filtered on its own: what a rig without
+  a model would do. It cannot see the spring deflection x1 - x3 apart from
+  the two angles' own noise, which z3 multiplies by K/I.
+
+Tuning, from quantities a user knows (no free filter gains):
+
+- R = q^2 (1/12 + sigma_c^2) I_2 with q = 2 pi / ``encoder_counts`` (rad):
+  the uniform quantisation error plus a Gaussian noise of sigma_c counts
+  (``angle_noise``, in counts) added before quantisation;
+- Q = (tau/I)^2 G G^T on the link and (tau/J)^2 G G^T on the motor
+  acceleration, G = (T^2/2, T) (a white torque held over a period, I and J
+  nominal): tau (``torque_noise``, N m) is the torque the nominal model
+  misses, independently on each body (a wrong mass or load, friction, the
+  spring's error). The same torque moves the link J/I = 16 times more than
+  the rotor, so the motor velocity is filtered harder;
+- the period T is the stamps' dt (Phi and Q are recomputed when it changes).
+
+The filter estimates the state at the *measurement* time, which is what the
+law is keyed on. With a measurement delay of d periods the torque that moved
+the plant between two measurements is the one reported d steps earlier
+(``delay_periods``): the estimator keeps those torques.
+
+Transactions (the controller's safety rule that a refused state leaves no
+trace): :meth:`StateEstimator.propose` computes the new estimate and returns
+it in an :class:`EstimatorProposal` without changing the estimator;
+:meth:`StateEstimator.commit` makes a proposal the estimator's state. A
+proposal that is never committed changes nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.plant import PlantParameters, Vector
+from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive, positive_int
+
+Matrix = NDArray[np.float64]
+
+STATE_ESTIMATORS = ("none", "kalman", "tracking")
+_H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+
+
+def expm(a: Matrix) -> Matrix:
+    """Matrix exponential by scaling and squaring of a degree-18 Taylor series.
+
+    Enough for the small, well-conditioned exponents here (|A T| of the
+    plant's eigenvalues is below 1; the scaling brings the norm below 1/2 so
+    the truncation error is below 2^-18 / 18! relative).
+    """
+    norm = float(np.max(np.sum(np.abs(a), axis=1)))
+    squarings = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    scaled = a / 2.0**squarings
+    result = np.eye(a.shape[0])
+    term = np.eye(a.shape[0])
+    for j in range(1, 19):
+        term = term @ scaled / j
+        result = result + term
+    for _ in range(squarings):
+        result = result @ result
+    return result
+
+
+def plant_matrices(params: PlantParameters) -> tuple[Matrix, Matrix]:
+    """(A, [B, e2]) of the nominal linear part of eq. (5): x' = A x + B u + e2 g(x1)."""
+    k, c = params.link_stiffness, params.motor_stiffness
+    a = np.array([[0.0, 1.0, 0.0, 0.0], [-k, 0.0, k, 0.0], [0.0, 0.0, 0.0, 1.0], [c, 0.0, -c, 0.0]])
+    inputs = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 0.0], [1.0 / params.rotor_inertia, 0.0]])
+    return a, inputs
+
+
+def tracking_matrices() -> tuple[Matrix, Matrix]:
+    """(A, inputs) of two decoupled double integrators in the state order of x (no inputs)."""
+    a = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+    return a, np.zeros((4, 2))
+
+
+def discretise(a: Matrix, inputs: Matrix, period: float) -> tuple[Matrix, Matrix]:
+    r"""Zero-order-hold (Phi, Gamma) over ``period`` (s) from the augmented exponential.
+
+    .. math:: \exp\left(\begin{pmatrix} A & B \\ 0 & 0 \end{pmatrix} T\right)
+        = \begin{pmatrix} \Phi & \Gamma \\ 0 & I \end{pmatrix}
+    """
+    n, m = inputs.shape
+    augmented = np.zeros((n + m, n + m))
+    augmented[:n, :n] = a
+    augmented[:n, n:] = inputs
+    e = expm(augmented * period)
+    return e[:n, :n], e[:n, n:]
+
+
+def process_noise(link_accel: float, motor_accel: float, period: float) -> Matrix:
+    """Q of independent white accelerations (std in rad/s^2) held over T on x2' and on x4'."""
+    g = np.outer([0.5 * period * period, period], [0.5 * period * period, period])
+    q = np.zeros((4, 4))
+    q[0:2, 0:2] = link_accel**2 * g
+    q[2:4, 2:4] = motor_accel**2 * g
+    return q
+
+
+def measurement_variance(encoder_counts: int, angle_noise: float) -> float:
+    """R of one angle, rad^2: quantisation q^2/12 plus (sigma_c q)^2, q = 2 pi / counts."""
+    q = 2.0 * math.pi / encoder_counts
+    return q * q * (1.0 / 12.0 + angle_noise * angle_noise)
+
+
+def riccati_step(p: Matrix, phi: Matrix, q: Matrix, r: Matrix) -> tuple[Matrix, Matrix, Matrix]:
+    """One Kalman covariance cycle: (P_prior, gain, P_posterior) from the last posterior P."""
+    prior = phi @ p @ phi.T + q
+    innovation = _H @ prior @ _H.T + r
+    gain = np.linalg.solve(innovation, _H @ prior).T
+    keep = np.eye(4) - gain @ _H
+    posterior = keep @ prior @ keep.T + gain @ r @ gain.T
+    return prior, gain, 0.5 * (posterior + posterior.T)
+
+
+def steady_state(phi: Matrix, q: Matrix, r: Matrix, *, tol: float = 1e-13, max_iter: int = 200000) -> Matrix:
+    r"""The prior covariance P solving the discrete Riccati equation, by iterating the filter.
+
+    .. math:: P = \Phi (P - P H^T (H P H^T + R)^{-1} H P) \Phi^T + Q
+    """
+    posterior = np.zeros((4, 4))
+    prior = np.zeros((4, 4))
+    for _ in range(max_iter):
+        new_prior, _, posterior = riccati_step(posterior, phi, q, r)
+        if np.max(np.abs(new_prior - prior)) <= tol * max(1e-300, float(np.max(np.abs(new_prior)))):
+            return new_prior
+        prior = new_prior
+    raise InvalidArgumentError("the Kalman covariance did not converge (check torque_noise and the noise level)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class EstimatorSettings:
+    """What a user knows of the sensors and the model (see the module docstring)."""
+
+    kind: str = "kalman"  # one of STATE_ESTIMATORS but "none"
+    encoder_counts: int = 4096  # counts per turn on both angles
+    angle_noise: float = 0.5  # counts, std of the noise added before quantisation
+    torque_noise: float = 0.04  # N m, std of the torque the nominal model misses, on the link and on the rotor
+    delay_periods: int = 1  # whole periods between measurement and publication
+
+    def __post_init__(self) -> None:
+        choice("state_estimator", self.kind, STATE_ESTIMATORS[1:])
+        positive_int("state_estimator_encoder_counts", self.encoder_counts)
+        object.__setattr__(self, "angle_noise", non_negative("state_estimator_angle_noise", self.angle_noise))
+        object.__setattr__(self, "torque_noise", positive("state_estimator_torque_noise", self.torque_noise))
+        if isinstance(self.delay_periods, bool) or not isinstance(self.delay_periods, int) or self.delay_periods < 0:
+            raise InvalidArgumentError(
+                f"state_estimator_delay_periods must be an integer >= 0, got {self.delay_periods!r}"
+            )
+
+
+@dataclass(frozen=True)
+class EstimatorProposal:
+    """The estimate one step would produce, and the state the estimator takes if it is committed."""
+
+    x_hat: Vector  # [x1, x2, x3, x4] at the measurement time
+    covariance: Matrix  # posterior P
+    torques: tuple[float, ...]  # the torques over the last delay_periods + 1 rig intervals, oldest first
+    steady_period: float  # s; the covariance is the steady state of the Riccati equation for it (NaN: not yet)
+
+
+class StateEstimator:
+    """x_hat from the measured angles and the applied torques; transactional (propose, then commit)."""
+
+    def __init__(self, settings: EstimatorSettings, nominal: PlantParameters) -> None:
+        self.settings = settings
+        self.nominal = nominal
+        if settings.kind == "kalman":
+            self._a, self._inputs = plant_matrices(nominal)
+        else:
+            self._a, self._inputs = tracking_matrices()
+        r = measurement_variance(settings.encoder_counts, settings.angle_noise)
+        self.r = r * np.eye(2)
+        self._period = math.nan
+        self._phi = np.eye(4)
+        self._gamma = np.zeros((4, 2))
+        self._q = np.zeros((4, 4))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the estimate: the next measurement starts the filter again."""
+        self.x_hat: Vector | None = None
+        self.covariance = np.zeros((4, 4))
+        self.torques: tuple[float, ...] = (0.0,) * (self.settings.delay_periods + 1)
+        self._last_command = 0.0
+        self.steady_period = math.nan  # s, the period whose steady covariance the filter has reached
+
+    def model(self, period: float) -> tuple[Matrix, Matrix, Matrix]:
+        """(Phi, Gamma, Q) over ``period`` s, cached for the last period (the stamps' dt).
+
+        Also the steady state of the covariance for that period (``steady_prior``,
+        ``steady_gain``, ``steady_posterior``), which the filter switches to once
+        its own covariance has reached it (the step then costs no Riccati update).
+        """
+        if not abs(period - self._period) <= 1e-9 * period:
+            self._phi, self._gamma = discretise(self._a, self._inputs, period)
+            tau = self.settings.torque_noise
+            # Model-free (tracking), the motor's acceleration is as unknown as the link's.
+            motor = self.nominal.rotor_inertia if self.settings.kind == "kalman" else self.nominal.link_inertia
+            self._q = process_noise(tau / self.nominal.link_inertia, tau / motor, period)
+            self.steady_prior = steady_state(self._phi, self._q, self.r)
+            innovation = _H @ self.steady_prior @ _H.T + self.r
+            self.steady_gain = np.linalg.solve(innovation, _H @ self.steady_prior).T
+            keep = np.eye(4) - self.steady_gain @ _H
+            posterior = keep @ self.steady_prior @ keep.T + self.steady_gain @ self.r @ self.steady_gain.T
+            self.steady_posterior = 0.5 * (posterior + posterior.T)
+            self._period = period
+        return self._phi, self._gamma, self._q
+
+    def _known_inputs(self, x: Vector, torque: float, link_accel_correction: float) -> Vector:
+        """(u, g(x1) - delta3) held over the period: the torque and, for the plant model, gravity."""
+        if self.settings.kind != "kalman":
+            return np.zeros(2)
+        return np.array([torque, -self.nominal.gravity_term * math.sin(float(x[0])) - link_accel_correction])
+
+    def propose(
+        self,
+        x_measured: Sequence[float] | Vector,
+        dt: float,
+        *,
+        u_applied: float | None,
+        link_accel_correction: float = 0.0,
+    ) -> EstimatorProposal:
+        """The estimate at a new measurement, dt (s) after the last one; changes nothing.
+
+        ``x_measured`` = [x1, x2, x3, x4] as the rig sent them: the angles
+        are used, the velocities only to start the filter (a differenced
+        velocity carries no information beyond the angles).
+        ``u_applied`` is the torque the rig reports over the step that just
+        ended (None: the last committed command is taken instead).
+        ``link_accel_correction`` (rad/s^2) is a known error of the nominal
+        link acceleration, subtracted from x2' (the FAT estimate delta3_hat of
+        core/bias.py when it is on).
+        """
+        x_measured = finite_vector("x", x_measured, 4)
+        dt = non_negative("dt", dt)
+        torque = self._last_command if u_applied is None else finite_scalar("u_applied", u_applied)
+        torques = self.torques[1:] + (torque,)
+        if self.x_hat is None or dt == 0.0:
+            # Start: the angles as measured, P from the sensor for them and from
+            # what differencing a sensor of that noise gives for the velocities.
+            r = self.r[0, 0]
+            velocity_variance = 2.0 * r / (dt * dt) if dt > 0.0 else 1.0
+            covariance = np.diag([r, velocity_variance, r, velocity_variance])
+            return EstimatorProposal(x_measured.copy(), covariance, torques, math.nan)
+        correction = finite_scalar("link_accel_correction", link_accel_correction)
+        phi, gamma, q = self.model(dt)
+        # The torque that moved the plant between the two measurements: delay_periods steps old.
+        inputs = self._known_inputs(self.x_hat, torques[0], correction)
+        x_prior = phi @ self.x_hat + gamma @ inputs
+        if self.steady_period == self._period:
+            gain, covariance = self.steady_gain, self.steady_posterior
+            steady_period = self._period
+        else:
+            prior, gain, covariance = riccati_step(self.covariance, phi, q, self.r)
+            # Within 1e-9 of the fixed point the remaining covariance steps are round-off.
+            reached = np.max(np.abs(prior - self.steady_prior)) <= 1e-9 * float(np.max(np.abs(self.steady_prior)))
+            steady_period = self._period if reached else math.nan
+        innovation = np.array([x_measured[0] - x_prior[0], x_measured[2] - x_prior[2]])
+        x_hat = x_prior + gain @ innovation
+        if not (np.all(np.isfinite(x_hat)) and np.all(np.isfinite(covariance))):
+            raise InvalidArgumentError(f"state estimate must be finite, got {x_hat.tolist()}")
+        return EstimatorProposal(x_hat, covariance, torques, steady_period)
+
+    def commit(self, proposal: EstimatorProposal, *, u_command: float) -> None:
+        """Make ``proposal`` the estimator's state; ``u_command`` (N m) is the command sent for it."""
+        self.x_hat = proposal.x_hat.copy()
+        self.covariance = proposal.covariance.copy()
+        self.torques = proposal.torques
+        self._last_command = finite_scalar("u_command", u_command)
+        self.steady_period = proposal.steady_period
