@@ -33,12 +33,16 @@ from fjr_control.scenario import load_scenario
 SCENARIO = Path(__file__).resolve().parents[1] / "config" / "rig_1khz_noisy.yaml"
 DURATION = 8.0
 WINDOW = (6.0, 8.0)
+# The tracking filter's best torque_noise of 0.1, 0.27, 0.68 N m (model-free, it must cover the whole acceleration).
+TRACKING_TORQUE_NOISE = 0.27
 
 
 def controller(base: ControllerConfig, estimator: str, adaptive: bool, level: float) -> ControllerConfig:
     config = base.with_values(state_estimator=estimator)
     if estimator != "none":
         config = config.with_values(state_estimator_angle_noise=level)
+    if estimator == "tracking":
+        config = config.with_values(state_estimator_torque_noise=TRACKING_TORQUE_NOISE)
     if not adaptive:
         config = config.with_values(gamma_f=0.0, gamma_m=0.0, accel_bias_gain=0.0)
     return config
