@@ -7,13 +7,13 @@ controllers: the file's adaptive law and the same law with adaptation off
 (gamma_f = gamma_m = accel_bias_gain = 0), each with ``state_estimator``
 none (the rig's differenced velocities as today) and with the file's
 estimator (its ``state_estimator_angle_noise`` set to the level: the user
-knows their sensor). Optionally the model-free ``tracking`` estimator too.
+knows their sensor).
 
 RMS error over [6, 8] s of an 8 s offline run, min-max over the seeds; the
 command's total variation per second and the share of clipped steps over the
 same window (fjr_control.analysis.metrics.command_chatter), as seed means.
 
-    .venv/bin/python bench/noise.py [--seeds 5] [--levels 0 0.5 1 2] [--tracking]
+    .venv/bin/python bench/noise.py [--seeds 5] [--levels 0 0.5 1 2]
 """
 
 from __future__ import annotations
@@ -33,16 +33,12 @@ from fjr_control.scenario import load_scenario
 SCENARIO = Path(__file__).resolve().parents[1] / "config" / "rig_1khz_noisy.yaml"
 DURATION = 8.0
 WINDOW = (6.0, 8.0)
-# The tracking filter's best torque_noise of 0.1, 0.27, 0.68 N m (model-free, it must cover the whole acceleration).
-TRACKING_TORQUE_NOISE = 0.27
 
 
 def controller(base: ControllerConfig, estimator: str, adaptive: bool, level: float) -> ControllerConfig:
     config = base.with_values(state_estimator=estimator)
     if estimator != "none":
         config = config.with_values(state_estimator_angle_noise=level)
-    if estimator == "tracking":
-        config = config.with_values(state_estimator_torque_noise=TRACKING_TORQUE_NOISE)
     if not adaptive:
         config = config.with_values(gamma_f=0.0, gamma_m=0.0, accel_bias_gain=0.0)
     return config
@@ -68,10 +64,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1 per noise level (one run without noise)")
     parser.add_argument("--levels", type=float, nargs="+", default=[0.0, 0.5, 1.0, 2.0], help="angle noise, counts")
-    parser.add_argument("--tracking", action="store_true", help="also the model-free tracking estimator")
     args = parser.parse_args()
     kind = load_scenario(SCENARIO).controller.state_estimator
-    estimators = ["none", kind] + (["tracking"] if args.tracking else [])
+    estimators = ["none", kind]
     variants = [(e, a) for e in estimators for a in (True, False)]
     jobs = [
         (level, seed, e, a)

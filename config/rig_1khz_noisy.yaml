@@ -62,6 +62,7 @@ fjr_controller:
     state_estimator_angle_noise: 1.0
     state_estimator_torque_noise: 0.04
     state_estimator_delay_periods: 1
+    state_estimator_period: 1.0e-3
     mass: 0.2
     com_length: 0.02
     link_inertia: 1.35e-4

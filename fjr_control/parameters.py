@@ -175,7 +175,7 @@ CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
         "state_estimator",
         _C.state_estimator,
         "estimate the state from the measured angles and the applied torque before the law uses it; none = as "
-        "measured, kalman = Kalman filter on the nominal linear model, tracking = model-free per angle",
+        "measured, kalman = Kalman filter on the nominal linear model of eq. (5)",
         choices=STATE_ESTIMATORS,
     ),
     ParamSpec(
@@ -204,6 +204,15 @@ CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
         "earlier",
         "periods",
         low=0,
+    ),
+    ParamSpec(
+        "state_estimator_period",
+        _C.state_estimator_period,
+        "the rig's sampling period, for which the estimator's filter is computed (another stamp interval "
+        "recomputes it)",
+        "s",
+        low=1.0e-6,
+        high=1.0,
     ),
 ) + PLANT_SPECS
 

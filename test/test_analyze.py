@@ -245,3 +245,31 @@ def test_figures_are_written(tmp_path):
     for name in names:
         image = matplotlib.image.imread(plots / name)
         assert image.shape[0] >= 400 and image.shape[1] >= 700 and image.std() > 0.05, name  # not blank
+
+
+def test_command_chatter_of_a_sine_and_of_clipped_steps():
+    from fjr_control.analysis.metrics import command_chatter
+
+    # A sine over whole periods: total variation 4 A per period, so 2 A w / pi per second.
+    amplitude, w = 0.4, 5.0
+    t = np.linspace(0.0, 4.0 * math.pi / w, 200001)
+    got = command_chatter(t, amplitude * np.sin(w * t), np.zeros_like(t))
+    assert got["u_total_variation_rate"] == pytest.approx(2.0 * amplitude * w / math.pi, rel=1e-6)
+    assert got["clipped_share"] == 0.0
+    flags = np.array([1.0, 0.0, 0.0, 1.0, np.nan])
+    got = command_chatter(np.arange(5.0), np.array([0.0, 1.0, -1.0, 1.0, 2.0]), flags)
+    assert got["u_total_variation_rate"] == pytest.approx((1.0 + 2.0 + 2.0 + 1.0) / 4.0)
+    assert got["clipped_share"] == pytest.approx(0.5)  # the NaN flag is not a step
+    assert command_chatter(t[:1], t[:1])["u_total_variation_rate"] is None
+
+
+def test_analyze_reports_the_command_chatter(tmp_path):
+    bag = write_bag(tmp_path / "run")
+    got = json.loads(fjr("analyze", bag, "--json").stdout)
+    values = [run_values(k) for k in range(STEPS)]
+    u = np.array([v["u"] for v in values])
+    t = np.array([v["t"] for v in values])
+    assert got["u_total_variation_rate"] == pytest.approx(np.sum(np.abs(np.diff(u))) / (t[-1] - t[0]), rel=1e-9)
+    assert got["clipped_share"] == 0.0
+    text = fjr("analyze", bag).stdout
+    assert "command total variation rate" in text and "share of clipped steps" in text

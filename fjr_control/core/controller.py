@@ -38,6 +38,7 @@ ESTIMATOR_FIELDS = (
     "state_estimator_angle_noise",
     "state_estimator_torque_noise",
     "state_estimator_delay_periods",
+    "state_estimator_period",
 )
 REFERENCE_FIELDS = ("reference_offset", "reference_amplitude", "reference_frequency", "reference_ramp_time")
 
@@ -79,6 +80,7 @@ class ControllerConfig:
     state_estimator_angle_noise: float = 0.5  # counts, std of the angle noise beyond quantisation
     state_estimator_torque_noise: float = 0.04  # N m, std of the torque the nominal model misses
     state_estimator_delay_periods: int = 1  # the rig's measurement delay, periods
+    state_estimator_period: float = 1.0e-3  # s, the rig's sampling period
     nominal: PlantParameters = field(default_factory=PlantParameters)
 
     def __post_init__(self) -> None:
@@ -118,7 +120,7 @@ class ControllerConfig:
             raise InvalidArgumentError("nominal must be a PlantParameters")
         choice("state_estimator", self.state_estimator, STATE_ESTIMATORS)
         if self.state_estimator != "none":
-            self.estimator_settings()
+            StateEstimator(self.estimator_settings(), self.nominal)  # refuses settings without a steady filter
 
     def estimator_settings(self) -> EstimatorSettings:
         """The estimator's settings (validated); only meaningful when state_estimator is not none."""
@@ -128,6 +130,7 @@ class ControllerConfig:
             angle_noise=self.state_estimator_angle_noise,
             torque_noise=self.state_estimator_torque_noise,
             delay_periods=self.state_estimator_delay_periods,
+            period=self.state_estimator_period,
         )
 
     @property

@@ -9,33 +9,35 @@ velocities whose noise is sqrt(2) sigma_theta / T (1.5 rad/s for one count of
 linearising coordinates are computed (``state_estimator`` of the controller;
 ``none`` passes x through).
 
-Both estimators here are discrete Kalman filters on a linear model with the
-two angles as measurements, y = H x + v, H = [[1, 0, 0, 0], [0, 0, 1, 0]]:
+The estimator (``kalman``) is a discrete Kalman filter on the nominal linear
+part of eq. (5), with the two angles as measurements, y = H x + v,
+H = [[1, 0, 0, 0], [0, 0, 1, 0]]:
 
 .. math::
 
-    \hat x^-_k = \Phi \hat x_{k-1} + \Gamma_u u_{k-1} + \Gamma_g g(\hat x_{k-1}),
+    x' = A x + B u + e_2 (g(x_1) - \hat\delta_3),\qquad
+    A = \begin{pmatrix} 0 & 1 & 0 & 0 \\ -K/I & 0 & K/I & 0 \\
+    0 & 0 & 0 & 1 \\ K/J & 0 & -K/J & 0 \end{pmatrix},\quad
+    B = (0, 0, 0, 1/J)^T,\quad g(x_1) = -\frac{M g L}{I} \sin x_1,
+
+    \hat x^-_k = \Phi \hat x_{k-1} + \Gamma_u u_{k-1} + \Gamma_g (g(\hat x_{1,k-1}) - \hat\delta_3),
     \qquad P^-_k = \Phi P_{k-1} \Phi^T + Q,
 
     K_k = P^-_k H^T (H P^-_k H^T + R)^{-1},\qquad
     \hat x_k = \hat x^-_k + K_k (y_k - H \hat x^-_k),\qquad
     P_k = (I - K_k H) P^-_k (I - K_k H)^T + K_k R K_k^T.
 
-- ``kalman``: the nominal linear part of eq. (5), x' = A x + B u + e2 g(x1),
+The gravity torque and the FAT estimate delta3_hat of the link acceleration's
+model error (core/bias.py, when it is on) are known inputs, held over the
+period like the torque (zero-order hold); Phi, Gamma_u, Gamma_g come from the
+exponential of the augmented matrix [[A, B, e2], [0, 0, 0]] T. Once P has
+reached the fixed point of the Riccati equation for the period, the filter
+uses that steady gain (a step is then a 4x4 product and no covariance update).
 
-  .. math::
-
-      A = \begin{pmatrix} 0 & 1 & 0 & 0 \\ -K/I & 0 & K/I & 0 \\
-      0 & 0 & 0 & 1 \\ K/J & 0 & -K/J & 0 \end{pmatrix},\quad
-      B = (0, 0, 0, 1/J)^T,\quad g(x_1) = -\frac{M g L}{I} \sin x_1,
-
-  with the gravity torque a known input held over the period (zero-order
-  hold, like the torque). Phi, Gamma_u, Gamma_g come from the exponential of
-  the augmented matrix [[A, B, e2], [0, 0, 0]] T.
-- ``tracking``: a model-free tracking differentiator, each angle a double
-  integrator (theta'' = white noise) filtered on its own: what a rig without
-  a model would do. It cannot see the spring deflection x1 - x3 apart from
-  the two angles' own noise, which z3 multiplies by K/I.
+A model-free alternative (each angle a double integrator filtered on its own,
+a tracking differentiator) was measured against it and dropped: it cannot
+separate the spring deflection x1 - x3 from the angles' noise, which z3
+multiplies by K/I (doc/estimator.md has the comparison).
 
 Tuning, from quantities a user knows (no free filter gains):
 
@@ -48,7 +50,9 @@ Tuning, from quantities a user knows (no free filter gains):
   misses, independently on each body (a wrong mass or load, friction, the
   spring's error). The same torque moves the link J/I = 16 times more than
   the rotor, so the motor velocity is filtered harder;
-- the period T is the stamps' dt (Phi and Q are recomputed when it changes).
+- the period T (``period``, s), for which Phi, Q and the steady gain are
+  computed when the estimator is built; a stamp interval dt that differs
+  recomputes them for dt (and the covariance runs on until it is steady again).
 
 The filter estimates the state at the *measurement* time, which is what the
 law is keyed on. With a measurement delay of d periods the torque that moved
@@ -77,7 +81,7 @@ from fjr_control.core.validation import choice, finite_scalar, finite_vector, no
 
 Matrix = NDArray[np.float64]
 
-STATE_ESTIMATORS = ("none", "kalman", "tracking")
+STATE_ESTIMATORS = ("none", "kalman")
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
 
 
@@ -107,12 +111,6 @@ def plant_matrices(params: PlantParameters) -> tuple[Matrix, Matrix]:
     a = np.array([[0.0, 1.0, 0.0, 0.0], [-k, 0.0, k, 0.0], [0.0, 0.0, 0.0, 1.0], [c, 0.0, -c, 0.0]])
     inputs = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 0.0], [1.0 / params.rotor_inertia, 0.0]])
     return a, inputs
-
-
-def tracking_matrices() -> tuple[Matrix, Matrix]:
-    """(A, inputs) of two decoupled double integrators in the state order of x (no inputs)."""
-    a = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
-    return a, np.zeros((4, 2))
 
 
 def discretise(a: Matrix, inputs: Matrix, period: float) -> tuple[Matrix, Matrix]:
@@ -154,19 +152,34 @@ def riccati_step(p: Matrix, phi: Matrix, q: Matrix, r: Matrix) -> tuple[Matrix, 
     return prior, gain, 0.5 * (posterior + posterior.T)
 
 
-def steady_state(phi: Matrix, q: Matrix, r: Matrix, *, tol: float = 1e-13, max_iter: int = 200000) -> Matrix:
-    r"""The prior covariance P solving the discrete Riccati equation, by iterating the filter.
+def steady_state(phi: Matrix, q: Matrix, r: Matrix, *, max_iter: int = 100) -> Matrix:
+    r"""The prior covariance P solving the filter's discrete Riccati equation.
 
-    .. math:: P = \Phi (P - P H^T (H P H^T + R)^{-1} H P) \Phi^T + Q
+    .. math:: P = \Phi P \Phi^T - \Phi P H^T (H P H^T + R)^{-1} H P \Phi^T + Q
+
+    by the structure-preserving doubling algorithm (quadratic convergence;
+    the control DARE with A = Phi^T, B = H^T): A_0 = Phi^T, G_0 = H^T R^-1 H,
+    S_0 = Q, and with W = (I + G_k S_k)^-1,
+    A_{k+1} = A_k W A_k, G_{k+1} = G_k + A_k W G_k A_k^T,
+    S_{k+1} = S_k + A_k^T S_k W A_k, S_k -> P.
     """
-    posterior = np.zeros((4, 4))
-    prior = np.zeros((4, 4))
+    n = phi.shape[0]
+    a = phi.T.copy()
+    g = _H.T @ np.linalg.solve(r, _H)
+    s = q.copy()
     for _ in range(max_iter):
-        new_prior, _, posterior = riccati_step(posterior, phi, q, r)
-        if np.max(np.abs(new_prior - prior)) <= tol * max(1e-300, float(np.max(np.abs(new_prior)))):
-            return new_prior
-        prior = new_prior
-    raise InvalidArgumentError("the Kalman covariance did not converge (check torque_noise and the noise level)")
+        w = np.linalg.inv(np.eye(n) + g @ s)
+        a_next = a @ w @ a
+        g = g + a @ w @ g @ a.T
+        s_next = s + a.T @ s @ w @ a
+        s_next = 0.5 * (s_next + s_next.T)
+        done = np.max(np.abs(s_next - s)) <= 1e-14 * float(np.max(np.abs(s_next)))
+        a, s = a_next, s_next
+        if done:
+            break
+    if not (np.all(np.isfinite(s)) and np.all(np.linalg.eigvalsh(s) > 0.0)):
+        raise InvalidArgumentError("the Kalman covariance has no positive steady state for these noise levels")
+    return s
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -177,6 +190,7 @@ class EstimatorSettings:
     encoder_counts: int = 4096  # counts per turn on both angles
     angle_noise: float = 0.5  # counts, std of the noise added before quantisation
     torque_noise: float = 0.04  # N m, std of the torque the nominal model misses, on the link and on the rotor
+    period: float = 1.0e-3  # s, the rig's sampling period (the filter is precomputed for it)
     delay_periods: int = 1  # whole periods between measurement and publication
 
     def __post_init__(self) -> None:
@@ -184,6 +198,7 @@ class EstimatorSettings:
         positive_int("state_estimator_encoder_counts", self.encoder_counts)
         object.__setattr__(self, "angle_noise", non_negative("state_estimator_angle_noise", self.angle_noise))
         object.__setattr__(self, "torque_noise", positive("state_estimator_torque_noise", self.torque_noise))
+        object.__setattr__(self, "period", positive("state_estimator_period", self.period))
         if isinstance(self.delay_periods, bool) or not isinstance(self.delay_periods, int) or self.delay_periods < 0:
             raise InvalidArgumentError(
                 f"state_estimator_delay_periods must be an integer >= 0, got {self.delay_periods!r}"
@@ -206,16 +221,14 @@ class StateEstimator:
     def __init__(self, settings: EstimatorSettings, nominal: PlantParameters) -> None:
         self.settings = settings
         self.nominal = nominal
-        if settings.kind == "kalman":
-            self._a, self._inputs = plant_matrices(nominal)
-        else:
-            self._a, self._inputs = tracking_matrices()
+        self._a, self._inputs = plant_matrices(nominal)
         r = measurement_variance(settings.encoder_counts, settings.angle_noise)
         self.r = r * np.eye(2)
         self._period = math.nan
         self._phi = np.eye(4)
         self._gamma = np.zeros((4, 2))
         self._q = np.zeros((4, 4))
+        self.model(settings.period)  # a setting without a steady filter fails here, not in a control step
         self.reset()
 
     def reset(self) -> None:
@@ -236,9 +249,7 @@ class StateEstimator:
         if not abs(period - self._period) <= 1e-9 * period:
             self._phi, self._gamma = discretise(self._a, self._inputs, period)
             tau = self.settings.torque_noise
-            # Model-free (tracking), the motor's acceleration is as unknown as the link's.
-            motor = self.nominal.rotor_inertia if self.settings.kind == "kalman" else self.nominal.link_inertia
-            self._q = process_noise(tau / self.nominal.link_inertia, tau / motor, period)
+            self._q = process_noise(tau / self.nominal.link_inertia, tau / self.nominal.rotor_inertia, period)
             self.steady_prior = steady_state(self._phi, self._q, self.r)
             innovation = _H @ self.steady_prior @ _H.T + self.r
             self.steady_gain = np.linalg.solve(innovation, _H @ self.steady_prior).T
@@ -249,9 +260,7 @@ class StateEstimator:
         return self._phi, self._gamma, self._q
 
     def _known_inputs(self, x: Vector, torque: float, link_accel_correction: float) -> Vector:
-        """(u, g(x1) - delta3) held over the period: the torque and, for the plant model, gravity."""
-        if self.settings.kind != "kalman":
-            return np.zeros(2)
+        """(u, g(x1) - delta3) held over the period: the torque, and gravity less the learnt z3 error."""
         return np.array([torque, -self.nominal.gravity_term * math.sin(float(x[0])) - link_accel_correction])
 
     def propose(

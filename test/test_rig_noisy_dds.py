@@ -1,0 +1,91 @@
+"""The 1 kHz rig with one count of angle noise, a wrong model and a load step, over DDS in lockstep.
+
+config/rig_1khz_noisy.yaml at full length (8 s at 1 ms, 8,000 round trips):
+the controller's Kalman filter (core/estimator.py) meets issue 16's target,
+RMS true link-angle error below 5e-3 rad over [6, 8] s, with every command
+within the 2 N m limit, and the nodes give what the offline loop gives.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from nodeprobe import Probe
+from rosutil import PREFIX
+
+from fjr_control.core import run_closed_loop
+from fjr_control.scenario import load_scenario
+from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES, Layout
+
+SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz_noisy.yaml"
+
+
+def records(messages, message_type):
+    from rclpy.serialization import deserialize_message
+
+    out = {}
+    for raw in messages:
+        msg = deserialize_message(raw, message_type)
+        r = Layout.unpack(msg.layout.dim[0].label, msg.data)
+        out[int(r["stamp_sec"]) * 1_000_000_000 + int(r["stamp_nanosec"])] = r
+    return out
+
+
+def test_rig_1khz_with_noisy_angles_meets_the_target_over_dds(launcher, ros_context):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    scenario = load_scenario(SCENARIO)
+    duration, limit = scenario.duration, scenario.controller.effort_limit
+    assert scenario.controller.state_estimator == "kalman"
+    assert (scenario.rig.period, duration, scenario.rig.angle_noise_counts, scenario.rig.delay_periods) == (
+        1e-3,
+        8.0,
+        1.0,
+        1,
+    )
+    probe = Probe(ros_context)
+    try:
+        # The probe also reads joint_states, so the sim starts only once both of its readers match.
+        probe.record(JOINT_STATES, JointState, raw=True)
+        commands = probe.record(JOINT_COMMANDS, JointState, raw=True)
+        internals = probe.record(CONTROLLER_STATE, Float64MultiArray, raw=True)
+        truth = probe.record(GROUND_TRUTH, Float64MultiArray, raw=True)
+        launcher.start("fjr_controller", "--ros-args", "--params-file", str(SCENARIO))
+        probe.spin_until(
+            lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[1:3]),
+            timeout=30.0,
+            what="the controller's publishers",
+        )
+        sim = launcher.start(
+            "fjr_plant_sim", "--ros-args", "--params-file", str(SCENARIO), "-p", "start_subscribers:=2"
+        )
+        probe.spin_until(lambda: not sim.running(), timeout=300.0, what="the 8 s rig run")
+        assert sim.wait(5.0) == 0, sim.output
+        steps = round(duration / scenario.rig.period)
+        probe.spin_until(
+            lambda: len(internals) >= steps and len(truth) >= steps,
+            timeout=30.0,
+            what=f"the last records (got {len(internals)} controller records, {len(truth)} truths)",
+        )
+    finally:
+        probe.close()
+    efforts = np.array([deserialize_message(m, JointState).effort[0] for m in commands])
+    assert np.all(np.isfinite(efforts)) and np.max(np.abs(efforts)) <= limit
+    ctrl = records(internals, Float64MultiArray)
+    true_x1 = {stamp: r["x1"] for stamp, r in records(truth, Float64MultiArray).items()}
+    # The controller's yd at a state's stamp (the measurement time) against the true angle at that time.
+    pairs = sorted((r["t"], true_x1[stamp] - r["yd"]) for stamp, r in ctrl.items() if stamp in true_x1)
+    t, e_true = np.array(pairs).T
+    window = (t >= duration - 2.0) & (t <= duration)
+    assert window.sum() >= 1900, window.sum()
+    rms = float(np.sqrt(np.mean(e_true[window] ** 2)))
+    offline = run_closed_loop(scenario.controller, scenario.rig, duration=duration)
+    # Offline, e is at rig time: the same true error a period later; compare the two RMS values.
+    offline_rms = offline.rms("e", duration - 2.0, duration)
+    print(
+        f"rig_1khz_noisy over DDS: RMS true error {rms:.3g} rad over [6, 8] s (offline {offline_rms:.3g}), "
+        f"peak |u| {np.max(np.abs(efforts)):.3g} N m"
+    )
+    assert rms < 5e-3, f"RMS true error {rms:.3g} rad over the last 2 s"
+    assert abs(rms - offline_rms) < 0.05 * offline_rms, (rms, offline_rms)
