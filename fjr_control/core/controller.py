@@ -3,7 +3,8 @@
 It turns x into the linearised coordinates z of eq. (7) with the *nominal*
 parameters, builds the reference at the first state it sees (t = 0 there),
 and runs either the adaptive sliding law (``asmc``) or the report's PI
-baseline (``pi``).
+baseline (``pi``). With ``state_estimator: kalman`` the measured x is first
+replaced by the estimate of core/estimator.py (committed only with the step).
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ CONTROL_MODES = ("asmc", "pi")
 
 # Fields whose change rebuilds the basis and so re-initialises the estimates.
 BASIS_FIELDS = ("basis_type", "basis_count", "basis_period")
-# Fields that only matter when the reference is built (at the first state).
 # Fields whose change rebuilds the state estimator (it restarts from the next measurement).
 ESTIMATOR_FIELDS = (
     "state_estimator",
@@ -40,6 +40,7 @@ ESTIMATOR_FIELDS = (
     "state_estimator_delay_periods",
     "state_estimator_period",
 )
+# Fields that only matter when the reference is built (at the first state).
 REFERENCE_FIELDS = ("reference_offset", "reference_amplitude", "reference_frequency", "reference_ramp_time")
 
 
