@@ -93,6 +93,16 @@ def main() -> None:
             label = "on" if a else "off"
             note = f", {diverged} diverged" if diverged else ""
             print(f"| {level:g} | {e} | {label} | {span} | {tv:.0f} | {100 * clipped:.1f} % | {len(mine)}{note} |")
+    print("\nadaptation off / adaptation on, RMS per seed (min-max):")
+    by_key = {(r[0], r[1], r[2], r[3]): r[4] for r in rows}
+    for level in args.levels:
+        seeds = sorted({r[1] for r in rows if r[0] == level})
+        same = [by_key[(level, k, kind, False)] / by_key[(level, k, kind, True)] for k in seeds]
+        issue = [by_key[(level, k, "none", False)] / by_key[(level, k, kind, True)] for k in seeds]
+        print(
+            f"  {level:g} counts: both behind the {kind} filter {min(same):.2f} - {max(same):.2f}; "
+            f"off without a filter (the issue's column) over on with it {min(issue):.1f} - {max(issue):.1f}"
+        )
 
 
 if __name__ == "__main__":

@@ -79,7 +79,7 @@ class ControllerConfig:
     state_estimator: str = "none"
     state_estimator_encoder_counts: int = 4096  # counts per turn of the rig's angle sensors
     state_estimator_angle_noise: float = 0.5  # counts, std of the angle noise beyond quantisation
-    state_estimator_torque_noise: float = 0.04  # N m, std of the torque the nominal model misses
+    state_estimator_torque_noise: float = 0.03  # N m, std of the torque the nominal model misses
     state_estimator_delay_periods: int = 1  # the rig's measurement delay, periods
     state_estimator_period: float = 1.0e-3  # s, the rig's sampling period
     nominal: PlantParameters = field(default_factory=PlantParameters)

@@ -189,7 +189,7 @@ class EstimatorSettings:
     kind: str = "kalman"  # one of STATE_ESTIMATORS but "none"
     encoder_counts: int = 4096  # counts per turn on both angles
     angle_noise: float = 0.5  # counts, std of the noise added before quantisation
-    torque_noise: float = 0.04  # N m, std of the torque the nominal model misses, on the link and on the rotor
+    torque_noise: float = 0.03  # N m, std of the torque the nominal model misses, on the link and on the rotor
     period: float = 1.0e-3  # s, the rig's sampling period (the filter is precomputed for it)
     delay_periods: int = 1  # whole periods between measurement and publication
 
