@@ -153,7 +153,7 @@ def test_a_proposal_not_committed_changes_nothing():
             estimator.x_hat.copy(),  # type: ignore[union-attr]
             estimator.covariance.copy(),
             estimator.torques,
-            estimator.steady_period,
+            estimator.steady,
         )
 
     before = state()
@@ -258,3 +258,26 @@ def test_targets_offline_with_model_error_and_load_step():
         duration=8.0,
     ).rms("e", 6.0, 8.0)
     assert off > 3.0 * one, (off, one)
+
+
+def test_another_stamp_interval_runs_the_covariance_until_it_is_steady_again():
+    estimator = StateEstimator(EstimatorSettings(angle_noise=1.0), PlantParameters())
+
+    def step(k, dt):
+        proposal = estimator.propose([0.0, 0.0, 0.0, 0.0], dt if k else 0.0, u_applied=0.0)
+        estimator.commit(proposal, u_command=0.0)
+        return proposal
+
+    for k in range(400):
+        step(k, T * (1.0 + 1e-8 * (-1) ** k))  # stamp jitter far below 1e-6 of the period
+    assert estimator.steady
+    np.testing.assert_array_equal(estimator.covariance, estimator.steady_posterior)
+    # A 3 ms gap: the filter predicts over 3 ms (its covariance grows), then settles back.
+    gap = step(400, 3 * T)
+    assert not gap.steady and gap.covariance[1, 1] > estimator.steady_posterior[1, 1]
+    phi3, _, _ = estimator.model(3 * T)
+    phi1, _, _ = estimator.model(T)
+    np.testing.assert_allclose(phi3, phi1 @ phi1 @ phi1, rtol=1e-10, atol=1e-12)
+    for k in range(401, 1000):
+        step(k, T)
+    assert estimator.steady

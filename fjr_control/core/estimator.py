@@ -51,8 +51,9 @@ Tuning, from quantities a user knows (no free filter gains):
   spring's error). The same torque moves the link J/I = 16 times more than
   the rotor, so the motor velocity is filtered harder;
 - the period T (``period``, s), for which Phi, Q and the steady gain are
-  computed when the estimator is built; a stamp interval dt that differs
-  recomputes them for dt (and the covariance runs on until it is steady again).
+  computed when the estimator is built; a stamp interval dt that differs by
+  more than 1e-6 relative gets Phi and Q of its own dt, and the covariance
+  runs on (time-varying) until it is steady again at the nominal period.
 
 The filter estimates the state at the *measurement* time, which is what the
 law is keyed on. With a measurement delay of d periods the torque that moved
@@ -212,7 +213,7 @@ class EstimatorProposal:
     x_hat: Vector  # [x1, x2, x3, x4] at the measurement time
     covariance: Matrix  # posterior P
     torques: tuple[float, ...]  # the torques over the last delay_periods + 1 rig intervals, oldest first
-    steady_period: float  # s; the covariance is the steady state of the Riccati equation for it (NaN: not yet)
+    steady: bool  # the covariance is the steady state of the Riccati equation at the nominal period
 
 
 class StateEstimator:
@@ -224,11 +225,17 @@ class StateEstimator:
         self._a, self._inputs = plant_matrices(nominal)
         r = measurement_variance(settings.encoder_counts, settings.angle_noise)
         self.r = r * np.eye(2)
-        self._period = math.nan
-        self._phi = np.eye(4)
-        self._gamma = np.zeros((4, 2))
-        self._q = np.zeros((4, 4))
-        self.model(settings.period)  # a setting without a steady filter fails here, not in a control step
+        # The model at the nominal period and its steady filter; a setting without
+        # one fails here, when the controller is built, never in a control step.
+        self._nominal = self._discrete(settings.period)
+        phi, _, q = self._nominal
+        self.steady_prior = steady_state(phi, q, self.r)
+        innovation = _H @ self.steady_prior @ _H.T + self.r
+        self.steady_gain = np.linalg.solve(innovation, _H @ self.steady_prior).T
+        keep = np.eye(4) - self.steady_gain @ _H
+        posterior = keep @ self.steady_prior @ keep.T + self.steady_gain @ self.r @ self.steady_gain.T
+        self.steady_posterior = 0.5 * (posterior + posterior.T)
+        self._other: tuple[float, tuple[Matrix, Matrix, Matrix]] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -237,27 +244,24 @@ class StateEstimator:
         self.covariance = np.zeros((4, 4))
         self.torques: tuple[float, ...] = (0.0,) * (self.settings.delay_periods + 1)
         self._last_command = 0.0
-        self.steady_period = math.nan  # s, the period whose steady covariance the filter has reached
+        self.steady = False  # the covariance has reached the steady state of the nominal period
 
-    def model(self, period: float) -> tuple[Matrix, Matrix, Matrix]:
-        """(Phi, Gamma, Q) over ``period`` s, cached for the last period (the stamps' dt).
+    def _discrete(self, period: float) -> tuple[Matrix, Matrix, Matrix]:
+        phi, gamma = discretise(self._a, self._inputs, period)
+        tau = self.settings.torque_noise
+        return phi, gamma, process_noise(tau / self.nominal.link_inertia, tau / self.nominal.rotor_inertia, period)
 
-        Also the steady state of the covariance for that period (``steady_prior``,
-        ``steady_gain``, ``steady_posterior``), which the filter switches to once
-        its own covariance has reached it (the step then costs no Riccati update).
-        """
-        if not abs(period - self._period) <= 1e-9 * period:
-            self._phi, self._gamma = discretise(self._a, self._inputs, period)
-            tau = self.settings.torque_noise
-            self._q = process_noise(tau / self.nominal.link_inertia, tau / self.nominal.rotor_inertia, period)
-            self.steady_prior = steady_state(self._phi, self._q, self.r)
-            innovation = _H @ self.steady_prior @ _H.T + self.r
-            self.steady_gain = np.linalg.solve(innovation, _H @ self.steady_prior).T
-            keep = np.eye(4) - self.steady_gain @ _H
-            posterior = keep @ self.steady_prior @ keep.T + self.steady_gain @ self.r @ self.steady_gain.T
-            self.steady_posterior = 0.5 * (posterior + posterior.T)
-            self._period = period
-        return self._phi, self._gamma, self._q
+    def nominal_period(self, dt: float) -> bool:
+        """Whether a stamp interval dt (s) is the nominal period (to 1e-6 relative: stamp jitter)."""
+        return abs(dt - self.settings.period) <= 1e-6 * self.settings.period
+
+    def model(self, dt: float) -> tuple[Matrix, Matrix, Matrix]:
+        """(Phi, Gamma, Q) over dt (s): the nominal period's, or those of the last other dt (cached)."""
+        if self.nominal_period(dt):
+            return self._nominal
+        if self._other is None or self._other[0] != dt:
+            self._other = (dt, self._discrete(dt))
+        return self._other[1]
 
     def _known_inputs(self, x: Vector, torque: float, link_accel_correction: float) -> Vector:
         """(u, g(x1) - delta3) held over the period: the torque, and gravity less the learnt z3 error."""
@@ -292,25 +296,27 @@ class StateEstimator:
             r = self.r[0, 0]
             velocity_variance = 2.0 * r / (dt * dt) if dt > 0.0 else 1.0
             covariance = np.diag([r, velocity_variance, r, velocity_variance])
-            return EstimatorProposal(x_measured.copy(), covariance, torques, math.nan)
+            return EstimatorProposal(x_measured.copy(), covariance, torques, False)
         correction = finite_scalar("link_accel_correction", link_accel_correction)
         phi, gamma, q = self.model(dt)
         # The torque that moved the plant between the two measurements: delay_periods steps old.
         inputs = self._known_inputs(self.x_hat, torques[0], correction)
         x_prior = phi @ self.x_hat + gamma @ inputs
-        if self.steady_period == self._period:
+        nominal = self.nominal_period(dt)
+        if self.steady and nominal:
             gain, covariance = self.steady_gain, self.steady_posterior
-            steady_period = self._period
+            steady = True
         else:
             prior, gain, covariance = riccati_step(self.covariance, phi, q, self.r)
             # Within 1e-9 of the fixed point the remaining covariance steps are round-off.
-            reached = np.max(np.abs(prior - self.steady_prior)) <= 1e-9 * float(np.max(np.abs(self.steady_prior)))
-            steady_period = self._period if reached else math.nan
+            steady = nominal and bool(
+                np.max(np.abs(prior - self.steady_prior)) <= 1e-9 * float(np.max(np.abs(self.steady_prior)))
+            )
         innovation = np.array([x_measured[0] - x_prior[0], x_measured[2] - x_prior[2]])
         x_hat = x_prior + gain @ innovation
         if not (np.all(np.isfinite(x_hat)) and np.all(np.isfinite(covariance))):
             raise InvalidArgumentError(f"state estimate must be finite, got {x_hat.tolist()}")
-        return EstimatorProposal(x_hat, covariance, torques, steady_period)
+        return EstimatorProposal(x_hat, covariance, torques, steady)
 
     def commit(self, proposal: EstimatorProposal, *, u_command: float) -> None:
         """Make ``proposal`` the estimator's state; ``u_command`` (N m) is the command sent for it."""
@@ -318,4 +324,4 @@ class StateEstimator:
         self.covariance = proposal.covariance.copy()
         self.torques = proposal.torques
         self._last_command = finite_scalar("u_command", u_command)
-        self.steady_period = proposal.steady_period
+        self.steady = proposal.steady
