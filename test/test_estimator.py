@@ -281,3 +281,20 @@ def test_another_stamp_interval_runs_the_covariance_until_it_is_steady_again():
     for k in range(401, 1000):
         step(k, T)
     assert estimator.steady
+
+
+def test_reconfigure_builds_or_drops_the_estimator_from_the_next_step():
+    config = ControllerConfig(lambda_=100.0, eta=100.0, basis_count=5, reference_ramp_time=1.0)
+    controller = FlexibleJointController(config)
+    for k in range(5):
+        controller.step(np.array([0.01, 0.0, 0.01, 0.0]), k * T)
+    assert controller.estimator is None
+    controller.reconfigure(config.with_values(state_estimator="kalman", state_estimator_angle_noise=1.0))
+    assert controller.estimator is not None and controller.estimator.x_hat is None
+    measured = np.array([0.02, 0.5, 0.021, 0.4])
+    out = controller.step(measured, 5 * T)
+    # A fresh filter starts from the measurement: z is that of the measured state.
+    np.testing.assert_array_equal(controller.estimator.x_hat, measured)
+    assert out.z[1] == measured[1]
+    controller.reconfigure(config)
+    assert controller.estimator is None
