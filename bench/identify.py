@@ -32,8 +32,10 @@ from pathlib import Path
 import numpy as np
 
 from fjr_control.analysis.identify import PARAMETERS, identify, offline_excitation_run
-from fjr_control.core import ControllerConfig, PlantParameters, RigConfig, run_closed_loop
+from fjr_control.closed_loop import run_closed_loop
+from fjr_control.core import ControllerConfig, PlantParameters
 from fjr_control.scenario import load_scenario
+from fjr_plant_sim.rig import RigConfig
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 DEFAULT = PlantParameters()

@@ -19,6 +19,7 @@ from typing import Any
 
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.estimator import EstimatorSettings
 from fjr_control.core.excitation import ExcitationSettings
 from fjr_control.core.plant import PlantParameters
 from fjr_control.core.spec import ParamSpec, check_fields, from_values, param, specs
@@ -108,7 +109,11 @@ SIM_RECONFIGURABLE = ("command_timeout",)
 
 PLANT_SPECS = specs(PlantParameters)
 CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
-    specs(ControllerConfig) + specs(ExcitationSettings) + PLANT_SPECS + specs(ControllerNodeSettings)
+    specs(ControllerConfig)
+    + specs(EstimatorSettings)
+    + specs(ExcitationSettings)
+    + PLANT_SPECS
+    + specs(ControllerNodeSettings)
 )
 _SIM_ALL = specs(SimNodeSettings)[:1] + specs(RigConfig) + PLANT_SPECS + specs(SimNodeSettings)[1:]
 SIM_SPECS: tuple[ParamSpec, ...] = tuple(
@@ -135,9 +140,9 @@ def controller_settings(values: Mapping[str, Any]) -> tuple[ControllerConfig, Co
     _known(CONTROLLER_SPECS, values)
     nominal = _built(from_values, PlantParameters, values)
     excitation = _built(from_values, ExcitationSettings, values)
-    return _built(from_values, ControllerConfig, values, nominal=nominal, excitation=excitation), _built(
-        from_values, ControllerNodeSettings, values
-    )
+    estimator = _built(from_values, EstimatorSettings, values)
+    config = _built(from_values, ControllerConfig, values, nominal=nominal, excitation=excitation, estimator=estimator)
+    return config, _built(from_values, ControllerNodeSettings, values)
 
 
 def controller_config(values: Mapping[str, Any]) -> ControllerConfig:

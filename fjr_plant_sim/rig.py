@@ -5,6 +5,12 @@ simulate the same thing. The motor clips the torque to its own
 ``effort_limit``; measurements may carry seeded Gaussian noise, encoder
 quantisation, and a delay of whole periods.
 
+Angle noise (``angle_noise_counts``, the std in encoder counts, seeded by
+``seed``): Gaussian noise added to both angles before quantisation, as
+jitter, electrical noise or a lower-grade sensor would; a rig that
+differences its angles then reports velocities with sqrt(2) times that noise
+over the period (1.5 rad/s for one count of 4096 at 1 kHz).
+
 Velocities (``velocity_source``): ``true`` reports the plant's x2, x4 (plus
 noise); ``difference`` reports what a rig without tachometers computes, the
 backward difference of the two sensed (noisy, quantised) angles over one
@@ -79,6 +85,12 @@ class RigConfig:
     velocity_filter_time: float = param(
         0.0, "time constant of a first-order low-pass on differenced velocities; 0 = none", "s", low=0.0
     )
+    angle_noise_counts: float = param(
+        0.0,
+        "standard deviation of Gaussian noise added to both angles before quantisation (needs encoder_counts > 0)",
+        "counts",
+        low=0.0,
+    )
     load_step_time: float = param(0.0, "time at which the link mass steps", "s", low=0.0)
     load_step_factor: float = param(1.0, "link mass multiplier from load_step_time on; 1 = none", "1", positive=True)
     load_periodic_amplitude: float = param(
@@ -92,6 +104,8 @@ class RigConfig:
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if self.angle_noise_counts > 0.0 and self.encoder_counts == 0:
+            raise InvalidArgumentError("angle_noise_counts > 0 needs encoder_counts > 0 (it is in counts)")
         if not isinstance(self.plant, PlantParameters):
             raise InvalidArgumentError("plant must be a PlantParameters")
 
@@ -169,6 +183,10 @@ class SimulatedRig:
             y += self._rng.normal(0.0, c.noise_std, size=4)
         if c.encoder_counts > 0:
             q = 2.0 * math.pi / c.encoder_counts
+            if c.angle_noise_counts > 0.0:
+                # Sensor noise (jitter, electrical noise) enters before the counter quantises.
+                y[0] += q * c.angle_noise_counts * self._rng.standard_normal()
+                y[2] += q * c.angle_noise_counts * self._rng.standard_normal()
             y[0] = q * np.round(y[0] / q)
             y[2] = q * np.round(y[2] / q)
         if c.velocity_source == "difference":

@@ -14,9 +14,10 @@ from typing import Any
 
 from fjr_control.core.basis import BASIS_TYPES
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.estimator import STATE_ESTIMATORS, EstimatorSettings, StateEstimator
 from fjr_control.core.excitation import ExcitationSettings
 from fjr_control.core.plant import PlantParameters
-from fjr_control.core.spec import check_fields, param
+from fjr_control.core.spec import check_fields, field_specs, param
 from fjr_control.core.surface import SURFACES
 
 CONTROL_MODES = ("asmc", "pi", "excitation")
@@ -100,6 +101,14 @@ class ControllerConfig:
     reference_ramp_time: float = param(
         0.0, "smooth start from the measured angle over this time; 0 = the report's step", "s", low=0.0
     )
+    # State estimator (core/estimator.py, issue 16): x_measured -> x_hat before z of eq. (7).
+    state_estimator: str = param(
+        "none",
+        "estimate the state from the measured angles and the applied torque before the law uses it; none = as "
+        "measured, kalman = Kalman filter on the nominal linear model of eq. (5)",
+        choices=STATE_ESTIMATORS,
+    )
+    estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
     nominal: PlantParameters = field(default_factory=PlantParameters)
     # control_mode excitation: the identification run of the bring-up (core/excitation.py, issue 14).
     excitation: ExcitationSettings = field(default_factory=ExcitationSettings)
@@ -116,11 +125,42 @@ class ControllerConfig:
             raise InvalidArgumentError("nominal must be a PlantParameters")
         if not isinstance(self.excitation, ExcitationSettings):
             raise InvalidArgumentError("excitation must be an ExcitationSettings")
+        if not isinstance(self.estimator, EstimatorSettings):
+            raise InvalidArgumentError("estimator must be an EstimatorSettings")
+        if self.state_estimator != "none":
+            StateEstimator(self.estimator, self.nominal)  # refuses settings without a steady filter
 
     def with_values(self, **values: Any) -> ControllerConfig:
-        """A validated copy with some fields changed (unknown names refused)."""
-        known = {item.name for item in fields(self)}
-        unknown = sorted(set(values) - known)
+        """A validated copy with some settings changed, by field name or by ROS name (unknown names refused).
+
+        The nested settings take their ROS names: ``state_estimator_angle_noise=1.0`` changes
+        ``estimator.angle_noise``, ``excitation_amplitude=0.3`` ``excitation.amplitude``.
+        """
+        own = {item.name for item in fields(self)}
+        nested: dict[str, dict[str, Any]] = {}
+        top: dict[str, Any] = {}
+        unknown = []
+        for name, value in values.items():
+            if name in own:
+                top[name] = value
+                continue
+            for attribute in ("estimator", "excitation", "nominal"):
+                field_name = _ros_field(type(getattr(self, attribute)), name)
+                if field_name is not None:
+                    nested.setdefault(attribute, {})[field_name] = value
+                    break
+            else:
+                unknown.append(name)
         if unknown:
-            raise InvalidArgumentError(f"unknown controller settings: {', '.join(unknown)}")
-        return replace(self, **values)
+            raise InvalidArgumentError(f"unknown controller settings: {', '.join(sorted(unknown))}")
+        for attribute, changes in nested.items():
+            top[attribute] = replace(getattr(self, attribute), **changes)
+        return replace(self, **top)
+
+
+def _ros_field(cls: type, ros_name: str) -> str | None:
+    """The field of ``cls`` whose ROS name is ``ros_name``, if any."""
+    for field_name, spec in field_specs(cls):
+        if spec.name == ros_name:
+            return field_name
+    return None

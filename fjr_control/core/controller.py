@@ -3,7 +3,8 @@
 It turns x into the linearised coordinates z of eq. (7) with the *nominal*
 parameters, builds the reference at the first state it sees (t = 0 there),
 and runs either the adaptive sliding law (``asmc``) or the report's PI
-baseline (``pi``).
+baseline (``pi``). With ``state_estimator: kalman`` the measured x is first
+replaced by the estimate of core/estimator.py (committed only with the step).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from fjr_control.core.bias import AccelerationBiasEstimator
 from fjr_control.core.config import BASIS_FIELDS, ControllerConfig
 from fjr_control.core.coordinates import drift_term, linearising_coordinates
 from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
+from fjr_control.core.estimator import EstimatorProposal, StateEstimator
 from fjr_control.core.excitation import ExcitationRun
 from fjr_control.core.law import AdaptiveSlidingLaw
 from fjr_control.core.pi import PIController
@@ -71,7 +73,13 @@ class FlexibleJointController:
         self.pi = PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
         self.envelope, self.bounds = safety_limits(config)
         self.excitation_run = ExcitationRun(config.excitation, config.nominal, effort_limit=config.effort_limit)
+        self.estimator = self._build_estimator(config)
         self.restart()
+
+    @staticmethod
+    def _build_estimator(config: ControllerConfig) -> StateEstimator | None:
+        """The state estimator of issue 16 (core/estimator.py), or None for ``state_estimator: none``."""
+        return StateEstimator(config.estimator, config.nominal) if config.state_estimator != "none" else None
 
     @staticmethod
     def _build_law(config: ControllerConfig) -> tuple[AdaptiveSlidingLaw, AccelerationBiasEstimator | None]:
@@ -102,6 +110,8 @@ class FlexibleJointController:
             self.bias.reset()
         self.pi.reset()
         self.excitation_run.restart()
+        if self.estimator is not None:
+            self.estimator.reset()
 
     @property
     def started(self) -> bool:
@@ -129,10 +139,17 @@ class FlexibleJointController:
                     )
                 PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
             ExcitationRun(config.excitation, config.nominal, effort_limit=config.effort_limit)
+            estimator_changed = (config.state_estimator, config.estimator, config.nominal) != (
+                old.state_estimator,
+                old.estimator,
+                old.nominal,
+            )
+            # A new estimator restarts from the next measurement.
+            estimator = self._build_estimator(config) if estimator_changed else self.estimator
             limits = safety_limits(config)
         except (ArithmeticError, MemoryError) as exc:
             raise InvalidArgumentError(f"these settings cannot be built: {type(exc).__name__}: {exc}") from exc
-        return Reconfiguration(config=config, rebuild=rebuild, law=law, bias=bias, limits=limits)
+        return Reconfiguration(config=config, rebuild=rebuild, law=law, bias=bias, limits=limits, estimator=estimator)
 
     def apply(self, change: Reconfiguration) -> None:
         """Apply a ``prepare``d configuration from the next step on (see ``reconfigure``)."""
@@ -157,6 +174,7 @@ class FlexibleJointController:
                 config.excitation, config.nominal, effort_limit=config.effort_limit
             )
         self.envelope, self.bounds = change.limits
+        self.estimator = change.estimator
 
     def reconfigure(self, config: ControllerConfig) -> None:
         """Apply new settings from the next step on.
@@ -225,6 +243,13 @@ class FlexibleJointController:
         if u_applied is not None:
             u_applied = finite_scalar("u_applied", u_applied)
         yd = reference.derivatives(t)
+        # --- state estimator (issue 16): x_measured -> x_hat; committed once the step is accepted.
+        estimate: EstimatorProposal | None = None
+        if self.estimator is not None:
+            # The learnt z3 model error (core/bias.py) is a known input of the link acceleration.
+            d3 = float(self.bias.w @ self.law.basis.evaluate(t)) if self.bias is not None else 0.0
+            estimate = self.estimator.propose(x, dt, u_applied=u_applied, link_accel_correction=d3)
+            x = finite_vector("x_hat", estimate.x_hat, 4)
         z = linearising_coordinates(x, c.nominal)
         e = finite_vector("e", z - yd[:4], 4)
         if c.control_mode == "pi":
@@ -232,12 +257,14 @@ class FlexibleJointController:
             pi_step = self.pi.propose(float(e[0]), dt)
             self._commit(stamp, t, reference)
             u = self.pi.commit(pi_step)
+            self._commit_estimate(estimate, u)
             return ControlOutput(
                 t, dt, yd, z, e, s, ebar, math.nan, math.nan, u, self.pi.last_raw, 0.0, u != self.pi.last_raw
             )
         if c.control_mode == "excitation":  # issue 14: the identification run, no tracking (core/excitation.py)
             self._commit(stamp, t, reference)  # the state passed every check: the run's step is its commit
             ex = self.excitation_run.step(x, t)
+            self._commit_estimate(estimate, ex.u)
             yd = np.array([self.excitation_run.start_angle, 0.0, 0.0, 0.0, 0.0])
             nan = math.nan
             return ControlOutput(t, dt, yd, z, z - yd[:4], nan, nan, nan, nan, ex.u, ex.u_raw, 0.0, ex.saturated)
@@ -268,9 +295,15 @@ class FlexibleJointController:
             assert self.bias is not None
             self.bias.commit(bias_step)
         out = self.law.commit(law_step)
+        self._commit_estimate(estimate, out.u)
         return ControlOutput(
             t, dt, yd, z, e, out.s, out.ebar, out.f_hat, out.m_hat, out.u, out.u_raw, out.u_robust, out.saturated
         )
+
+    def _commit_estimate(self, estimate: EstimatorProposal | None, u: float) -> None:
+        """The step is accepted: the estimator takes its proposal, with the command it gave."""
+        if estimate is not None and self.estimator is not None:
+            self.estimator.commit(estimate, u_command=u)
 
     def _commit(self, stamp: float, t: float, reference: SineReference | SmoothStartReference) -> None:
         if self.start_stamp is None:
@@ -288,6 +321,7 @@ class Reconfiguration:
     law: AdaptiveSlidingLaw | None
     bias: AccelerationBiasEstimator | None
     limits: tuple[SafetyEnvelope, EstimateBounds]
+    estimator: StateEstimator | None  # the one to use from the next step (rebuilt when its settings changed)
 
 
 def safety_limits(config: ControllerConfig) -> tuple[SafetyEnvelope, EstimateBounds]:
