@@ -5,12 +5,22 @@ simulate the same thing. The motor clips the torque to its own
 ``effort_limit``; measurements may carry seeded Gaussian noise, encoder
 quantisation, and a delay of whole periods.
 
+Angle noise (``angle_noise_counts``, the std in encoder counts, seeded by
+``seed``): Gaussian noise added to both angles before quantisation, as
+jitter, electrical noise or a lower-grade sensor would; a rig that
+differences its angles then reports velocities with sqrt(2) times that noise
+over the period (1.5 rad/s for one count of 4096 at 1 kHz).
+
 Velocities (``velocity_source``): ``true`` reports the plant's x2, x4 (plus
 noise); ``difference`` reports what a rig without tachometers computes, the
 backward difference of the two sensed (noisy, quantised) angles over one
 period, optionally through a first-order low-pass of time constant
 ``velocity_filter_time`` (discrete: v += T/(tau + T) (v_diff - v)). With 4096
 counts per turn a difference at 1 ms is quantised to 1.53 rad/s.
+
+Friction (``link_friction`` b1, ``motor_friction`` b3, default 0): viscous
+torques -b1 x2 on the link and -b3 x4 on the motor added to eq. (5), as a
+real rig has; the controller's nominal model has none.
 
 Load (the link mass M of eq. (5), i.e. the gravity torque M g L; I is held):
 M(t) = M * (``load_step_factor`` if t >= ``load_step_time``)
@@ -75,15 +85,27 @@ class RigConfig:
     velocity_filter_time: float = param(
         0.0, "time constant of a first-order low-pass on differenced velocities; 0 = none", "s", low=0.0
     )
+    angle_noise_counts: float = param(
+        0.0,
+        "standard deviation of Gaussian noise added to both angles before quantisation (needs encoder_counts > 0)",
+        "counts",
+        low=0.0,
+    )
     load_step_time: float = param(0.0, "time at which the link mass steps", "s", low=0.0)
     load_step_factor: float = param(1.0, "link mass multiplier from load_step_time on; 1 = none", "1", positive=True)
     load_periodic_amplitude: float = param(
         0.0, "link mass varies as M (1 + a sin(w t)); this is a", "1", low=0.0, high=0.95
     )
     load_periodic_frequency: float = param(0.0, "w of the periodic link-mass variation", "rad/s")
+    link_friction: float = param(0.0, "viscous friction b1 on the link (torque -b1 x2); 0 = none", "N m s/rad", low=0.0)
+    motor_friction: float = param(
+        0.0, "viscous friction b3 on the motor (torque -b3 x4); 0 = none", "N m s/rad", low=0.0
+    )
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if self.angle_noise_counts > 0.0 and self.encoder_counts == 0:
+            raise InvalidArgumentError("angle_noise_counts > 0 needs encoder_counts > 0 (it is in counts)")
         if not isinstance(self.plant, PlantParameters):
             raise InvalidArgumentError("plant must be a PlantParameters")
 
@@ -102,7 +124,13 @@ class SimulatedRig:
 
     def __init__(self, config: RigConfig) -> None:
         self.config = config
-        self.integrator = PlantIntegrator(config.plant, period=config.period, max_step=config.max_step)
+        self.integrator = PlantIntegrator(
+            config.plant,
+            period=config.period,
+            max_step=config.max_step,
+            link_friction=config.link_friction,
+            motor_friction=config.motor_friction,
+        )
         self._rng = np.random.default_rng(config.seed)
         self.reset()
 
@@ -155,6 +183,10 @@ class SimulatedRig:
             y += self._rng.normal(0.0, c.noise_std, size=4)
         if c.encoder_counts > 0:
             q = 2.0 * math.pi / c.encoder_counts
+            if c.angle_noise_counts > 0.0:
+                # Sensor noise (jitter, electrical noise) enters before the counter quantises.
+                y[0] += q * c.angle_noise_counts * self._rng.standard_normal()
+                y[2] += q * c.angle_noise_counts * self._rng.standard_normal()
             y[0] = q * np.round(y[0] / q)
             y[2] = q * np.round(y[2] / q)
         if c.velocity_source == "difference":
