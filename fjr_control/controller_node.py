@@ -22,6 +22,7 @@ from __future__ import annotations
 import array
 import math
 import os
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -46,6 +47,7 @@ from fjr_control.core.controller import FlexibleJointController, Reconfiguration
 from fjr_control.core.errors import EstimateBoundError, EstimatesFileError, FjrError, ImplausibleStateError
 from fjr_control.core.safety import ImplausibleRun
 from fjr_control.core.stamps import StampAction, StampPolicy
+from fjr_control.health import HealthWindow
 from fjr_control.lifecycle import FAILURE, SUCCESS, current_state, transition
 from fjr_control.node_runtime import format_exception, logger, run
 from fjr_control.parameters import CONTROLLER_SPECS, ControllerNodeSettings, controller_settings
@@ -109,6 +111,8 @@ class ControllerNode(LifecycleNode):
         self.active = False
         self.enabled = bool(self._values["start_enabled"])
         self.implausible = ImplausibleRun(0)  # the disarm rule, from implausible_disarm at configure
+        self.health = HealthWindow()
+        self._health_since = time.monotonic()
         self.faults = dict.fromkeys(_FAULTS, 0)
         self._reported = dict(self.faults)  # as of the last diagnostics message
         self.stamps = StampPolicy()
@@ -345,11 +349,13 @@ class ControllerNode(LifecycleNode):
         self.faults["callback_error"] += 1
 
     def _on_state(self, msg: JointState) -> None:
+        started = time.perf_counter()
         try:
             self._control(msg)
         except Exception as exc:  # whatever failed, the motor gets zero and the node runs on
             self._fault("step_error", f"control step failed: {format_exception(exc)}; zero effort")
             self._publish_command(msg.header.stamp, 0.0)
+        self.health.callback(time.perf_counter() - started)
 
     def _control(self, msg: JointState) -> None:
         """One state: checked completely before the stamp rules or the law see it."""
@@ -422,6 +428,7 @@ class ControllerNode(LifecycleNode):
             self._publish_command(stamp, 0.0)
             return
         self._publish_command(stamp, out.u)
+        self.health.stepped(stamp=stamp_ns(stamp) * 1e-9, saturated=out.saturated, deflection=x[0] - x[2], s=out.s)
         if self._state_pub is None or not self._state_pub.get_subscription_count():
             return  # nobody records the internals: save building the record
         yd, e = out.yd, out.e
@@ -481,9 +488,43 @@ class ControllerNode(LifecycleNode):
         status.values.append(KeyValue(key="armed", value=str(self.enabled).lower()))
         status.values.append(KeyValue(key="lifecycle_state", value=lifecycle))
         status.values.append(KeyValue(key="envelope_disarmed", value=str(self.implausible.tripped).lower()))
-        msg = DiagnosticArray(status=[status])
+        msg = DiagnosticArray(status=[status, self._health_status(lifecycle)])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(msg)
+
+    def _health_status(self, lifecycle: str) -> DiagnosticStatus:
+        """Step rate and time, saturation, deflection, |s|, the estimates (fjr_control/health.py)."""
+        now = time.monotonic()
+        period, self._health_since = now - self._health_since, now
+        status = DiagnosticStatus(name=f"{self.get_name()}: health", hardware_id=self.get_name())
+        controller = self.controller
+        estimates: dict[str, float] = {}
+        ratios: dict[str, float] = {}
+        limit = math.inf
+        if controller is not None:
+            law, root = controller.law, math.sqrt(controller.law.basis.period)
+            # |w| / sqrt(T): the RMS of the estimate over one basis period (orthonormal basis).
+            estimates = {"f_hat_rms": float(np.linalg.norm(law.w_f)) / root}
+            estimates["m_hat_rms"] = float(np.linalg.norm(law.w_m)) / root
+            w_3 = None if controller.bias is None else controller.bias.w
+            if w_3 is not None:
+                estimates["z3_bias_rms"] = float(np.linalg.norm(w_3)) / root
+            ratios = controller.bounds.ratios(
+                w_f=law.w_f,
+                w_m=law.w_m,
+                integral_term=controller.config.lambda_**4 * law.integral_e,
+                period=law.basis.period,
+                w_3=w_3,
+            )
+            limit = controller.envelope.deflection_limit
+        level, reasons, values = self.health.summary(
+            period=max(period, 1e-9), deflection_limit=limit, estimates=estimates, ratios=ratios
+        )
+        status.level = DiagnosticStatus.WARN if level else DiagnosticStatus.OK
+        status.message = "; ".join(reasons) if reasons else ("healthy" if lifecycle == "active" else lifecycle)
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        status.values.append(KeyValue(key="lifecycle_state", value=lifecycle))
+        return status
 
     def _publish_command(self, stamp: Time, u: float) -> None:
         if self._command_pub is None:

@@ -7,6 +7,7 @@ core, started at the first state after activation.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from faultkit import Rig, probe_fixture, stamp_ns, state_msg  # noqa: F401
 
 from fjr_control.core import FlexibleJointController
@@ -197,3 +198,45 @@ def test_warm_start_round_trip_corrupt_and_incompatible_files(launcher, probe, t
     assert controller.output.count("learnt state refused, cold start") == 2
     assert "basis_count" in controller.output
     assert controller.running
+
+
+def health(rig):
+    """The values of the latest health status on diagnostics, and its level."""
+    for msg in reversed(rig.diagnostics):
+        for status in msg.status:
+            if status.name.endswith(": health"):
+                return status.level, {kv.key: kv.value for kv in status.values}
+    return None, {}
+
+
+def test_health_on_diagnostics(launcher, probe):
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    rig = Rig(probe)
+    launcher.start("fjr_controller", "--ros-args", "-p", "effort_limit:=1.0e6")
+    rig.wait_ready()
+    rng = np.random.default_rng(5)
+    deflections = []
+    for k in range(200):
+        x = rng.normal(0.0, 1e-3, size=4)
+        deflections.append(abs(x[0] - x[2]))
+        rig.exchange(state_msg(k * PERIOD_NS, x))
+    probe.spin_until(
+        lambda: float(health(rig)[1].get("step_rate", "0")) > 0.0, timeout=10.0, what="a health status with steps"
+    )
+    # Every step of a period is in one status: sum the periods that saw steps.
+    seen = [
+        {kv.key: kv.value for kv in s.values}
+        for m in rig.diagnostics
+        for s in m.status
+        if s.name.endswith(": health") and float({kv.key: kv.value for kv in s.values}["step_rate"]) > 0.0
+    ]
+    for values in seen:
+        assert 0.0 < float(values["step_time_p50_ms"]) <= float(values["step_time_p99_ms"])
+        assert 0.0 <= float(values["saturated_share"]) <= 1.0
+        assert float(values["max_deflection"]) <= max(deflections) * (1 + 1e-5)
+        assert float(values["state_period_ms"]) == pytest.approx(0.1)  # the stamps' 0.1 ms
+        assert float(values["m_hat_rms"]) > 0.0 and values["lifecycle_state"] == "active"
+    assert max(float(v["max_deflection"]) for v in seen) == pytest.approx(max(deflections), rel=1e-5)
+    level, values = health(rig)
+    assert level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)

@@ -1,0 +1,94 @@
+"""The controller's health over one diagnostics period, for a rig operator (no rclpy here).
+
+The node reports each callback's wall time and each step's output; once a
+period ``summary`` gives the figures and a level. The thresholds (doc/interfaces.md,
+"Diagnostics"):
+
+- WARN when the step time p99 is above ``STEP_TIME_WARN`` of the states'
+  median stamp interval (the controller is close to not keeping up with the rig);
+- WARN when more than ``SATURATED_WARN`` of the steps were clipped at
+  ``effort_limit`` (the law asks for more than the motor gives: the Lyapunov
+  argument of (15) does not hold over those steps);
+- WARN when the largest spring deflection passed ``DEFLECTION_WARN`` of the
+  envelope's ``deflection_limit`` (core/safety.py);
+- WARN when a learnt quantity passed ``ESTIMATE_WARN`` of its bound
+  (core/safety.py; at 1 the controller restarts);
+- ERROR is the input status's (a failed step, runaway estimates, disarmed by
+  the envelope); this one never raises it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+STEP_TIME_WARN = 0.5  # of the median stamp interval
+SATURATED_WARN = 0.2  # share of the period's steps
+DEFLECTION_WARN = 0.5  # of deflection_limit
+ESTIMATE_WARN = 0.1  # of the bound of core/safety.py (it trips at 1)
+
+OK, WARN = 0, 1
+
+
+@dataclass
+class HealthWindow:
+    """Per-period accumulators; ``summary`` reads them and starts the next period."""
+
+    step_times: list[float] = field(default_factory=list)  # s, wall time of each state's callback
+    stamps: list[float] = field(default_factory=list)  # s, of the states stepped on
+    steps: int = 0
+    saturated: int = 0
+    max_deflection: float = 0.0  # rad, |x1 - x3|
+    max_s: float = 0.0  # |s|
+
+    def callback(self, seconds: float) -> None:
+        self.step_times.append(seconds)
+
+    def stepped(self, *, stamp: float, saturated: bool, deflection: float, s: float) -> None:
+        self.steps += 1
+        self.stamps.append(stamp)
+        self.saturated += bool(saturated)
+        self.max_deflection = max(self.max_deflection, abs(deflection))
+        if math.isfinite(s):
+            self.max_s = max(self.max_s, abs(s))
+
+    def summary(
+        self, *, period: float, deflection_limit: float, estimates: dict[str, float], ratios: dict[str, float]
+    ) -> tuple[int, list[str], dict[str, str]]:
+        """(level, reasons for a WARN, values as strings) of the period that ends now; then reset."""
+        times = np.array(self.step_times) if self.step_times else np.zeros(1)
+        p50, p99 = (float(v) for v in np.percentile(times, [50, 99]))
+        intervals = np.diff(self.stamps) if len(self.stamps) > 1 else np.zeros(0)
+        intervals = intervals[intervals > 0.0]
+        interval = float(np.median(intervals)) if intervals.size else math.nan
+        share = self.saturated / self.steps if self.steps else 0.0
+        reasons = []
+        if self.steps and math.isfinite(interval) and p99 > STEP_TIME_WARN * interval:
+            reasons.append(
+                f"step time p99 {p99 * 1e3:.3g} ms > {STEP_TIME_WARN:g} of the period {interval * 1e3:.3g} ms"
+            )
+        if share > SATURATED_WARN:
+            reasons.append(f"{share:.0%} of the steps saturated")
+        if self.max_deflection > DEFLECTION_WARN * deflection_limit:
+            reasons.append(f"spring deflection {self.max_deflection:.3g} rad near its limit {deflection_limit:.3g}")
+        near = [k for k, v in ratios.items() if not v <= ESTIMATE_WARN]
+        if near:
+            reasons.append(f"{', '.join(near)} past {ESTIMATE_WARN:g} of the bound")
+        values = {
+            "step_rate": f"{self.steps / period:.6g}",  # steps per second of the period
+            "step_time_p50_ms": f"{p50 * 1e3:.4g}",
+            "step_time_p99_ms": f"{p99 * 1e3:.4g}",
+            "state_period_ms": f"{interval * 1e3:.4g}",
+            "saturated_share": f"{share:.4g}",
+            "max_deflection": f"{self.max_deflection:.6g}",
+            "max_abs_s": f"{self.max_s:.6g}",
+            **{k: f"{v:.6g}" for k, v in estimates.items()},
+            **{f"{k}_of_bound": f"{v:.3g}" for k, v in ratios.items()},
+        }
+        self.step_times.clear()
+        self.stamps.clear()
+        self.steps = self.saturated = 0
+        self.max_deflection = self.max_s = 0.0
+        return (WARN if reasons else OK), reasons, values
