@@ -5,18 +5,17 @@ from __future__ import annotations
 import json
 import re
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
-LIB = Path(sys.prefix) / "lib" / "fjr_control"
+from fjr_control.supervisor import find_executable
 
 
 def run_controller_and_sim(config: Path, duration: float, env: dict[str, str], *, summary: str, timeout: float) -> Any:
     """Both nodes on ``config`` for ``duration`` s of simulated time; the JSON after ``summary`` in the sim's log."""
     args = ["--ros-args", "--params-file", str(config)]
     controller = subprocess.Popen(
-        [str(LIB / "fjr_controller"), *args],
+        [str(find_executable("fjr_controller")), *args],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -24,7 +23,7 @@ def run_controller_and_sim(config: Path, duration: float, env: dict[str, str], *
     )
     try:
         out = subprocess.run(
-            [str(LIB / "fjr_plant_sim"), *args, "-p", f"duration:={duration!r}"],
+            [str(find_executable("fjr_plant_sim")), *args, "-p", f"duration:={duration!r}"],
             env=env,
             capture_output=True,
             text=True,

@@ -2,7 +2,7 @@
 
 Event driven: each ``joint_states`` message is one control step and one
 ``joint_commands`` message stamped with the state's stamp (effort of
-``motor_joint``), plus one ``fjr_controller/state`` record (topics.py). The
+``motor_joint``), plus one ``fjr_controller/state`` record (wire.py). The
 time of the law is the message stamp, so the node works the same with
 ``use_sim_time`` and with wall time.
 
@@ -36,26 +36,23 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 
-from fjr_control import topics
+from fjr_control import wire
 from fjr_control.core.controller import FlexibleJointController, Reconfiguration
 from fjr_control.core.errors import EstimateBoundError, FjrError, ImplausibleStateError
 from fjr_control.node_runtime import format_exception, logger, run
 from fjr_control.parameters import CONTROLLER_SPECS, controller_config
 from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merge_checked, refused
+from fjr_control.ros_wire import float64_record, qos_profile
+from fjr_control.ros_wire import time_ns as stamp_ns
 
 NODE_NAME = "fjr_controller"
-ENABLE_SERVICE = "fjr_controller/enable"
-QOS_DEPTH = 10  # reliable, keep last: lockstep must not lose a message
-# Writers keep more: a reliable reader that falls behind under load (a recorder) gets
-# retransmissions only of what is still in the writer's history.
-PUBLISH_DEPTH = 10_000  # ~1 MB a topic at most; a recorder may lag seconds of a 0.1 ms run
+ENABLE_SERVICE = wire.ENABLE_SERVICE
 FINAL_ACK_TIMEOUT = 1.0  # s to wait for the readers to acknowledge the zero-effort last command
-_MODE_CODE = {"asmc": 0.0, "pi": 1.0}
 STALE_RESTART = 3  # states in a row behind the last stamp that mean a new timeline, not a stray message
-DIAGNOSTICS_TOPIC = "diagnostics"
+DIAGNOSTICS_TOPIC = wire.DIAGNOSTICS
 DIAGNOSTICS_PERIOD = 1.0  # s, steady clock
 _FAULTS = (
     "bad_state",
@@ -70,18 +67,6 @@ _FAULTS = (
 )
 # Faults that mean the controller itself failed, not its input: ERROR on diagnostics.
 _ERRORS = frozenset(("estimate_bound", "step_error", "callback_error"))
-
-
-def float64_record(label: str, size: int) -> Float64MultiArray:
-    """A Float64MultiArray with the one-dimensional layout of topics.py."""
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=size)]
-    msg.data = array.array("d", [0.0] * size)
-    return msg
-
-
-def stamp_ns(stamp: Time) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 class ControllerNode(Node):
@@ -107,21 +92,29 @@ class ControllerNode(Node):
         self._pending: tuple[dict[str, Any], Reconfiguration] | None = None
 
         self._command = JointState()
-        self._command.name = [topics.MOTOR_JOINT]
+        self._command.name = [wire.MOTOR_JOINT]
         self._command.effort = array.array("d", [0.0])
-        self._record = float64_record(topics.CONTROLLER_STATE_LAYOUT.label, len(topics.CONTROLLER_STATE_LAYOUT.fields))
-        self._command_pub = self.create_publisher(JointState, topics.JOINT_COMMANDS, PUBLISH_DEPTH)
-        self._state_pub = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATE, PUBLISH_DEPTH)
+        self._record = float64_record(wire.CONTROLLER_STATE_LAYOUT)
+        publish = qos_profile(wire.PUBLISH_QOS)
+        self._command_pub = self.create_publisher(JointState, wire.JOINT_COMMANDS, publish)
+        self._state_pub = self.create_publisher(Float64MultiArray, wire.CONTROLLER_STATE, publish)
         self._ros2_control_pub = None
         self._ros2_control_msg = Float64MultiArray()
         self._ros2_control_msg.data = array.array("d", [0.0])
         if self._values["ros2_control_topic"]:
             self._ros2_control_pub = self.create_publisher(
-                Float64MultiArray, self._values["ros2_control_topic"], QOS_DEPTH
+                Float64MultiArray, self._values["ros2_control_topic"], qos_profile(wire.COMMAND_QOS)
             )
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, self._values["state_queue_depth"])
+        self.create_subscription(
+            JointState,
+            wire.JOINT_STATES,
+            self._on_state,
+            qos_profile(wire.state_qos(self._values["state_queue_depth"])),
+        )
         self.create_service(SetBool, ENABLE_SERVICE, self._on_enable)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, qos_profile(wire.DIAGNOSTICS_QOS)
+        )
         # Steady clock: a paused sim clock must not silence the fault report.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
@@ -129,7 +122,7 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._apply_parameters)
         logger(self).info(
             f"{self.controller.config.control_mode} controller ready, "
-            f"{'armed' if self.enabled else 'disarmed'}: {topics.JOINT_STATES} -> {topics.JOINT_COMMANDS}"
+            f"{'armed' if self.enabled else 'disarmed'}: {wire.JOINT_STATES} -> {wire.JOINT_COMMANDS}"
             + (f" and {self._values['ros2_control_topic']}" if self._ros2_control_pub else "")
         )
 
@@ -174,7 +167,7 @@ class ControllerNode(Node):
         if self._names is not None and names == self._names:
             return True
         try:
-            self._link, self._motor = names.index(topics.LINK_JOINT), names.index(topics.MOTOR_JOINT)
+            self._link, self._motor = names.index(wire.LINK_JOINT), names.index(wire.MOTOR_JOINT)
         except ValueError:
             return False
         self._names = list(names)
@@ -204,8 +197,7 @@ class ControllerNode(Node):
         if not self._find_joints(names) or len(position) != n or len(velocity) != n:
             self._fault(
                 "bad_state",
-                f"joint_states without {topics.LINK_JOINT} and {topics.MOTOR_JOINT} "
-                "positions and velocities: no command",
+                f"joint_states without {wire.LINK_JOINT} and {wire.MOTOR_JOINT} positions and velocities: no command",
             )
             return
         i, j = self._link, self._motor
@@ -268,34 +260,8 @@ class ControllerNode(Node):
         self._publish_command(stamp, out.u)
         if not self._state_pub.get_subscription_count():
             return  # nobody records the internals: save building the record
-        yd, e = out.yd, out.e
-        self._record.data = array.array(
-            "d",
-            (
-                stamp.sec,
-                stamp.nanosec,
-                out.t,
-                out.dt,
-                yd[0],
-                yd[1],
-                yd[2],
-                yd[3],
-                yd[4],
-                x[0],
-                e[0],
-                e[1],
-                e[2],
-                e[3],
-                out.s,
-                out.ebar,
-                out.f_hat,
-                out.m_hat,
-                out.u,
-                out.u_raw,
-                out.u_robust,
-                1.0 if out.saturated else 0.0,
-                _MODE_CODE[self.controller.config.control_mode],
-            ),
+        self._record.data = wire.pack_controller_state(
+            stamp, out, x[0], wire.CONTROL_MODE_CODES[self.controller.config.control_mode]
         )
         self._state_pub.publish(self._record)
 

@@ -1,4 +1,4 @@
-"""``fjr demo``: the report's experiment end to end over real ROS 2 topics.
+"""``fjr demo``: the report's experiment end to end over real ROS 2 wire.
 
 For each control mode (the adaptive law, then the PI baseline) it starts
 fjr_recorder, fjr_controller and fjr_plant_sim (lockstep) as separate
@@ -24,15 +24,15 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from fjr_control import topics
+from fjr_control import wire
 from fjr_control.core.errors import FjrError
+from fjr_control.ros_wire import qos_profile, time_ns
 from fjr_control.supervisor import ManagedProcess, find_executable
 
-RECORDED = (topics.JOINT_STATES, topics.JOINT_COMMANDS, topics.CONTROLLER_STATE, topics.GROUND_TRUTH)
+RECORDED = wire.RUN_TOPICS
 
 
 class DemoError(FjrError):
@@ -56,29 +56,28 @@ class Watcher:
         self.node = Node("fjr_demo", context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
-        reliable = QoSProfile(depth=10_000, reliability=ReliabilityPolicy.RELIABLE)  # type: ignore[no-untyped-call]
+        reliable = qos_profile(wire.PUBLISH_QOS)  # as deep as the writers: the watcher must see every command
         self.sim_time = 0.0
         self.states = 0
         self.commands = 0
         self.last_command_ns = -1
-        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, 10)
-        self.node.create_subscription(JointState, topics.JOINT_STATES, self._on_state, reliable)
-        self.node.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_command, reliable)
+        self.node.create_subscription(Clock, wire.CLOCK, self._on_clock, qos_profile(wire.CLOCK_QOS))
+        self.node.create_subscription(JointState, wire.JOINT_STATES, self._on_state, reliable)
+        self.node.create_subscription(JointState, wire.JOINT_COMMANDS, self._on_command, reliable)
 
     def _on_clock(self, msg: Clock) -> None:
-        self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
+        self.sim_time = wire.ns_seconds(time_ns(msg.clock))
 
     def _on_state(self, msg: JointState) -> None:
         self.states += 1
 
     def _on_command(self, msg: JointState) -> None:
         self.commands += 1
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        self.last_command_ns = max(self.last_command_ns, stamp_ns)
+        self.last_command_ns = max(self.last_command_ns, time_ns(msg.header.stamp))
 
     def subscribed(self, topic: str, count: int = 1) -> bool:
         # count_subscribers includes the watcher's own reader on the topics it reads: leave it out.
-        own = 1 if topic in (topics.JOINT_STATES, topics.JOINT_COMMANDS, topics.CLOCK) else 0
+        own = 1 if topic in (wire.JOINT_STATES, wire.JOINT_COMMANDS, wire.CLOCK) else 0
         return self.node.count_subscribers(topic) - own >= count
 
     def spin_until(
@@ -212,7 +211,7 @@ def run_mode(
         )
         start("fjr_controller", "--params-file", scenario, "-p", f"control_mode:={mode}", "-p", "use_sim_time:=true")
         watcher.spin_until(
-            lambda: watcher.subscribed(topics.JOINT_STATES, 2),
+            lambda: watcher.subscribed(wire.JOINT_STATES, 2),
             timeout=60.0,
             what="fjr_controller to subscribe",
             alive=alive,
@@ -233,7 +232,7 @@ def run_mode(
             raise DemoError(f"fjr_plant_sim failed ({sim.process.returncode}): {sim.output.strip().splitlines()[-1:]}")
         # Everything the sim published reaches the recorder before it is stopped: the watcher
         # receives the same reliable topics, so once it has the last command the recorder has too.
-        final_ns = round(options.duration / options.period) * round(options.period * 1e9)
+        final_ns = round(options.duration / options.period) * wire.seconds_ns(options.period)
         try:
             watcher.spin_until(lambda: watcher.last_command_ns >= final_ns, timeout=30.0, what="the last command")
         except DemoError:

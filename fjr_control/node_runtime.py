@@ -1,4 +1,4 @@
-"""How both nodes run: rclpy without its signal handlers, a spin loop that can stop.
+"""How the three nodes run: rclpy without its signal handlers, a spin loop that can stop.
 
 Our own SIGINT/SIGTERM handler only sets a flag; the spin loop checks it between callbacks.
 
@@ -6,6 +6,10 @@ rclpy's own handlers shut the context down inside the signal, after which a
 node can no longer publish; the controller must still send a last
 zero-effort command, so the handler here only sets a flag and the loop (which
 wakes at least every ``POLL`` s) ends, lets the node publish, then shuts down.
+A node that has more to do after the stop (the recorder drains what the
+middleware has already delivered, then closes its bag) gets the executor in
+``drain`` and the last word in ``close``, which runs whether or not the
+context is still up and may turn the exit status into a failure.
 """
 
 from __future__ import annotations
@@ -16,10 +20,10 @@ import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import FrameType
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
@@ -37,6 +41,17 @@ class RunnableNode(Protocol):
 
     def callback_failed(self, exc: BaseException) -> None:
         """Told of an exception that escaped one of the node's callbacks (after it was logged)."""
+
+
+@runtime_checkable
+class DrainingNode(Protocol):
+    """A node with work after the stop: spin on to drain its queues, then release what it holds."""
+
+    def drain(self, executor: Executor) -> None:
+        """After the loop ended with the context up, before ``finish``: spin ``executor`` as needed."""
+
+    def close(self) -> int | None:
+        """Last, context up or not, before the node is destroyed; a non-zero status fails the run."""
 
 
 def format_exception(exc: BaseException) -> str:
@@ -59,19 +74,34 @@ class _Stop:
         self.requested = True
 
 
-def run(name: str, make_node: Callable[[], Node], argv: Sequence[str] | None = None) -> int:
-    """Init rclpy with ``argv`` (ROS arguments included), run the node until it stops or a signal comes."""
+def run(
+    name: str,
+    make_node: Callable[[], Node],
+    argv: Sequence[str] | None = None,
+    *,
+    startup_errors: tuple[type[BaseException], ...] = (),
+    startup_status: int = 2,
+) -> int:
+    """Init rclpy with ``argv`` (ROS arguments included), run the node until it stops or a signal comes.
+
+    A node that cannot be built (FjrError, or one of ``startup_errors``) gives one line
+    ``<name>: error: <first line of the reason>`` on stderr and ``startup_status``.
+    """
     rclpy.init(args=list(sys.argv if argv is None else argv), signal_handler_options=SignalHandlerOptions.NO)
     stop = _Stop()
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
+    refused: tuple[type[BaseException], ...] = (FjrError, *startup_errors)
     try:
         node = make_node()
-    except FjrError as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr)
+    except refused as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"{name}: error: {reason}", file=sys.stderr)
         try_shutdown()
-        return 2
+        return startup_status
     runnable: RunnableNode = node  # type: ignore[assignment]
+    draining = node if isinstance(node, DrainingNode) else None
+    status: int | None = None
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     errors = 0
@@ -89,9 +119,17 @@ def run(name: str, make_node: Callable[[], Node], argv: Sequence[str] | None = N
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if ok():
-            runnable.finish()
-        executor.shutdown()
-        node.destroy_node()  # type: ignore[no-untyped-call]
-        try_shutdown()
-    return runnable.exit_code or 0
+        try:
+            if ok():
+                if draining is not None:
+                    draining.drain(executor)
+                runnable.finish()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if draining is not None:
+                status = draining.close()
+            executor.shutdown()
+            node.destroy_node()  # type: ignore[no-untyped-call]
+            try_shutdown()
+    return status or runnable.exit_code or 0

@@ -375,7 +375,8 @@ def rig_config(values: Mapping[str, Any]) -> RigConfig:
 
 
 # fjr_recorder: read-only (a bag's folder, storage and topics are fixed when it is created).
-RECORDER_TOPICS = ("joint_states", "joint_commands", "fjr_controller/state", "fjr_plant_sim/ground_truth")
+from fjr_control.wire import RUN_TOPICS as RECORDER_TOPICS  # noqa: E402 - the run's topics, defined on the wire
+
 RECORDER_SPECS = (
     ParamSpec(
         "output",

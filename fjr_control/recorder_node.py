@@ -13,37 +13,30 @@ SIGTERM close the bag completely.
 # mypy: disable-error-code="no-untyped-call"
 from __future__ import annotations
 
-import importlib
-import signal
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidTopicNameException, ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
+from fjr_control import wire
 from fjr_control.bag.writer import BagWriteError, SplitBagWriter
 from fjr_control.core.errors import FjrError
-from fjr_control.parameters import RECORDER_SPECS, ParamSpec
-from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES
+from fjr_control.node_runtime import logger, run
+from fjr_control.parameters import RECORDER_SPECS
+from fjr_control.ros_params import declare_specs, descriptor, plain
+from fjr_control.ros_wire import message_class, qos_profile
 
-# Types of the package's own topics; any other topic's type is discovered from the graph.
-KNOWN_TYPES = {
-    JOINT_STATES: "sensor_msgs/msg/JointState",
-    JOINT_COMMANDS: "sensor_msgs/msg/JointState",
-    CONTROLLER_STATE: "std_msgs/msg/Float64MultiArray",
-    GROUND_TRUTH: "std_msgs/msg/Float64MultiArray",
-}
+NODE_NAME = "fjr_recorder"
 DRAIN_WAIT = 0.05  # s a drain pass waits for one more message after a stop signal
 DRAIN_IDLE_PASSES = 3  # empty passes in a row that end the drain
 DISCOVERY_PERIOD = 0.2  # s between graph look-ups for topics whose type is not known yet
@@ -53,17 +46,8 @@ class RecorderError(FjrError):
     """The recorder cannot start with its parameters."""
 
 
-def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=spec.full_description, read_only=spec.read_only)
-    if isinstance(spec.default, float) and spec.low is not None:
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=spec.low, to_value=spec.high if spec.high is not None else sys.float_info.max)
-        ]
-    return descriptor
-
-
 def _qos_time(duration: Duration) -> QosTime:
-    sec, nsec = divmod(duration.nanoseconds, 10**9)
+    sec, nsec = wire.ns_stamp(duration.nanoseconds)
     return QosTime(int(sec), int(nsec))
 
 
@@ -82,28 +66,23 @@ def bag_qos(profile: QoSProfile) -> Qos:
     )
 
 
-def message_class(msgtype: str) -> Any:
-    """The rclpy message class of ``pkg/msg/Type``."""
-    package, _, name = msgtype.replace("/msg/", "/").partition("/")
-    try:
-        return getattr(importlib.import_module(f"{package}.msg"), name)
-    except (ImportError, AttributeError) as exc:
-        raise RecorderError(f"message type {msgtype} is not installed") from exc
-
-
 class RecorderNode(Node):
-    """Thin adapter: raw subscriptions -> SplitBagWriter."""
+    """Thin adapter: raw subscriptions -> SplitBagWriter.
+
+    A write error ends the run (exit status 1, one line on stderr) with the bag as far as it was
+    closed; a stop signal drains what the middleware has already delivered, then closes the bag.
+    """
 
     def __init__(self) -> None:
-        super().__init__("fjr_recorder")
-        values = {
-            spec.name: self.declare_parameter(spec.name, spec.default, _descriptor(spec)).value
-            for spec in RECORDER_SPECS
-        }
-        for spec in RECORDER_SPECS:
-            if spec.name != "topics":
-                spec.check(values[spec.name])
-        topics = [str(t) for t in values["topics"]]
+        super().__init__(NODE_NAME)
+        self.exit_code: int | None = None
+        self._error: str | None = None  # the first failure, printed once at close
+        # topics is a list of names, which ParamSpec.check (lists of numbers) does not cover.
+        specs = [spec for spec in RECORDER_SPECS if spec.name != "topics"]
+        topics_spec = next(spec for spec in RECORDER_SPECS if spec.name == "topics")
+        values = declare_specs(self, specs)
+        given = plain(self.declare_parameter("topics", topics_spec.default, descriptor(topics_spec)).value)
+        topics = [str(t) for t in given]
         if not topics or any(not t for t in topics):
             raise RecorderError(f"topics must be a non-empty list of topic names, got {topics!r}")
         output = values["output"] or time.strftime("fjr_run_%Y%m%d-%H%M%S")
@@ -115,41 +94,61 @@ class RecorderNode(Node):
         self.received = 0
         self._subscribe_known()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._split_timer = self.create_timer(values["split_period"], self.writer.split, clock=steady)
+        self._split_timer = self.create_timer(values["split_period"], self._split, clock=steady)
         self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover, clock=steady)
-        self.get_logger().info(f"recording {names} to {output} ({values['storage']})")
+        logger(self).info(f"recording {names} to {output} ({values['storage']})")
+
+    def _fail(self, exc: BaseException) -> None:
+        """Stop the run with status 1; the first reason is printed when the bag is closed."""
+        if self._error is None:
+            text = str(exc).splitlines()
+            self._error = text[0] if text else type(exc).__name__
+        self.exit_code = 1
+
+    def callback_failed(self, exc: BaseException) -> None:
+        """An exception escaped a callback (the runtime has logged it): the recording is not trustworthy."""
+        self._fail(exc)
+
+    def _split(self) -> None:
+        try:
+            self.writer.split()
+        except FjrError as exc:
+            self._fail(exc)
 
     def _subscribe_known(self) -> None:
+        # The run's topics at once (their publishers offer reliable); any other is discovered
+        # from the graph, with the QoS its publishers offer.
         for name, given in list(self._pending.items()):
-            msgtype = KNOWN_TYPES.get(given.lstrip("/"))
-            if msgtype is not None:
-                self._subscribe(name, msgtype)
+            if given.lstrip("/") in wire.RUN_TOPICS:
+                self._subscribe(name, wire.TYPES[given.lstrip("/")])
 
     def _discover(self) -> None:
         if not self._pending:
             self._discovery.cancel()
             return
-        for name, types in self.get_topic_names_and_types():
-            if name in self._pending and types:
-                self._subscribe(name, types[0])
+        try:
+            for name, types in self.get_topic_names_and_types():
+                if name in self._pending and types:
+                    self._subscribe(name, types[0])
+        except FjrError as exc:
+            self._fail(exc)
 
     def _subscribe(self, name: str, msgtype: str) -> None:
         offered = [info.qos_profile for info in self.get_publishers_info_by_topic(name)]
         best_effort = any(p.reliability == ReliabilityPolicy.BEST_EFFORT for p in offered)
-        # Reliable + keep-all: the publisher's reliable writer waits rather than drop a sample
-        # for this reader; best effort only where a publisher offers no more.
-        requested = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST if best_effort else HistoryPolicy.KEEP_ALL,
-            depth=1000,
-            reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.VOLATILE,
-        )
+        requested = qos_profile(wire.RECORD_BEST_EFFORT_QOS if best_effort else wire.RECORD_QOS)
         connection = self.writer.add_topic(name, msgtype, qos=[bag_qos(p) for p in (offered or [requested])])
         clock = self.get_clock()
         write = self.writer.write
 
         def on_message(data: bytes) -> None:
-            write(connection, clock.now().nanoseconds, data)
+            if self.exit_code is not None:
+                return  # failed: the writer is gone
+            try:
+                write(connection, clock.now().nanoseconds, data)
+            except FjrError as exc:
+                self._fail(exc)
+                return
             self.received += 1
 
         self._raw_subscriptions.append(
@@ -162,50 +161,41 @@ class RecorderNode(Node):
         self._split_timer.cancel()
         self._discovery.cancel()
 
-    def close(self) -> None:
-        self.writer.close()
+    def drain(self, executor: Executor) -> None:
+        """After a stop signal: take what the middleware has already delivered, then stop.
 
-
-def main(args: list[str] | None = None) -> None:
-    # Our own SIGINT/SIGTERM handling: stop spinning, then drain what the middleware has
-    # already delivered (acknowledged to the publishers) before closing the bag.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop: list[int] = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda number, _frame: stop.append(number))
-    node: RecorderNode | None = None
-    status = 0
-    try:
-        node = RecorderNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop:
-            executor.spin_once(timeout_sec=0.1)
-        node.stop_timers()
+        What was delivered is acknowledged to the publishers, so it must reach the bag; the drain
+        ends after a few passes in a row that bring no message.
+        """
+        self.stop_timers()
         idle = 0
-        while idle < DRAIN_IDLE_PASSES:  # drain: until a few passes in a row take no message
-            before = node.received
+        while idle < DRAIN_IDLE_PASSES and self.exit_code is None:
+            before = self.received
             executor.spin_once(timeout_sec=DRAIN_WAIT)
-            idle = idle + 1 if node.received == before else 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (FjrError, ParameterException, InvalidTopicNameException) as exc:
-        print(f"fjr_recorder: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", file=sys.stderr)
-        status = 1
-    finally:
-        if node is not None:
-            try:
-                node.close()
-            except BagWriteError as exc:
-                print(f"fjr_recorder: error: {exc}", file=sys.stderr)
-                status = 1
-            else:
-                if not node.writer.aborted:
-                    node.get_logger().info(f"closed {node.writer.path} with {node.writer.message_count} messages")
-            node.destroy_node()
-        rclpy.try_shutdown()  # type: ignore[attr-defined]
-    sys.exit(status)
+            idle = idle + 1 if self.received == before else 0
+
+    def finish(self) -> None:
+        """Nothing to publish: the bag is closed in ``close``."""
+
+    def close(self) -> int | None:
+        """Close the bag into its final metadata.yaml; 1 (with one line on stderr) if the run failed."""
+        try:
+            self.writer.close()
+        except BagWriteError as exc:
+            self._fail(exc)
+        if self._error is not None:
+            print(f"{NODE_NAME}: error: {self._error}", file=sys.stderr)
+            return 1
+        if not self.writer.aborted:
+            logger(self).info(f"closed {self.writer.path} with {self.writer.message_count} messages")
+        return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run(
+        NODE_NAME, RecorderNode, argv, startup_errors=(ParameterException, InvalidTopicNameException), startup_status=1
+    )
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,9 +1,9 @@
 """Start the package's executables as ``ros2 run`` would, and always reap them.
 
-Used by ``fjr demo`` and by the test harness. An executable is looked up as
-ros2run does, <prefix>/lib/fjr_control/<name> with the prefix from the ament
-index (AMENT_PREFIX_PATH), falling back to this interpreter's prefix (a
-virtual environment that is not on AMENT_PREFIX_PATH).
+Used by ``fjr demo``, the test harness and the benchmarks. An executable is
+looked up as ros2run does, <prefix>/lib/fjr_control/<name> with the prefix
+from the ament index (AMENT_PREFIX_PATH), falling back to this interpreter's
+prefix (a virtual environment that is not on AMENT_PREFIX_PATH).
 """
 
 from __future__ import annotations
@@ -24,16 +24,22 @@ from fjr_control.core.errors import FjrError
 PACKAGE = "fjr_control"
 
 
-def find_executable(name: str) -> Path:
-    """Path of ``ros2 run fjr_control <name>``; FjrError if it is not installed."""
+def find_executable(name: str, *, prefix: Path | None = None) -> Path:
+    """Path of ``ros2 run fjr_control <name>``; FjrError if it is not installed.
+
+    With ``prefix`` only that install prefix is searched (a test of one given install).
+    """
     candidates = []
-    # Not indexed, or AMENT_PREFIX_PATH unset: fall back to this interpreter's prefix.
-    with contextlib.suppress(LookupError, OSError, ValueError):
-        candidates.append(Path(get_package_prefix(PACKAGE)))
-    candidates.append(Path(sys.prefix))
+    if prefix is not None:
+        candidates.append(prefix)
+    else:
+        # Not indexed, or AMENT_PREFIX_PATH unset: fall back to this interpreter's prefix.
+        with contextlib.suppress(LookupError, OSError, ValueError):
+            candidates.append(Path(get_package_prefix(PACKAGE)))
+        candidates.append(Path(sys.prefix))
     candidates = list(dict.fromkeys(candidates))
-    for prefix in candidates:
-        path = prefix / "lib" / PACKAGE / name
+    for candidate in candidates:
+        path = candidate / "lib" / PACKAGE / name
         if path.is_file() and os.access(path, os.X_OK):
             return path
     raise FjrError(f"executable {name} of {PACKAGE} not found under {', '.join(map(str, candidates))}")

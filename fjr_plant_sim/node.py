@@ -35,13 +35,13 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from fjr_control import topics
-from fjr_control.controller_node import PUBLISH_DEPTH, QOS_DEPTH, float64_record
+from fjr_control import wire
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.rig import SimulatedRig
 from fjr_control.node_runtime import logger, run
 from fjr_control.parameters import SIM_SPECS, rig_config
 from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merge_checked, refused
+from fjr_control.ros_wire import float64_record, ns_time, qos_profile, time_ns
 
 NODE_NAME = "fjr_plant_sim"
 # Everything but command_timeout is fixed for the run (the rig is built once).
@@ -66,7 +66,7 @@ class PlantSimNode(Node):
         self._check_buildable()
         self.mode: str = values["mode"]
         self.period: float = values["period"]
-        self._period_ns = round(self.period * 1e9)
+        self._period_ns = wire.seconds_ns(self.period)
         if self._period_ns < 1:
             raise InvalidArgumentError("period must be at least 1 ns")
         self._last_step = round(values["duration"] / self.period) if values["duration"] > 0.0 else -1
@@ -87,20 +87,21 @@ class PlantSimNode(Node):
         )
 
         self._state = JointState()
-        self._state.name = [topics.LINK_JOINT, topics.MOTOR_JOINT]
+        self._state.name = [wire.LINK_JOINT, wire.MOTOR_JOINT]
         self._state.position = array.array("d", [0.0, 0.0])
         self._state.velocity = array.array("d", [0.0, 0.0])
         self._state.effort = array.array("d", [0.0, 0.0])
-        self._truth = float64_record(topics.GROUND_TRUTH_LAYOUT.label, len(topics.GROUND_TRUTH_LAYOUT.fields))
+        self._truth = float64_record(wire.GROUND_TRUTH_LAYOUT)
         self._clock_msg = ClockMsg()
-        self._state_pub = self.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_DEPTH)
-        self._truth_pub = self.create_publisher(type(self._truth), topics.GROUND_TRUTH, PUBLISH_DEPTH)
+        publish = qos_profile(wire.PUBLISH_QOS)
+        self._state_pub = self.create_publisher(JointState, wire.JOINT_STATES, publish)
+        self._truth_pub = self.create_publisher(type(self._truth), wire.GROUND_TRUTH, publish)
         self._pending_stamp = (-1, -1)  # (sec, nanosec) of the state waiting for its command
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":
-            self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, 10)
+            self._clock_pub = self.create_publisher(ClockMsg, wire.CLOCK, qos_profile(wire.CLOCK_QOS))
             self._commands = self.create_subscription(
-                JointState, topics.JOINT_COMMANDS, self._on_lockstep_command, QOS_DEPTH
+                JointState, wire.JOINT_COMMANDS, self._on_lockstep_command, qos_profile(wire.COMMAND_QOS)
             )
             self._started = False
             self._started_at = math.nan
@@ -109,7 +110,7 @@ class PlantSimNode(Node):
             self.create_timer(values["resend_interval"], self._lockstep_watchdog, clock=steady)
         else:
             self._commands = self.create_subscription(
-                JointState, topics.JOINT_COMMANDS, self._on_realtime_command, QOS_DEPTH
+                JointState, wire.JOINT_COMMANDS, self._on_realtime_command, qos_profile(wire.COMMAND_QOS)
             )
             self._held = 0.0  # N m, latest valid command
             self._held_at = -math.inf  # steady time it arrived
@@ -164,7 +165,7 @@ class PlantSimNode(Node):
     def _command_effort(self, msg: JointState) -> float | None:
         """The motor_joint effort of a command, or None (counted) if it is unusable."""
         try:
-            u = msg.effort[msg.name.index(topics.MOTOR_JOINT)]
+            u = msg.effort[msg.name.index(wire.MOTOR_JOINT)]
         except (ValueError, IndexError):
             self.counts["ignored"] += 1
             return None
@@ -179,9 +180,8 @@ class PlantSimNode(Node):
         y = rig.measure()
         self._rig_stamp = stamp
         if rig.measurement_time != rig.time:
-            ns = stamp.sec * 1_000_000_000 + stamp.nanosec
-            ns -= round((rig.time - rig.measurement_time) / self.period) * self._period_ns
-            stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+            ns = time_ns(stamp) - round((rig.time - rig.measurement_time) / self.period) * self._period_ns
+            stamp = ns_time(ns)
         state = self._state
         state.header.stamp = stamp
         state.position[0], state.position[1] = y[0], y[2]
@@ -205,9 +205,7 @@ class PlantSimNode(Node):
             return
         f, m = rig.true_f_m()
         x = rig.x
-        self._truth.data = array.array(
-            "d", (stamp.sec, stamp.nanosec, rig.time, f, m, x[0], x[1], x[2], x[3], rig.applied_effort)
-        )
+        self._truth.data = wire.pack_ground_truth(stamp, rig.time, f, m, x, rig.applied_effort)
         self._truth_pub.publish(self._truth)
 
     def _resend(self) -> None:
@@ -215,8 +213,7 @@ class PlantSimNode(Node):
         self._publish_clock_and_truth()
 
     def _sim_stamp(self) -> Time:
-        ns = self.rig.step_index * self._period_ns
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        return ns_time(self.rig.step_index * self._period_ns)
 
     def _stop(self, code: int, why: str) -> None:
         if self.exit_code is None:
@@ -290,7 +287,7 @@ class PlantSimNode(Node):
         key = (stamp.sec, stamp.nanosec)
         if key != self._held_stamp:  # the first answer to a state, late or not
             now = self.get_clock().now().nanoseconds
-            self._latencies.append((now - (stamp.sec * 1_000_000_000 + stamp.nanosec)) * 1e-9)
+            self._latencies.append(wire.ns_seconds(now - time_ns(stamp)))
         self._held, self._held_at, self._held_stamp = u, time.monotonic(), key
         self._answered_any = True
 

@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 from nodeprobe import Probe
 
-from fjr_control.topics import CONTROLLER_STATE, JOINT_COMMANDS, JOINT_STATES
+from fjr_control.wire import CONTROLLER_STATE, JOINT_COMMANDS, JOINT_STATES
 
 # kind of bad input -> how many the tests fed to a node; unsafe commands seen (must stay 0).
 FED: Counter[str] = Counter()
@@ -41,13 +41,15 @@ def probe_fixture(ros_context: Any) -> Iterator[Probe]:
 
 
 def stamp_ns(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+    from fjr_control.ros_wire import time_ns
+
+    return time_ns(msg.header.stamp)
 
 
 def to_time(ns: int) -> Any:
-    from builtin_interfaces.msg import Time
+    from fjr_control.ros_wire import ns_time
 
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    return ns_time(ns)
 
 
 def state_msg(

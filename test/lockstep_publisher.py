@@ -19,17 +19,20 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from fjr_control.topics import (
-    CONTROLLER_STATE,
+from fjr_control.ros_wire import topic_class
+from fjr_control.wire import (
     CONTROLLER_STATE_LAYOUT,
-    GROUND_TRUTH,
     GROUND_TRUTH_LAYOUT,
-    JOINT_COMMANDS,
-    JOINT_STATES,
+    LINK_JOINT,
+    MOTOR_JOINT,
+    NS_PER_S,
+    RUN_TOPICS,
+    ns_stamp,
+    seconds_ns,
 )
 
 DT = 1e-3
-T0_NS = 1_700_000_000 * 10**9  # stamp of step 0
+T0_NS = 1_700_000_000 * NS_PER_S  # stamp of step 0
 
 
 def run_values(k):
@@ -42,7 +45,7 @@ def run_values(k):
     f = -40.0 * math.sin(y)
     m = 2500.0
     return {
-        "stamp_ns": T0_NS + round(t * 1e9),
+        "stamp_ns": T0_NS + seconds_ns(t),
         "t": t,
         "yd": yd,
         "y": y,
@@ -67,19 +70,20 @@ def record(layout, values):
 
 def publish_step(pubs, k):
     v = run_values(k)
-    sec, nsec = divmod(v["stamp_ns"], 10**9)
+    sec, nsec = ns_stamp(v["stamp_ns"])
     js = JointState(
-        name=["link_joint", "motor_joint"],
+        name=[LINK_JOINT, MOTOR_JOINT],
         position=[v["y"], v["x3"]],
         velocity=[v["x2"], v["x4"]],
         effort=[0.0, v["u"]],
     )
     js.header.stamp.sec, js.header.stamp.nanosec = sec, nsec
-    cmd = JointState(name=["motor_joint"], effort=[v["u"]])
+    cmd = JointState(name=[MOTOR_JOINT], effort=[v["u"]])
     cmd.header.stamp = js.header.stamp
     stamp = {"stamp_sec": float(sec), "stamp_nanosec": float(nsec)}
     state = dict(v, **stamp, dt=DT)
     truth = dict(stamp, t=v["t"], f=v["f"], m=v["m"], x1=v["y"], x2=v["x2"], x3=v["x3"], x4=v["x4"], u_applied=v["u"])
+    # In the order of RUN_TOPICS: joint_states, joint_commands, controller state, ground truth.
     pubs[0].publish(js)
     pubs[1].publish(cmd)
     pubs[2].publish(record(CONTROLLER_STATE_LAYOUT, state))
@@ -92,9 +96,7 @@ def main():
     rclpy.init()
     node = rclpy.create_node("lockstep_publisher")
     qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    types = (JointState, JointState, Float64MultiArray, Float64MultiArray)
-    names = (JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE, GROUND_TRUTH)
-    pubs = [node.create_publisher(t, n, qos) for t, n in zip(types, names, strict=True)]
+    pubs = [node.create_publisher(topic_class(name), name, qos) for name in RUN_TOPICS]
     try:
         while not all(p.get_subscription_count() for p in pubs):
             rclpy.spin_once(node, timeout_sec=0.05)

@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from fjr_control.supervisor import ManagedProcess
+from fjr_control.supervisor import ManagedProcess, find_executable
 
 PREFIX = Path(os.environ.get("FJR_INSTALL_PREFIX", sys.prefix))
 LOCK_DIR = Path(os.environ.get("FJR_DOMAIN_LOCK_DIR", "/tmp/fjr_control_domains"))
@@ -72,8 +72,8 @@ def wait_for(condition: Callable[[], Any], *, timeout: float, what: str, poll: f
 
 
 def executable_path(executable: str) -> Path:
-    """Where ``ros2 run fjr_control <executable>`` finds it."""
-    return PREFIX / "lib" / "fjr_control" / executable
+    """Where ``ros2 run fjr_control <executable>`` finds it in the install under test."""
+    return find_executable(executable, prefix=PREFIX)
 
 
 NodeProcess = ManagedProcess

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from lockstep_publisher import CONTROLLER_STATE_LAYOUT, GROUND_TRUTH_LAYOUT, T0_NS, run_values
 
-from fjr_control.topics import Layout
+from fjr_control.wire import Layout
 
 ALL = ("/joint_states", "/joint_commands", "/fjr_controller/state", "/fjr_plant_sim/ground_truth")
 STEPS = 1500  # 1.5 s at 1 ms

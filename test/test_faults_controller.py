@@ -15,7 +15,7 @@ from faultkit import FED, Rig, bad_states, check_command, probe_fixture, stamp_n
 from fjr_control.core import FlexibleJointController
 from fjr_control.core.errors import ImplausibleStateError
 from fjr_control.parameters import controller_config
-from fjr_control.topics import Layout
+from fjr_control.wire import Layout
 
 PERIOD_NS = 100_000  # 0.1 ms; stamps stay below 1 s so t is exact in either stamp arithmetic
 

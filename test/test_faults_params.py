@@ -10,7 +10,7 @@ import numpy as np
 from faultkit import FED, probe_fixture, set_atomically, state_msg  # noqa: F401
 
 from fjr_control.parameters import CONTROLLER_SPECS, SIM_SPECS
-from fjr_control.topics import JOINT_COMMANDS, JOINT_STATES
+from fjr_control.wire import JOINT_COMMANDS, JOINT_STATES
 
 # name -> bad values and the kind each stands for
 CONTROLLER_BAD = {

@@ -12,7 +12,7 @@ import time
 
 from faultkit import FED, MEASURED, check_command, probe_fixture, stamp_ns  # noqa: F401
 
-from fjr_control.topics import CLOCK, JOINT_COMMANDS, JOINT_STATES
+from fjr_control.wire import CLOCK, JOINT_COMMANDS, JOINT_STATES
 
 PERIOD = 0.005  # s, realtime period of these tests
 TIMEOUT = 0.05  # s, command_timeout

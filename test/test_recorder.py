@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from rosutil import wait_for
+from rosutil import executable_path, wait_for
 from test_analyze import assert_metrics_match, fjr, independent_metrics
 
 PUBLISHER = Path(__file__).parent / "lockstep_publisher.py"
@@ -137,7 +137,7 @@ def test_an_unwritable_output_gives_one_line(launcher, tmp_path):
 def start_size_limited_recorder(launcher, bag, *, limit, split_period):
     """The recorder under RLIMIT_FSIZE, which stands in for a full disk: writing past ``limit``
     bytes per file fails with EFBIG (Python ignores SIGXFSZ)."""
-    exe = str(Path(sys.prefix) / "lib" / "fjr_control" / "fjr_recorder")
+    exe = str(executable_path("fjr_recorder"))
     wrapper = (
         "import os, resource, sys; "
         f"resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit})); "

@@ -11,14 +11,17 @@ import numpy as np
 from nodeprobe import Probe
 from rosutil import PREFIX
 
+from fjr_control import wire
 from fjr_control.scenario import load_scenario
-from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES, Layout
+from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES, Layout
 
 SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz_model_error.yaml"
 
 
 def stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    from fjr_control.ros_wire import time_ns
+
+    return time_ns(msg.header.stamp)
 
 
 def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launcher, ros_context):
@@ -61,11 +64,11 @@ def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launc
     ctrl = {}
     for msg in rows:
         r = Layout.unpack(msg.layout.dim[0].label, msg.data)
-        ctrl[int(r["stamp_sec"]) * 1_000_000_000 + int(r["stamp_nanosec"])] = r
+        ctrl[wire.stamp_ns(int(r["stamp_sec"]), int(r["stamp_nanosec"]))] = r
     true_x1 = {}
     for msg in (deserialize_message(m, Float64MultiArray) for m in truth):
         r = Layout.unpack(msg.layout.dim[0].label, msg.data)
-        true_x1[int(r["stamp_sec"]) * 1_000_000_000 + int(r["stamp_nanosec"])] = r["x1"]
+        true_x1[wire.stamp_ns(int(r["stamp_sec"]), int(r["stamp_nanosec"]))] = r["x1"]
     # The controller's yd at a state's stamp (the measurement time) against the true angle at that time.
     t, e_true = [], []
     for stamp, r in ctrl.items():

@@ -16,13 +16,15 @@ import pytest
 from nodeprobe import Probe
 from rosutil import PREFIX
 
-from fjr_control.topics import (
+from fjr_control.wire import (
     CONTROLLER_STATE,
     GROUND_TRUTH,
     JOINT_COMMANDS,
     JOINT_STATES,
     Layout,
+    seconds_ns,
 )
+from fjr_control.wire import stamp_ns as wire_stamp_ns
 
 PAPER = str(PREFIX / "share" / "fjr_control" / "config" / "paper.yaml")
 
@@ -37,12 +39,14 @@ def probe(ros_context):
 
 
 def stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    from fjr_control.ros_wire import time_ns
+
+    return time_ns(msg.header.stamp)
 
 
 def truth_ns(msg) -> int:
     r = record(msg)
-    return int(r["stamp_sec"]) * 1_000_000_000 + int(r["stamp_nanosec"])
+    return wire_stamp_ns(int(r["stamp_sec"]), int(r["stamp_nanosec"]))
 
 
 def record(msg) -> dict[str, float]:
@@ -50,12 +54,12 @@ def record(msg) -> dict[str, float]:
 
 
 def state_msg(stamp_s: float, x=(0.0, 0.0, 0.0, 0.0), *, names=("link_joint", "motor_joint"), effort=(0.0, 0.0)):
-    from builtin_interfaces.msg import Time
     from sensor_msgs.msg import JointState
 
-    ns = round(stamp_s * 1e9)
+    from fjr_control.ros_wire import ns_time
+
     msg = JointState(name=list(names), position=[x[0], x[2]], velocity=[x[1], x[3]], effort=list(effort))
-    msg.header.stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    msg.header.stamp = ns_time(seconds_ns(stamp_s))
     return msg
 
 

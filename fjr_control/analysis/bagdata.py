@@ -23,23 +23,19 @@ from rosbags.highlevel import AnyReader
 from fjr_control.analysis.cdr import float64_multiarray, joint_state
 from fjr_control.bag.writer import jazzy_typestore
 from fjr_control.core.errors import FjrError
-from fjr_control.topics import (
+from fjr_control.wire import (
     CONTROLLER_STATE,
     GROUND_TRUTH,
     JOINT_COMMANDS,
     JOINT_STATES,
     LINK_JOINT,
     MOTOR_JOINT,
+    RUN_TOPICS,
+    TYPES,
     Layout,
+    stamp_ns,
 )
 
-RUN_TOPICS = (JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE, GROUND_TRUTH)
-_TYPES = {
-    JOINT_STATES: "sensor_msgs/msg/JointState",
-    JOINT_COMMANDS: "sensor_msgs/msg/JointState",
-    CONTROLLER_STATE: "std_msgs/msg/Float64MultiArray",
-    GROUND_TRUTH: "std_msgs/msg/Float64MultiArray",
-}
 Array = NDArray[np.float64]
 
 
@@ -61,7 +57,10 @@ class Records:
 
     @property
     def stamp_ns(self) -> NDArray[np.int64]:
-        return self.columns["stamp_sec"].astype(np.int64) * 10**9 + self.columns["stamp_nanosec"].astype(np.int64)
+        stamps: NDArray[np.int64] = stamp_ns(
+            self.columns["stamp_sec"].astype(np.int64), self.columns["stamp_nanosec"].astype(np.int64)
+        )
+        return stamps
 
 
 @dataclass
@@ -189,8 +188,8 @@ def _read(reader: Any, path: Path, wanted: set[str]) -> RunData:
         known = _match(connection.topic)
         if known is None or known not in wanted:
             continue
-        if connection.msgtype != _TYPES[known]:
-            raise BagReadError(f"topic {connection.topic} has type {connection.msgtype}, expected {_TYPES[known]}")
+        if connection.msgtype != TYPES[known]:
+            raise BagReadError(f"topic {connection.topic} has type {connection.msgtype}, expected {TYPES[known]}")
         by_topic[known].append(connection)
         run.message_counts[known] = run.message_counts.get(known, 0) + int(connection.msgcount)
     if not any(run.message_counts.values()):
@@ -223,13 +222,13 @@ def _read(reader: Any, path: Path, wanted: set[str]) -> RunData:
         js = joint_state(raw)
         if js is None:
             msg = deserialize(raw, connection.msgtype)
-            js = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.name, msg.position, msg.effort)
-        stamp_ns, names, position, effort = js
+            js = (stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec), msg.name, msg.position, msg.effort)
+        stamp, names, position, effort = js
         if topic == JOINT_COMMANDS:
-            cmd_stamp.append(stamp_ns)
+            cmd_stamp.append(stamp)
             cmd_u.append(_joint_value(effort, names, MOTOR_JOINT))
         else:
-            js_stamp.append(stamp_ns)
+            js_stamp.append(stamp)
             js_y.append(_joint_value(position, names, LINK_JOINT))
     if rows[CONTROLLER_STATE]:
         run.state = _records(rows[CONTROLLER_STATE], True)

@@ -15,6 +15,8 @@ import struct
 import numpy as np
 from numpy.typing import NDArray
 
+from fjr_control.wire import stamp_ns
+
 _U32 = {True: struct.Struct("<I"), False: struct.Struct(">I")}
 _I32U32 = {True: struct.Struct("<iI"), False: struct.Struct(">iI")}
 _F64 = {True: np.dtype("<f8"), False: np.dtype(">f8")}
@@ -98,4 +100,4 @@ def joint_state(raw: bytes) -> tuple[int, list[str], NDArray[np.float64], NDArra
         effort, _ = _doubles(raw, pos, u32, dtype)
     except (ValueError, struct.error, UnicodeDecodeError):
         return None
-    return sec * 1_000_000_000 + nanosec, names, position, effort
+    return stamp_ns(sec, nanosec), names, position, effort

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.analysis.bagdata import Array, Records, RunData
-from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS
+from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, ns_seconds, seconds_ns
 
 DEFAULT_BAND = 1e-2  # rad, settling band of the link-angle error
 
@@ -46,7 +46,7 @@ def _reference_stamp_ns(run: RunData) -> int | None:
     """Stamp (ns) of t = 0."""
     if run.state is not None and len(run.state) and run.state.get("t") is not None:
         t = run.state.columns["t"]
-        return int(run.state.stamp_ns[0]) - round(float(t[0]) * 1e9)
+        return int(run.state.stamp_ns[0]) - seconds_ns(float(t[0]))
     if run.joint_stamp_ns is not None and len(run.joint_stamp_ns):
         return int(run.joint_stamp_ns[0])
     if run.command_stamp_ns is not None and len(run.command_stamp_ns):
@@ -55,7 +55,8 @@ def _reference_stamp_ns(run: RunData) -> int | None:
 
 
 def _seconds(stamp_ns: NDArray[np.int64], reference_ns: int) -> Array:
-    return (stamp_ns - reference_ns).astype(np.float64) * 1e-9
+    seconds: Array = ns_seconds((stamp_ns - reference_ns).astype(np.float64))
+    return seconds
 
 
 def _column(records: Records, name: str, index: NDArray[np.intp]) -> Array | None:

@@ -1,0 +1,92 @@
+"""The wire module: record layouts round-trip by field name, packers, stamps, types and QoS."""
+
+import pytest
+
+from fjr_control.wire import CONTROLLER_STATE_LAYOUT, GROUND_TRUTH_LAYOUT, Layout
+
+
+@pytest.mark.parametrize("layout", [CONTROLLER_STATE_LAYOUT, GROUND_TRUTH_LAYOUT])
+def test_pack_then_unpack_by_label(layout):
+    values = {name: float(i) * 1.5 for i, name in enumerate(layout.fields)}
+    data = layout.pack(values)
+    assert Layout.unpack(layout.label, data) == values
+    assert len(set(layout.fields)) == len(layout.fields)
+
+
+def test_a_reader_survives_added_fields_and_refuses_foreign_labels():
+    assert Layout.unpack("x:a,b,new", [1.0, 2.0, 3.0])["b"] == 2.0
+    with pytest.raises(ValueError, match="not an fjr_control record"):
+        Layout.unpack("plain", [1.0])
+    with pytest.raises(ValueError, match="3 values for 2 fields"):
+        Layout.unpack("x:a,b", [1.0, 2.0, 3.0])
+    with pytest.raises(KeyError):
+        GROUND_TRUTH_LAYOUT.pack({"t": 0.0})
+
+
+def test_the_packers_put_each_value_under_its_own_field_name():
+    from types import SimpleNamespace
+
+    from fjr_control.wire import pack_controller_state, pack_ground_truth
+
+    stamp = SimpleNamespace(sec=1_700_000_000, nanosec=123_456_789)
+    out = SimpleNamespace(
+        t=0.5, dt=1e-3, yd=(1.0, 2.0, 3.0, 4.0, 5.0), e=(-1.0, -2.0, -3.0, -4.0), s=0.25, ebar=0.125,
+        f_hat=7.0, m_hat=8.0, u=9.0, u_raw=10.0, u_robust=11.0, saturated=True,
+    )  # fmt: skip
+    got = Layout.unpack(CONTROLLER_STATE_LAYOUT.label, pack_controller_state(stamp, out, 0.75, 1.0))
+    assert got == {
+        "stamp_sec": 1_700_000_000.0, "stamp_nanosec": 123_456_789.0, "t": 0.5, "dt": 1e-3,
+        "yd": 1.0, "yd1": 2.0, "yd2": 3.0, "yd3": 4.0, "yd4": 5.0, "y": 0.75,
+        "e": -1.0, "e1": -2.0, "e2": -3.0, "e3": -4.0, "s": 0.25, "ebar": 0.125,
+        "f_hat": 7.0, "m_hat": 8.0, "u": 9.0, "u_raw": 10.0, "u_robust": 11.0, "saturated": 1.0, "mode": 1.0,
+    }  # fmt: skip
+    truth = Layout.unpack(GROUND_TRUTH_LAYOUT.label, pack_ground_truth(stamp, 0.5, -3.0, 2500.0, (1, 2, 3, 4), 0.5))
+    assert truth == {
+        "stamp_sec": 1_700_000_000.0, "stamp_nanosec": 123_456_789.0, "t": 0.5, "f": -3.0, "m": 2500.0,
+        "x1": 1.0, "x2": 2.0, "x3": 3.0, "x4": 4.0, "u_applied": 0.5,
+    }  # fmt: skip
+
+
+def test_a_packer_needs_a_source_for_every_field_and_no_other():
+    layout = Layout("x", ("a", "b"))
+    assert list(layout.packer("v", b="v * 2", a="v")(3.0)) == [3.0, 6.0]  # placed by name, not by keyword order
+    with pytest.raises(ValueError, match=r"without a source \['b'\]"):
+        layout.packer("v", a="v")
+    with pytest.raises(ValueError, match=r"sources of no field \['c'\]"):
+        layout.packer("v", a="v", b="v", c="v")
+
+
+@pytest.mark.parametrize("ns", [0, 1, 999_999_999, 1_000_000_000, 1_700_000_000_123_456_789, -1, -1_500_000_000])
+def test_stamps_round_trip_exactly_with_nanosec_in_range(ns):
+    from fjr_control.wire import ns_stamp, stamp_ns
+
+    sec, nanosec = ns_stamp(ns)
+    assert 0 <= nanosec < 1_000_000_000 and stamp_ns(sec, nanosec) == ns
+
+
+def test_seconds_and_ns_agree():
+    import numpy as np
+
+    from fjr_control.wire import ns_seconds, seconds_ns, stamp_ns
+
+    assert seconds_ns(1e-4) == 100_000 and seconds_ns(2.5) == 2_500_000_000
+    assert ns_seconds(1_500_000) == pytest.approx(1.5e-3, rel=1e-15)
+    sec, nanosec = np.array([1, 2], dtype=np.int64), np.array([5, 0], dtype=np.int64)
+    assert stamp_ns(sec, nanosec).tolist() == [1_000_000_005, 2_000_000_000]  # column-wise, exact
+
+
+def test_every_run_topic_has_a_type_and_the_qos_profiles_are_rclpys():
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from fjr_control import wire
+    from fjr_control.ros_wire import qos_profile, topic_class
+
+    assert all(topic_class(topic).__name__ == wire.TYPES[topic].rsplit("/", 1)[1] for topic in wire.RUN_TOPICS)
+    # A bare depth, as rclpy takes it, is reliable keep-last volatile: the nodes' profiles are that.
+    assert qos_profile(wire.PUBLISH_QOS) == QoSProfile(depth=10_000)
+    assert qos_profile(wire.COMMAND_QOS) == QoSProfile(depth=10)
+    assert qos_profile(wire.RECORD_QOS) == QoSProfile(
+        history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )  # fmt: skip
+    assert qos_profile(wire.RECORD_BEST_EFFORT_QOS).reliability == ReliabilityPolicy.BEST_EFFORT
