@@ -1,6 +1,11 @@
-"""Metrics of a recorded run (numpy only): tracking error, settling, effort, estimate errors.
+"""Metrics of a run (numpy only): tracking error, settling, effort, estimate errors.
 
-Times are seconds since the reference start (t = 0 at the controller's first
+``tracking_metrics`` is the one computation of the error and effort figures,
+from arrays: ``fjr simulate`` and ``fjr sweep`` call it on the offline loop's
+series, ``compute_metrics`` (``fjr analyze``, ``fjr demo``) on a recorded
+bag's. They differ only in what a non-finite sample means (``non_finite``).
+
+For a recorded run, times are seconds since the reference start (t = 0 at the controller's first
 active step): the ``t`` field of ``fjr_controller/state``, and for other
 topics their stamp minus the stamp of that step. Without the controller state
 the time axis starts at the first ``joint_states`` stamp (else the first
@@ -11,15 +16,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from fjr_control.analysis.bagdata import Array, Records, RunData
+if TYPE_CHECKING:  # the offline commands use this module without reading bags (rosbags is slow to import)
+    from fjr_control.analysis.bagdata import Records, RunData
 from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, ns_seconds, seconds_ns
 
 DEFAULT_BAND = 1e-2  # rad, settling band of the link-angle error
+Array = NDArray[np.float64]
+NonFinite = Literal["skip", "nan", "inf"]
 
 
 @dataclass(frozen=True)
@@ -107,6 +115,57 @@ def settling_time(t: Array, e: Array, band: float) -> float | None:
     return float(t[last + 1]) if last + 1 < t.size else None
 
 
+def _strict(x: Array, reduce: Any, non_finite: NonFinite) -> float:
+    """``reduce`` of all of ``x``: NaN propagates ("nan", NaN also when empty), or inf if any is not finite."""
+    if non_finite == "inf" and not (x.size and np.all(np.isfinite(x))):
+        return math.inf
+    return float(reduce(x)) if x.size else math.nan
+
+
+def tracking_metrics(
+    t: Array | None,
+    e: Array | None,
+    u_t: Array | None = None,
+    u: Array | None = None,
+    *,
+    window: tuple[float, float] | None = None,
+    band: float = DEFAULT_BAND,
+    effort_window: bool = True,
+    non_finite: NonFinite = "skip",
+) -> dict[str, Any]:
+    """RMS and max of the tracking error ``e`` (rad) over ``window`` (s, both ends in), its settling time, effort.
+
+    ``non_finite`` says what a NaN or infinite error sample means: "skip" leaves it out (a
+    figure with no finite sample is None: a recorded run); "nan" lets it through, so a run
+    that diverged inside the window has NaN figures (``fjr simulate``); "inf" makes both
+    figures infinite (``fjr sweep``, whose diverged cells must sort last). The peak and RMS
+    effort are over ``window`` too, or over the whole run without ``effort_window``; "skip"
+    leaves non-finite efforts out, the others only NaN ones (the loop's unrun steps).
+    Without ``t`` and ``e`` (a bag without the controller state) the error figures are None.
+    """
+    out: dict[str, Any] = dict.fromkeys(
+        ("rms_error", "max_abs_error", "settling_time", "peak_effort", "rms_effort"), None
+    ) | {"samples": 0}
+    if t is not None and e is not None:
+        keep = _in_window(t, window)
+        t_w, e_w = t[keep], e[keep]
+        out["samples"] = int(t_w.size)
+        if non_finite == "skip":
+            out["rms_error"], out["max_abs_error"] = _rms(e_w), _max_abs(e_w)
+        else:
+            out["rms_error"] = _strict(e_w, lambda x: np.sqrt(np.mean(x**2)), non_finite)
+            out["max_abs_error"] = _strict(e_w, lambda x: np.max(np.abs(x)), non_finite)
+        out["settling_time"] = settling_time(t_w, e_w, band)
+    if u_t is not None and u is not None:
+        u_w = u[_in_window(u_t, window)] if effort_window else u
+        if non_finite == "skip":
+            out["peak_effort"], out["rms_effort"] = _max_abs(u_w), _rms(u_w)
+        else:
+            out["peak_effort"] = float(np.nanmax(np.abs(u_w)))
+            out["rms_effort"] = _rms(u_w)
+    return out
+
+
 def compute_metrics(
     run: RunData, *, window: tuple[float, float] | None = None, band: float = DEFAULT_BAND
 ) -> dict[str, Any]:
@@ -131,18 +190,11 @@ def compute_metrics(
         "m_error_max": None,
     }
     e = s.e
-    if s.t is not None and e is not None:
-        keep = _in_window(s.t, window)
-        t_w, e_w = s.t[keep], e[keep]
-        out["samples"] = int(t_w.size)
-        out["duration"] = float(s.t[-1] - s.t[0]) if s.t.size else None
-        out["rms_error"], out["max_abs_error"] = _rms(e_w), _max_abs(e_w)
-        out["settling_time"] = settling_time(t_w, e_w, band)
-    if s.u_t is not None and s.u is not None:
-        u_w = s.u[_in_window(s.u_t, window)]
-        out["peak_effort"], out["rms_effort"] = _max_abs(u_w), _rms(u_w)
-        if out["duration"] is None and s.u_t.size:
-            out["duration"] = float(s.u_t[-1] - s.u_t[0])
+    out.update(tracking_metrics(s.t if e is not None else None, e, s.u_t, s.u, window=window, band=band))
+    if s.t is not None and e is not None and s.t.size:
+        out["duration"] = float(s.t[-1] - s.t[0])
+    if out["duration"] is None and s.u_t is not None and s.u is not None and s.u_t.size:
+        out["duration"] = float(s.u_t[-1] - s.u_t[0])
     if s.est_t is not None:
         keep = _in_window(s.est_t, window)
         if s.f_hat is not None and s.f is not None:

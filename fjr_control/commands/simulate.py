@@ -15,17 +15,19 @@ from pathlib import Path
 
 import numpy as np
 
+from fjr_control.analysis.metrics import tracking_metrics
 from fjr_control.core.closed_loop import SERIES, RunResult, run_closed_loop
 from fjr_control.scenario import load_scenario
 
 
 def _metrics(result: RunResult, t0: float, t1: float) -> dict[str, float | bool]:
-    e = result.window("e", t0, t1)
-    u = result.series["u"]
+    """Error over [t0, t1] (NaN if the run diverged inside it), peak effort over the whole run."""
+    s = result.series
+    m = tracking_metrics(s["t"], s["e"], s["t"], s["u"], window=(t0, t1), effort_window=False, non_finite="nan")
     return {
-        "rms_error": float(np.sqrt(np.mean(e**2))) if e.size else float("nan"),
-        "max_abs_error": float(np.max(np.abs(e))) if e.size else float("nan"),
-        "peak_effort": float(np.nanmax(np.abs(u))),
+        "rms_error": m["rms_error"],
+        "max_abs_error": m["max_abs_error"],
+        "peak_effort": m["peak_effort"],
         "diverged": result.diverged,
     }
 

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from fjr_control.analysis.metrics import tracking_metrics
 from fjr_control.core.closed_loop import run_closed_loop
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.validation import positive
@@ -74,12 +75,13 @@ def run_cell(scenario: Scenario, cell: Cell, *, duration: float, window: float, 
     controller = scenario.controller.with_values(lambda_=cell.lambda_, eta=cell.eta, gamma_f=cell.gamma_f)
     rig = replace(scenario.rig, period=cell.period)
     result = run_closed_loop(controller, rig, duration=duration)
-    e = result.window("e", duration - window, duration)
-    u = result.series["u"]
-    rms = float(np.sqrt(np.mean(e**2))) if e.size and np.all(np.isfinite(e)) else math.inf
-    worst = float(np.max(np.abs(e))) if e.size and np.all(np.isfinite(e)) else math.inf
+    s = result.series
+    m = tracking_metrics(
+        s["t"], s["e"], s["t"], s["u"], window=(duration - window, duration), effort_window=False, non_finite="inf"
+    )
+    worst = m["max_abs_error"]
     diverged = result.diverged or not math.isfinite(worst) or worst > diverge_error
-    return CellResult(cell, rms, worst, float(np.nanmax(np.abs(u))), diverged)
+    return CellResult(cell, m["rms_error"], worst, m["peak_effort"], diverged)
 
 
 def _worker(job: tuple[Scenario, Cell, float, float, float]) -> CellResult:

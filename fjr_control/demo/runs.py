@@ -1,10 +1,10 @@
-"""``fjr demo``: the report's experiment end to end over real ROS 2 wire.
+"""The demo's runs: the report's experiment end to end over real ROS 2 topics.
 
 For each control mode (the adaptive law, then the PI baseline) it starts
 fjr_recorder, fjr_controller and fjr_plant_sim (lockstep) as separate
 processes, as ``ros2 run`` would, in one ROS domain on localhost; follows
 the simulated clock for progress; stops everything cleanly when the sim has
-run its duration; then analyses both bags.
+run its duration. report.py then analyses both bags.
 """
 
 from __future__ import annotations

@@ -1,0 +1,186 @@
+"""The demo's second half: analyse both bags, write the figures, metrics.json and report.md.
+
+``write_demo`` is the whole job of ``fjr demo`` (the runs of runs.py, then this);
+fjr_control/commands/demo.py only parses its arguments.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+from fjr_control.analysis.bagdata import read_run
+from fjr_control.analysis.metrics import Series, compute_metrics, series
+from fjr_control.commands.analyze import json_safe
+from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.demo.runs import DemoOptions, RunRecord, run_demo
+from fjr_control.scenario import load_scenario
+from fjr_control.supervisor import find_executable
+
+CONVERGED_FROM = 1.0  # s: the window [1, T] over which "converged" is judged, as in the tests
+
+
+def default_scenario() -> Path:
+    """config/paper.yaml as installed (share/fjr_control/config), else the checkout's."""
+    installed = find_executable("fjr").parents[2] / "share" / "fjr_control" / "config" / "paper.yaml"
+    return installed if installed.is_file() else Path("config/paper.yaml")
+
+
+def _fmt(value: float | None, unit: str, digits: str = ".3g") -> str:
+    return "n/a" if value is None else f"{value:{digits}} {unit}"
+
+
+def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, period: float) -> str:
+    adaptive, pi = metrics.get("asmc"), metrics.get("pi")
+    lines = [
+        "# fjr demo: the report's experiment over ROS 2",
+        "",
+        f"Lockstep over DDS, control period {period * 1e3:g} ms, {duration:g} s of simulated time per run; "
+        "recorded by fjr_recorder and analysed by `fjr analyze`. Window for the converged figures: "
+        f"[{CONVERGED_FROM:g}, {duration:g}] s.",
+        "",
+        "| | adaptive sliding (FAT) | PI baseline |",
+        "|---|---|---|",
+    ]
+    rows = [
+        ("RMS error, converged window", "converged.rms_error", "rad"),
+        ("max |error|, converged window", "converged.max_abs_error", "rad"),
+        ("settling time into 0.01 rad", "whole.settling_time", "s"),
+        ("error range, whole run", "range", "rad"),
+        ("peak effort", "whole.peak_effort", "N m"),
+        ("RMS f_hat - f", "whole.f_error_rms", "rad/s^4"),
+        ("RMS m_hat - m", "whole.m_error_rms", "rad/(N m s^4)"),
+    ]
+    for label, key, unit in rows:
+        cells = []
+        for run in (adaptive, pi):
+            if run is None:
+                cells.append("not run")
+            elif key == "range":
+                cells.append(f"{run['error_min']:.3g} .. {run['error_max']:.3g} {unit}")
+            else:
+                part, name = key.split(".")
+                cells.append(_fmt(run[part][name], unit))
+        lines.append(f"| {label} | {cells[0]} | {cells[1]} |")
+    lines += ["", "## Against the report", ""]
+    if adaptive is not None and "f_hat_peak" in adaptive:
+        settle = adaptive["whole"]["settling_time"]
+        lines.append(
+            f"- Figure 3 (y converges to yd within about 0.5 s): here the error stays inside 0.01 rad from "
+            f"t = {_fmt(settle, 's')} on, and its RMS over the converged window is "
+            f"{_fmt(adaptive['converged']['rms_error'], 'rad')}."
+        )
+        lines.append(
+            f"- Figures 4 and 5 (f_hat, m_hat bounded): f_hat peaks at {adaptive['f_hat_peak']:.3g} rad/s^4 "
+            f"(the report's scale is about 1e9) and m_hat stays within {adaptive['m_hat_min']:.3g} .. "
+            f"{adaptive['m_hat_max']:.3g} (true m = {adaptive['m_true']:.3g})."
+        )
+        lines.append(
+            f"- Effort: {_fmt(adaptive['whole']['peak_effort'], 'N m')} at the peak. The report's gains with an "
+            "initial error of -2 pi ask for about 1.7e5 N m at t = 0; its loop had no torque limit and a 0.1 ms "
+            "period, and so does this run. No real motor gives that: see config/rig_1khz.yaml for a rig."
+        )
+    if pi is not None:
+        lines.append(
+            f"- Figure 6 (PI error swinging over about -7 .. 3 rad): here {pi['error_min']:.3g} .. "
+            f"{pi['error_max']:.3g} rad, RMS {_fmt(pi['converged']['rms_error'], 'rad')} over the converged window."
+        )
+    lines += [
+        "",
+        "Where the numbers differ from the report, the causes are known: the report's figures come from its rig "
+        "(sensor noise, friction, a real motor's limits, an unstated sample period and unstated adaptation gains), "
+        "this run from the ideal plant (5) with the report's parameters and the gains of config/paper.yaml; "
+        "the adaptive error here is far below what an encoder could resolve.",
+        "",
+        "## Runs",
+        "",
+    ]
+    for record in records:
+        lines.append(
+            f"- {record.mode}: {record.wall_time:.1f} s wall, {record.states_seen} states and "
+            f"{record.commands_seen} commands seen live; bag `{record.bag}`"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _analyse(record: RunRecord, duration: float) -> tuple[dict[str, Any], Series]:
+    """The run's metrics for metrics.json and its series for the figures, from one read of the bag."""
+    run = read_run(record.bag)
+    whole = compute_metrics(run)
+    converged = compute_metrics(run, window=(CONVERGED_FROM, duration))
+    s = series(run)
+    e: list[float] = [] if s.e is None else [float(v) for v in s.e]
+    out: dict[str, Any] = {
+        "bag": str(record.bag),
+        "wall_time": record.wall_time,
+        "whole": whole,
+        "converged": converged,
+        "error_min": float(min(e)) if e else math.nan,
+        "error_max": float(max(e)) if e else math.nan,
+    }
+    f_hat = [] if s.f_hat is None else [float(v) for v in s.f_hat if math.isfinite(v)]
+    m_hat = [] if s.m_hat is None else [float(v) for v in s.m_hat if math.isfinite(v)]
+    if f_hat and m_hat and s.m is not None:  # the PI baseline has no estimates
+        out["f_hat_peak"] = max(abs(v) for v in f_hat)
+        out["m_hat_min"], out["m_hat_max"] = min(m_hat), max(m_hat)
+        out["m_true"] = float(s.m[0])
+    return out, s
+
+
+def write_demo(
+    *,
+    scenario_path: Path | None,
+    output: Path,
+    duration: float | None,
+    storage: str,
+    domain_ids: tuple[int, ...] = (),
+    force: bool = False,
+) -> int:
+    """Both runs of the scenario over DDS, then their bags analysed into ``output``; 0 when done.
+
+    ``scenario_path`` None: config/paper.yaml as installed; ``duration`` None: the scenario's, else 4 s.
+    """
+    scenario_path = scenario_path or default_scenario()
+    scenario = load_scenario(scenario_path)
+    duration = duration or scenario.duration or 4.0
+    if not (math.isfinite(duration) and duration > 0):
+        raise InvalidArgumentError(f"--duration must be > 0, got {duration:g}")
+    if output.exists():
+        if not force:
+            raise InvalidArgumentError(f"output folder {output} exists: remove it or pass --force")
+        shutil.rmtree(output)
+    output.mkdir(parents=True)
+    started = time.monotonic()
+    options = DemoOptions(
+        scenario=Path(scenario_path).resolve(),
+        output=output.resolve(),
+        duration=duration,
+        period=scenario.rig.period,
+        storage=storage,
+        domain_ids=domain_ids,
+    )
+    records = run_demo(options)
+    print("analysing the bags ...", flush=True)
+    analysed = {record.mode: _analyse(record, duration) for record in records}
+    metrics = {mode: m for mode, (m, _) in analysed.items()}
+    runs = {mode: s for mode, (_, s) in analysed.items()}
+    from fjr_control.analysis.plots import write_comparison, write_figures  # noqa: PLC0415 - matplotlib is slow
+
+    figures, _ = write_figures(runs["asmc"], output, label="adaptive sliding (FAT)")
+    figures.append(write_comparison([("PI baseline", runs["pi"]), ("adaptive sliding (FAT)", runs["asmc"])], output))
+    (output / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n")
+    (output / "report.md").write_text(_report(metrics, records, duration, scenario.rig.period))
+    print()
+    print(f"{'run':6s} {'RMS error [1, T]':>18s} {'max |e| [1, T]':>16s} {'settling':>10s} {'peak effort':>13s}")
+    for mode, m in metrics.items():
+        c, w = m["converged"], m["whole"]
+        print(
+            f"{mode:6s} {_fmt(c['rms_error'], 'rad'):>18s} {_fmt(c['max_abs_error'], 'rad'):>16s} "
+            f"{_fmt(w['settling_time'], 's'):>10s} {_fmt(w['peak_effort'], 'N m'):>13s}"
+        )
+    print(f"\n{len(figures)} figures, metrics.json and report.md in {output} ({time.monotonic() - started:.0f} s)")
+    return 0
