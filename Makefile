@@ -40,6 +40,7 @@ test: lint
 # Benchmarks print figures (ratios against a baseline run side by side); none is a test.
 bench: setup
 	$(PY) bench/core_step.py
+	$(PY) bench/record_pack.py
 	$(PY) bench/lockstep_rate.py
 	$(PY) bench/realtime_latency.py
 	$(PY) bench/analyze_throughput.py

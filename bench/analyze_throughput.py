@@ -29,6 +29,7 @@ from test_analyze import write_bag
 
 from fjr_control.analysis.bagdata import read_run
 from fjr_control.analysis.metrics import compute_metrics
+from fjr_control.wire import JOINT_STATES
 
 REPEAT = 2
 
@@ -66,6 +67,7 @@ CHILD = """
 import sys
 from fjr_control.analysis.bagdata import read_run
 from fjr_control.analysis.metrics import compute_metrics
+from fjr_control.wire import JOINT_STATES
 from rosbags.highlevel import AnyReader
 if sys.argv[1] == "analyze":
     compute_metrics(read_run(sys.argv[2]))
@@ -95,7 +97,7 @@ def main() -> None:
         bare_s, total = timed(bare_loop, bag)
         analysis_s, metrics = timed(analysis, bag)
         assert isinstance(total, int) and isinstance(metrics, dict)
-        read = sum(v for k, v in metrics["message_counts"].items() if k != "joint_states")
+        read = sum(v for k, v in metrics["message_counts"].items() if k != JOINT_STATES)
         bare_rate, rate = total / bare_s, total / analysis_s
         print(f"bag: {total} messages, {sum(f.stat().st_size for f in bag.iterdir()) / 2**20:.0f} MiB")
         print(f"bare AnyReader read+deserialize loop: {bare_s:6.2f} s  {bare_rate:10.0f} msg/s")

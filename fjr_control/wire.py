@@ -120,21 +120,23 @@ class Layout:
         """Values in field order; a missing field is an error (KeyError names it)."""
         return [float(values[name]) for name in self.fields]
 
-    def packer(self, arguments: str, **sources: str) -> Callable[..., array[float]]:
+    def packer(self, arguments: str, *, bind: str = "", **sources: str) -> Callable[..., array[float]]:
         """A fast packer built once: ``packer("a, b", field="expression over a and b", ...)``.
 
         Each field's value is given by name (its place comes from ``fields`` only), as a Python
-        expression over the packer's positional ``arguments``. The result is one compiled
-        function that builds the record's ``array('d')`` from a tuple of those expressions, as
-        fast as a hand-written tuple, with the field order written nowhere but in ``fields``.
-        ValueError if a field has no source or a source names no field.
+        expression over the packer's positional ``arguments`` and the names ``bind`` assigns
+        first (``"yd = out.yd"``: one attribute lookup for five fields). The result is one
+        compiled function that builds the record's ``array('d')`` from a tuple of those
+        expressions, as a hand-written tuple would, with the field order written nowhere but
+        in ``fields``. ValueError if a field has no source or a source names no field.
         """
         missing = [f for f in self.fields if f not in sources]
         unknown = [s for s in sources if s not in self.fields]
         if missing or unknown:
             raise ValueError(f"{self.name} packer: fields without a source {missing}, sources of no field {unknown}")
         body = ", ".join(f"({sources[f]})" for f in self.fields)
-        code = f"def pack({arguments}):\n    return _array('d', ({body},))\n"
+        prelude = f"    {bind}\n" if bind else ""
+        code = f"def pack({arguments}):\n{prelude}    return _array('d', ({body},))\n"
         namespace: dict[str, Any] = {"_array": array}
         exec(compile(code, f"<{self.name} packer>", "exec"), namespace)  # our own constant sources
         pack: Callable[..., array[float]] = namespace["pack"]
@@ -190,20 +192,21 @@ CONTROL_MODE_CODES: Mapping[str, float] = {"asmc": 0.0, "pi": 1.0}
 
 pack_controller_state = CONTROLLER_STATE_LAYOUT.packer(
     "stamp, out, y, mode",  # the joint_states stamp, the core's StepOutput, the measured y, a CONTROL_MODE_CODES
+    bind="yd_, e_ = out.yd, out.e",
     stamp_sec="stamp.sec",
     stamp_nanosec="stamp.nanosec",
     t="out.t",
     dt="out.dt",
-    yd="out.yd[0]",
-    yd1="out.yd[1]",
-    yd2="out.yd[2]",
-    yd3="out.yd[3]",
-    yd4="out.yd[4]",
+    yd="yd_[0]",
+    yd1="yd_[1]",
+    yd2="yd_[2]",
+    yd3="yd_[3]",
+    yd4="yd_[4]",
     y="y",
-    e="out.e[0]",
-    e1="out.e[1]",
-    e2="out.e[2]",
-    e3="out.e[3]",
+    e="e_[0]",
+    e1="e_[1]",
+    e2="e_[2]",
+    e3="e_[3]",
     s="out.s",
     ebar="out.ebar",
     f_hat="out.f_hat",

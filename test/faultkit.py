@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 from nodeprobe import Probe
 
-from fjr_control.wire import CONTROLLER_STATE, JOINT_COMMANDS, JOINT_STATES
+from fjr_control.wire import CONTROLLER_STATE, DIAGNOSTICS, JOINT_COMMANDS, JOINT_STATES
 
 # kind of bad input -> how many the tests fed to a node; unsafe commands seen (must stay 0).
 FED: Counter[str] = Counter()
@@ -104,7 +104,7 @@ class Rig:
         self.probe = probe
         self.commands = probe.record(JOINT_COMMANDS, JointState)
         self.records = probe.record(CONTROLLER_STATE, Float64MultiArray)
-        self.diagnostics = probe.record("diagnostics", DiagnosticArray)
+        self.diagnostics = probe.record(DIAGNOSTICS, DiagnosticArray)
         self.pub = probe.node.create_publisher(JointState, JOINT_STATES, 10)
 
     def wait_ready(self):
