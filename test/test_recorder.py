@@ -11,6 +11,8 @@ import yaml
 from rosutil import executable_path, wait_for
 from test_analyze import assert_metrics_match, fjr, independent_metrics
 
+from fjr_control.wire import stamp_ns
+
 PUBLISHER = Path(__file__).parent / "lockstep_publisher.py"
 TOPICS = ("/joint_states", "/joint_commands", "/fjr_controller/state", "/fjr_plant_sim/ground_truth")
 # Fields rosbag2 (Jazzy) reads from metadata.yaml of a version 9 bag.
@@ -48,9 +50,9 @@ def read_bag(bag):
         for connection, _, raw in reader.messages():
             msg = reader.deserialize(raw, connection.msgtype)
             if connection.msgtype == "sensor_msgs/msg/JointState":
-                stamps[connection.topic].append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+                stamps[connection.topic].append(stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec))
             else:
-                stamps[connection.topic].append(int(msg.data[0]) * 10**9 + int(msg.data[1]))
+                stamps[connection.topic].append(stamp_ns(int(msg.data[0]), int(msg.data[1])))
     return counts, stamps
 
 
