@@ -35,12 +35,12 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from fjr_control import topics
-from fjr_control.controller_node import PUBLISH_DEPTH, QOS_DEPTH, float64_record
+from fjr_control import wire
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.node_runtime import logger, run
 from fjr_control.parameters import SIM_SPECS, SimNodeSettings, sim_settings
 from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merged, refused
+from fjr_control.ros_wire import float64_record, ns_time, qos_profile, time_ns
 from fjr_plant_sim.rig import SimulatedRig
 from fjr_plant_sim.sequencing import (
     Command,
@@ -73,7 +73,7 @@ class PlantSimNode(Node):
         self._check_buildable()
         self.mode: str = self.settings.mode
         self.period: float = rig.period
-        self._period_ns = round(self.period * 1e9)
+        self._period_ns = wire.seconds_ns(self.period)
         if self._period_ns < 1:
             raise InvalidArgumentError("period must be at least 1 ns")
         self._last_step = round(self.settings.duration / self.period) if self.settings.duration > 0.0 else -1
@@ -91,19 +91,20 @@ class PlantSimNode(Node):
         )
 
         self._state = JointState()
-        self._state.name = [topics.LINK_JOINT, topics.MOTOR_JOINT]
+        self._state.name = [wire.LINK_JOINT, wire.MOTOR_JOINT]
         self._state.position = array.array("d", [0.0, 0.0])
         self._state.velocity = array.array("d", [0.0, 0.0])
         self._state.effort = array.array("d", [0.0, 0.0])
-        self._truth = float64_record(topics.GROUND_TRUTH_LAYOUT.label, len(topics.GROUND_TRUTH_LAYOUT.fields))
+        self._truth = float64_record(wire.GROUND_TRUTH_LAYOUT)
         self._clock_msg = ClockMsg()
-        self._state_pub = self.create_publisher(JointState, topics.JOINT_STATES, PUBLISH_DEPTH)
-        self._truth_pub = self.create_publisher(type(self._truth), topics.GROUND_TRUTH, PUBLISH_DEPTH)
+        publish = qos_profile(wire.PUBLISH_QOS)
+        self._state_pub = self.create_publisher(JointState, wire.JOINT_STATES, publish)
+        self._truth_pub = self.create_publisher(type(self._truth), wire.GROUND_TRUTH, publish)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":
-            self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, 10)
+            self._clock_pub = self.create_publisher(ClockMsg, wire.CLOCK, qos_profile(wire.CLOCK_QOS))
             self._commands = self.create_subscription(
-                JointState, topics.JOINT_COMMANDS, self._on_lockstep_command, QOS_DEPTH
+                JointState, wire.JOINT_COMMANDS, self._on_lockstep_command, qos_profile(wire.COMMAND_QOS)
             )
             self.pacer = LockstepPacer(
                 start_subscribers=self.settings.start_subscribers,
@@ -114,7 +115,7 @@ class PlantSimNode(Node):
             self.create_timer(self.settings.resend_interval, self._lockstep_watchdog, clock=steady)
         else:
             self._commands = self.create_subscription(
-                JointState, topics.JOINT_COMMANDS, self._on_realtime_command, QOS_DEPTH
+                JointState, wire.JOINT_COMMANDS, self._on_realtime_command, qos_profile(wire.COMMAND_QOS)
             )
             self.hold = RealtimeHold(command_timeout=self.settings.command_timeout)
             self.create_timer(self.period, self._realtime_tick, clock=steady)
@@ -167,7 +168,7 @@ class PlantSimNode(Node):
     # --- shared -----------------------------------------------------------------
     def _command_effort(self, msg: JointState) -> float | None:
         """The motor_joint effort of a command, or None (counted) if it is unusable."""
-        u = command_effort(msg.name, msg.effort, joint=topics.MOTOR_JOINT)
+        u = command_effort(msg.name, msg.effort, joint=wire.MOTOR_JOINT)
         if u is None:
             self.counts["ignored"] += 1
         return u
@@ -177,8 +178,8 @@ class PlantSimNode(Node):
         rig = self.rig
         y = rig.measure()
         self._rig_stamp = stamp
-        ns = measurement_stamp_ns(stamp.sec * 1_000_000_000 + stamp.nanosec, rig, self._period_ns)
-        stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        ns = measurement_stamp_ns(time_ns(stamp), rig, self._period_ns)
+        stamp = ns_time(ns)
         state = self._state
         state.header.stamp = stamp
         state.position[0], state.position[1] = y[0], y[2]
@@ -202,9 +203,7 @@ class PlantSimNode(Node):
             return
         f, m = rig.true_f_m()
         x = rig.x
-        self._truth.data = array.array(
-            "d", (stamp.sec, stamp.nanosec, rig.time, f, m, x[0], x[1], x[2], x[3], rig.applied_effort)
-        )
+        self._truth.data = wire.pack_ground_truth(stamp, rig.time, f, m, x, rig.applied_effort)
         self._truth_pub.publish(self._truth)
 
     def _resend(self) -> None:
@@ -212,8 +211,7 @@ class PlantSimNode(Node):
         self._publish_clock_and_truth()
 
     def _sim_stamp(self) -> Time:
-        ns = self.rig.step_index * self._period_ns
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        return ns_time(self.rig.step_index * self._period_ns)
 
     def _stop(self, code: int, why: str) -> None:
         if self.exit_code is None:
@@ -258,7 +256,7 @@ class PlantSimNode(Node):
         if self.exit_code is not None:
             return
         stamp = msg.header.stamp
-        ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        ns = time_ns(stamp)
         if ns != self.pacer.pending_ns:  # before its effort: a stale command is not "ignored"
             self.counts["stale"] += 1
             return
@@ -286,7 +284,7 @@ class PlantSimNode(Node):
         stamp = msg.header.stamp
         self.hold.on_command(
             u,
-            stamp.sec * 1_000_000_000 + stamp.nanosec,
+            time_ns(stamp),
             now=time.monotonic(),
             now_ns=self.get_clock().now().nanoseconds,
         )

@@ -30,3 +30,25 @@ def test_importing_the_core_loads_no_ros():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=CORE.parents[1])
     assert out.stdout.strip() == "[]"
+
+
+SIM = CORE.parents[1] / "fjr_plant_sim"
+CONTROLLER_MODULES = ("fjr_control.controller_node", "fjr_control.core.controller", "fjr_control.core.law")
+
+
+def imports_of(source):
+    for node in ast.walk(ast.parse(source.read_text())):
+        if isinstance(node, ast.Import):
+            yield from (alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            yield node.module
+
+
+def test_the_rig_package_never_depends_on_the_controller():
+    """fjr_plant_sim stands in for a rig: the plant model and the wire, never the controller."""
+    for source in SIM.glob("*.py"):
+        for name in imports_of(source):
+            assert not name.startswith(CONTROLLER_MODULES), f"fjr_plant_sim/{source.name} imports {name}"
+    for name in ("rig.py", "sequencing.py"):  # the rig's rules are ROS-free, like the core
+        for imported in imports_of(SIM / name):
+            assert imported.split(".")[0] in ALLOWED | {"fjr_plant_sim"}, f"{name} imports {imported}"

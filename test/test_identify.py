@@ -22,7 +22,7 @@ from fjr_control.core.config import ControllerConfig
 from fjr_control.core.excitation import ExcitationSettings
 from fjr_control.core.plant import PlantIntegrator, PlantParameters
 from fjr_control.parameters import controller_config
-from fjr_control.topics import CONTROLLER_STATE_LAYOUT
+from fjr_control.wire import CONTROLLER_STATE_LAYOUT
 from fjr_plant_sim.rig import RigConfig
 
 T0_NS = 1_700_000_000 * 10**9

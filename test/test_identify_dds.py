@@ -11,7 +11,7 @@ from rosutil import PREFIX
 from test_analyze import fjr
 from test_identify import TRUE, TRUE_B1, TRUE_B3, truth
 
-from fjr_control.topics import JOINT_COMMANDS, JOINT_STATES
+from fjr_control.wire import JOINT_COMMANDS, JOINT_STATES
 
 SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz.yaml"
 DURATION = 21.0  # s: the default 20 s sweep and 1 s of its free response

@@ -14,7 +14,7 @@ from rosutil import PREFIX
 
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.scenario import load_scenario
-from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES, Layout
+from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES, Layout
 
 SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz_noisy.yaml"
 

@@ -26,7 +26,7 @@ from fjr_control.analysis.identify import PARAMETERS, UNITS, Identification, ide
 from fjr_control.commands.analyze import json_safe
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.plant import PlantParameters
-from fjr_control.topics import CONTROLLER_STATE, JOINT_COMMANDS, JOINT_STATES
+from fjr_control.wire import CONTROLLER_STATE, JOINT_COMMANDS, JOINT_STATES
 
 _DEFAULT = PlantParameters()
 
