@@ -15,9 +15,9 @@ from setuptools import find_packages, setup
 
 PACKAGE = "fjr_control"
 EXECUTABLES = {
-    "fjr_controller": "fjr_control.controller_node:main",
+    "fjr_controller": "fjr_control.ros.controller_node:main",
     "fjr_plant_sim": "fjr_plant_sim.node:main",
-    "fjr_recorder": "fjr_control.recorder_node:main",
+    "fjr_recorder": "fjr_control.ros.recorder_node:main",
     "fjr": "fjr_control.cli:main",
 }
 

@@ -1,6 +1,6 @@
 """Everything on the wire, as plain data (no rclpy here): topics, types, QoS, record layouts, stamps.
 
-The ROS side (fjr_control/ros_wire.py) turns these into rclpy objects; the
+The ROS side (fjr_control/ros/wire.py) turns these into rclpy objects; the
 analysis (rosbags) reads the same names and types. Nothing else in the
 package spells a topic name, a message type, a queue depth or a field order.
 

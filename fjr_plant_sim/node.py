@@ -37,10 +37,10 @@ from sensor_msgs.msg import JointState
 
 from fjr_control import wire
 from fjr_control.core.errors import FjrError, InvalidArgumentError
-from fjr_control.node_runtime import logger, run
 from fjr_control.parameters import SIM_SPECS, SimNodeSettings, sim_settings
-from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merged, refused
-from fjr_control.ros_wire import float64_record, ns_time, qos_profile, time_ns
+from fjr_control.ros.params import accepted, declare_specs, foreign_parameter_error, merged, refused
+from fjr_control.ros.runtime import logger, run
+from fjr_control.ros.wire import float64_record, ns_time, qos_profile, time_ns
 from fjr_plant_sim.rig import SimulatedRig
 from fjr_plant_sim.sequencing import (
     Command,

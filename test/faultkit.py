@@ -41,13 +41,13 @@ def probe_fixture(ros_context: Any) -> Iterator[Probe]:
 
 
 def stamp_ns(msg: Any) -> int:
-    from fjr_control.ros_wire import time_ns
+    from fjr_control.ros.wire import time_ns
 
     return time_ns(msg.header.stamp)
 
 
 def to_time(ns: int) -> Any:
-    from fjr_control.ros_wire import ns_time
+    from fjr_control.ros.wire import ns_time
 
     return ns_time(ns)
 

@@ -19,7 +19,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from fjr_control.ros_wire import topic_class
+from fjr_control.ros.wire import topic_class
 from fjr_control.wire import (
     CONTROLLER_STATE_LAYOUT,
     GROUND_TRUTH_LAYOUT,

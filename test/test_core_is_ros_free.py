@@ -33,7 +33,7 @@ def test_importing_the_core_loads_no_ros():
 
 
 SIM = CORE.parents[1] / "fjr_plant_sim"
-CONTROLLER_MODULES = ("fjr_control.controller_node", "fjr_control.core.controller", "fjr_control.core.law")
+CONTROLLER_MODULES = ("fjr_control.ros.controller_node", "fjr_control.core.controller", "fjr_control.core.law")
 
 
 def imports_of(source):
@@ -52,3 +52,17 @@ def test_the_rig_package_never_depends_on_the_controller():
     for name in ("rig.py", "sequencing.py"):  # the rig's rules are ROS-free, like the core
         for imported in imports_of(SIM / name):
             assert imported.split(".")[0] in ALLOWED | {"fjr_plant_sim"}, f"{name} imports {imported}"
+
+
+ROS_ROOTS = ("rclpy", "rcl_interfaces", "builtin_interfaces", "lifecycle_msgs")
+ROS_SIDE = ("fjr_control/ros/", "fjr_plant_sim/node.py", "fjr_control/demo/runs.py")
+
+
+def test_rclpy_is_imported_only_on_the_ros_side():
+    """One place for the ROS side: the nodes, their runtime, parameters and wire adapters (and the demo's watcher)."""
+    root = CORE.parents[1]
+    for source in [*root.joinpath("fjr_control").rglob("*.py"), *SIM.glob("*.py")]:
+        where = source.relative_to(root).as_posix()
+        ros = [n for n in imports_of(source) if n.split(".")[0] in ROS_ROOTS or n.split(".")[0].endswith("_msgs")]
+        if ros:
+            assert where.startswith(ROS_SIDE), f"{where} imports {ros}"

@@ -19,7 +19,7 @@ SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz_model_error.y
 
 
 def stamp_ns(msg) -> int:
-    from fjr_control.ros_wire import time_ns
+    from fjr_control.ros.wire import time_ns
 
     return time_ns(msg.header.stamp)
 

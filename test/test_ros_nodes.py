@@ -39,7 +39,7 @@ def probe(ros_context):
 
 
 def stamp_ns(msg) -> int:
-    from fjr_control.ros_wire import time_ns
+    from fjr_control.ros.wire import time_ns
 
     return time_ns(msg.header.stamp)
 
@@ -56,7 +56,7 @@ def record(msg) -> dict[str, float]:
 def state_msg(stamp_s: float, x=(0.0, 0.0, 0.0, 0.0), *, names=("link_joint", "motor_joint"), effort=(0.0, 0.0)):
     from sensor_msgs.msg import JointState
 
-    from fjr_control.ros_wire import ns_time
+    from fjr_control.ros.wire import ns_time
 
     msg = JointState(name=list(names), position=[x[0], x[2]], velocity=[x[1], x[3]], effort=list(effort))
     msg.header.stamp = ns_time(seconds_ns(stamp_s))

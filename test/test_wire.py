@@ -79,7 +79,7 @@ def test_every_run_topic_has_a_type_and_the_qos_profiles_are_rclpys():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from fjr_control import wire
-    from fjr_control.ros_wire import qos_profile, topic_class
+    from fjr_control.ros.wire import qos_profile, topic_class
 
     assert all(topic_class(topic).__name__ == wire.TYPES[topic].rsplit("/", 1)[1] for topic in wire.RUN_TOPICS)
     # A bare depth, as rclpy takes it, is reliable keep-last volatile: the nodes' profiles are that.

@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 
 from fjr_control import wire
 from fjr_control.core.errors import FjrError
-from fjr_control.ros_wire import qos_profile, time_ns
+from fjr_control.ros.wire import qos_profile, time_ns
 from fjr_control.supervisor import ManagedProcess, find_executable
 
 RECORDED = wire.RUN_TOPICS

@@ -41,11 +41,11 @@ from fjr_control import wire
 from fjr_control.core.controller import FlexibleJointController, Reconfiguration
 from fjr_control.core.errors import EstimateBoundError, FjrError, ImplausibleStateError
 from fjr_control.core.stamps import StampAction, StampPolicy
-from fjr_control.node_runtime import format_exception, logger, run
 from fjr_control.parameters import CONTROLLER_SPECS, ControllerNodeSettings, controller_settings
-from fjr_control.ros_params import accepted, declare_specs, foreign_parameter_error, merged, refused
-from fjr_control.ros_wire import float64_record, qos_profile
-from fjr_control.ros_wire import time_ns as stamp_ns
+from fjr_control.ros.params import accepted, declare_specs, foreign_parameter_error, merged, refused
+from fjr_control.ros.runtime import format_exception, logger, run
+from fjr_control.ros.wire import float64_record, qos_profile
+from fjr_control.ros.wire import time_ns as stamp_ns
 
 NODE_NAME = "fjr_controller"
 ENABLE_SERVICE = wire.ENABLE_SERVICE

@@ -31,10 +31,10 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from fjr_control import wire
 from fjr_control.bag.writer import BagWriteError, SplitBagWriter
 from fjr_control.core.errors import FjrError
-from fjr_control.node_runtime import logger, run
 from fjr_control.parameters import RECORDER_SPECS
-from fjr_control.ros_params import declare_specs, descriptor, plain
-from fjr_control.ros_wire import message_class, qos_profile
+from fjr_control.ros.params import declare_specs, descriptor, plain
+from fjr_control.ros.runtime import logger, run
+from fjr_control.ros.wire import message_class, qos_profile
 
 NODE_NAME = "fjr_recorder"
 DRAIN_WAIT = 0.05  # s a drain pass waits for one more message after a stop signal
