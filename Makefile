@@ -8,7 +8,7 @@ DEPS := $(VENV)/.fjr-deps
 # index exactly as ros2 run expects, so it is re-done whenever a source changes.
 SOURCES := $(shell find fjr_control fjr_plant_sim config resource -type f -not -name '*.pyc')
 
-.PHONY: setup demo readme-figure readme-params test lint clean bench
+.PHONY: setup demo readme-figure readme-params test test-fast lint clean bench
 
 $(DEPS): requirements.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,7 +29,7 @@ demo: setup
 readme-figure: demo
 	mkdir -p doc && cp demo-output/fig6_error_compare.png doc/fig6_error_compare.png
 
-# The README's parameter tables, from the parameter specs (test/test_parameter_docs.py fails when they differ).
+# The README's parameter tables, from the parameter specs (test/unit/test_parameter_docs.py fails when they differ).
 readme-params: setup
 	$(PY) -m fjr_control.parameter_docs README.md
 
@@ -40,6 +40,10 @@ lint: setup
 
 test: lint
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+# The fast loop: no DDS, no whole-scenario runs (test/unit less the slow files), under a minute.
+test-fast: setup
+	$(PY) -m pytest -m "not ros and not slow" $(PYTEST_ARGS)
 
 # Benchmarks print figures (ratios against a baseline run side by side); none is a test.
 bench: setup

@@ -1,4 +1,12 @@
-"""Shared fixtures. ROS tests take ``launcher`` (processes) and ``ros_context`` (an in-test rclpy node)."""
+"""Shared fixtures and markers.
+
+The tree mirrors what a test needs: ``unit/`` runs no DDS, ``ros/`` starts nodes over DDS (marked
+``ros``), ``system/`` builds, installs or runs the whole demo (marked ``ros`` and ``slow``).
+``pytest -m "not ros and not slow"`` is the fast loop. ROS tests take ``launcher`` (node processes
+in a private domain), ``ros_context`` (an in-test rclpy context), ``probe`` (an in-test node) and
+``rig`` (the probe as the rig of one controller). The harness package (``test/harness``) is on
+the path through pytest.ini's ``pythonpath``.
+"""
 
 from __future__ import annotations
 
@@ -9,10 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
-
-from rosutil import Launcher, private_domain
+from harness.faults import Rig
+from harness.launch import Launcher, private_domain
+from harness.probe import Probe
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
@@ -48,6 +55,44 @@ def ros_context(ros_domain: int) -> Iterator[Any]:
         context.try_shutdown()
 
 
+@pytest.fixture
+def probe(ros_context: Any) -> Iterator[Probe]:
+    """An in-test node on the test's private domain."""
+    p = Probe(ros_context)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+@pytest.fixture
+def rig(probe: Probe) -> Rig:
+    """The probe as the rig of one controller: publishes states, waits for their commands."""
+    return Rig(probe)
+
+
+TEST_ROOT = Path(__file__).parent
+# Unit tests that take more than a few seconds each (offline runs of whole scenarios).
+SLOW_UNIT = frozenset(
+    {
+        "test_estimator.py",
+        "test_identify.py",
+        "test_real_rig.py",
+        "test_sweep.py",
+    }
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark by place: ros/ is ``ros``; system/ is ``ros`` and ``slow``; the slow unit files ``slow``."""
+    for item in items:
+        part = Path(str(item.path)).relative_to(TEST_ROOT).parts
+        if part[0] in ("ros", "system"):
+            item.add_marker(pytest.mark.ros)
+        if part[0] == "system" or (part[0] == "unit" and part[-1] in SLOW_UNIT):
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Any:
     report = yield
@@ -57,7 +102,7 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
 
 def pytest_terminal_summary(terminalreporter: Any) -> None:
     """The fault tests' tally: bad inputs fed per kind, commands checked, unsafe commands seen."""
-    faultkit = sys.modules.get("faultkit")
+    faultkit = sys.modules.get("harness.faults")
     if faultkit is None or not (faultkit.FED or faultkit.CHECKED):
         return
     write = terminalreporter.write_line

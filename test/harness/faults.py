@@ -6,11 +6,8 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
-
-import pytest
-from nodeprobe import Probe
 
 from fjr_control.wire import CONTROLLER_STATE, DIAGNOSTICS, JOINT_COMMANDS, JOINT_STATES
 
@@ -28,16 +25,6 @@ def check_command(u: float, limit: float, group: str) -> bool:
     if not safe:
         UNSAFE[group] += 1
     return safe
-
-
-@pytest.fixture(name="probe")
-def probe_fixture(ros_context: Any) -> Iterator[Probe]:
-    """An in-test node (import this name into a test module to use the ``probe`` fixture)."""
-    p = Probe(ros_context)
-    try:
-        yield p
-    finally:
-        p.close()
 
 
 def stamp_ns(msg: Any) -> int:

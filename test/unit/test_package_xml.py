@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("fjr_control", "fjr_plant_sim")
 # Third-party Python modules -> their rosdep keys (ros/rosdistro rosdep/python.yaml).
 PYTHON_ROSDEP_KEYS = {

@@ -1,37 +1,49 @@
-"""The 1 kHz rig scenario with model error and a load step, over DDS in lockstep.
+"""The 1 kHz rig with one count of angle noise, a wrong model and a load step, over DDS in lockstep.
 
-The same target as the offline test (test_real_rig.py), kept at full length:
-8 s at 1 ms (8,000 round trips), RMS of the true link-angle error below
-5e-3 rad over the last 2 s, every command within the 2 N m limit.
+config/rig_1khz_noisy.yaml at full length (8 s at 1 ms, 8,000 round trips):
+the controller's Kalman filter (core/estimator.py) meets issue 16's target,
+RMS true link-angle error below 5e-3 rad over [6, 8] s, with every command
+within the 2 N m limit, and the nodes give what the offline loop gives.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from nodeprobe import Probe
-from rosutil import PREFIX
+from harness.launch import PREFIX
+from harness.probe import Probe
 
-from fjr_control import wire
+from fjr_control.closed_loop import run_closed_loop
 from fjr_control.scenario import load_scenario
 from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES, Layout
 
-SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz_model_error.yaml"
+SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz_noisy.yaml"
 
 
-def stamp_ns(msg) -> int:
-    from fjr_control.ros.wire import time_ns
+def records(messages, message_type):
+    from rclpy.serialization import deserialize_message
 
-    return time_ns(msg.header.stamp)
+    out = {}
+    for raw in messages:
+        msg = deserialize_message(raw, message_type)
+        r = Layout.unpack(msg.layout.dim[0].label, msg.data)
+        out[int(r["stamp_sec"]) * 1_000_000_000 + int(r["stamp_nanosec"])] = r
+    return out
 
 
-def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launcher, ros_context):
+def test_rig_1khz_with_noisy_angles_meets_the_target_over_dds(launcher, ros_context):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
     scenario = load_scenario(SCENARIO)
     duration, limit = scenario.duration, scenario.controller.effort_limit
-    assert (scenario.rig.period, duration, limit, scenario.rig.delay_periods) == (1e-3, 8.0, 2.0, 1)
+    assert scenario.controller.state_estimator == "kalman"
+    assert (scenario.rig.period, duration, scenario.rig.angle_noise_counts, scenario.rig.delay_periods) == (
+        1e-3,
+        8.0,
+        1.0,
+        1,
+    )
     probe = Probe(ros_context)
     try:
         # The probe also reads joint_states, so the sim starts only once both of its readers match.
@@ -48,7 +60,7 @@ def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launc
         sim = launcher.start(
             "fjr_plant_sim", "--ros-args", "--params-file", str(SCENARIO), "-p", "start_subscribers:=2"
         )
-        probe.spin_until(lambda: not sim.running(), timeout=240.0, what="the 8 s rig run")
+        probe.spin_until(lambda: not sim.running(), timeout=300.0, what="the 8 s rig run")
         assert sim.wait(5.0) == 0, sim.output
         steps = round(duration / scenario.rig.period)
         probe.spin_until(
@@ -60,28 +72,20 @@ def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launc
         probe.close()
     efforts = np.array([deserialize_message(m, JointState).effort[0] for m in commands])
     assert np.all(np.isfinite(efforts)) and np.max(np.abs(efforts)) <= limit
-    rows = [deserialize_message(m, Float64MultiArray) for m in internals]
-    ctrl = {}
-    for msg in rows:
-        r = Layout.unpack(msg.layout.dim[0].label, msg.data)
-        ctrl[wire.stamp_ns(int(r["stamp_sec"]), int(r["stamp_nanosec"]))] = r
-    true_x1 = {}
-    for msg in (deserialize_message(m, Float64MultiArray) for m in truth):
-        r = Layout.unpack(msg.layout.dim[0].label, msg.data)
-        true_x1[wire.stamp_ns(int(r["stamp_sec"]), int(r["stamp_nanosec"]))] = r["x1"]
+    ctrl = records(internals, Float64MultiArray)
+    true_x1 = {stamp: r["x1"] for stamp, r in records(truth, Float64MultiArray).items()}
     # The controller's yd at a state's stamp (the measurement time) against the true angle at that time.
-    t, e_true = [], []
-    for stamp, r in ctrl.items():
-        if stamp in true_x1:
-            t.append(r["t"])
-            e_true.append(true_x1[stamp] - r["yd"])
-    t, e_true = np.array(t), np.array(e_true)
-    window = t >= duration - 2.0
+    pairs = sorted((r["t"], true_x1[stamp] - r["yd"]) for stamp, r in ctrl.items() if stamp in true_x1)
+    t, e_true = np.array(pairs).T
+    window = (t >= duration - 2.0) & (t <= duration)
     assert window.sum() >= 1900, window.sum()
     rms = float(np.sqrt(np.mean(e_true[window] ** 2)))
+    offline = run_closed_loop(scenario.controller, scenario.rig, duration=duration)
+    # Offline, e is at rig time: the same true error a period later; compare the two RMS values.
+    offline_rms = offline.rms("e", duration - 2.0, duration)
     print(
-        f"rig_1khz_model_error over DDS: RMS true error {rms:.3g} rad over the last 2 s, "
+        f"rig_1khz_noisy over DDS: RMS true error {rms:.3g} rad over [6, 8] s (offline {offline_rms:.3g}), "
         f"peak |u| {np.max(np.abs(efforts)):.3g} N m"
     )
     assert rms < 5e-3, f"RMS true error {rms:.3g} rad over the last 2 s"
-    assert np.max(np.abs(e_true)) < 1.0  # never diverging
+    assert abs(rms - offline_rms) < 0.05 * offline_rms, (rms, offline_rms)

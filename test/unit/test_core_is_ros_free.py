@@ -5,7 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-CORE = Path(__file__).resolve().parents[1] / "fjr_control" / "core"
+CORE = Path(__file__).resolve().parents[2] / "fjr_control" / "core"
 ALLOWED = {"numpy", "fjr_control", "__future__"} | set(sys.stdlib_module_names)
 
 

@@ -5,9 +5,9 @@ disk full from the first file)."""
 from __future__ import annotations
 
 import yaml
-from faultkit import FED
-from rosutil import wait_for
-from test_recorder import (
+from harness.faults import FED
+from harness.launch import wait_for
+from harness.recording import (
     TOPICS,
     assert_one_write_error_line,
     check_metadata,

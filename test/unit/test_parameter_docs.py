@@ -21,7 +21,7 @@ from fjr_control.parameter_docs import (
 )
 from fjr_control.parameters import CONTROLLER_SPECS, RECORDER_SPECS, SIM_RECONFIGURABLE, SIM_SPECS
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 
 
 def split_row(line):

@@ -3,8 +3,8 @@
 import json
 import subprocess
 
+from harness.launch import executable_path, private_domain
 from PIL import Image
-from rosutil import executable_path, private_domain
 
 
 def test_demo_writes_bags_figures_metrics_and_report(ros_domain, tmp_path):

@@ -9,7 +9,7 @@ import pytest
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.scenario import load_scenario
 
-CONFIG = Path(__file__).resolve().parents[1] / "config"
+CONFIG = Path(__file__).resolve().parents[2] / "config"
 MODEL_ERROR = CONFIG / "rig_1khz_model_error.yaml"
 
 

@@ -13,8 +13,7 @@ import signal
 
 import numpy as np
 import pytest
-from nodeprobe import Probe
-from rosutil import PREFIX
+from harness.launch import PREFIX
 
 from fjr_control.wire import (
     CONTROLLER_STATE,
@@ -27,15 +26,6 @@ from fjr_control.wire import (
 from fjr_control.wire import stamp_ns as wire_stamp_ns
 
 PAPER = str(PREFIX / "share" / "fjr_control" / "config" / "paper.yaml")
-
-
-@pytest.fixture
-def probe(ros_context):
-    p = Probe(ros_context)
-    try:
-        yield p
-    finally:
-        p.close()
 
 
 def stamp_ns(msg) -> int:

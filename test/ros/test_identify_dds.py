@@ -6,10 +6,10 @@ import json
 import signal
 
 import pytest
-from nodeprobe import Probe
-from rosutil import PREFIX
-from test_analyze import fjr
-from test_identify import TRUE, TRUE_B1, TRUE_B3, truth
+from harness.bags import fjr
+from harness.identification import TRUE, TRUE_B1, TRUE_B3, truth
+from harness.launch import PREFIX
+from harness.probe import Probe
 
 from fjr_control.wire import JOINT_COMMANDS, JOINT_STATES
 

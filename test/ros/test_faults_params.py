@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from faultkit import FED, probe_fixture, set_atomically, state_msg  # noqa: F401
+from harness.faults import FED, set_atomically, state_msg
 
 from fjr_control.parameters import CONTROLLER_SPECS, SIM_SPECS
 from fjr_control.wire import JOINT_COMMANDS, JOINT_STATES

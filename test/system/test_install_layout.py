@@ -63,7 +63,7 @@ def test_the_supervisor_finds_executables_where_ros2_run_does():
 @pytest.mark.parametrize("name", ["fjr_controller", "fjr_plant_sim"])
 def test_a_node_comes_up_from_lib_fjr_control(name, launcher, ros_context):
     """What ``ros2 run fjr_control <name>`` starts: the node joins the graph and answers its parameter service."""
-    from nodeprobe import Probe
+    from harness.probe import Probe
 
     ament = os.pathsep.join(p for p in (str(PREFIX), os.environ.get("AMENT_PREFIX_PATH", "")) if p)
     node = launcher.start(

@@ -10,7 +10,7 @@ import signal
 
 import numpy as np
 import pytest
-from faultkit import FED, Rig, bad_states, check_command, probe_fixture, stamp_ns, state_msg  # noqa: F401
+from harness.faults import FED, bad_states, check_command, stamp_ns, state_msg
 
 from fjr_control.core import FlexibleJointController
 from fjr_control.core.errors import ImplausibleStateError
@@ -22,11 +22,6 @@ PERIOD_NS = 100_000  # 0.1 ms; stamps stay below 1 s so t is exact in either sta
 
 def record(msg):
     return Layout.unpack(msg.layout.dim[0].label, msg.data)
-
-
-@pytest.fixture
-def rig(probe):
-    return Rig(probe)
 
 
 def reference(**params):

@@ -1,14 +1,16 @@
 """Parameter files: the paper scenario, the specs, one-line errors."""
 
 import math
+from pathlib import Path
 
 import pytest
-from test_closed_loop import PAPER
 
 from fjr_control.core import ScenarioError
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.parameters import CONTROLLER_SPECS, SIM_SPECS, controller_config
 from fjr_control.scenario import load_scenario
+
+PAPER = Path(__file__).resolve().parents[2] / "config" / "paper.yaml"
 
 
 def test_paper_yaml_holds_the_reports_values():

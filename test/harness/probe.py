@@ -6,7 +6,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from rosutil import wait_for
+from harness.launch import wait_for
 
 
 def keep_all_qos() -> Any:

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 import yaml
-from test_analyze import fjr
+from harness.bags import fjr
+from harness.identification import TRUE, TRUE_B1, TRUE_B3, truth
 
 from fjr_control.analysis.identify import (
     PARAMETERS,
@@ -26,17 +27,6 @@ from fjr_control.wire import CONTROLLER_STATE_LAYOUT
 from fjr_plant_sim.rig import RigConfig
 
 T0_NS = 1_700_000_000 * 10**9
-TRUE = PlantParameters().scaled(link_inertia=0.7, stiffness=0.7, rotor_inertia=1.2, mass=1.5)
-TRUE_B1, TRUE_B3 = 2e-5, 2e-3  # N m s/rad
-
-
-def truth():
-    return {
-        "link_inertia": TRUE.link_inertia,
-        "stiffness": TRUE.stiffness,
-        "rotor_inertia": TRUE.rotor_inertia,
-        "mgl": TRUE.mass * TRUE.gravity * TRUE.com_length,
-    }
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import sys
 import textwrap
 
 import pytest
-from rosutil import private_domain, wait_for
+from harness.launch import private_domain, wait_for
 
 TALKER = textwrap.dedent(
     """

@@ -10,7 +10,7 @@ from fjr_control.closed_loop import run_closed_loop
 from fjr_control.core import ControllerConfig, FlexibleJointController, InvalidArgumentError
 from fjr_control.scenario import load_scenario
 
-PAPER = Path(__file__).resolve().parents[1] / "config" / "paper.yaml"
+PAPER = Path(__file__).resolve().parents[2] / "config" / "paper.yaml"
 
 
 @pytest.fixture(scope="module")

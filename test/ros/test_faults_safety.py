@@ -16,21 +16,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from faultkit import FED, Rig, check_command, probe_fixture, set_atomically, state_msg  # noqa: F401
-from rosutil import wait_for
+from harness.faults import FED, check_command, set_atomically, state_msg
+from harness.launch import wait_for
 
 from fjr_control.core import FlexibleJointController
 from fjr_control.parameters import controller_config
 from fjr_control.scenario import load_scenario
 
-RIG_FILE = Path(__file__).resolve().parents[1] / "config" / "rig_1khz.yaml"
+RIG_FILE = Path(__file__).resolve().parents[2] / "config" / "rig_1khz.yaml"
 AT_REST = {"reference_offset": 0.0, "reference_amplitude": 0.0}
 PERIOD_NS = 1_000_000  # 1 ms, as the fuzz sent them
-
-
-@pytest.fixture
-def rig(probe):
-    return Rig(probe)
 
 
 def start_rig_controller(launcher, **overrides):

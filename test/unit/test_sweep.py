@@ -5,7 +5,7 @@ from pathlib import Path
 
 from fjr_control.cli import main
 
-RIG = Path(__file__).resolve().parents[1] / "config" / "rig_1khz.yaml"
+RIG = Path(__file__).resolve().parents[2] / "config" / "rig_1khz.yaml"
 
 
 def test_sweep_writes_a_row_per_cell_and_flags_the_unstable_one(tmp_path, capsys):

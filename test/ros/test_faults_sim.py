@@ -10,7 +10,7 @@ import math
 import signal
 import time
 
-from faultkit import FED, MEASURED, check_command, probe_fixture, stamp_ns  # noqa: F401
+from harness.faults import FED, MEASURED, check_command, stamp_ns
 
 from fjr_control.wire import CLOCK, JOINT_COMMANDS, JOINT_STATES
 

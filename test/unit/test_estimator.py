@@ -25,7 +25,7 @@ from fjr_control.core.estimator import (
 from fjr_control.scenario import load_scenario
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 
-NOISY = Path(__file__).resolve().parents[1] / "config" / "rig_1khz_noisy.yaml"
+NOISY = Path(__file__).resolve().parents[2] / "config" / "rig_1khz_noisy.yaml"
 H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
 T = 1.0e-3
 
