@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 from harness.launch import PREFIX
-from harness.probe import Probe
+from harness.rig_run import run_rig_lockstep
 
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.scenario import load_scenario
-from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES, Layout
+from fjr_control.wire import Layout
 
 SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz_noisy.yaml"
 
@@ -44,32 +44,9 @@ def test_rig_1khz_with_noisy_angles_meets_the_target_over_dds(launcher, ros_cont
         1.0,
         1,
     )
-    probe = Probe(ros_context)
-    try:
-        # The probe also reads joint_states, so the sim starts only once both of its readers match.
-        probe.record(JOINT_STATES, JointState, raw=True)
-        commands = probe.record(JOINT_COMMANDS, JointState, raw=True)
-        internals = probe.record(CONTROLLER_STATE, Float64MultiArray, raw=True)
-        truth = probe.record(GROUND_TRUTH, Float64MultiArray, raw=True)
-        launcher.start("fjr_controller", "--ros-args", "--params-file", str(SCENARIO))
-        probe.spin_until(
-            lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[1:3]),
-            timeout=30.0,
-            what="the controller's publishers",
-        )
-        sim = launcher.start(
-            "fjr_plant_sim", "--ros-args", "--params-file", str(SCENARIO), "-p", "start_subscribers:=2"
-        )
-        probe.spin_until(lambda: not sim.running(), timeout=300.0, what="the 8 s rig run")
-        assert sim.wait(5.0) == 0, sim.output
-        steps = round(duration / scenario.rig.period)
-        probe.spin_until(
-            lambda: len(internals) >= steps and len(truth) >= steps,
-            timeout=30.0,
-            what=f"the last records (got {len(internals)} controller records, {len(truth)} truths)",
-        )
-    finally:
-        probe.close()
+    steps = round(duration / scenario.rig.period)
+    run = run_rig_lockstep(launcher, ros_context, SCENARIO, steps=steps, timeout=300.0)
+    commands, internals, truth = run.commands, run.internals, run.truth
     efforts = np.array([deserialize_message(m, JointState).effort[0] for m in commands])
     assert np.all(np.isfinite(efforts)) and np.max(np.abs(efforts)) <= limit
     ctrl = records(internals, Float64MultiArray)
