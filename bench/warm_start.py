@@ -31,7 +31,7 @@ from std_msgs.msg import Float64MultiArray
 from fjr_control.core.controller import FlexibleJointController
 from fjr_control.scenario import load_scenario
 from fjr_control.supervisor import ManagedProcess, find_executable
-from fjr_control.topics import CONTROLLER_STATE, GROUND_TRUTH, JOINT_STATES, Layout
+from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_STATES, Layout
 
 CONFIG = Path(sys.prefix) / "share" / "fjr_control" / "config" / "rig_1khz_model_error.yaml"
 WINDOW = (1.0, 2.0)

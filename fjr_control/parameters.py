@@ -5,7 +5,7 @@ ROS name, default, unit, range and description: the core's ControllerConfig,
 PlantParameters and RigConfig, and here the nodes' own settings
 (ControllerNodeSettings, SimNodeSettings). This module only collects those
 declarations into the per-node tuples of ParamSpecs that the nodes declare
-(fjr_control/ros_params.py) and the README's tables show
+(fjr_control/ros/params.py) and the README's tables show
 (fjr_control/parameter_docs.py), and builds the config objects from a set of
 ROS-named values. Each value is checked once, when its config object is
 built. No rclpy here, so the offline runner reads the same parameter files.
@@ -185,7 +185,8 @@ def rig_config(values: Mapping[str, Any]) -> RigConfig:
 
 
 # fjr_recorder: read-only (a bag's folder, storage and topics are fixed when it is created).
-RECORDER_TOPICS = ("joint_states", "joint_commands", "fjr_controller/state", "fjr_plant_sim/ground_truth")
+from fjr_control.wire import RUN_TOPICS as RECORDER_TOPICS  # noqa: E402 - the run's topics, defined on the wire
+
 RECORDER_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "output",

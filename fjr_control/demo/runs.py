@@ -1,0 +1,315 @@
+"""The demo's runs: the report's experiment end to end over real ROS 2 topics.
+
+For each control mode (the adaptive law, then the PI baseline) it starts
+fjr_recorder, fjr_controller and fjr_plant_sim (lockstep) as separate
+processes, as ``ros2 run`` would, in one ROS domain on localhost; follows
+the simulated clock for progress; stops everything cleanly when the sim has
+run its duration. report.py then analyses both bags.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from fjr_control import wire
+from fjr_control.core.errors import FjrError
+from fjr_control.ros.wire import qos_profile, time_ns
+from fjr_control.supervisor import ManagedProcess, find_executable
+
+RECORDED = wire.RUN_TOPICS
+
+
+class DemoError(FjrError):
+    """A demo run could not be completed."""
+
+
+@dataclass
+class RunRecord:
+    mode: str
+    bag: Path
+    wall_time: float
+    states_seen: int
+    commands_seen: int
+    logs: dict[str, Path] = field(default_factory=dict)
+
+
+class Watcher:
+    """An rclpy node of the demo: follows clock, states and commands; answers graph questions."""
+
+    def __init__(self, context: Context) -> None:
+        self.node = Node("fjr_demo", context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        reliable = qos_profile(wire.PUBLISH_QOS)  # as deep as the writers: the watcher must see every command
+        self.sim_time = 0.0
+        self.states = 0
+        self.commands = 0
+        self.last_command_ns = -1
+        self.node.create_subscription(Clock, wire.CLOCK, self._on_clock, qos_profile(wire.CLOCK_QOS))
+        self.node.create_subscription(JointState, wire.JOINT_STATES, self._on_state, reliable)
+        self.node.create_subscription(JointState, wire.JOINT_COMMANDS, self._on_command, reliable)
+
+    def _on_clock(self, msg: Clock) -> None:
+        self.sim_time = wire.ns_seconds(time_ns(msg.clock))
+
+    def _on_state(self, msg: JointState) -> None:
+        self.states += 1
+
+    def _on_command(self, msg: JointState) -> None:
+        self.commands += 1
+        self.last_command_ns = max(self.last_command_ns, time_ns(msg.header.stamp))
+
+    def subscribed(self, topic: str, count: int = 1) -> bool:
+        # count_subscribers includes the watcher's own reader on the topics it reads: leave it out.
+        own = 1 if topic in (wire.JOINT_STATES, wire.JOINT_COMMANDS, wire.CLOCK) else 0
+        return self.node.count_subscribers(topic) - own >= count
+
+    def spin_until(
+        self,
+        condition: Callable[[], bool],
+        *,
+        timeout: float,
+        what: str,
+        tick: Callable[[], None] | None = None,
+        alive: Callable[[], None] | None = None,
+    ) -> None:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                raise DemoError(f"timed out after {timeout:g} s waiting for {what}")
+            if alive is not None:
+                alive()
+            self.executor.spin_once(timeout_sec=0.05)
+            if tick is not None:
+                tick()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()  # type: ignore[no-untyped-call]
+
+
+class Progress:
+    """Simulated time against the total for every run.
+
+    On a terminal one line redrawn in place, else a line whenever a run passes another tenth.
+    """
+
+    def __init__(self, labels: tuple[str, ...], total: float, stream: TextIO) -> None:
+        self.total, self.stream = total, stream
+        self.times = dict.fromkeys(labels, 0.0)
+        self.tty = stream.isatty()
+        self.started = time.monotonic()
+        self._lock = threading.Lock()
+        self._last_draw = 0.0
+        self._deciles = dict.fromkeys(labels, -1)
+
+    def update(self, label: str, sim_time: float) -> None:
+        with self._lock:
+            self.times[label] = sim_time
+
+    def _text(self) -> str:
+        wall = time.monotonic() - self.started
+        parts = [f"{label} t = {t:5.2f} / {self.total:g} s" for label, t in self.times.items()]
+        return "  " + "   ".join(parts) + f"   ({wall:5.1f} s wall)"
+
+    def draw(self, *, final: bool = False) -> None:
+        with self._lock:
+            if self.tty:
+                now = time.monotonic()
+                if final or now - self._last_draw > 0.2:
+                    self.stream.write("\r" + self._text() + ("\n" if final else ""))
+                    self._last_draw = now
+            else:
+                deciles = {k: int(10 * min(1.0, t / self.total)) for k, t in self.times.items()}
+                if final or any(deciles[k] > self._deciles[k] for k in deciles):
+                    self._deciles = deciles
+                    self.stream.write(self._text() + "\n")
+            self.stream.flush()
+
+
+@dataclass(frozen=True, kw_only=True)
+class DemoOptions:
+    scenario: Path
+    output: Path
+    duration: float  # s of simulated time per run
+    period: float  # s, the sim's control period (for the stamp of the last state)
+    storage: str = "sqlite3"
+    domain_ids: tuple[int, ...] = ()  # one per mode; default: pick_domain() and the ids after it
+    modes: tuple[str, ...] = ("asmc", "pi")
+    run_timeout: float = 600.0  # s of wall time per run before the demo gives up
+    stream: TextIO = sys.stdout
+
+
+def pick_domain() -> int:
+    """A domain id for the demo's nodes: ROS_DOMAIN_ID if set, else a random one in 120..219."""
+    configured = os.environ.get("ROS_DOMAIN_ID")
+    if configured:
+        return int(configured)
+    return random.randint(120, 219)
+
+
+def _env(domain: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    return env
+
+
+def _check_alive(
+    processes: dict[str, ManagedProcess], abort: threading.Event, *, except_for: tuple[str, ...] = ()
+) -> Callable[[], None]:
+    def check() -> None:
+        if abort.is_set():
+            raise DemoError("stopped because another run failed")
+        for name, process in processes.items():
+            if name not in except_for and not process.running():
+                tail = process.output.strip().splitlines()[-3:]
+                raise DemoError(f"{name} exited with {process.process.returncode}: {' | '.join(tail)}")
+
+    return check
+
+
+def run_mode(
+    mode: str, options: DemoOptions, watcher: Watcher, domain: int, *, progress: Progress, abort: threading.Event
+) -> RunRecord:
+    """One lockstep run of ``mode``: recorder, controller, sim; returns where its bag is."""
+    bag = options.output / "bags" / mode
+    log_dir = options.output / "logs"
+    env = _env(domain)
+    scenario = str(options.scenario)
+    processes: dict[str, ManagedProcess] = {}
+
+    def start(name: str, *args: str) -> ManagedProcess:
+        process = ManagedProcess(name, [str(find_executable(name)), "--ros-args", *args], env=env, log_dir=log_dir)
+        processes[name] = process
+        return process
+
+    started = time.monotonic()
+    try:
+        start("fjr_recorder", "-p", f"output:={bag}", "-p", f"storage:={options.storage}", "-p", "use_sim_time:=true")
+        alive = _check_alive(processes, abort)
+        watcher.spin_until(
+            lambda: all(watcher.subscribed(t) for t in RECORDED),
+            timeout=60.0,
+            what="fjr_recorder to subscribe",
+            alive=alive,
+        )
+        start("fjr_controller", "--params-file", scenario, "-p", f"control_mode:={mode}", "-p", "use_sim_time:=true")
+        watcher.spin_until(
+            lambda: watcher.subscribed(wire.JOINT_STATES, 2),
+            timeout=60.0,
+            what="fjr_controller to subscribe",
+            alive=alive,
+        )
+        sim = start(
+            "fjr_plant_sim", "--params-file", scenario, "-p", f"duration:={options.duration}", "-p", "mode:=lockstep",
+            # Recorder, controller and this watcher: the first state must reach all three.
+            "-p", "start_subscribers:=3",
+        )  # fmt: skip
+        watcher.spin_until(
+            lambda: not sim.running(),
+            timeout=options.run_timeout,
+            what=f"the {mode} run to finish",
+            tick=lambda: progress.update(mode, watcher.sim_time),
+            alive=_check_alive(processes, abort, except_for=("fjr_plant_sim",)),
+        )
+        if sim.process.returncode != 0:
+            raise DemoError(f"fjr_plant_sim failed ({sim.process.returncode}): {sim.output.strip().splitlines()[-1:]}")
+        # Everything the sim published reaches the recorder before it is stopped: the watcher
+        # receives the same reliable topics, so once it has the last command the recorder has too.
+        final_ns = round(options.duration / options.period) * wire.seconds_ns(options.period)
+        try:
+            watcher.spin_until(lambda: watcher.last_command_ns >= final_ns, timeout=30.0, what="the last command")
+        except DemoError:
+            options.stream.write("  (the demo's watcher did not see the last command; the bag is checked below)\n")
+        progress.update(mode, options.duration)
+    finally:
+        for name in ("fjr_recorder", "fjr_controller", "fjr_plant_sim"):
+            if name in processes:
+                processes[name].stop(signal.SIGINT, timeout=30.0)
+    return RunRecord(
+        mode,
+        bag,
+        time.monotonic() - started,
+        watcher.states,
+        watcher.commands,
+        {name: p.log_path for name, p in processes.items()},
+    )
+
+
+def _run_in_domain(
+    mode: str, domain: int, options: DemoOptions, progress: Progress, abort: threading.Event
+) -> RunRecord:
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    watcher = Watcher(context)
+    try:
+        return run_mode(mode, options, watcher, domain, progress=progress, abort=abort)
+    finally:
+        watcher.close()
+        context.try_shutdown()
+
+
+def run_demo(options: DemoOptions) -> list[RunRecord]:
+    """Every mode of ``options`` at once, each in its own ROS domain on localhost.
+
+    A lockstep run is a ping-pong between two processes, so it keeps about one
+    core busy: two runs side by side use both cores of a small machine.
+    """
+    domains = list(options.domain_ids)
+    if not domains:
+        base = pick_domain()
+        domains = [base + k for k in range(len(options.modes))]
+    if len(domains) < len(options.modes):
+        domains += [domains[-1] + k for k in range(1, len(options.modes) - len(domains) + 1)]
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    where = ", ".join(f"{mode} on ROS_DOMAIN_ID={d}" for mode, d in zip(options.modes, domains, strict=False))
+    options.stream.write(f"fjr demo: {where} (localhost only); output in {options.output}\n")
+    progress = Progress(options.modes, options.duration, options.stream)
+    abort = threading.Event()
+    results: dict[str, RunRecord] = {}
+    errors: list[BaseException] = []
+
+    def worker(mode: str, domain: int) -> None:
+        try:
+            results[mode] = _run_in_domain(mode, domain, options, progress, abort)
+        except BaseException as exc:
+            errors.append(exc)
+            abort.set()
+
+    threads = [
+        threading.Thread(target=worker, args=(mode, domain), name=f"fjr-demo-{mode}", daemon=True)
+        for mode, domain in zip(options.modes, domains, strict=False)
+    ]
+    for thread in threads:
+        thread.start()
+    try:
+        while any(thread.is_alive() for thread in threads):
+            progress.draw()
+            for thread in threads:
+                thread.join(timeout=0.1)
+    except KeyboardInterrupt:
+        abort.set()
+        for thread in threads:
+            thread.join()
+        raise
+    progress.draw(final=True)
+    if errors:
+        first = next((e for e in errors if not (isinstance(e, DemoError) and "another run" in str(e))), errors[0])
+        raise first
+    return [results[mode] for mode in options.modes]

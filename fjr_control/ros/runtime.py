@@ -1,0 +1,135 @@
+"""How the three nodes run: rclpy without its signal handlers, a spin loop that can stop.
+
+Our own SIGINT/SIGTERM handler only sets a flag; the spin loop checks it between callbacks.
+
+rclpy's own handlers shut the context down inside the signal, after which a
+node can no longer publish; the controller must still send a last
+zero-effort command, so the handler here only sets a flag and the loop (which
+wakes at least every ``POLL`` s) ends, lets the node publish, then shuts down.
+A node that has more to do after the stop (the recorder drains what the
+middleware has already delivered, then closes its bag) gets the executor in
+``drain`` and the last word in ``close``, which runs whether or not the
+context is still up and may turn the exit status into a failure.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from types import FrameType
+from typing import Any, Protocol, runtime_checkable
+
+import rclpy
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import ok, try_shutdown
+
+from fjr_control.core.errors import FjrError
+
+POLL = 0.1  # s, longest wait between checks of the stop flag
+
+
+class RunnableNode(Protocol):
+    exit_code: int | None  # set by the node to stop the loop (0: done, else: failed)
+
+    def finish(self) -> None:
+        """Last words before the context goes down (e.g. a zero-effort command)."""
+
+    def callback_failed(self, exc: BaseException) -> None:
+        """Told of an exception that escaped one of the node's callbacks (after it was logged)."""
+
+
+@runtime_checkable
+class DrainingNode(Protocol):
+    """A node with work after the stop: spin on to drain its queues, then release what it holds."""
+
+    def drain(self, executor: Executor) -> None:
+        """After the loop ended with the context up, before ``finish``: spin ``executor`` as needed."""
+
+    def close(self) -> int | None:
+        """Last, context up or not, before the node is destroyed; a non-zero status fails the run."""
+
+
+def format_exception(exc: BaseException) -> str:
+    """``Type: message`` and the traceback's frames, innermost last, on one line."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = " <- ".join(f"{Path(f.filename).name}:{f.lineno} {f.name}" for f in reversed(frames))
+    text = f"{type(exc).__name__}: {exc}".replace("\n", " ")
+    return f"{text} [traceback: {where}]" if where else text
+
+
+def logger(node: Node) -> Any:
+    """The node's logger (rclpy's logger methods are untyped)."""
+    return node.get_logger()  # type: ignore[no-untyped-call]
+
+
+class _Stop:
+    requested = False
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        self.requested = True
+
+
+def run(
+    name: str,
+    make_node: Callable[[], Node],
+    argv: Sequence[str] | None = None,
+    *,
+    startup_errors: tuple[type[BaseException], ...] = (),
+    startup_status: int = 2,
+) -> int:
+    """Init rclpy with ``argv`` (ROS arguments included), run the node until it stops or a signal comes.
+
+    A node that cannot be built (FjrError, or one of ``startup_errors``) gives one line
+    ``<name>: error: <first line of the reason>`` on stderr and ``startup_status``.
+    """
+    rclpy.init(args=list(sys.argv if argv is None else argv), signal_handler_options=SignalHandlerOptions.NO)
+    stop = _Stop()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    refused: tuple[type[BaseException], ...] = (FjrError, *startup_errors)
+    try:
+        node = make_node()
+    except refused as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"{name}: error: {reason}", file=sys.stderr)
+        try_shutdown()
+        return startup_status
+    runnable: RunnableNode = node  # type: ignore[assignment]
+    draining = node if isinstance(node, DrainingNode) else None
+    status: int | None = None
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    errors = 0
+    try:
+        while not stop.requested and runnable.exit_code is None and ok():
+            try:
+                executor.spin_once(timeout_sec=POLL)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:  # a node driving a motor keeps serving
+                # rclpy's own services raise here too (a parameter of an unknown type code).
+                errors += 1
+                logger(node).error(f"a callback raised ({errors} so far), still serving: {format_exception(exc)}")
+                runnable.callback_failed(exc)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        try:
+            if ok():
+                if draining is not None:
+                    draining.drain(executor)
+                runnable.finish()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if draining is not None:
+                status = draining.close()
+            executor.shutdown()
+            node.destroy_node()  # type: ignore[no-untyped-call]
+            try_shutdown()
+    return status or runnable.exit_code or 0
