@@ -14,7 +14,13 @@ stale stamp skipped, or a restart), then the controller steps. A refused
 state gets no command and changes nothing. Fault counters go out once a
 second on ``diagnostics`` (diagnostic_msgs/DiagnosticArray), at ERROR when
 the controller itself failed (estimates past their bound, a step or a
-callback that raised).
+callback that raised), with a second status on its health (health.py).
+
+A managed node (doc/interfaces.md, "Lifecycle"): configure builds, activate
+answers with the law, inactive answers zero; ``autostart`` does both at start.
+Warm start (``estimates_file``) saves on deactivate and shutdown and loads on
+activate (core/warmstart.py). ``implausible_disarm`` states in a row outside the
+envelope disarm it to zero effort until it is activated again.
 """
 
 from __future__ import annotations
