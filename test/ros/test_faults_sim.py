@@ -68,8 +68,11 @@ class Driver:
             return
         while self.extra:
             self.pub.publish(self.extra.pop()[1])
-        self.pub.publish(self.command(self.u))
+        command = self.command(self.u)
+        # Taken before publish: the sim may hold the command before publish() returns here, and a
+        # time taken after it (this process descheduled) would make the timeout look short.
         self.last_sent, self.last_sent_ns = time.monotonic(), time.time_ns()
+        self.pub.publish(command)
 
     def wait_ready(self):
         self.probe.spin_until(
@@ -105,6 +108,10 @@ def test_realtime_sim_ignores_bad_commands_clips_and_times_out(launcher, probe):
     sim = realtime_sim(launcher)
     driver = Driver(probe)
     driver.wait_ready()
+    # While bad commands are fed the subject is what is ignored, not the timeout: a 1 s timeout keeps
+    # a good answer that comes late under load (seen: 0.16 s) from reading as zero effort here.
+    (result,) = probe.set_parameters("fjr_plant_sim", command_timeout=1.0)
+    assert result.successful, result.reason
     driver.on = True
     driver.spin_until(lambda: driver.applied() == 1.0, "1 N m applied")
     # Bad commands, each sent beside a good one: ignored (counted), the good one stays applied.
@@ -134,6 +141,8 @@ def test_realtime_sim_ignores_bad_commands_clips_and_times_out(launcher, probe):
         driver.spin_until(lambda u=u: driver.applied() == math.copysign(LIMIT, u), f"{u} clipped")
     assert all(check_command(m.effort[1], LIMIT, "sim applied") for m in driver.states)
     # command_timeout: zero effort once no fresh command came; the time from the last command.
+    (result,) = probe.set_parameters("fjr_plant_sim", command_timeout=TIMEOUT)
+    assert result.successful, result.reason
     times = [driver.time_to_zero() for _ in range(5)]
     MEASURED.setdefault("realtime sim: last command -> zero-effort state (s), timeout 0.05, period 0.005", []).extend(
         times
