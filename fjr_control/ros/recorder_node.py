@@ -80,15 +80,23 @@ class RecorderNode(Node):
         # topics is a list of names, which ParamSpec.check (lists of numbers) does not cover.
         specs = [spec for spec in RECORDER_SPECS if spec.name != "topics"]
         topics_spec = next(spec for spec in RECORDER_SPECS if spec.name == "topics")
-        values = declare_specs(self, specs)
+        # The one check of each value (declare_specs only declares): the recorder has no config class.
+        declared = declare_specs(self, specs)
+        values = {spec.name: spec.check(declared[spec.name]) for spec in specs}
         given = plain(self.declare_parameter("topics", topics_spec.default, descriptor(topics_spec)).value)
         topics = [str(t) for t in given]
         if not topics or any(not t for t in topics):
             raise RecorderError(f"topics must be a non-empty list of topic names, got {topics!r}")
+        pending = {}
+        for topic in topics:  # before the bag exists: a bad name leaves no empty bag behind
+            try:
+                pending[self.resolve_topic_name(topic)] = topic
+            except Exception as exc:  # rclpy raises RCLError as well as InvalidTopicNameException
+                raise RecorderError(f"topics: {topic!r} is not a valid topic name ({type(exc).__name__})") from exc
         output = values["output"] or time.strftime("fjr_run_%Y%m%d-%H%M%S")
         self.writer = SplitBagWriter(Path(output), storage=values["storage"])
         self.writer.open()
-        self._pending = {self.resolve_topic_name(t): t for t in topics}
+        self._pending = pending
         names = ", ".join(sorted(self._pending))
         self._raw_subscriptions: list[Any] = []
         self.received = 0

@@ -4,6 +4,7 @@ disk full from the first file)."""
 
 from __future__ import annotations
 
+import pytest
 import yaml
 from harness.faults import FED
 from harness.launch import wait_for
@@ -45,3 +46,22 @@ def test_a_disk_full_mid_run_keeps_what_was_written(launcher, tmp_path):
         assert later >= 0
         expected = [1_700_000_000 * 10**9 + k * 10**6 for k in [*range(steps), *range(later)]]
         assert sorted(stamps[topic]) == sorted(expected), topic
+
+
+@pytest.mark.parametrize(
+    ("param", "words"),
+    [
+        ("storage:=foo", "storage must be one of sqlite3, mcap"),
+        ("split_period:=0.0", "split_period must be > 0"),
+        ("topics:=['a b']", "is not a valid topic name"),
+    ],
+)
+def test_bad_recorder_parameters_give_one_line_and_no_bag(launcher, tmp_path, param, words):
+    bag = tmp_path / "bag"
+    recorder = launcher.start("fjr_recorder", "--ros-args", "-p", f"output:={bag}", "-p", param)
+    FED["recorder parameter"] += 1
+    assert recorder.wait(60.0) == 1, recorder.output
+    errors = [line for line in recorder.output.splitlines() if "error" in line]
+    assert len(errors) == 1 and words in errors[0], recorder.output
+    assert "Traceback" not in recorder.output
+    assert not bag.exists()
