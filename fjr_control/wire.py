@@ -172,7 +172,7 @@ CONTROLLER_STATE_LAYOUT = Layout(
         "yd3",
         "yd4",
         "y",  # rad, measured link angle
-        "e",  # rad, y - yd, and its derivatives from the nominal z (e1 .. e3)
+        "e",  # rad, z1 - yd of the state the law used (the measured x, or x_hat with state_estimator), e1 .. e3 from z
         "e1",
         "e2",
         "e3",
