@@ -53,6 +53,9 @@ bench: setup
 	$(PY) bench/realtime_latency.py
 	$(PY) bench/analyze_throughput.py
 	$(PY) bench/scenarios.py
+	$(PY) bench/safety_margins.py
+	$(PY) bench/noise.py
+	$(PY) bench/identify.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
