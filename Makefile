@@ -56,6 +56,7 @@ bench: setup
 	$(PY) bench/safety_margins.py
 	$(PY) bench/noise.py
 	$(PY) bench/identify.py
+	$(PY) bench/warm_start.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -51,7 +51,29 @@ class ControllerNodeSettings:
         "also publish std_msgs/Float64MultiArray [u] on this topic (e.g. effort_controller/commands); '' = off",
         read_only=True,
     )
-    start_enabled: bool = param(True, "armed at start; fjr_controller/enable (std_srvs/SetBool) arms and disarms")
+    autostart: bool = param(
+        True,
+        "configure and activate at start (as an unmanaged node); false: wait in unconfigured for the lifecycle "
+        "transitions (ros2 lifecycle set /fjr_controller configure, then activate)",
+        read_only=True,
+    )
+    start_enabled: bool = param(
+        True,
+        "armed at configure; fjr_controller/enable (std_srvs/SetBool) arms and disarms (a shortcut: the law "
+        "drives the motor only while active and armed)",
+    )
+    estimates_file: str = param(
+        "",
+        "warm start: the learnt state is written to this file (JSON, atomically) on deactivate and shutdown, "
+        "and loaded on activate when compatible (same basis, nominal model, feedforward, surface); '' = off",
+    )
+    implausible_disarm: int = param(
+        100,
+        "this many states in a row outside the envelope (position_limit, velocity_limit, deflection_limit) "
+        "disarm the controller to zero effort, ERROR on diagnostics, until it is activated again; 0 = never",
+        "1",
+        low=0,
+    )
     time_jump_restart: float = param(
         1.0,
         "a state stamp this far before or after the previous one restarts the controller (t = 0, estimates "

@@ -14,13 +14,21 @@ stale stamp skipped, or a restart), then the controller steps. A refused
 state gets no command and changes nothing. Fault counters go out once a
 second on ``diagnostics`` (diagnostic_msgs/DiagnosticArray), at ERROR when
 the controller itself failed (estimates past their bound, a step or a
-callback that raised).
+callback that raised), with a second status on its health (health.py).
+
+A managed node (doc/interfaces.md, "Lifecycle"): configure builds, activate
+answers with the law, inactive answers zero; ``autostart`` does both at start.
+Warm start (``estimates_file``) saves on deactivate and shutdown and loads on
+activate (core/warmstart.py). ``implausible_disarm`` states in a row outside the
+envelope disarm it to zero effort until it is activated again.
 """
 
 from __future__ import annotations
 
 import array
 import math
+import os
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -31,17 +39,23 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 
 from fjr_control import wire
+from fjr_control.core import warmstart
 from fjr_control.core.controller import FlexibleJointController, Reconfiguration
-from fjr_control.core.errors import EstimateBoundError, FjrError, ImplausibleStateError
+from fjr_control.core.errors import EstimateBoundError, EstimatesFileError, FjrError, ImplausibleStateError
+from fjr_control.core.safety import ImplausibleRun
 from fjr_control.core.stamps import StampAction, StampPolicy
+from fjr_control.health import HealthWindow
 from fjr_control.parameters import CONTROLLER_SPECS, ControllerNodeSettings, controller_settings
+from fjr_control.ros.lifecycle import FAILURE, SUCCESS, current_state, transition
 from fjr_control.ros.params import accepted, declare_specs, foreign_parameter_error, merged, refused
 from fjr_control.ros.runtime import format_exception, logger, run
 from fjr_control.ros.wire import float64_record, qos_profile
@@ -67,17 +81,29 @@ _FAULTS = (
 _ERRORS = frozenset(("estimate_bound", "step_error", "callback_error"))
 
 
-class ControllerNode(Node):
-    """joint_states in, joint_commands (+ the law's internals) out."""
+class ControllerNode(LifecycleNode):
+    """joint_states in, joint_commands (+ the law's internals) out; a managed (lifecycle) node.
+
+    unconfigured: parameters declared, nothing built, no topic but diagnostics.
+    configure: every parameter checked (the one check), the basis and law built, topics created.
+    inactive: every state answered with zero effort (see ``on_deactivate``).
+    activate: the reference and the estimates start afresh at the next state.
+    """
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         self.exit_code: int | None = None
         self._specs = {spec.name: spec for spec in CONTROLLER_SPECS}
         self._values = declare_specs(self, CONTROLLER_SPECS)
-        config, self.settings = controller_settings(self._values)
-        self.controller = FlexibleJointController(config)
-        self.enabled = self.settings.start_enabled
+        # Built by on_configure, dropped by on_cleanup.
+        self.controller: FlexibleJointController | None = None
+        self.settings: ControllerNodeSettings | None = None
+        self._configure_error: FjrError | None = None
+        self.active = False
+        self.enabled = bool(self._values["start_enabled"])
+        self.implausible = ImplausibleRun(0)  # the disarm rule, from implausible_disarm at configure
+        self.health = HealthWindow()
+        self._health_since = time.monotonic()
         self.faults = dict.fromkeys(_FAULTS, 0)
         self._reported = dict(self.faults)  # as of the last diagnostics message
         self.stamps = StampPolicy()
@@ -86,28 +112,18 @@ class ControllerNode(Node):
         self._link = self._motor = -1
         self._last_stamp: Time | None = None  # of the last state stepped on
         # What the last accepted parameter change built, for the post-set callback to apply.
-        self._pending: tuple[dict[str, Any], ControllerNodeSettings, Reconfiguration] | None = None
+        self._pending: tuple[dict[str, Any], ControllerNodeSettings, Reconfiguration | None] | None = None
 
         self._command = JointState()
         self._command.name = [wire.MOTOR_JOINT]
         self._command.effort = array.array("d", [0.0])
         self._record = float64_record(wire.CONTROLLER_STATE_LAYOUT)
-        publish = qos_profile(wire.PUBLISH_QOS)
-        self._command_pub = self.create_publisher(JointState, wire.JOINT_COMMANDS, publish)
-        self._state_pub = self.create_publisher(Float64MultiArray, wire.CONTROLLER_STATE, publish)
-        self._ros2_control_pub = None
+        self._command_pub: Publisher | None = None
+        self._state_pub: Publisher | None = None
+        self._ros2_control_pub: Publisher | None = None
+        self._state_sub: Subscription | None = None
         self._ros2_control_msg = Float64MultiArray()
         self._ros2_control_msg.data = array.array("d", [0.0])
-        if self.settings.ros2_control_topic:
-            self._ros2_control_pub = self.create_publisher(
-                Float64MultiArray, self.settings.ros2_control_topic, qos_profile(wire.COMMAND_QOS)
-            )
-        self.create_subscription(
-            JointState,
-            wire.JOINT_STATES,
-            self._on_state,
-            qos_profile(wire.state_qos(self.settings.state_queue_depth)),
-        )
         self.create_service(SetBool, ENABLE_SERVICE, self._on_enable)
         self._diagnostics_pub = self.create_publisher(
             DiagnosticArray, DIAGNOSTICS_TOPIC, qos_profile(wire.DIAGNOSTICS_QOS)
@@ -117,11 +133,153 @@ class ControllerNode(Node):
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        logger(self).info(
-            f"{self.controller.config.control_mode} controller ready, "
-            f"{'armed' if self.enabled else 'disarmed'}: {wire.JOINT_STATES} -> {wire.JOINT_COMMANDS}"
-            + (f" and {self.settings.ros2_control_topic}" if self._ros2_control_pub else "")
+        if self._values["autostart"]:
+            self.trigger_configure()  # type: ignore[no-untyped-call]
+            if self._configure_error is not None:
+                raise self._configure_error  # as before managed nodes: a bad parameter file exits at once
+            self.trigger_activate()  # type: ignore[no-untyped-call]
+        else:
+            logger(self).info("unconfigured: waiting for the configure transition (autostart false)")
+
+    # --- lifecycle ------------------------------------------------------------------
+    @transition
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Check every parameter (the one check), build the basis and law, create the wire."""
+        self._configure_error = None
+        try:
+            config, settings = controller_settings(self._values)
+            controller = FlexibleJointController(config)
+        except FjrError as exc:
+            self._configure_error = exc
+            logger(self).error(f"configure refused: {exc}")
+            return FAILURE
+        self.controller, self.settings = controller, settings
+        self.enabled = settings.start_enabled
+        self.implausible = ImplausibleRun(settings.implausible_disarm)
+        publish = qos_profile(wire.PUBLISH_QOS)
+        self._command_pub = self.create_publisher(JointState, wire.JOINT_COMMANDS, publish)
+        self._state_pub = self.create_publisher(Float64MultiArray, wire.CONTROLLER_STATE, publish)
+        if settings.ros2_control_topic:
+            self._ros2_control_pub = self.create_publisher(
+                Float64MultiArray, settings.ros2_control_topic, qos_profile(wire.COMMAND_QOS)
+            )
+        self._state_sub = self.create_subscription(
+            JointState,
+            wire.JOINT_STATES,
+            self._on_state,
+            qos_profile(wire.state_qos(settings.state_queue_depth)),
         )
+        logger(self).info(
+            f"{config.control_mode} controller configured, {'armed' if self.enabled else 'disarmed'}: "
+            f"{wire.JOINT_STATES} -> {wire.JOINT_COMMANDS}"
+            + (f" and {settings.ros2_control_topic}" if self._ros2_control_pub else "")
+        )
+        return SUCCESS
+
+    @transition
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Answer states with the law from the next one on; it starts afresh there (t = 0)."""
+        assert self.controller is not None  # the state machine activates only a configured node
+        self.controller.restart()
+        self.implausible.reset()  # re-activation is what re-arms a controller the envelope disarmed
+        self._warm_start()
+        self.stamps = StampPolicy()  # the pause is no time jump
+        self.active = True
+        logger(self).info("active: the reference starts at the next state")
+        return SUCCESS
+
+    @transition
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Zero effort at once, then every state answered with zero effort.
+
+        Zeros rather than silence: a driver that holds its last command holds zero, a lockstep rig
+        keeps stepping, and a rig's command watchdog sees a live controller that chose zero.
+        """
+        self.active = False
+        self._zero_now()
+        self._save_estimates()
+        logger(self).info("inactive: zero effort to every state")
+        return SUCCESS
+
+    @transition
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Drop what configure built; no topic but diagnostics until the next configure."""
+        self._destroy_topics()
+        self.controller = self.settings = None
+        logger(self).info("unconfigured")
+        return SUCCESS
+
+    @transition
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Zero effort (acknowledged by the readers), the learnt state saved if active, then the node ends."""
+        was_active, self.active = self.active, False
+        self._zero_now(wait=True)
+        if was_active:
+            self._save_estimates()
+        if self.exit_code is None:
+            self.exit_code = 0
+        return SUCCESS
+
+    @transition
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """A transition failed: zero effort, drop what was built, back to unconfigured."""
+        self.active = False
+        self._zero_now()
+        self._destroy_topics()
+        self.controller = self.settings = None
+        logger(self).error("a transition failed: unconfigured, zero effort sent")
+        return SUCCESS
+
+    # --- warm start (core/warmstart.py) -----------------------------------------------
+    def _warm_start(self) -> None:
+        """Load a compatible learnt-state file into the (restarted) controller; else a cold start."""
+        path = self.settings.estimates_file if self.settings is not None else ""
+        if not path or self.controller is None:
+            return
+        if not os.path.exists(path):
+            logger(self).info(f"no learnt state in {path} yet: cold start")
+            return
+        try:
+            differ = warmstart.restore(self.controller, warmstart.load(path))
+        except EstimatesFileError as exc:
+            logger(self).warn(f"learnt state refused, cold start: {exc}")
+            return
+        logger(self).info(
+            f"warm start from {path}"
+            + (f" (learnt with other {', '.join(differ)})" if differ else "")
+            + f"; estimates held until t = {self.controller.hold_estimates_until:g} s"
+        )
+
+    def _save_estimates(self) -> None:
+        """Write the learnt state, if the controller stepped since it was activated (else keep the file)."""
+        path = self.settings.estimates_file if self.settings is not None else ""
+        if not path or self.controller is None or not self.controller.started:
+            return
+        try:
+            warmstart.save(path, warmstart.capture(self.controller))
+        except EstimatesFileError as exc:
+            logger(self).error(f"learnt state not saved: {exc}")
+            return
+        logger(self).info(f"learnt state saved to {path}")
+
+    def _destroy_topics(self) -> None:
+        for pub in (self._command_pub, self._state_pub, self._ros2_control_pub):
+            if pub is not None:
+                self.destroy_publisher(pub)
+        if self._state_sub is not None:
+            self.destroy_subscription(self._state_sub)
+        self._command_pub = self._state_pub = self._ros2_control_pub = None
+        self._state_sub = None
+        self._names = None
+
+    def _zero_now(self, *, wait: bool = False) -> None:
+        """Zero effort for the last stamp seen (a driver holding the last command gets zero now)."""
+        if self._last_stamp is None or self._command_pub is None:
+            return
+        self._publish_command(self._last_stamp, 0.0)
+        # Reliable delivery needs the writer alive until the readers have it.
+        if wait and not self._command_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT)):
+            logger(self).warn("the zero-effort last command was not acknowledged by every reader")
 
     # --- parameters -------------------------------------------------------------
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -133,7 +291,8 @@ class ControllerNode(Node):
         try:
             values = merged(self._specs, self._values, params)
             config, settings = controller_settings(values)  # the one check of every value
-            self._pending = (values, settings, self.controller.prepare(config))
+            change = None if self.controller is None else self.controller.prepare(config)
+            self._pending = (values, settings, change)
         except FjrError as exc:
             return refused(str(exc))
         return accepted()
@@ -143,21 +302,28 @@ class ControllerNode(Node):
         if pending is None or pending[0] == self._values:
             return
         values, settings, change = pending
+        if change is None or self.controller is None:  # unconfigured: configure builds from the values
+            self._values = values
+            return
         # The one point where the settings change: from the next step on, built and checked above.
         self.controller.apply(change)
         self._values, self.settings = values, settings
+        self.implausible.limit = settings.implausible_disarm
         if change.rebuild:
             logger(self).info("basis changed: rebuilt, estimates re-initialised (f_hat = 0, m_hat = nominal)")
 
     # --- arming -------------------------------------------------------------------
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        if request.data and not self.enabled:
+        """A shortcut inside the lifecycle: the law drives the motor only while active and armed."""
+        if request.data and not self.enabled and self.controller is not None:
             self.controller.restart()  # the reference starts again at the next state
         self.enabled = bool(request.data)
-        if not self.enabled and self._last_stamp is not None:
-            self._publish_command(self._last_stamp, 0.0)  # a driver holding the last command gets zero now
+        if not self.enabled:
+            self._zero_now()
         response.success = True
         response.message = "armed" if self.enabled else "disarmed: zero effort"
+        if not self.active:
+            response.message += f" (lifecycle state {current_state(self)}: zero effort until active)"
         logger(self).info(response.message)
         return response
 
@@ -182,14 +348,19 @@ class ControllerNode(Node):
         self.faults["callback_error"] += 1
 
     def _on_state(self, msg: JointState) -> None:
+        started = time.perf_counter()
         try:
             self._control(msg)
         except Exception as exc:  # whatever failed, the motor gets zero and the node runs on
             self._fault("step_error", f"control step failed: {format_exception(exc)}; zero effort")
             self._publish_command(msg.header.stamp, 0.0)
+        self.health.callback(time.perf_counter() - started)
 
     def _control(self, msg: JointState) -> None:
         """One state: checked completely before the stamp rules or the law see it."""
+        controller, settings = self.controller, self.settings
+        if controller is None or settings is None:
+            return  # unconfigured (the subscription goes with cleanup; a state already taken is dropped)
         names = msg.name
         position, velocity = msg.position, msg.velocity
         n = len(names)
@@ -205,15 +376,22 @@ class ControllerNode(Node):
             self._fault("bad_state", "joint_states with a non-finite value: no command")
             return
         try:
-            state = self.controller.check_state(np.array(x))
+            state = controller.check_state(np.array(x))
         except ImplausibleStateError as exc:
             self._fault("implausible_state", f"joint_states outside the rig's envelope: {exc}; no command")
+            if self.implausible.refused():
+                self._zero_now()
+                logger(self).error(
+                    f"{self.implausible.run} states in a row outside the envelope: disarmed to zero effort "
+                    "until activated again (ros2 lifecycle set /fjr_controller deactivate, then activate)"
+                )
             return
         except FjrError as exc:
             self._fault("bad_state", f"joint_states refused: {exc}; no command")
             return
+        self.implausible.accepted()
         stamp = msg.header.stamp
-        decision = self.stamps.decide(stamp_ns(stamp), jump=self.settings.time_jump_restart)
+        decision = self.stamps.decide(stamp_ns(stamp), jump=settings.time_jump_restart)
         if decision.action is StampAction.REPEAT:
             self.faults["repeated_stamp"] += 1
             self._publish_command(stamp, self._command.effort[0])  # same answer again
@@ -226,15 +404,15 @@ class ControllerNode(Node):
             self._restart(decision.why)
         t = decision.t
         self._last_stamp = stamp
-        if not self.enabled:
+        if not (self.active and self.enabled) or self.implausible.tripped:
             self._publish_command(stamp, 0.0)
             return
         effort = msg.effort
         u_applied = None
-        if self.controller.started and len(effort) == n and math.isfinite(effort[j]):
+        if controller.started and len(effort) == n and math.isfinite(effort[j]):
             u_applied = float(effort[j])
         try:
-            out = self.controller.step(state, t, u_applied=u_applied)
+            out = controller.step(state, t, u_applied=u_applied)
         except EstimateBoundError as exc:  # the core has restarted: the next state is a fresh start
             self._fault("estimate_bound", f"{exc}: controller restarted, zero effort")
             self._publish_command(stamp, 0.0)
@@ -248,39 +426,81 @@ class ControllerNode(Node):
             self._publish_command(stamp, 0.0)
             return
         self._publish_command(stamp, out.u)
-        if not self._state_pub.get_subscription_count():
+        self.health.stepped(stamp=stamp_ns(stamp) * 1e-9, saturated=out.saturated, deflection=x[0] - x[2], s=out.s)
+        if self._state_pub is None or not self._state_pub.get_subscription_count():
             return  # nobody records the internals: save building the record
         self._record.data = wire.pack_controller_state(
-            stamp, out, x[0], wire.CONTROL_MODE_CODES[self.controller.config.control_mode]
+            stamp, out, x[0], wire.CONTROL_MODE_CODES[controller.config.control_mode]
         )
         self._state_pub.publish(self._record)
 
     def _restart(self, why: str) -> None:
         self.faults["restarts"] += 1
         logger(self).warn(f"{why}: controller restarted (t = 0 at this state, estimates re-initialised)")
-        self.controller.restart()
+        if self.controller is not None:
+            self.controller.restart()
 
     def _publish_diagnostics(self) -> None:
         """The fault counters; WARN while new faults came in the last period."""
         status = DiagnosticStatus(name=f"{self.get_name()}: input", hardware_id=self.get_name())
         fresh = {k: v - self._reported[k] for k, v in self.faults.items() if v != self._reported[k]}
         self._reported = dict(self.faults)
-        if _ERRORS.intersection(fresh):
+        if _ERRORS.intersection(fresh) or self.implausible.tripped:
             status.level = DiagnosticStatus.ERROR
         else:
             status.level = DiagnosticStatus.WARN if fresh else DiagnosticStatus.OK
-        status.message = (
+        lifecycle = current_state(self)
+        tripped = "disarmed by implausible states until activated again; " if self.implausible.tripped else ""
+        status.message = tripped + (
             "faults in the last period: " + ", ".join(f"{k} {v}" for k, v in fresh.items())
             if fresh
-            else ("armed" if self.enabled else "disarmed")
+            else (("armed" if self.enabled else "disarmed") if lifecycle == "active" else lifecycle)
         )
         status.values = [KeyValue(key=k, value=str(v)) for k, v in self.counters().items()]
         status.values.append(KeyValue(key="armed", value=str(self.enabled).lower()))
-        msg = DiagnosticArray(status=[status])
+        status.values.append(KeyValue(key="lifecycle_state", value=lifecycle))
+        status.values.append(KeyValue(key="envelope_disarmed", value=str(self.implausible.tripped).lower()))
+        msg = DiagnosticArray(status=[status, self._health_status(lifecycle)])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(msg)
 
+    def _health_status(self, lifecycle: str) -> DiagnosticStatus:
+        """Step rate and time, saturation, deflection, |s|, the estimates (fjr_control/health.py)."""
+        now = time.monotonic()
+        period, self._health_since = now - self._health_since, now
+        status = DiagnosticStatus(name=f"{self.get_name()}: health", hardware_id=self.get_name())
+        controller = self.controller
+        estimates: dict[str, float] = {}
+        ratios: dict[str, float] = {}
+        limit = math.inf
+        if controller is not None:
+            law, root = controller.law, math.sqrt(controller.law.basis.period)
+            # |w| / sqrt(T): the RMS of the estimate over one basis period (orthonormal basis).
+            estimates = {"f_hat_rms": float(np.linalg.norm(law.w_f)) / root}
+            estimates["m_hat_rms"] = float(np.linalg.norm(law.w_m)) / root
+            w_3 = None if controller.bias is None else controller.bias.w
+            if w_3 is not None:
+                estimates["z3_bias_rms"] = float(np.linalg.norm(w_3)) / root
+            ratios = controller.bounds.ratios(
+                w_f=law.w_f,
+                w_m=law.w_m,
+                integral_term=controller.config.lambda_**4 * law.integral_e,
+                period=law.basis.period,
+                w_3=w_3,
+            )
+            limit = controller.envelope.deflection_limit
+        level, reasons, values = self.health.summary(
+            period=max(period, 1e-9), deflection_limit=limit, estimates=estimates, ratios=ratios
+        )
+        status.level = DiagnosticStatus.WARN if level else DiagnosticStatus.OK
+        status.message = "; ".join(reasons) if reasons else ("healthy" if lifecycle == "active" else lifecycle)
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        status.values.append(KeyValue(key="lifecycle_state", value=lifecycle))
+        return status
+
     def _publish_command(self, stamp: Time, u: float) -> None:
+        if self._command_pub is None:
+            return  # unconfigured: no command topic
         self._command.header.stamp = stamp
         self._command.effort[0] = u
         self._command_pub.publish(self._command)
@@ -289,13 +509,11 @@ class ControllerNode(Node):
             self._ros2_control_pub.publish(self._ros2_control_msg)
 
     def finish(self) -> None:
-        """The last command is zero effort (for the last stamp seen)."""
-        if self._last_stamp is not None:
-            self._publish_command(self._last_stamp, 0.0)
-            # Reliable delivery needs the writer alive until the readers have it.
-            acked = self._command_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT))
-            if not acked:
-                logger(self).warn("the zero-effort last command was not acknowledged by every reader")
+        """The shutdown transition (unless it came already): the last command is zero effort."""
+        if current_state(self) != "finalized":
+            self.trigger_shutdown()  # type: ignore[no-untyped-call]
+            if current_state(self) != "finalized":  # the transition failed: zero effort all the same
+                self._zero_now(wait=True)
         logger(self).info(
             f"stopping after {self.steps} steps; last command zero effort; faults: "
             + ", ".join(f"{k} {v}" for k, v in self.faults.items())
