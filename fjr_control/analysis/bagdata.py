@@ -11,7 +11,8 @@ from __future__ import annotations
 import math
 from array import array
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -159,18 +160,25 @@ def _reason(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
-def read_run(path: Path | str, *, topics: Iterable[str] = RUN_TOPICS) -> RunData:
-    """Load the run's topics from the bag at ``path``; raise BagReadError for a bad bag."""
-    path = Path(path)
+@contextmanager
+def _reading(path: Path) -> Iterator[Any]:
+    """An open reader of the bag at ``path``; whatever fails while reading is a one-line BagReadError."""
     reader = _open_reader(path)
     try:
-        return _read(reader, path, set(topics))
+        yield reader
     except BagReadError:
         raise
     except Exception as exc:
         raise BagReadError(f"cannot read bag {path}: {_reason(exc)}") from exc
     finally:
         reader.close()
+
+
+def read_run(path: Path | str, *, topics: Iterable[str] = RUN_TOPICS) -> RunData:
+    """Load the run's topics from the bag at ``path``; raise BagReadError for a bad bag."""
+    path = Path(path)
+    with _reading(path) as reader:
+        return _read(reader, path, set(topics))
 
 
 def _joint_value(values: Any, names: list[str], joint: str) -> float:
@@ -260,8 +268,7 @@ def read_joint_states(path: Path | str) -> JointStates | None:
     For the identification (analysis/identify.py), which needs the motor angle that ``read_run`` skips.
     """
     path = Path(path)
-    reader = _open_reader(path)
-    try:
+    with _reading(path) as reader:
         connections = [c for c in reader.connections if _match(c.topic) == JOINT_STATES]
         for connection in connections:
             if connection.msgtype != TYPES[JOINT_STATES]:
@@ -281,12 +288,6 @@ def read_joint_states(path: Path | str) -> JointStates | None:
             stamps.append(ns)
             link.append(_joint_value(position, list(names), LINK_JOINT))
             motor.append(_joint_value(position, list(names), MOTOR_JOINT))
-    except BagReadError:
-        raise
-    except Exception as exc:
-        raise BagReadError(f"cannot read bag {path}: {_reason(exc)}") from exc
-    finally:
-        reader.close()
     if not stamps:
         return None
     stamp = np.frombuffer(stamps, dtype=np.int64)
