@@ -58,6 +58,7 @@ from fjr_control.analysis.bagdata import JointStates, RunData
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import FlexibleJointController
 from fjr_control.core.errors import FjrError
+from fjr_control.core.estimator import expm  # one matrix exponential for the package
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 
 Array = NDArray[np.float64]
@@ -128,21 +129,6 @@ class Identification:
 
 
 # --- helpers --------------------------------------------------------------------------------
-def expm(a: Array) -> Array:
-    """exp(a) by scaling and squaring of a Taylor series (small, well scaled matrices only)."""
-    norm = float(np.max(np.sum(np.abs(a), axis=1)))
-    squarings = max(0, math.ceil(math.log2(norm)) + 1) if norm > 0.5 else 0
-    scaled = a / 2.0**squarings
-    result = np.eye(len(a))
-    term = np.eye(len(a))
-    for k in range(1, 20):
-        term = term @ scaled / k
-        result = result + term
-    for _ in range(squarings):
-        result = result @ result
-    return result
-
-
 def _svf_matrices(omega: float, period: float) -> tuple[Array, Array, Array, Array]:
     """Phi, Gamma_zoh, Gamma_a, Gamma_b of F(s) = omega^4/(s + omega)^4 as states [w, w', w'', w''']."""
     a = np.zeros((4, 4))
