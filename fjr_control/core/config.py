@@ -25,8 +25,6 @@ SATURATION_RULES = ("continue", "freeze")
 
 # Fields whose change rebuilds the basis and so re-initialises the estimates.
 BASIS_FIELDS = ("basis_type", "basis_count", "basis_period")
-# Fields that only matter when the reference is built (at the first state).
-REFERENCE_FIELDS = ("reference_offset", "reference_amplitude", "reference_frequency", "reference_ramp_time")
 
 # A step at 10,000 terms costs ~0.2 ms here (a fifth of a 1 kHz period), 100,000 cost 3.4 ms.
 MAX_BASIS_COUNT = 10_000

@@ -21,13 +21,13 @@ from fjr_control.core.coordinates import drift_term, linearising_coordinates
 from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
 from fjr_control.core.estimator import EstimatorProposal, StateEstimator
 from fjr_control.core.excitation import ExcitationRun
-from fjr_control.core.law import AdaptiveSlidingLaw
+from fjr_control.core.law import AdaptiveSlidingLaw, input_gain_bounds
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import Vector
 from fjr_control.core.reference import SineReference, SmoothStartReference
 from fjr_control.core.safety import EstimateBounds, SafetyEnvelope
 from fjr_control.core.surface import sliding_surface
-from fjr_control.core.validation import finite_scalar, finite_vector, positive
+from fjr_control.core.validation import finite_scalar, finite_vector
 
 
 @dataclass(frozen=True)
@@ -84,13 +84,13 @@ class FlexibleJointController:
     @staticmethod
     def _build_law(config: ControllerConfig) -> tuple[AdaptiveSlidingLaw, AccelerationBiasEstimator | None]:
         c = config
-        m_nominal = c.nominal.input_gain
+        m_nominal, m_floor, m_ceiling = _input_gain_bounds(c)
         law = AdaptiveSlidingLaw(
             c,
             make_basis(c.basis_type, count=c.basis_count, period=c.basis_period),
             m_nominal=m_nominal,
-            m_floor=c.m_hat_floor * m_nominal,
-            m_ceiling=c.m_hat_ceiling * m_nominal,
+            m_floor=m_floor,
+            m_ceiling=m_ceiling,
         )
         basis = law.basis
         bias = (
@@ -130,16 +130,7 @@ class FlexibleJointController:
         rebuild = any(getattr(old, name) != getattr(config, name) for name in BASIS_FIELDS)
         try:
             law, bias = self._build_law(config) if rebuild else (None, None)
-            if not rebuild:
-                # The same checks the law makes on its own, for the values reconfigure() sets.
-                m_nominal = config.nominal.input_gain
-                positive("m_nominal", m_nominal)
-                positive("m_floor", config.m_hat_floor * m_nominal)
-                if not math.isfinite(config.m_hat_ceiling * m_nominal):
-                    raise InvalidArgumentError(
-                        f"m_hat_ceiling * K/(I J) = {config.m_hat_ceiling * m_nominal} is not finite"
-                    )
-                PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
+            input_gain = _input_gain_bounds(config)  # the law's own check, for what apply() sets
             ExcitationRun(config.excitation, config.nominal, effort_limit=config.effort_limit)
             estimator_changed = (config.state_estimator, config.estimator, config.nominal) != (
                 old.state_estimator,
@@ -151,7 +142,15 @@ class FlexibleJointController:
             limits = safety_limits(config)
         except (ArithmeticError, MemoryError) as exc:
             raise InvalidArgumentError(f"these settings cannot be built: {type(exc).__name__}: {exc}") from exc
-        return Reconfiguration(config=config, rebuild=rebuild, law=law, bias=bias, limits=limits, estimator=estimator)
+        return Reconfiguration(
+            config=config,
+            rebuild=rebuild,
+            law=law,
+            bias=bias,
+            input_gain=input_gain,
+            limits=limits,
+            estimator=estimator,
+        )
 
     def apply(self, change: Reconfiguration) -> None:
         """Apply a ``prepare``d configuration from the next step on (see ``reconfigure``)."""
@@ -161,11 +160,8 @@ class FlexibleJointController:
             assert change.law is not None
             self.law, self.bias = change.law, change.bias
         else:
-            m_nominal = config.nominal.input_gain
             self.law.gains = config
-            self.law.m_nominal = m_nominal
-            self.law.m_floor = config.m_hat_floor * m_nominal
-            self.law.m_ceiling = config.m_hat_ceiling * m_nominal
+            self.law.m_nominal, self.law.m_floor, self.law.m_ceiling = change.input_gain
             if self.bias is not None:
                 self.bias.gain = config.accel_bias_gain
                 self.bias.observer_gain = config.accel_bias_observer_gain
@@ -324,8 +320,15 @@ class Reconfiguration:
     rebuild: bool  # the basis changed: a new law and bias estimator (estimates re-initialised)
     law: AdaptiveSlidingLaw | None
     bias: AccelerationBiasEstimator | None
+    input_gain: tuple[float, float, float]  # m_nominal, m_floor, m_ceiling of the m_hat projection
     limits: tuple[SafetyEnvelope, EstimateBounds]
     estimator: StateEstimator | None  # the one to use from the next step (rebuilt when its settings changed)
+
+
+def _input_gain_bounds(config: ControllerConfig) -> tuple[float, float, float]:
+    """The nominal m = K/(I J) of (8) and the m_hat bounds (fractions of it) that ``config`` sets."""
+    m_nominal = config.nominal.input_gain
+    return input_gain_bounds(m_nominal, config.m_hat_floor * m_nominal, config.m_hat_ceiling * m_nominal)
 
 
 def safety_limits(config: ControllerConfig) -> tuple[SafetyEnvelope, EstimateBounds]:
@@ -345,7 +348,7 @@ def safety_limits(config: ControllerConfig) -> tuple[SafetyEnvelope, EstimateBou
         nominal=config.nominal,
         envelope=envelope,
         effort_limit=config.effort_limit,
-        m_ceiling=config.m_hat_ceiling * config.nominal.input_gain,
+        m_ceiling=_input_gain_bounds(config)[2],
         eta=config.eta,
     )
     for name, value in (*vars(envelope).items(), *vars(bounds).items()):

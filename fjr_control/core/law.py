@@ -93,6 +93,16 @@ def saturation(value: float) -> float:
     return max(-1.0, min(1.0, value))
 
 
+def input_gain_bounds(m_nominal: float, m_floor: float, m_ceiling: float) -> tuple[float, float, float]:
+    """(m_nominal, m_floor, m_ceiling) of the m_hat projection, checked: both > 0, ceiling > floor."""
+    nominal = positive("m_nominal", m_nominal)
+    floor = positive("m_floor", m_floor)
+    ceiling = float(m_ceiling)
+    if not ceiling > floor:
+        raise InvalidArgumentError(f"m_ceiling must be > m_floor, got {m_ceiling} <= {m_floor}")
+    return nominal, floor, ceiling
+
+
 class AdaptiveSlidingLaw:
     """State (w_f, w_m, the integral of e, the last torque) and one step of (12)/(17).
 
@@ -111,11 +121,7 @@ class AdaptiveSlidingLaw:
     ) -> None:
         self.gains = gains
         self.basis = basis
-        self.m_nominal = positive("m_nominal", m_nominal)
-        self.m_floor = positive("m_floor", m_floor)
-        self.m_ceiling = float(m_ceiling)
-        if not self.m_ceiling > self.m_floor:
-            raise InvalidArgumentError(f"m_ceiling must be > m_floor, got {m_ceiling} <= {m_floor}")
+        self.m_nominal, self.m_floor, self.m_ceiling = input_gain_bounds(m_nominal, m_floor, m_ceiling)
         self.reset()
 
     def reset(self) -> None:
