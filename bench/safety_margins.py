@@ -15,20 +15,15 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+from scenarios import CONFIG
+from scenarios import SCENARIOS as RIG_SCENARIOS
 
 from fjr_control.core import FlexibleJointController
 from fjr_control.scenario import load_scenario
 from fjr_plant_sim.rig import SimulatedRig
 
-CONFIG = Path(__file__).resolve().parents[1] / "config"
-SCENARIOS = (
-    "paper.yaml",
-    "rig_1khz.yaml",
-    "rig_1khz_model_error.yaml",
-    "rig_1khz_periodic_load.yaml",
-    "rig_2khz.yaml",
-    "rig_5khz.yaml",
-)
+# The report's experiment and the rig scenarios of bench/scenarios.py.
+SCENARIOS = ("paper.yaml", *RIG_SCENARIOS)
 
 
 def margins(path: Path, duration: float) -> dict[str, float]:

@@ -27,6 +27,7 @@ import enum
 import math
 from collections.abc import Sequence
 
+from fjr_control.wire import ns_seconds
 from fjr_plant_sim.rig import SimulatedRig
 
 MOTOR_JOINT = "motor_joint"
@@ -128,7 +129,7 @@ class RealtimeHold:
     def on_command(self, u: float, stamp_ns: int, *, now: float, now_ns: int) -> None:
         """A usable command; ``now_ns``: the node clock, for the latency from the state's stamp."""
         if stamp_ns != self.held_ns:  # the first answer to a state, late or not
-            self.latencies.append((now_ns - stamp_ns) * 1e-9)
+            self.latencies.append(ns_seconds(now_ns - stamp_ns))
         self.held, self.held_at, self.held_ns = u, now, stamp_ns
 
     def tick(self, now: float) -> float | None:

@@ -426,7 +426,9 @@ class ControllerNode(LifecycleNode):
             self._publish_command(stamp, 0.0)
             return
         self._publish_command(stamp, out.u)
-        self.health.stepped(stamp=stamp_ns(stamp) * 1e-9, saturated=out.saturated, deflection=x[0] - x[2], s=out.s)
+        self.health.stepped(
+            stamp=wire.ns_seconds(stamp_ns(stamp)), saturated=out.saturated, deflection=x[0] - x[2], s=out.s
+        )
         if self._state_pub is None or not self._state_pub.get_subscription_count():
             return  # nobody records the internals: save building the record
         self._record.data = wire.pack_controller_state(
