@@ -75,6 +75,10 @@ class Watcher:
         self.commands += 1
         self.last_command_ns = max(self.last_command_ns, time_ns(msg.header.stamp))
 
+    def published(self, topics: tuple[str, ...]) -> bool:
+        """Every one of ``topics`` has a writer this node has discovered."""
+        return all(self.node.count_publishers(topic) >= 1 for topic in topics)
+
     def subscribed(self, topic: str, count: int = 1) -> bool:
         # count_subscribers includes the watcher's own reader on the topics it reads: leave it out.
         own = 1 if topic in (wire.JOINT_STATES, wire.JOINT_COMMANDS, wire.CLOCK) else 0
@@ -184,6 +188,10 @@ def _check_alive(
     return check
 
 
+# The controller's writers of the run's recorded topics.
+RECORDED_BY_CONTROLLER = (wire.JOINT_COMMANDS, wire.CONTROLLER_STATE)
+
+
 def run_mode(
     mode: str, options: DemoOptions, watcher: Watcher, domain: int, *, progress: Progress, abort: threading.Event
 ) -> RunRecord:
@@ -211,9 +219,11 @@ def run_mode(
         )
         start("fjr_controller", "--params-file", scenario, "-p", f"control_mode:={mode}", "-p", "use_sim_time:=true")
         watcher.spin_until(
-            lambda: watcher.subscribed(wire.JOINT_STATES, 2),
+            # Its writers too: the recorder reads them from the first state on, and a writer that
+            # the recorder discovers only after the sim has started costs it the start of the run.
+            lambda: watcher.subscribed(wire.JOINT_STATES, 2) and watcher.published(RECORDED_BY_CONTROLLER),
             timeout=60.0,
-            what="fjr_controller to subscribe",
+            what="fjr_controller to subscribe and publish",
             alive=alive,
         )
         sim = start(
