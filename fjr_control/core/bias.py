@@ -16,16 +16,21 @@ so V3 = eps^2/2 + |w_3 - w_3*|^2/(2 gamma_3) has V3' = -L eps^2 <= 0: the
 observer's own Lyapunov argument, independent of the sliding one.
 delta4_hat is the derivative of delta3_hat for frozen w_3 (w_3' is dropped,
 small once learnt). Explicit Euler, like the update laws (17).
+
+``bias_kernel`` is that step on plain numbers, for one estimator or a batch
+(per-member numbers (N,), w (N, n)); the estimator below and the batched
+closed loop both call it.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from fjr_control.core.basis import FourierBasis
+from fjr_control.core.law import _any, _column, row_dot
 from fjr_control.core.plant import Vector
 from fjr_control.core.validation import finite_scalar, non_negative, positive
 
@@ -49,16 +54,44 @@ def fourier_derivatives(basis: FourierBasis, t: float) -> tuple[Vector, Vector, 
     return b, d1, d2
 
 
-@dataclass(frozen=True)
-class BiasStep:
-    """A proposed step of the estimator: its output and the state it would leave."""
+class BiasStep(NamedTuple):
+    """A proposed step of the estimator (``bias_kernel``): its output and the state it would leave."""
 
-    delta3: float
-    delta4: float
-    delta5: float
+    delta3: Any
+    delta4: Any
+    delta5: Any
     w: Vector
-    xi: float
-    rate: float
+    xi: Any
+    rate: Any
+
+
+def bias_kernel(
+    *,
+    gain: Any,
+    observer_gain: Any,
+    w: Vector,
+    xi: Any,
+    rate: Any,
+    x2: Any,
+    z3: Any,
+    b: Vector,
+    d1: Vector,
+    d2: Vector,
+    dt: Any,
+    adapt: Any,
+) -> BiasStep:
+    """One explicit-Euler step of the observer xi and of w_3' = -gamma_3 b (x2 - xi); changes nothing.
+
+    ``xi``, ``rate``: the observer and its rate at the last step (``xi = x2``,
+    ``rate = 0`` at the first); ``b``, ``d1``, ``d2`` = b(t), b'(t), b''(t).
+    """
+    xi = xi + rate * dt
+    eps = x2 - xi
+    gate = (gain > 0.0) & (dt > 0.0) & adapt
+    if _any(gate):
+        w = w - _column(gain * eps * (dt * gate)) * b
+    delta3 = row_dot(w, b)
+    return BiasStep(delta3, row_dot(w, d1), row_dot(w, d2), w, xi, z3 - delta3 + observer_gain * eps)
 
 
 class AccelerationBiasEstimator:
@@ -82,20 +115,22 @@ class AccelerationBiasEstimator:
         """
         x2 = finite_scalar("x2", x2)
         z3 = finite_scalar("z3", z3)
-        if self.xi is None:
-            xi = x2
-        elif dt > 0.0:
-            xi = self.xi + self._rate * dt
-        else:
-            xi = self.xi
-        eps = x2 - xi
         b, d1, d2 = fourier_derivatives(self.basis, t)
-        w = self.w
-        if dt > 0.0 and self.gain > 0.0 and adapt:
-            w = w - (self.gain * eps * dt) * b
-        delta3 = float(w @ b)
-        rate = z3 - delta3 + self.observer_gain * eps
-        return BiasStep(delta3, float(w @ d1), float(w @ d2), w=w, xi=xi, rate=rate)
+        started = self.xi is not None
+        return bias_kernel(
+            gain=self.gain,
+            observer_gain=self.observer_gain,
+            w=self.w,
+            xi=self.xi if started else x2,
+            rate=self._rate if started else 0.0,
+            x2=x2,
+            z3=z3,
+            b=b,
+            d1=d1,
+            d2=d2,
+            dt=dt,
+            adapt=adapt,
+        )
 
     def commit(self, proposal: BiasStep) -> tuple[float, float, float]:
         """Apply a step of ``propose``; return its (delta3_hat, delta4_hat, delta5_hat)."""

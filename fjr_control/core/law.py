@@ -47,12 +47,19 @@ What each keeps of the Lyapunov argument (15)-(18):
   but the rate bound keeps the estimates bounded on bounded time; for
   |s| << s0 the law is (17).
 - The m_hat projection above keeps V' <= -eta s^2 as said.
+
+One law, one or many: ``law_kernel`` is the step's math on plain numbers, for
+one law (floats, vectors of shape (n,)) or a batch of N laws advancing together
+(per-member numbers of shape (N,), vectors (N, n), e of shape (4, N)): the
+node's ``AdaptiveSlidingLaw`` and the batched closed loop (fjr_control/batch/)
+both call it, so there is no second copy of the law.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -60,12 +67,14 @@ from fjr_control.core.basis import FourierBasis, LegendreBasis
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.plant import Vector
-from fjr_control.core.surface import sliding_surface
-from fjr_control.core.validation import finite_scalar, finite_vector, non_negative, positive
+from fjr_control.core.surface import SURFACES, integral_terms, proportional_terms, sliding_surface
+from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive
+
+# A per-member number of the kernel: a float for one law, an (N,) array for a batch.
+Numbers = Any
 
 
-@dataclass(frozen=True)
-class LawOutput:
+class LawOutput(NamedTuple):
     """One step of the law: the command and everything that produced it."""
 
     u: float  # command after the effort limit, N m
@@ -78,8 +87,7 @@ class LawOutput:
     saturated: bool
 
 
-@dataclass(frozen=True)
-class LawStep:
+class LawStep(NamedTuple):
     """A proposed step: its output and the learnt state it would leave (nothing applied yet)."""
 
     output: LawOutput
@@ -88,9 +96,38 @@ class LawStep:
     integral_e: float
 
 
-def saturation(value: float) -> float:
+def saturation(value: Numbers) -> Numbers:
     """sat(v) = v for |v| <= 1, sign(v) otherwise: the boundary-layer sgn of (25)."""
-    return max(-1.0, min(1.0, value))
+    return clip(value, -1.0, 1.0)
+
+
+def clip(value: Numbers, low: Numbers, high: Numbers) -> Numbers:
+    """``value`` limited to [low, high]: builtins for one number (fast), numpy for a batch."""
+    if isinstance(value, np.ndarray):
+        return np.minimum(np.maximum(value, low), high)
+    return max(low, min(high, value))
+
+
+def _not(flag: Numbers) -> Numbers:
+    return np.logical_not(flag) if isinstance(flag, np.ndarray) else not flag
+
+
+def _any(flag: Numbers) -> bool:
+    return bool(flag.any()) if isinstance(flag, np.ndarray) else bool(flag)
+
+
+def _column(value: Numbers) -> Numbers:
+    """A per-member number as a column, to scale the rows of an (N, n) array (a float stays)."""
+    return value[:, None] if isinstance(value, np.ndarray) and value.ndim == 1 else value
+
+
+def row_dot(w: Vector, b: Vector) -> Numbers:
+    """w^T b: a float for w (n,); for w (N, n) an (N,) array, with b (n,) shared or (N, n) per member."""
+    if w.ndim == 1:
+        return float(w @ b)
+    if b.ndim == 1:
+        return w @ b
+    return np.einsum("ij,ij->i", w, b)
 
 
 def input_gain_bounds(m_nominal: float, m_floor: float, m_ceiling: float) -> tuple[float, float, float]:
@@ -103,8 +140,187 @@ def input_gain_bounds(m_nominal: float, m_floor: float, m_ceiling: float) -> tup
     return nominal, floor, ceiling
 
 
+@dataclass(frozen=True)
+class LawGains:
+    """The numbers of ``law_kernel``, built once per configuration (not per step).
+
+    Each is a float (one law) or an (N,) array (a batch); ``surface`` is shared.
+    ``normalisation`` is s0 of the normalised update, inf when off (|s|/inf = 0:
+    the update is divided by exactly 1). ``any_*`` say whether the term is on
+    for at least one member, so a term that is off everywhere costs nothing.
+    """
+
+    surface: str
+    lambda_: Numbers
+    eta: Numbers
+    gamma_f: Numbers
+    gamma_m: Numbers
+    robust_gain: Numbers
+    boundary_layer: Numbers
+    effort_limit: Numbers
+    dead_zone: Numbers
+    leakage: Numbers  # sigma, 1/s
+    normalisation: Numbers
+    m_floor: Numbers
+    m_ceiling: Numbers
+    freeze: Numbers  # bool: adaptation_on_saturation == "freeze"
+    any_leakage: bool
+    any_gamma_f: bool
+    any_gamma_m: bool
+
+    @classmethod
+    def of(cls, gains: ControllerConfig, *, m_floor: float, m_ceiling: float) -> LawGains:
+        """The numbers of one law."""
+        return cls.stacked([gains], m_floor=[m_floor], m_ceiling=[m_ceiling], batch=False)
+
+    @classmethod
+    def stacked(
+        cls,
+        configs: list[ControllerConfig],
+        *,
+        m_floor: list[float],
+        m_ceiling: list[float],
+        batch: bool = True,
+    ) -> LawGains:
+        """The numbers of N laws as (N,) arrays (``batch=False``: floats of a single law)."""
+        surfaces = {c.surface for c in configs}
+        if len(surfaces) != 1:
+            raise InvalidArgumentError(f"one batch has one surface, got {sorted(surfaces)}")
+        surface = choice("surface", surfaces.pop(), SURFACES)
+
+        def column(values: list[float] | list[bool]) -> Numbers:
+            if batch:
+                return np.array(values)
+            return values[0]
+
+        normalisation = [c.adaptation_normalisation if c.adaptation_normalisation > 0.0 else math.inf for c in configs]
+        return cls(
+            surface=surface,
+            lambda_=column([c.lambda_ for c in configs]),
+            eta=column([c.eta for c in configs]),
+            gamma_f=column([c.gamma_f for c in configs]),
+            gamma_m=column([c.gamma_m for c in configs]),
+            robust_gain=column([c.robust_gain for c in configs]),
+            boundary_layer=column([c.boundary_layer for c in configs]),
+            effort_limit=column([c.effort_limit for c in configs]),
+            dead_zone=column([c.adaptation_dead_zone for c in configs]),
+            leakage=column([c.adaptation_leakage for c in configs]),
+            normalisation=column(normalisation),
+            m_floor=column([float(v) for v in m_floor]),
+            m_ceiling=column([float(v) for v in m_ceiling]),
+            freeze=column([c.adaptation_on_saturation == "freeze" for c in configs]),
+            any_leakage=any(c.adaptation_leakage > 0.0 for c in configs),
+            any_gamma_f=any(c.gamma_f > 0.0 for c in configs),
+            any_gamma_m=any(c.gamma_m > 0.0 for c in configs),
+        )
+
+
+class KernelStep(NamedTuple):
+    """What ``law_kernel`` returns: the output of (12) and the learnt state it would leave."""
+
+    u: Numbers
+    u_raw: Numbers
+    u_robust: Numbers
+    s: Numbers
+    ebar: Numbers
+    f_hat: Numbers
+    m_hat: Numbers
+    saturated: Numbers
+    w_f: Vector
+    w_m: Vector
+    integral_e: Numbers
+
+
+def frozen_by_saturation(g: LawGains, u_prev: Numbers, last_u: Numbers, last_saturated: Numbers) -> Numbers:
+    """Freeze rule: the last command was clipped here or by the motor (applied != commanded)."""
+    if isinstance(g.freeze, np.ndarray):
+        return g.freeze & (last_saturated | (np.abs(u_prev) < np.abs(last_u) * (1.0 - 1e-9)))
+    return g.freeze and (bool(last_saturated) or abs(u_prev) < abs(last_u) * (1.0 - 1e-9))
+
+
+def adaptation_signal(g: LawGains, s: Numbers) -> Numbers:
+    """s_d = s - d sat(s/d) (dead zone, = s - clip(s, -d, d): exactly 0 inside), over 1 + |s|/s0: drives (17)."""
+    return (s - clip(s, -g.dead_zone, g.dead_zone)) / (1.0 + abs(s) / g.normalisation)
+
+
+def project_input_gain(g: LawGains, w_m: Vector, b: Vector, bb: Numbers) -> Vector:
+    """w_m projected onto {w : floor <= w^T b <= ceiling}: it moves along b by what m_hat is out.
+
+    The same array when m_hat is inside the bounds.
+    """
+    m_hat = row_dot(w_m, b)
+    m_target = clip(m_hat, g.m_floor, g.m_ceiling)
+    if _any(m_target != m_hat):
+        moved: Vector = w_m + _column((m_target - m_hat) / bb) * b
+        return moved
+    return w_m
+
+
+def law_kernel(
+    g: LawGains,
+    *,
+    w_f: Vector,
+    w_m: Vector,
+    w_f0: Vector,
+    w_m0: Vector,
+    integral_e: Numbers,
+    frozen: Numbers,
+    e: Any,
+    yd4: Numbers,
+    b: Vector,
+    bb: Numbers,
+    dt: Numbers,
+    f_offset: Numbers,
+    u_prev: Numbers,
+    adapt: Numbers,
+) -> KernelStep:
+    """One step of (12), (17), (23)-(25) with the projection and the rig options; changes nothing.
+
+    ``e`` = (e, e', e'', e''') as four numbers (one law) or four (N,) rows (a
+    batch); ``b`` = b(t) and ``bb`` = b^T b; ``frozen`` the freeze rule of
+    ``frozen_by_saturation``; ``adapt`` False holds the estimates. The updates
+    (17) are explicit Euler over the step that just ended, with sigma-leakage
+    w' = ... - sigma (w - w_0) implicit in the leak: w - (sigma dt/(1 + sigma dt)) (w - w_0).
+    """
+    live = _not(frozen)
+    if g.surface == "integral":
+        # Conditional integration: the integral surface winds up like any integrator while clipped.
+        integral_e = integral_e + e[0] * dt * live
+        s, ebar = integral_terms(e, integral_e, g.lambda_)
+    else:
+        s, ebar = proportional_terms(e, g.lambda_)
+    gate = live & adapt & (dt > 0.0)
+    if _any(gate) and (g.any_gamma_f or g.any_gamma_m):
+        step = dt * gate
+        s_adapt = adaptation_signal(g, s)
+        if g.any_leakage:
+            sigma_dt = g.leakage * step
+            leak = sigma_dt / (1.0 + sigma_dt)
+            if g.any_gamma_f:
+                w_f = w_f - _column(leak * (g.gamma_f > 0.0)) * (w_f - w_f0)
+            if g.any_gamma_m:
+                w_m = w_m - _column(leak * (g.gamma_m > 0.0)) * (w_m - w_m0)
+        if g.any_gamma_f:
+            w_f = w_f + _column(g.gamma_f * s_adapt * step) * b
+        if g.any_gamma_m:
+            w_m = w_m + _column(g.gamma_m * s_adapt * u_prev * step) * b
+    w_m = project_input_gain(g, w_m, b, bb)
+    f_hat = f_offset + row_dot(w_f, b)
+    # The projection already keeps m_hat in its bounds; the clamp guards round-off.
+    m_hat = clip(row_dot(w_m, b), g.m_floor, g.m_ceiling)
+    u_robust = -g.robust_gain * saturation(s / g.boundary_layer)
+    u_raw = (-f_hat + yd4 - ebar - g.eta * s + u_robust) / m_hat
+    u: Numbers
+    if isinstance(u_raw, np.ndarray):
+        # Estimates blew up: command nothing rather than an arbitrary rail.
+        u = np.where(np.isfinite(u_raw), clip(u_raw, -g.effort_limit, g.effort_limit), 0.0)
+    else:
+        u = clip(u_raw, -g.effort_limit, g.effort_limit) if math.isfinite(u_raw) else 0.0
+    return KernelStep(u, u_raw, u_robust, s, ebar, f_hat, m_hat, u != u_raw, w_f, w_m, integral_e)
+
+
 class AdaptiveSlidingLaw:
-    """State (w_f, w_m, the integral of e, the last torque) and one step of (12)/(17).
+    """State (w_f, w_m, the integral of e, the last torque) and one step of (12)/(17) by ``law_kernel``.
 
     ``gains`` is the controller's configuration (core/config.py): the law reads lambda_, eta,
     gamma_f, gamma_m, the robust term, the surface, the effort limit and the rig options from it.
@@ -119,10 +335,46 @@ class AdaptiveSlidingLaw:
         m_floor: float,
         m_ceiling: float = math.inf,
     ) -> None:
-        self.gains = gains
         self.basis = basis
+        self._gains = gains
+        self._kernel_gains: LawGains | None = None
         self.m_nominal, self.m_floor, self.m_ceiling = input_gain_bounds(m_nominal, m_floor, m_ceiling)
         self.reset()
+
+    # The kernel's numbers are rebuilt when a gain or a bound is set (a reconfiguration), not per step.
+    @property
+    def gains(self) -> ControllerConfig:
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: ControllerConfig) -> None:
+        self._gains = gains
+        self._kernel_gains = None
+
+    @property
+    def m_floor(self) -> float:
+        return self._m_floor
+
+    @m_floor.setter
+    def m_floor(self, value: float) -> None:
+        self._m_floor = value
+        self._kernel_gains = None
+
+    @property
+    def m_ceiling(self) -> float:
+        return self._m_ceiling
+
+    @m_ceiling.setter
+    def m_ceiling(self, value: float) -> None:
+        self._m_ceiling = value
+        self._kernel_gains = None
+
+    @property
+    def kernel_gains(self) -> LawGains:
+        """The numbers ``law_kernel`` runs on, for the current gains and bounds."""
+        if self._kernel_gains is None:
+            self._kernel_gains = LawGains.of(self._gains, m_floor=self._m_floor, m_ceiling=self._m_ceiling)
+        return self._kernel_gains
 
     def reset(self) -> None:
         """Estimates back to f_hat = 0, m_hat = nominal m; integral and last torque to 0."""
@@ -142,30 +394,7 @@ class AdaptiveSlidingLaw:
 
     def _project_m(self, w_m: Vector, b: Vector, bb: float) -> Vector:
         """w_m projected onto {w : floor <= w^T b <= ceiling} (a new array when it moves)."""
-        m_hat = float(w_m @ b)
-        if m_hat < self.m_floor:
-            return w_m + ((self.m_floor - m_hat) / bb) * b
-        if m_hat > self.m_ceiling:
-            return w_m + ((self.m_ceiling - m_hat) / bb) * b
-        return w_m
-
-    def _frozen(self, u_prev: float) -> bool:
-        """Freeze rule: the last command was clipped here or by the motor (applied != commanded)."""
-        if self.gains.adaptation_on_saturation != "freeze":
-            return False
-        return self.last_saturated or abs(u_prev) < abs(self.last_u) * (1.0 - 1e-9)
-
-    def _adaptation_signal(self, s: float) -> float:
-        """s, minus its dead-zone part, over the normalisation: what drives (17)."""
-        g = self.gains
-        d = g.adaptation_dead_zone
-        if d > 0.0:
-            s_adapt = s - d * saturation(s / d)
-        else:
-            s_adapt = s
-        if g.adaptation_normalisation > 0.0:
-            s_adapt /= 1.0 + abs(s) / g.adaptation_normalisation
-        return s_adapt
+        return project_input_gain(self.kernel_gains, w_m, b, bb)
 
     def propose(
         self,
@@ -190,51 +419,27 @@ class AdaptiveSlidingLaw:
         dt = non_negative("dt", dt)
         f_offset = finite_scalar("f_offset", f_offset)
         u_prev = self.last_u if u_applied is None else finite_scalar("u_applied", u_applied)
-        g = self.gains
-        frozen = self._frozen(u_prev)
-        integral_e = self.integral_e
-        if g.surface == "integral" and not frozen:
-            # Conditional integration: the integral surface winds up like any integrator while clipped.
-            integral_e += float(e[0]) * dt
-        s, ebar = sliding_surface(g.surface, e, integral_e, g.lambda_)
+        g = self.kernel_gains
         b = self.basis.evaluate(t)
-        bb = float(b @ b)
-        w_f, w_m = self.w_f, self.w_m
-        if dt > 0.0 and not frozen and adapt:
-            s_adapt = self._adaptation_signal(s)
-            if g.adaptation_leakage > 0.0:
-                # Implicit in the leak (stable for any sigma dt): w0 + (w - w0)/(1 + sigma dt).
-                keep = 1.0 / (1.0 + g.adaptation_leakage * dt)
-                if g.gamma_f > 0.0:
-                    w_f = self.w_f0 + keep * (w_f - self.w_f0)
-                if g.gamma_m > 0.0:
-                    w_m = self.w_m0 + keep * (w_m - self.w_m0)
-            if g.gamma_f > 0.0:
-                w_f = w_f + (g.gamma_f * s_adapt * dt) * b
-            if g.gamma_m > 0.0:
-                w_m = w_m + (g.gamma_m * s_adapt * u_prev * dt) * b
-        w_m = self._project_m(w_m, b, bb)
-        f_hat = f_offset + float(w_f @ b)
-        # The projection already keeps m_hat in its bounds; the clamp guards round-off.
-        m_hat = min(max(float(w_m @ b), self.m_floor), self.m_ceiling)
-        u_robust = -g.robust_gain * saturation(s / g.boundary_layer)
-        u_raw = (-f_hat + yd4 - ebar - g.eta * s + u_robust) / m_hat
-        if not math.isfinite(u_raw):
-            # Estimates blew up: command nothing rather than an arbitrary rail.
-            u = 0.0
-        else:
-            u = max(-g.effort_limit, min(g.effort_limit, u_raw))
-        output = LawOutput(
-            u=u,
-            u_raw=u_raw,
-            u_robust=u_robust,
-            s=s,
-            ebar=ebar,
-            f_hat=f_hat,
-            m_hat=m_hat,
-            saturated=u != u_raw,
+        k = law_kernel(
+            g,
+            w_f=self.w_f,
+            w_m=self.w_m,
+            w_f0=self.w_f0,
+            w_m0=self.w_m0,
+            integral_e=self.integral_e,
+            frozen=frozen_by_saturation(g, u_prev, self.last_u, self.last_saturated),
+            e=e.tolist(),
+            yd4=yd4,
+            b=b,
+            bb=float(b @ b),
+            dt=dt,
+            f_offset=f_offset,
+            u_prev=u_prev,
+            adapt=adapt,
         )
-        return LawStep(output=output, w_f=w_f, w_m=w_m, integral_e=integral_e)
+        output = LawOutput(k.u, k.u_raw, k.u_robust, k.s, k.ebar, k.f_hat, k.m_hat, k.saturated)
+        return LawStep(output, k.w_f, k.w_m, k.integral_e)
 
     def commit(self, proposal: LawStep) -> LawOutput:
         """Apply a step of ``propose`` (the latest one: proposals do not compose)."""

@@ -57,7 +57,9 @@ def finite_vector(name: str, value: Any, size: int) -> NDArray[np.float64]:
         raise InvalidArgumentError(f"{name} must be {size} numbers, got {value!r}") from exc
     if array.shape != (size,):
         raise InvalidArgumentError(f"{name} must have shape ({size},), got {array.shape}")
-    if not np.all(np.isfinite(array)):
+    # A state or error vector is checked every control step: for a few numbers the builtins are 5x faster.
+    finite = all(map(math.isfinite, array.tolist())) if size <= 16 else bool(np.isfinite(array).all())
+    if not finite:
         raise InvalidArgumentError(f"{name} must be finite, got {array.tolist()}")
     return array
 
