@@ -8,7 +8,7 @@ reference started.
 from __future__ import annotations
 
 import math
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -71,15 +71,22 @@ class SmoothStartReference:
 
     def derivatives(self, t: float) -> Vector:
         t = finite_scalar("t", t)
-        r = self.base.derivatives(t)
-        if self.ramp_time == 0.0 or t >= self.ramp_time:
-            return r
-        tau = max(t, 0.0) / self.ramp_time
-        sigma = np.array([_SMOOTH_STEP_DERIVS[k](tau) / self.ramp_time**k for k in range(5)])
-        diff = r.copy()
-        diff[0] -= self.start
-        out = np.empty(5)
-        out[0] = self.start + sigma[0] * diff[0]
-        for n in range(1, 5):
-            out[n] = sum(math.comb(n, k) * sigma[k] * diff[n - k] for k in range(n + 1))
+        out: Vector = smooth_start_blend(self.base.derivatives(t), self.start, self.ramp_time, t)
         return out
+
+
+def smooth_start_blend(r: Vector, start: Any, ramp_time: float, t: float) -> Any:
+    """The derivatives of ``SmoothStartReference`` from those of its base, r (5,), at t.
+
+    (5,) for a float ``start``; (5, N) for an (N,) array of start angles (a batch, fjr_control/batch/).
+    """
+    if ramp_time == 0.0 or t >= ramp_time:
+        return r if not isinstance(start, np.ndarray) else np.repeat(r[:, None], start.shape[0], axis=1)
+    tau = max(t, 0.0) / ramp_time
+    sigma = [float(_SMOOTH_STEP_DERIVS[k](tau)) / ramp_time**k for k in range(5)]
+    diff: list[Any] = [r[0] - start, *r[1:].tolist()]
+    out = np.empty((5, *np.shape(start)))
+    out[0] = start + sigma[0] * diff[0]
+    for n in range(1, 5):
+        out[n] = sum(math.comb(n, k) * sigma[k] * diff[n - k] for k in range(n + 1))
+    return out

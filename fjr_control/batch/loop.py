@@ -1,0 +1,394 @@
+"""The batched closed loop: N (controller, rig) configurations advance together as arrays.
+
+Each member is the offline loop of fjr_control/closed_loop.py: at t_k its rig
+is measured, its controller computes u_k, the rig holds u_k over the period.
+The controller side is ``FlexibleJointController.step`` for ``control_mode:
+asmc`` on a batch axis, and its law is the node's own: ``law_kernel`` of
+core/law.py and ``bias_kernel`` of core/bias.py, called on (N,) and (N, n)
+arrays; the checks of a step (the plausibility envelope and the estimate
+bounds of core/safety.py) are applied per member.
+
+One batch shares what fixes the loop's shape (``group_key``): the basis, the
+surface, the reference, the nominal model, the control period, the delay,
+the velocity source. ``run_members`` groups any list of members by it (so
+different basis counts run as separate batches) and runs members that are
+not an ``asmc`` law without a state estimator (``pi``, ``excitation``, the
+Kalman estimator) one at a time through ``run_closed_loop`` itself.
+
+A member that would stop the single loop stops here alone: its rig leaves
+the finite numbers or |x| > 1e6 (diverged), or its controller refuses a
+state (outside the envelope) or would leave its estimates past their bounds
+(the single loop raises; here the member is marked ``failure`` and counts as
+diverged). Its figures over the window are then infinite, as ``fjr sweep``
+has them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fjr_control.analysis.metrics import command_chatter, tracking_metrics
+from fjr_control.batch.rig import BatchRig
+from fjr_control.closed_loop import run_closed_loop
+from fjr_control.core.basis import FourierBasis, make_basis
+from fjr_control.core.bias import bias_kernel, fourier_derivatives
+from fjr_control.core.config import ControllerConfig
+from fjr_control.core.controller import _input_gain_bounds, safety_limits
+from fjr_control.core.coordinates import coordinates_of, drift_of
+from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.law import LawGains, frozen_by_saturation, law_kernel
+from fjr_control.core.reference import SineReference, smooth_start_blend
+from fjr_control.core.validation import positive
+from fjr_plant_sim.rig import RigConfig
+
+Array = NDArray[np.float64]
+DIVERGENCE_STATE = 1.0e6  # |x| past this is divergence, as run_closed_loop has it
+
+
+@dataclass(frozen=True)
+class Member:
+    """One configuration of a batch: the controller and the rig it runs against."""
+
+    controller: ControllerConfig
+    rig: RigConfig
+
+
+@dataclass(frozen=True)
+class MemberResult:
+    """The figures of one member over the window (the sweep's, plus the command's chatter)."""
+
+    rms_error: float  # rad, inf if the window holds a non-finite sample
+    max_abs_error: float  # rad
+    peak_effort: float  # N m, |u| over the whole run
+    u_total_variation_rate: float  # N m/s over the window (analysis/metrics.command_chatter)
+    clipped_share: float  # share of the window's steps whose command was clipped (law or motor)
+    diverged: bool  # the state left the finite numbers or |x| > 1e6, or the controller refused it
+    failure: str = ""  # why the controller stopped the member ("" if it did not)
+    series: dict[str, Array] | None = field(default=None, compare=False)
+
+
+def batchable(member: Member) -> bool:
+    """Whether the batched controller runs this member (else the single loop does)."""
+    c = member.controller
+    return c.control_mode == "asmc" and c.state_estimator == "none"
+
+
+def group_key(member: Member) -> tuple[Any, ...]:
+    """What one batch shares: the loop's shape (everything else may differ per member)."""
+    c, r = member.controller, member.rig
+    return (
+        c.basis_type,
+        c.basis_count,
+        c.basis_period,
+        c.surface,
+        c.model_feedforward,
+        c.nominal,
+        c.reference_offset,
+        c.reference_amplitude,
+        c.reference_frequency,
+        c.reference_ramp_time,
+        r.period,
+        r.max_step,
+        r.delay_periods,
+        r.velocity_source,
+        r.initial_state,
+    )
+
+
+class _Window:
+    """Running figures of the error and the command over [t0, t1] (both ends in), per member."""
+
+    def __init__(self, n: int, t0: float, t1: float) -> None:
+        self.t0, self.t1 = t0, t1
+        self.sum_e2 = np.zeros(n)
+        self.max_e = np.zeros(n)
+        self.count = 0
+        self.tv = np.zeros(n)
+        self.clipped = np.zeros(n)
+        self.first_t = math.nan
+        self.last_t = math.nan
+        self.last_u: Array | None = None
+        self.peak_u = np.zeros(n)
+
+    def add(self, t: float, e: Array, u: Array, clipped: Array, live: Array) -> None:
+        self.peak_u = np.where(live, np.maximum(self.peak_u, np.abs(u)), self.peak_u)
+        if not self.t0 <= t <= self.t1:
+            return
+        if self.count == 0:
+            self.first_t = t
+        self.last_t = t
+        self.count += 1
+        self.sum_e2 += e * e
+        self.max_e = np.maximum(self.max_e, np.abs(e))
+        self.clipped += clipped
+        if self.last_u is not None:
+            self.tv += np.abs(u - self.last_u)
+        self.last_u = u
+
+
+class _BatchController:
+    """N controllers of one group: ``FlexibleJointController.step`` (asmc) on (N,) / (N, n) arrays."""
+
+    def __init__(self, configs: list[ControllerConfig]) -> None:
+        c0 = configs[0]
+        self.n = len(configs)
+        self.nominal = c0.nominal
+        self.basis = make_basis(c0.basis_type, count=c0.basis_count, period=c0.basis_period)
+        self.fourier = isinstance(self.basis, FourierBasis)
+        bounds = [_input_gain_bounds(c) for c in configs]
+        m_nominal = np.array([b[0] for b in bounds])
+        self.gains = LawGains.stacked(configs, m_floor=[b[1] for b in bounds], m_ceiling=[b[2] for b in bounds])
+        self.feedforward = c0.model_feedforward
+        self.base = SineReference(
+            offset=c0.reference_offset, amplitude=c0.reference_amplitude, frequency=c0.reference_frequency
+        )
+        self.ramp_time = c0.reference_ramp_time
+        count = self.basis.count
+        self.w_f = np.zeros((self.n, count))
+        self.w_m = np.zeros((self.n, count))
+        self.w_m[:, 0] = m_nominal * math.sqrt(self.basis.period)
+        self.w_f0, self.w_m0 = self.w_f.copy(), self.w_m.copy()
+        self.integral_e = np.zeros(self.n)
+        self.last_u = np.zeros(self.n)
+        self.last_saturated = np.zeros(self.n, dtype=bool)
+        self.bias_gain = np.array([c.accel_bias_gain for c in configs])
+        self.observer_gain = np.array([c.accel_bias_observer_gain for c in configs])
+        self.w_3 = np.zeros((self.n, count))
+        self.xi = np.zeros(self.n)
+        self.rate = np.zeros(self.n)
+        limits = [safety_limits(c) for c in configs]
+        env = [lim[0] for lim in limits]
+        est = [lim[1] for lim in limits]
+        self.position_limit = np.array([v.position_limit for v in env])
+        self.velocity_limit = np.array([v.velocity_limit for v in env])
+        self.deflection_limit = np.array([v.deflection_limit for v in env])
+        root = math.sqrt(self.basis.period)
+        self.f_norm = np.array([b.f_rms for b in est]) * root
+        self.m_norm = np.array([b.m_rms for b in est]) * root
+        self.integral_bound = np.array([b.integral_term for b in est])
+        self.bias_norm = np.array([b.bias_rms for b in est]) * root
+        self.xi_bound = np.array([b.observer_velocity for b in est])
+        self.lambda4 = np.array([c.lambda_**4 for c in configs])
+        self.start_stamp: float | None = None
+        self.start: Array | None = None
+        self.last_t = 0.0
+
+    def reference(self, t: float) -> Any:
+        """[yd .. yd''''] at t, (5, N) (the smooth start is per member: each starts where its angle was)."""
+        assert self.start is not None
+        r = self.base.derivatives(t)
+        if self.ramp_time > 0.0:
+            return smooth_start_blend(r, self.start, self.ramp_time, t)
+        return r[:, None]
+
+    def implausible(self, x: Array) -> Array:
+        """Members whose measured state the envelope of core/safety.py refuses (or is not finite)."""
+        inside = (
+            (np.abs(x[0]) <= self.position_limit)
+            & (np.abs(x[2]) <= self.position_limit)
+            & (np.abs(x[1]) <= self.velocity_limit)
+            & (np.abs(x[3]) <= self.velocity_limit)
+            & (np.abs(x[0] - x[2]) <= self.deflection_limit)
+        )
+        result: Array = ~inside
+        return result
+
+    def step(self, x: Array, stamp: float, u_applied: Array | None) -> tuple[Any, ...]:
+        """One step of every member; returns (u, saturated, yd (5, N), refused, over_bounds)."""
+        refused = self.implausible(x)
+        if self.start_stamp is None:
+            t, dt = 0.0, 0.0
+            self.start_stamp = stamp
+            self.start = x[0].copy()
+        else:
+            t = stamp - self.start_stamp
+            dt = t - self.last_t
+        yd = self.reference(t)
+        z = coordinates_of(x, self.nominal)
+        e = z - yd[:4]
+        f_offset: Any = drift_of(x, self.nominal) if self.feedforward else 0.0
+        bias_on = None
+        if self.fourier:
+            b, d1, d2 = fourier_derivatives(self.basis, t)  # type: ignore[arg-type]
+            first = dt == 0.0 and t == 0.0
+            bias = bias_kernel(
+                gain=self.bias_gain,
+                observer_gain=self.observer_gain,
+                w=self.w_3,
+                xi=x[1].copy() if first else self.xi,
+                rate=self.rate,
+                x2=x[1],
+                z3=z[2],
+                b=b,
+                d1=d1,
+                d2=d2,
+                dt=dt,
+                adapt=True,
+            )
+            # As the controller: the estimator runs for a member with a gain or a learnt w_3.
+            bias_on = (self.bias_gain > 0.0) | np.any(self.w_3 != 0.0, axis=1)
+            e = np.array(e)
+            e[2] = e[2] - bias.delta3
+            e[3] = e[3] - bias.delta4
+            f_offset = f_offset - bias.delta5
+        else:
+            b = self.basis.evaluate(t)
+        u_prev = self.last_u if u_applied is None else u_applied
+        g = self.gains
+        k = law_kernel(
+            g,
+            w_f=self.w_f,
+            w_m=self.w_m,
+            w_f0=self.w_f0,
+            w_m0=self.w_m0,
+            integral_e=self.integral_e,
+            frozen=frozen_by_saturation(g, u_prev, self.last_u, self.last_saturated),
+            e=e,
+            yd4=yd[4],
+            b=b,
+            bb=float(b @ b),
+            dt=dt,
+            f_offset=f_offset,
+            u_prev=u_prev,
+            adapt=True,
+        )
+        over = (
+            (np.sqrt(np.einsum("ij,ij->i", k.w_f, k.w_f)) > self.f_norm)
+            | (np.sqrt(np.einsum("ij,ij->i", k.w_m, k.w_m)) > self.m_norm)
+            | (np.abs(self.lambda4 * k.integral_e) > self.integral_bound)
+        )
+        if self.fourier:
+            assert bias_on is not None
+            over |= bias_on & (
+                (np.sqrt(np.einsum("ij,ij->i", bias.w, bias.w)) > self.bias_norm) | (np.abs(bias.xi) > self.xi_bound)
+            )
+            self.w_3, self.xi, self.rate = bias.w, bias.xi, bias.rate
+        self.w_f, self.w_m, self.integral_e = k.w_f, k.w_m, k.integral_e
+        self.last_u, self.last_saturated = k.u, k.saturated
+        self.last_t = t
+        return k.u, k.saturated, k.u_raw, yd, refused, over
+
+
+def run_batch(
+    members: Sequence[Member],
+    *,
+    duration: float,
+    window: float,
+    diverge_error: float = 1.0,
+    record: bool = False,
+) -> list[MemberResult]:
+    """Run one group of members (``group_key`` equal) for ``duration`` s; figures over the last ``window`` s.
+
+    ``record``: keep each member's series t, e, u, u_raw (memory: 4 x N x steps floats).
+    """
+    duration = positive("duration", duration)
+    if not 0.0 < window <= duration:
+        raise InvalidArgumentError(f"window must be in (0, duration], got {window}")
+    keys = {group_key(m) for m in members}
+    if len(keys) != 1 or not all(batchable(m) for m in members):
+        raise InvalidArgumentError("run_batch takes one group of asmc members; run_members groups them")
+    rig = BatchRig([m.rig for m in members])
+    controller = _BatchController([m.controller for m in members])
+    n = len(members)
+    steps = round(duration / rig.period)
+    stats = _Window(n, duration - window, duration)
+    live = np.ones(n, dtype=bool)
+    diverged = np.zeros(n, dtype=bool)
+    failure = [""] * n
+    series = {name: np.full((steps + 1, n), np.nan) for name in ("t", "e", "u", "u_raw")} if record else {}
+    with np.errstate(all="ignore"):
+        for k in range(steps + 1):
+            x_meas = rig.measure()
+            stamp = rig.measurement_time
+            u, saturated, u_raw, yd, refused, over = controller.step(x_meas, stamp, rig.applied if k else None)
+            for reason, flags in (("implausible state", refused), ("estimates past their bounds", over)):
+                stopped = live & flags
+                for j in np.flatnonzero(stopped):
+                    failure[int(j)] = reason
+                live &= ~stopped
+            if rig.time == stamp:
+                yd_now = yd[0]
+            else:
+                yd_now = controller.reference(rig.time - (controller.start_stamp or 0.0))[0]
+            e = rig.x[0] - yd_now
+            motor_clipped = np.abs(u) > rig.effort_limit
+            stats.add(rig.time, np.where(live, e, np.inf), u, (saturated | motor_clipped) & live, live)
+            if record:
+                series["t"][k] = rig.time
+                series["e"][k] = np.where(live, e, np.nan)
+                series["u"][k] = np.where(live, u, np.nan)
+                series["u_raw"][k] = np.where(live, u_raw, np.nan)
+            if k == steps:
+                break
+            # A stopped member holds zero torque (its figures are already infinite).
+            rig.advance(np.where(live, u, 0.0))
+            gone = live & ~(np.all(np.isfinite(rig.x), axis=0) & (np.max(np.abs(rig.x), axis=0) <= DIVERGENCE_STATE))
+            diverged |= gone
+            live &= ~gone
+            if not live.any():
+                break
+    results = []
+    for i in range(n):
+        stopped = not live[i]
+        rms = math.sqrt(stats.sum_e2[i] / stats.count) if stats.count and not stopped else math.inf
+        worst = float(stats.max_e[i]) if stats.count and not stopped else math.inf
+        span = stats.last_t - stats.first_t
+        tv = float(stats.tv[i]) / span if span > 0 else math.nan
+        results.append(
+            MemberResult(
+                rms_error=rms,
+                max_abs_error=worst,
+                peak_effort=float(stats.peak_u[i]),
+                u_total_variation_rate=tv,
+                clipped_share=float(stats.clipped[i]) / stats.count if stats.count else math.nan,
+                diverged=bool(diverged[i] or stopped or not math.isfinite(worst) or worst > diverge_error),
+                failure=failure[i],
+                series={name: values[:, i] for name, values in series.items()} if record else None,
+            )
+        )
+    return results
+
+
+def run_single(member: Member, *, duration: float, window: float, diverge_error: float = 1.0) -> MemberResult:
+    """One member through ``run_closed_loop`` itself: the same figures as ``run_batch``."""
+    result = run_closed_loop(member.controller, member.rig, duration=duration)
+    s = result.series
+    m = tracking_metrics(
+        s["t"], s["e"], s["t"], s["u"], window=(duration - window, duration), effort_window=False, non_finite="inf"
+    )
+    keep = (s["t"] >= duration - window) & (s["t"] <= duration)
+    clipped = (s["u"] != s["u_raw"]) | (np.abs(s["u"]) > member.rig.effort_limit)
+    chatter = command_chatter(s["t"][keep], s["u"][keep], clipped[keep].astype(np.float64))
+    worst = m["max_abs_error"]
+    return MemberResult(
+        rms_error=m["rms_error"],
+        max_abs_error=worst,
+        peak_effort=m["peak_effort"],
+        u_total_variation_rate=chatter["u_total_variation_rate"] or math.nan,
+        clipped_share=chatter["clipped_share"] if chatter["clipped_share"] is not None else math.nan,
+        diverged=result.diverged or not math.isfinite(worst) or worst > diverge_error,
+    )
+
+
+def run_members(
+    members: Sequence[Member], *, duration: float, window: float, diverge_error: float = 1.0
+) -> list[MemberResult]:
+    """Every member, results in the order given: batched by ``group_key``, the rest one at a time."""
+    results: list[MemberResult | None] = [None] * len(members)
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i, member in enumerate(members):
+        if batchable(member):
+            groups.setdefault(group_key(member), []).append(i)
+        else:
+            results[i] = run_single(member, duration=duration, window=window, diverge_error=diverge_error)
+    for indices in groups.values():
+        batch = run_batch([members[i] for i in indices], duration=duration, window=window, diverge_error=diverge_error)
+        for i, result in zip(indices, batch, strict=True):
+            results[i] = result
+    return [r for r in results if r is not None]

@@ -1,0 +1,228 @@
+"""N simulated rigs advancing together: fjr_plant_sim/rig.py on a batch axis.
+
+Each member is one ``RigConfig``; what one batch shares is what fixes the
+shape of its loop: the period, the RK4 sub-step count, the measurement delay,
+the velocity source and the initial state. Per member: the true plant, the
+motor's limit, friction, loads, noise, quantisation, velocity filter, seed.
+
+Arrays are component-first, x of shape (4, N), as ``coordinates_of`` takes
+them. The arithmetic is the one of ``SimulatedRig`` / ``PlantIntegrator``
+operation for operation, so a member matches its own rig to round-off
+(test/unit/test_batch_loop.py). Each member's noise comes from its own
+``default_rng(seed)`` drawn in the same order as the single rig's, a block
+of steps at a time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.plant import MAX_SUBSTEPS
+from fjr_plant_sim.rig import RigConfig
+
+Array = NDArray[np.float64]
+SHARED = ("period", "max_step", "delay_periods", "velocity_source", "initial_state")
+NOISE_BLOCK = 256  # steps of noise drawn per member at a time
+
+
+def _substeps(period: float, max_step: float) -> int:
+    """RK4 sub-steps of one period, as ``PlantIntegrator`` counts them."""
+    ratio = period / max_step
+    if not ratio <= MAX_SUBSTEPS:
+        raise InvalidArgumentError(f"period / max_step must be <= {MAX_SUBSTEPS} RK4 sub-steps a period")
+    return max(1, math.ceil(ratio - 1e-9))
+
+
+class BatchRig:
+    """The true states of N rigs and what their sensors report; ``measure`` then ``advance`` each period."""
+
+    def __init__(self, configs: Sequence[RigConfig]) -> None:
+        if not configs:
+            raise InvalidArgumentError("a batch needs at least one rig")
+        first = configs[0]
+        for name in SHARED:
+            values = {getattr(c, name) for c in configs}
+            if len(values) != 1:
+                raise InvalidArgumentError(f"one batch shares its {name}, got {sorted(map(str, values))}")
+        self.configs = list(configs)
+        self.n = len(configs)
+        self.period = first.period
+        self.delay = first.delay_periods
+        self.difference = first.velocity_source == "difference"
+        self.substeps = _substeps(first.period, first.max_step)
+        self._h = self.period / self.substeps
+
+        def col(values: list[float]) -> Array:
+            return np.array(values, dtype=np.float64)
+
+        plants = [c.plant for c in configs]
+        self.mass = col([p.mass for p in plants])
+        self.gravity = col([p.gravity for p in plants])
+        self.com_length = col([p.com_length for p in plants])
+        self.link_inertia = col([p.link_inertia for p in plants])
+        self.rotor_inertia = col([p.rotor_inertia for p in plants])
+        self.link_stiffness = col([p.link_stiffness for p in plants])
+        self.motor_stiffness = col([p.motor_stiffness for p in plants])
+        self.effort_limit = col([c.effort_limit for c in configs])
+        self.d_1 = col([c.link_friction for c in configs]) / self.link_inertia
+        self.d_3 = col([c.motor_friction for c in configs]) / self.rotor_inertia
+        self.friction = bool(np.any(self.d_1) or np.any(self.d_3))
+        self.step_factor = col([c.load_step_factor for c in configs])
+        self.step_time = col([c.load_step_time for c in configs])
+        self.periodic_amplitude = col([c.load_periodic_amplitude for c in configs])
+        self.periodic_frequency = col([c.load_periodic_frequency for c in configs])
+        self.noise_std = col([c.noise_std for c in configs])
+        counts = col([float(c.encoder_counts) for c in configs])
+        self.quantised = counts > 0
+        self.q = np.where(self.quantised, 2.0 * math.pi / np.where(self.quantised, counts, 1.0), 1.0)
+        self.angle_noise = col([c.angle_noise_counts for c in configs])
+        self.filter_gain = col(
+            [c.period / (c.velocity_filter_time + c.period) if c.velocity_filter_time > 0.0 else 1.0 for c in configs]
+        )
+        self._filtered = np.array([c.velocity_filter_time > 0.0 for c in configs])
+        # Draws per step of each member's generator: 4 normals, then 2 for the angles.
+        self._draws = [(4 if c.noise_std > 0.0 else 0) + (2 if c.angle_noise_counts > 0.0 else 0) for c in configs]
+        self._noisy = [i for i, d in enumerate(self._draws) if d]
+        self._rngs = {i: np.random.default_rng(configs[i].seed) for i in self._noisy}
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = np.repeat(np.array(self.configs[0].initial_state, dtype=np.float64)[:, None], self.n, axis=1)
+        self.step_index = 0
+        self.applied = np.zeros(self.n)
+        self._pending: list[Array] = []
+        self._last_angles: Array | None = None
+        self._velocity = np.zeros((2, self.n))
+        self._block: Array | None = None
+        self._noise_start = 0
+        self._set_load(0.0)
+
+    @property
+    def time(self) -> float:
+        return self.step_index * self.period
+
+    @property
+    def measurement_time(self) -> float:
+        """Rig time of the sample ``measure`` returns: ``delay`` periods before ``time``."""
+        return (self.step_index - self.delay) * self.period
+
+    def _set_load(self, t: float) -> None:
+        factor = np.where((self.step_factor != 1.0) & (t >= self.step_time), self.step_factor, 1.0)
+        factor = factor * (1.0 + self.periodic_amplitude * np.sin(self.periodic_frequency * t))
+        mass = self.mass * factor
+        self.gravity_term = mass * self.gravity * self.com_length / self.link_inertia
+
+    def _noise_row(self, sample: int) -> tuple[Array, Array]:
+        """(white (4, N), angle (2, N)) standard normals of every member for its ``sample``-th sensing.
+
+        Each noisy member's generator is drawn NOISE_BLOCK sensings at a time, in the single
+        rig's order within a sensing (4 for ``noise_std``, then 2 for the angles); members
+        without noise get zeros.
+        """
+        offset = sample - self._noise_start
+        if self._block is None or offset >= NOISE_BLOCK:
+            self._noise_start, offset = sample, 0
+            block = np.zeros((NOISE_BLOCK, 6, self.n))
+            for i in self._noisy:
+                draws = self._rngs[i].standard_normal(self._draws[i] * NOISE_BLOCK).reshape(NOISE_BLOCK, -1)
+                if self.noise_std[i] > 0.0:
+                    block[:, :4, i] = draws[:, :4]
+                if self.angle_noise[i] > 0.0:
+                    block[:, 4:, i] = draws[:, -2:]
+            self._block = block
+        row = self._block[offset]
+        return row[:4], row[4:]
+
+    def _sense(self, sample: int) -> Array:
+        y = self.x.copy()
+        if self._noisy:
+            white, angle = self._noise_row(sample)
+            # normal(0, std) is 0 + std * standard_normal: the single rig's numbers.
+            y += self.noise_std * white
+            y[0] += self.q * self.angle_noise * angle[0]
+            y[2] += self.q * self.angle_noise * angle[1]
+        for k in (0, 2):
+            y[k] = np.where(self.quantised, self.q * np.round(y[k] / self.q), y[k])
+        if self.difference:
+            angles = np.stack((y[0], y[2]))
+            if self._last_angles is None:
+                raw = np.zeros((2, self.n))
+            else:
+                raw = (angles - self._last_angles) / self.period
+            self._last_angles = angles
+            if self.step_index > 0:
+                filtered = self._velocity + self.filter_gain * (raw - self._velocity)
+                self._velocity = np.where(self._filtered, filtered, raw)
+            else:
+                self._velocity = raw
+            y[1], y[3] = self._velocity
+        return y
+
+    def measure(self) -> Array:
+        """What the sensors report now (4, N): the state ``delay`` periods ago, noisy, quantised."""
+        if not self._pending:
+            rest = self._sense(0)
+            self._pending = [rest.copy() for _ in range(self.delay)] + [rest]
+        else:
+            self._pending.append(self._sense(self.step_index))
+        while len(self._pending) > self.delay + 1:
+            self._pending.pop(0)
+        return self._pending[0].copy()
+
+    def advance(self, u: Array) -> Array:
+        """Apply u (N,) clipped to each motor's limit for one period; return the applied torques.
+
+        RK4 of eq. (5) as ``PlantIntegrator.advance``, the same sums in the same order, on
+        (4, N) buffers in place (a period is tens of sub-steps of a few dozen array operations).
+        """
+        applied = np.minimum(np.maximum(u, -self.effort_limit), self.effort_limit)
+        minus_a, k, c = -self.gravity_term, self.link_stiffness, self.motor_stiffness
+        b = applied / self.rotor_inertia
+        h = self._h
+        half, sixth = 0.5 * h, h / 6.0
+        x = self.x.copy()
+        y = np.empty_like(x)
+        slope = np.empty_like(x)
+        total = np.empty_like(x)
+        spring = np.empty(self.n)
+        scratch = np.empty(self.n)
+        scaled = np.empty_like(x)
+
+        def field(state: Array) -> None:
+            # slope = F(state, u) of eq. (5): [x2, -a sin x1 - k (x1 - x3) - d1 x2, x4, c (x1 - x3) + b - d3 x4].
+            np.subtract(state[0], state[2], out=spring)
+            slope[0] = state[1]
+            slope[2] = state[3]
+            np.sin(state[0], out=slope[1])
+            slope[1] *= minus_a
+            np.multiply(k, spring, out=scratch)
+            slope[1] -= scratch
+            np.multiply(c, spring, out=slope[3])
+            slope[3] += b
+            if self.friction:
+                slope[1] -= np.multiply(self.d_1, state[1], out=scratch)
+                slope[3] -= np.multiply(self.d_3, state[3], out=scratch)
+
+        for _ in range(self.substeps):
+            field(x)
+            np.copyto(total, slope)
+            np.add(x, np.multiply(half, slope, out=scaled), out=y)
+            field(y)
+            total += np.multiply(2.0, slope, out=scaled)
+            np.add(x, np.multiply(half, slope, out=scaled), out=y)
+            field(y)
+            total += np.multiply(2.0, slope, out=scaled)
+            np.add(x, np.multiply(h, slope, out=scaled), out=y)
+            field(y)
+            total += slope
+            x += np.multiply(sixth, total, out=scaled)
+        self.x = x
+        self.step_index += 1
+        self.applied = applied
+        self._set_load(self.time)
+        return applied
