@@ -1,16 +1,22 @@
 """``fjr sweep``: the stability region a user tunes in.
 
     fjr sweep SCENARIO [--periods S ...] [--lambda L ...] [--eta E ...] [--gamma G ...]
-                       [--duration S] [--window S] [--workers N] [--csv FILE] [--png FILE]
+                       [--duration S] [--window S] [--scheduler ADDRESS] [--csv FILE] [--png FILE]
 
 Each cell of the grid (control period x lambda x eta x gamma_f) is one
-offline closed-loop run of the scenario with those values (gamma_m and
-everything else as in the file). A cell records the RMS and max tracking
-error over the last ``--window`` seconds, the peak effort, and whether it
-diverged: the state left the finite numbers or |x| > 1e6 (the runner's
-test), or the max error over the window exceeds ``--diverge-error`` rad.
-Writes a CSV (one row per cell) and a PNG: one panel per (period, gamma),
-log10 RMS error over (lambda, eta), diverged cells crossed out.
+closed-loop run of the scenario with those values (gamma_m and everything
+else as in the file), all cells of one period advancing together in the
+batched loop (fjr_control/batch/: the node's law on a batch axis, each cell
+equal to its own offline run). A cell records the RMS and max tracking
+error over the last ``--window`` seconds, the peak effort, the command's
+chatter over the window (total variation per second of u, share of clipped
+steps), and whether it diverged: the state left the finite numbers or
+|x| > 1e6 (the runner's test), the controller refused a state, or the max
+error over the window exceeds ``--diverge-error`` rad. ``--scheduler``
+sends the batches to a Dask distributed cluster (fjr_control/batch/engine.py).
+Writes a CSV (results only, one row per cell in the grid's order, the same
+file wherever it ran) and a PNG: one panel per (period, gamma), log10 RMS
+error over (lambda, eta), diverged cells crossed out.
 """
 
 from __future__ import annotations
@@ -19,7 +25,6 @@ import argparse
 import csv
 import itertools
 import math
-import multiprocessing
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -27,17 +32,27 @@ from typing import Any
 
 import numpy as np
 
-from fjr_control.analysis.metrics import tracking_metrics
-from fjr_control.closed_loop import run_closed_loop
+from fjr_control.batch.engine import evaluate
+from fjr_control.batch.loop import Member
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.validation import positive
 from fjr_control.scenario import Scenario, load_scenario
 
-COLUMNS = ("period", "lambda", "eta", "gamma_f", "rms_error", "max_abs_error", "peak_effort", "diverged")
+COLUMNS = (
+    "period",
+    "lambda",
+    "eta",
+    "gamma_f",
+    "rms_error",
+    "max_abs_error",
+    "peak_effort",
+    "u_total_variation_rate",
+    "clipped_share",
+    "diverged",
+)
 DEFAULT_PERIODS = (1.0e-3, 5.0e-4, 2.0e-4)
 DEFAULT_LAMBDAS = (50.0, 100.0, 150.0)
 DEFAULT_ETAS = (10.0, 30.0, 100.0)
-MAX_WORKERS = 2
 
 
 @dataclass(frozen=True)
@@ -54,6 +69,8 @@ class CellResult:
     rms_error: float
     max_abs_error: float
     peak_effort: float
+    u_total_variation_rate: float  # N m/s over the window
+    clipped_share: float  # of the window's steps
     diverged: bool
 
     def row(self) -> list[Any]:
@@ -66,27 +83,16 @@ class CellResult:
             self.rms_error,
             self.max_abs_error,
             self.peak_effort,
+            self.u_total_variation_rate,
+            self.clipped_share,
             self.diverged,
         ]
 
 
-def run_cell(scenario: Scenario, cell: Cell, *, duration: float, window: float, diverge_error: float) -> CellResult:
-    """One closed-loop run of ``scenario`` with the cell's period and gains."""
+def cell_member(scenario: Scenario, cell: Cell) -> Member:
+    """The scenario with the cell's period and gains."""
     controller = scenario.controller.with_values(lambda_=cell.lambda_, eta=cell.eta, gamma_f=cell.gamma_f)
-    rig = replace(scenario.rig, period=cell.period)
-    result = run_closed_loop(controller, rig, duration=duration)
-    s = result.series
-    m = tracking_metrics(
-        s["t"], s["e"], s["t"], s["u"], window=(duration - window, duration), effort_window=False, non_finite="inf"
-    )
-    worst = m["max_abs_error"]
-    diverged = result.diverged or not math.isfinite(worst) or worst > diverge_error
-    return CellResult(cell, m["rms_error"], worst, m["peak_effort"], diverged)
-
-
-def _worker(job: tuple[Scenario, Cell, float, float, float]) -> CellResult:
-    scenario, cell, duration, window, diverge_error = job
-    return run_cell(scenario, cell, duration=duration, window=window, diverge_error=diverge_error)
+    return Member(controller, replace(scenario.rig, period=cell.period))
 
 
 def sweep(
@@ -96,18 +102,26 @@ def sweep(
     duration: float,
     window: float,
     diverge_error: float = 1.0,
-    workers: int = MAX_WORKERS,
+    scheduler: str | None = None,
 ) -> list[CellResult]:
-    """Run every cell, on at most ``MAX_WORKERS`` processes; results in the order of ``cells``."""
+    """Run every cell in the batched loop (on the cluster at ``scheduler`` if given), in the order of ``cells``."""
     positive("duration", duration)
     if not 0.0 < window <= duration:
         raise InvalidArgumentError(f"window must be in (0, duration], got {window}")
-    jobs = [(scenario, cell, duration, window, diverge_error) for cell in cells]
-    workers = max(1, min(workers, MAX_WORKERS, len(jobs)))
-    if workers == 1:
-        return [_worker(job) for job in jobs]
-    with multiprocessing.get_context("spawn").Pool(workers) as pool:
-        return pool.map(_worker, jobs, chunksize=1)
+    members = [cell_member(scenario, cell) for cell in cells]
+    results = evaluate(members, duration=duration, window=window, diverge_error=diverge_error, scheduler=scheduler)
+    return [
+        CellResult(
+            cell,
+            r.rms_error,
+            r.max_abs_error,
+            r.peak_effort,
+            r.u_total_variation_rate,
+            r.clipped_share,
+            r.diverged,
+        )
+        for cell, r in zip(cells, results, strict=True)
+    ]
 
 
 def write_csv(path: Path, results: list[CellResult]) -> None:
@@ -184,7 +198,7 @@ def _sweep(args: argparse.Namespace) -> int:
         duration=args.duration,
         window=args.window,
         diverge_error=args.diverge_error,
-        workers=args.workers,
+        scheduler=args.scheduler,
     )
     wall = time.perf_counter() - started
     write_csv(args.csv, results)
@@ -201,7 +215,8 @@ def _sweep(args: argparse.Namespace) -> int:
         print(
             f"best: T = {b.period:g} s, lambda = {b.lambda_:g}, eta = {b.eta:g}, gamma_f = {b.gamma_f:g}: "
             f"RMS error {best.rms_error:.3g} rad, max {best.max_abs_error:.3g} rad, "
-            f"peak effort {best.peak_effort:.3g} N m"
+            f"peak effort {best.peak_effort:.3g} N m, chatter {best.u_total_variation_rate:.3g} N m/s, "
+            f"clipped {100 * best.clipped_share:.1f} % of the window's steps"
         )
     print(f"wrote {args.csv} and {args.png}")
     return 0
@@ -217,7 +232,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     sub.add_argument("--duration", type=float, default=8.0, help="simulated seconds per run (default 8)")
     sub.add_argument("--window", type=float, default=2.0, help="metrics over the last WINDOW s (default 2)")
     sub.add_argument("--diverge-error", type=float, default=1.0, help="max error counted as divergence, rad")
-    sub.add_argument("--workers", type=int, default=MAX_WORKERS, help=f"processes, at most {MAX_WORKERS}")
+    sub.add_argument(
+        "--scheduler", metavar="ADDRESS", help="Dask distributed scheduler (e.g. tcp://host:8786); default in-process"
+    )
     sub.add_argument("--csv", type=Path, default=Path("sweep.csv"), help="output CSV (default sweep.csv)")
     sub.add_argument("--png", type=Path, default=Path("sweep.png"), help="output PNG (default sweep.png)")
     sub.set_defaults(handler=_sweep)

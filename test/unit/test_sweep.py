@@ -51,3 +51,46 @@ def test_sweep_refuses_a_bad_window(tmp_path, capsys):
     code = main(["sweep", str(RIG), "--duration", "1", "--window", "2", "--csv", str(tmp_path / "a.csv")])
     assert code == 2
     assert "window" in capsys.readouterr().err
+
+
+def test_a_sweep_on_a_dask_cluster_writes_the_same_file(tmp_path):
+    # A real LocalCluster, two workers (threads in this process: process workers would import the
+    # package twice more and take seconds); the cells go to it as batches, a period per batch.
+    from distributed import LocalCluster
+
+    grid = ["--periods", "1e-3", "5e-4", "--lambda", "80", "120", "--eta", "50", "--gamma", "500", "1000"]
+    common = [str(RIG), *grid, "--duration", "0.6", "--window", "0.2"]
+    local = tmp_path / "local.csv"
+    assert main(["sweep", *common, "--csv", str(local), "--png", str(tmp_path / "local.png")]) == 0
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        remote = tmp_path / "remote.csv"
+        code = main(
+            [
+                "sweep",
+                *common,
+                "--scheduler",
+                cluster.scheduler_address,
+                "--csv",
+                str(remote),
+                "--png",
+                str(tmp_path / "r.png"),
+            ]
+        )
+        assert code == 0
+        # The batches ran as tasks of that scheduler (one per period), not in this call.
+        assert "run_chunk" in cluster.scheduler.task_prefixes
+    assert remote.read_bytes() == local.read_bytes()
+    rows = list(csv.DictReader(local.open()))
+    assert len(rows) == 8 and set(rows[0]) == {
+        "period",
+        "lambda",
+        "eta",
+        "gamma_f",
+        "rms_error",
+        "max_abs_error",
+        "peak_effort",
+        "u_total_variation_rate",
+        "clipped_share",
+        "diverged",
+    }
+    assert all(float(r["u_total_variation_rate"]) > 0.0 and 0.0 <= float(r["clipped_share"]) <= 1.0 for r in rows)
