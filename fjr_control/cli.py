@@ -10,11 +10,11 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from fjr_control.commands import analyze, demo, identify, simulate, sweep
+from fjr_control.commands import analyze, demo, identify, simulate, sweep, tune
 from fjr_control.core.errors import FjrError
 
 # Each module has register(subparsers), which adds its parser and sets ``handler``.
-COMMANDS = (simulate, analyze, demo, sweep, identify)
+COMMANDS = (simulate, analyze, demo, sweep, tune, identify)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,6 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # The command as typed (after "fjr"), for outputs that record how they were made (fjr tune).
+    args.argv = list(sys.argv[1:] if argv is None else argv)[1:]
     try:
         return int(args.handler(args))
     except FjrError as exc:

@@ -1,0 +1,145 @@
+"""Gains chosen by simulation: the search space, the perturbed plants, the scores of ``fjr tune``.
+
+A trial is one set of gains (``SEARCH_SPACE``, on top of each scenario's
+own controller). It is scored on every scenario and, per scenario, on the
+file's own rig plus ``perturbations`` rigs whose true plant is the nominal
+model scaled by +-``model_error`` in I, K and M (the corners of that box, in
+a fixed order), each with ``angle_noise`` encoder counts (std) of angle noise
+(its own seed) on the file's quantisation, delay and loads; one more with a period more of
+delay. The objectives, both minimised, are the worst RMS tracking error over
+all of them and the worst command chatter (total variation of u per second,
+N m/s); the constraints (each feasible when <= 0) are no divergence, no
+more than a share of clipped commands over the window (the effort stays
+inside the limit; a quantised differenced velocity clips ~4 % of the steps of
+today's rig gains) and the chatter bound.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+from fjr_control.batch.loop import Member, MemberResult
+from fjr_control.core.config import ControllerConfig
+from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.spec import field_specs
+from fjr_control.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Knob:
+    """One tuned gain: its config field, range and scale."""
+
+    field: str
+    low: float
+    high: float
+    log: bool
+
+
+SEARCH_SPACE = (
+    Knob("lambda_", 40.0, 200.0, log=False),
+    Knob("eta", 10.0, 400.0, log=True),
+    Knob("gamma_f", 100.0, 10000.0, log=True),
+    Knob("accel_bias_gain", 10.0, 1000.0, log=True),
+    Knob("accel_bias_observer_gain", 20.0, 300.0, log=True),
+    Knob("adaptation_leakage", 0.01, 1.0, log=True),
+)
+ROS_NAMES = dict(field_specs(ControllerConfig))
+
+
+def ros_name(field: str) -> str:
+    return ROS_NAMES[field].name
+
+
+def gains_of(config: ControllerConfig) -> dict[str, float]:
+    """The searched gains of a configuration (a scenario's own, to compare with)."""
+    return {k.field: float(getattr(config, k.field)) for k in SEARCH_SPACE}
+
+
+def perturbed_rigs(scenario: Scenario, *, perturbations: int, model_error: float, angle_noise: float) -> list[Any]:
+    """The file's rig, then ``perturbations`` rigs around the nominal model (module docstring)."""
+    if not 0.0 <= model_error < 1.0:
+        raise InvalidArgumentError(f"model_error must be in [0, 1), got {model_error}")
+    rigs = [scenario.rig]
+    nominal = scenario.controller.nominal
+    corners = list(itertools.product((1.0 + model_error, 1.0 - model_error), repeat=3))
+    for j in range(perturbations):
+        if j == perturbations - 1 and perturbations > 1:
+            # The last one: the file's own plant, one period more of delay.
+            rigs.append(replace(scenario.rig, delay_periods=scenario.rig.delay_periods + 1, seed=1000 + j))
+            continue
+        inertia, stiffness, mass = corners[j % len(corners)]
+        plant = nominal.scaled(link_inertia=inertia, stiffness=stiffness, mass=mass)
+        noise = angle_noise if scenario.rig.encoder_counts > 0 else 0.0
+        rigs.append(replace(scenario.rig, plant=plant, angle_noise_counts=noise, seed=1000 + j))
+    return rigs
+
+
+def trial_members(
+    gains: dict[str, float],
+    scenarios: Sequence[Scenario],
+    *,
+    perturbations: int,
+    model_error: float,
+    angle_noise: float = 0.25,
+) -> list[Member]:
+    """The members one trial is scored on, scenario by scenario, in the order of ``perturbed_rigs``."""
+    out = []
+    for scenario in scenarios:
+        controller = scenario.controller.with_values(**gains)
+        for rig in perturbed_rigs(
+            scenario, perturbations=perturbations, model_error=model_error, angle_noise=angle_noise
+        ):
+            out.append(Member(controller, rig))
+    return out
+
+
+@dataclass(frozen=True)
+class Score:
+    """A trial's figures over its members: the objectives and the constraints."""
+
+    worst_rms: float  # rad
+    worst_chatter: float  # N m/s
+    worst_clipped: float  # share of the window's steps
+    diverged: int  # members that diverged
+    per_scenario_rms: tuple[float, ...]  # the worst RMS of each scenario's members
+
+    def constraints(self, *, max_chatter: float, max_clipped: float) -> list[float]:
+        """Optuna's constraints, each feasible when <= 0."""
+        chatter = self.worst_chatter - max_chatter if math.isfinite(max_chatter) else -1.0
+        return [float(self.diverged), self.worst_clipped - max_clipped, chatter]
+
+    def feasible(self, *, max_chatter: float, max_clipped: float) -> bool:
+        return all(c <= 0.0 for c in self.constraints(max_chatter=max_chatter, max_clipped=max_clipped))
+
+
+def score(results: Sequence[MemberResult], *, scenarios: int) -> Score:
+    """The worst case over a trial's members (``scenarios`` equal blocks, as ``trial_members`` orders them)."""
+    if not results or len(results) % scenarios:
+        raise InvalidArgumentError("a trial has the same number of members per scenario")
+    per = len(results) // scenarios
+
+    def worst(values: list[float]) -> float:
+        return math.inf if any(not math.isfinite(v) for v in values) else max(values)
+
+    rms = [r.rms_error if not r.diverged else math.inf for r in results]
+    return Score(
+        worst_rms=worst(rms),
+        worst_chatter=worst([r.u_total_variation_rate for r in results]),
+        worst_clipped=max(r.clipped_share if math.isfinite(r.clipped_share) else 1.0 for r in results),
+        diverged=sum(r.diverged for r in results),
+        per_scenario_rms=tuple(worst(rms[i * per : (i + 1) * per]) for i in range(scenarios)),
+    )
+
+
+def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
+    """Indices of the points no other point dominates (both coordinates minimised), by the first coordinate."""
+    front = []
+    for i, (a, b) in enumerate(points):
+        dominated = any((c <= a and d <= b and (c < a or d < b)) for j, (c, d) in enumerate(points) if j != i)
+        if not dominated and math.isfinite(a) and math.isfinite(b):
+            front.append(i)
+    return sorted(front, key=lambda i: points[i])

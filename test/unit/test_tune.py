@@ -1,0 +1,92 @@
+"""``fjr tune``: Optuna ask-and-tell over batched runs, resumable, the same on a Dask cluster; its outputs."""
+
+import csv
+import math
+from pathlib import Path
+
+import yaml
+
+from fjr_control.batch.loop import MemberResult
+from fjr_control.cli import main
+from fjr_control.scenario import from_params, load_scenario
+from fjr_control.tuning import SEARCH_SPACE, pareto_front, perturbed_rigs, score
+
+RIG = Path(__file__).resolve().parents[2] / "config" / "rig_1khz.yaml"
+TINY = ["--duration", "0.3", "--window", "0.1", "--perturbations", "2", "--batch", "2", "--max-clipped", "1"]
+
+
+def test_tune_writes_a_report_and_a_params_file_that_overrides_the_scenario(tmp_path, capsys):
+    report, output = tmp_path / "report", tmp_path / "tuned.yaml"
+    code = main(["tune", str(RIG), *TINY, "--budget", "4", "--report", str(report), "--output", str(output)])
+    assert code == 0, capsys.readouterr().err
+    rows = list(csv.DictReader((report / "trials.csv").open()))
+    assert [int(r["trial"]) for r in rows] == [0, 1, 2, 3]
+    own = load_scenario(RIG).controller
+    # Trial 0 is the scenario's own gains: the point the report compares with.
+    assert all(float(rows[0][k.field]) == getattr(own, k.field) for k in SEARCH_SPACE)
+    assert (report / "pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "Chosen: trial" in (report / "summary.md").read_text()
+    # --output on top of the scenario's own file, as --params-file twice would apply them.
+    tuned = yaml.safe_load(output.read_text())["fjr_controller"]["ros__parameters"]
+    assert set(tuned) == {
+        "lambda",
+        "eta",
+        "gamma_f",
+        "accel_bias_gain",
+        "accel_bias_observer_gain",
+        "adaptation_leakage",
+    }
+    document = yaml.safe_load(RIG.read_text())
+    merged = {**document["fjr_controller"]["ros__parameters"], **tuned}
+    scenario = from_params(merged, document["fjr_plant_sim"]["ros__parameters"])
+    assert scenario.controller.lambda_ == tuned["lambda"] and scenario.controller.eta == tuned["eta"]
+    chosen = min((r for r in rows if r["feasible"] == "True"), key=lambda r: float(r["worst_rms_error"]))
+    assert float(chosen["lambda_"]) == tuned["lambda"]
+    assert "fjr tune" in output.read_text().splitlines()[2]
+    # The study is in report/study.db: the same command with a larger budget resumes it.
+    assert main(["tune", str(RIG), *TINY, "--budget", "6", "--report", str(report)]) == 0
+    again = list(csv.DictReader((report / "trials.csv").open()))
+    assert len(again) == 6 and again[:4] == rows
+
+
+def test_tune_on_a_dask_cluster_scores_the_same_trials(tmp_path):
+    from distributed import LocalCluster
+
+    local = tmp_path / "local"
+    assert main(["tune", str(RIG), *TINY, "--budget", "4", "--report", str(local)]) == 0
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        remote = tmp_path / "remote"
+        args = ["tune", str(RIG), *TINY, "--budget", "4", "--report", str(remote)]
+        assert main([*args, "--scheduler", cluster.scheduler_address]) == 0
+        assert "run_chunk" in cluster.scheduler.task_prefixes
+    assert (remote / "trials.csv").read_bytes() == (local / "trials.csv").read_bytes()
+
+
+def test_perturbed_rigs_span_the_model_error_noise_and_delay():
+    scenario = load_scenario(RIG)
+    rigs = perturbed_rigs(scenario, perturbations=4, model_error=0.3, angle_noise=0.5)
+    nominal = scenario.controller.nominal
+    assert rigs[0] == scenario.rig
+    for rig in rigs[1:4]:
+        ratios = [getattr(rig.plant, n) / getattr(nominal, n) for n in ("link_inertia", "stiffness", "mass")]
+        assert all(math.isclose(abs(r - 1.0), 0.3) for r in ratios) and rig.angle_noise_counts == 0.5
+    assert len({r.seed for r in rigs[1:]}) == 4
+    assert rigs[4].delay_periods == scenario.rig.delay_periods + 1
+
+
+def _result(rms, tv, clipped=0.0, diverged=False):
+    return MemberResult(rms, rms * 3, 1.0, tv, clipped, diverged)
+
+
+def test_the_score_is_the_worst_case_and_a_divergence_is_infeasible():
+    s = score([_result(1e-3, 10.0), _result(4e-3, 5.0), _result(2e-3, 30.0, clipped=0.2)], scenarios=1)
+    assert (s.worst_rms, s.worst_chatter, s.worst_clipped, s.diverged) == (4e-3, 30.0, 0.2, 0)
+    assert s.feasible(max_chatter=math.inf, max_clipped=0.2) and not s.feasible(max_chatter=20.0, max_clipped=0.2)
+    bad = score([_result(1e-3, 10.0), _result(math.inf, 5.0, diverged=True)], scenarios=2)
+    assert bad.worst_rms == math.inf and bad.per_scenario_rms == (1e-3, math.inf) and bad.diverged == 1
+    assert not bad.feasible(max_chatter=math.inf, max_clipped=1.0)
+
+
+def test_pareto_front_keeps_the_undominated_points():
+    points = [(1.0, 5.0), (2.0, 2.0), (3.0, 3.0), (0.5, 9.0), (2.0, 1.0)]
+    assert pareto_front(points) == [3, 0, 4]
