@@ -57,6 +57,7 @@ bench: setup
 	$(PY) bench/noise.py
 	$(PY) bench/identify.py
 	$(PY) bench/warm_start.py
+	$(PY) bench/batch_loop.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
