@@ -21,6 +21,9 @@
   <!-- Python libraries, by their rosdep keys (ros/rosdistro rosdep/python.yaml). -->
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <!-- fjr tune (Optuna), and the scheduler option of tune and sweep (Dask distributed). -->
+  <exec_depend>python3-optuna</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
   <!-- rosdep knows no system package of rosbags: this key installs it with pip. -->
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -14,6 +14,8 @@ PACKAGES = ("fjr_control", "fjr_plant_sim")
 PYTHON_ROSDEP_KEYS = {
     "matplotlib": "python3-matplotlib",
     "numpy": "python3-numpy",
+    "optuna": "python3-optuna",  # fjr tune
+    "distributed": "python3-distributed",  # fjr tune/sweep --scheduler
     "rosbags": "python3-rosbags-pip",  # no system package in rosdep; the key installs it with pip
     "yaml": "python3-yaml",
 }
