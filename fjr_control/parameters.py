@@ -199,10 +199,20 @@ RECORDER_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "split_period",
         2.0,
-        "steady-clock time after which the open bag file is closed into the bag; bounds the loss on SIGKILL",
+        "steady-clock time between syncs of the bag (sqlite3: a commit into its file and metadata.yaml rewritten; "
+        "mcap: the open file closed into the bag); bounds the loss on SIGKILL",
         "s",
         low=0.0,
         low_open=True,
+        read_only=True,
+    ),
+    ParamSpec(
+        "max_bag_duration",
+        0.0,
+        "steady-clock time after which a new bag file is started, as ros2 bag record --max-bag-duration; "
+        "0 = one file per run (sqlite3; mcap has a file per split_period)",
+        "s",
+        low=0.0,
         read_only=True,
     ),
 )

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from array import array
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal, overload
 
 # --- topics and their message types ---------------------------------------------
@@ -47,27 +47,48 @@ RUN_TOPICS = (JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE, GROUND_TRUTH)
 
 
 # --- QoS --------------------------------------------------------------------------
+Reliability = Literal["reliable", "best_effort"]
+Durability = Literal["volatile", "transient_local"]
+
+
 @dataclass(frozen=True)
 class Qos:
-    """A QoS profile as plain data (durability is always volatile)."""
+    """A QoS profile as plain data."""
 
     depth: int
-    reliability: Literal["reliable", "best_effort"] = "reliable"
+    reliability: Reliability = "reliable"
     history: Literal["keep_last", "keep_all"] = "keep_last"
+    durability: Durability = "volatile"
 
 
 COMMAND_QOS = Qos(depth=10)
 """Readers of commands and the ros2_control output: reliable, keep last, lockstep must not lose a message."""
-PUBLISH_QOS = Qos(depth=10_000)
-"""Writers of the run's topics keep more: a reliable reader that falls behind under load (a recorder)
-gets retransmissions only of what is still in the writer's history (~1 MB a topic at most; a recorder
-may lag seconds of a 0.1 ms run)."""
+PUBLISH_QOS = Qos(depth=10_000, durability="transient_local")
+"""Writers of the run's recorded topics (RUN_TOPICS). Keep last 10000: a reliable reader that falls
+behind under load (a recorder) gets retransmissions only of what is still in the writer's history (~1 MB
+a topic at most). Transient local: a recorder that matches a writer late (discovery takes a few hundred
+ms; a lockstep sim may already have run) is sent that history first, so it still holds the run from its
+first message as long as it matches within the first 10000 messages (10 s at 1 kHz, 5-20 s of a lockstep
+run). Volatile readers (the controller, the sim) match it unchanged and get no history."""
 CLOCK_QOS = Qos(depth=10)
 DIAGNOSTICS_QOS = Qos(depth=10)
 RECORD_QOS = Qos(depth=1000, history="keep_all")
 """What fjr_recorder asks for: the publisher's reliable writer waits rather than drop a sample for it."""
 RECORD_BEST_EFFORT_QOS = Qos(depth=1000, reliability="best_effort")
 """What fjr_recorder asks for where a publisher offers no more than best effort."""
+
+
+def recording_qos(offered: Sequence[tuple[Reliability, Durability]]) -> Qos:
+    """What fjr_recorder asks of a topic whose publishers offer ``offered`` (reliability, durability).
+
+    rosbag2's rule: best effort if any publisher offers only best effort, else reliable keep-all;
+    transient local only if every publisher offers it (a transient-local reader matches no volatile
+    writer), so the writers' history of what was published before the recorder matched is recorded.
+    """
+    base = RECORD_BEST_EFFORT_QOS if any(r == "best_effort" for r, _ in offered) else RECORD_QOS
+    if offered and all(d == "transient_local" for _, d in offered):
+        return replace(base, durability="transient_local")
+    return base
 
 
 def state_qos(depth: int) -> Qos:

@@ -192,15 +192,14 @@ class PlantSimNode(Node):
         self._publish_clock_and_truth()
 
     def _publish_clock_and_truth(self) -> None:
-        # Skipped without subscribers: building and converting them costs a noticeable part of a period.
+        # The clock is skipped without subscribers (it costs a noticeable part of a period); the truth
+        # never is: its writer keeps a transient-local history for a recorder that matches late.
         rig = self.rig
         stamp = self._rig_stamp
         if self.mode == "lockstep":
             self._clock_msg.clock = stamp
             if self._clock_pub.get_subscription_count():
                 self._clock_pub.publish(self._clock_msg)
-        if not self._truth_pub.get_subscription_count():
-            return
         f, m = rig.true_f_m()
         x = rig.x
         self._truth.data = wire.pack_ground_truth(stamp, rig.time, f, m, x, rig.applied_effort)

@@ -9,6 +9,7 @@ matched by name with or without the leading ``/`` or a namespace.
 from __future__ import annotations
 
 import math
+import sqlite3
 from array import array
 from collections import defaultdict
 from collections.abc import Iterable, Iterator
@@ -22,7 +23,7 @@ from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
 
 from fjr_control.analysis.cdr import float64_multiarray, joint_state
-from fjr_control.bag.writer import jazzy_typestore
+from fjr_control.bag.writer import jazzy_typestore, recover_sqlite
 from fjr_control.core.errors import FjrError
 from fjr_control.wire import (
     CONTROLLER_STATE,
@@ -147,12 +148,27 @@ def _open_reader(path: Path) -> Any:
         raise BagReadError(f"bag {path} does not exist")
     if path.is_dir() and not (path / "metadata.yaml").is_file():
         raise BagReadError(f"{path} is not a rosbag2 folder: it has no metadata.yaml")
+    _recover(path)
     try:
         reader = AnyReader([path], default_typestore=jazzy_typestore())
         reader.open()
     except Exception as exc:  # rosbags raises AnyReaderError, ReaderError, YAML and storage errors
         raise BagReadError(f"cannot read bag {path}: {_reason(exc)}") from exc
     return reader
+
+
+def _recover(path: Path) -> None:
+    """Complete the last checkpoint of a killed recorder's sqlite3 files (fjr_control/bag/writer.py).
+
+    rosbags reads a ``.db3`` file as of its last checkpoint; a recorder killed during one leaves the
+    rest in the ``-wal`` file beside it. Without write access the bag is read as it is.
+    """
+    files = [path] if path.is_file() else sorted(path.glob("*.db3"))
+    for file in files:
+        try:
+            recover_sqlite(file)
+        except (OSError, sqlite3.Error):
+            pass
 
 
 def _reason(exc: BaseException) -> str:

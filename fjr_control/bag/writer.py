@@ -1,17 +1,29 @@
-"""A rosbag2 (version 9) writer that splits the bag into closed files, for a bounded loss on SIGKILL.
+"""A rosbag2 (version 9) writer that keeps the bag readable on disk at every instant, for a bounded loss on SIGKILL.
 
 rosbags' own ``Writer`` keeps everything of a bag in one open storage file and
 writes ``metadata.yaml`` only at close: sqlite3 commits once at the end, MCAP
 writes its chunk index and footer at the end. A recorder killed with SIGKILL
-would leave nothing readable. This writer uses rosbags' storage plugins
-(sqlite3 and MCAP) for the files themselves, but closes the current file
-whenever :meth:`SplitBagWriter.split` is called (the recorder does so every
-``split_period`` seconds), renames it to ``<bag>_<index>.<ext>`` as
-``ros2 bag record --max-bag-duration`` does, and atomically rewrites
-``metadata.yaml`` listing every closed file. At any instant the folder is a
-complete rosbag2 that ``ros2 bag info``, ``ros2 bag play`` and rosbags'
-AnyReader accept; after SIGKILL only the messages of the file being written
-(at most one split period) are missing. No rclpy here.
+would leave nothing readable. :class:`BagWriter` makes what it has written
+durable whenever :meth:`BagWriter.sync` is called (the recorder does so every
+``split_period`` seconds):
+
+- **sqlite3**, one file per run as ``ros2 bag record`` writes it
+  (``<bag>_0.db3``): the file is in WAL mode; a sync commits the open
+  transaction, checkpoints the WAL into the database file and atomically
+  rewrites ``metadata.yaml`` with the synced counts. Readers that open the
+  file immutable (rosbags) see the database as of the last checkpoint, always
+  a consistent one; sqlite itself (``ros2 bag``, :func:`recover_sqlite`) also
+  replays the WAL up to the last commit. Only a kill in the middle of a
+  checkpoint (milliseconds per sync) leaves the file behind its WAL, which
+  :func:`recover_sqlite` (``fjr analyze`` calls it) completes.
+- **MCAP**: its summary and footer exist only once a file is closed, so a sync
+  closes the open file into the bag as ``<bag>_<index>.mcap`` and starts a new
+  one (a file per sync, as before).
+
+:meth:`BagWriter.split` closes the open file and starts the next one for
+either storage (``ros2 bag record --max-bag-duration``; off by default). At
+any instant the folder is a complete rosbag2 that ``ros2 bag info``,
+``ros2 bag play`` and rosbags' AnyReader accept. No rclpy here.
 """
 
 from __future__ import annotations
@@ -57,6 +69,91 @@ class _Storage(Protocol):
     def abort(self) -> None: ...
 
 
+class _SqliteFile:
+    """One rosbag2 sqlite3 file (rosbags' schema) written in WAL mode with explicit commits."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.conn = sqlite3.connect(path, isolation_level=None)  # transactions are ours
+        self.conn.execute("PRAGMA journal_mode=WAL")
+        # The WAL survives a killed process whatever the setting; NORMAL only skips fsyncs a power loss needs.
+        self.conn.execute("PRAGMA synchronous=NORMAL")
+        self.conn.execute("PRAGMA wal_autocheckpoint=0")  # checkpoints are sync()'s, right after each commit
+        self.conn.executescript(Sqlite3Writer.SQLITE_SCHEMA)
+        self.conn.execute("BEGIN")
+
+    def add_msgtype(self, connection: Connection) -> None:
+        self.conn.execute(
+            "INSERT INTO message_definitions (topic_type, encoding, encoded_message_definition, type_description_hash)"
+            " VALUES(?, ?, ?, ?)",
+            (
+                connection.msgtype,
+                "ros2msg" if connection.msgdef.format == MessageDefinitionFormat.MSG else "ros2idl",
+                connection.msgdef.data,
+                connection.digest,
+            ),
+        )
+
+    def add_connection(self, connection: Connection, offered_qos_profiles: str) -> None:
+        ext = connection.ext
+        serialization = ext.serialization_format if isinstance(ext, ConnectionExtRosbag2) else "cdr"
+        self.conn.execute(
+            "INSERT INTO topics VALUES(?, ?, ?, ?, ?, ?)",
+            (
+                connection.id,
+                connection.topic,
+                connection.msgtype,
+                serialization,
+                offered_qos_profiles,
+                connection.digest,
+            ),
+        )
+
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
+        insert = "INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)"
+        self.conn.execute(insert, (connection.id, timestamp, data))
+
+    def sync(self) -> None:
+        """Commit, and checkpoint the WAL into the database file (what immutable readers read)."""
+        self.conn.execute("COMMIT")
+        busy, _, _ = self.conn.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchone()
+        if busy:  # no other connection writes this file: it cannot be, but never claim a sync that did not happen
+            raise sqlite3.OperationalError(f"checkpoint of {self.path.name} did not complete")
+        self.conn.execute("BEGIN")
+
+    def close(self, version: int, metadata: str) -> None:
+        self.conn.execute("INSERT INTO metadata(metadata_version, metadata) VALUES(?, ?)", (version, metadata))
+        self.conn.execute("COMMIT")
+        # Back to a rollback journal: the WAL is checkpointed and removed, one plain file as rosbag2 leaves it.
+        self.conn.execute("PRAGMA journal_mode=DELETE")
+        self.conn.close()
+
+    def abort(self) -> None:
+        try:
+            self.conn.rollback()
+        finally:
+            self.conn.close()
+
+
+def recover_sqlite(path: Path) -> bool:
+    """Complete the interrupted checkpoint of a killed recorder's ``.db3`` file; True if there was one.
+
+    A file left in WAL mode with its ``-wal`` beside it is opened once as sqlite opens any database:
+    the WAL is replayed up to its last commit and checkpointed, and the file becomes a plain one.
+    Changes the file in place, as ``ros2 bag reindex`` changes a bag.
+    """
+    wal = path.with_name(path.name + "-wal")
+    if not wal.exists():
+        return False
+    conn = sqlite3.connect(path, isolation_level=None)
+    try:
+        conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        conn.execute("PRAGMA journal_mode=DELETE")
+    finally:
+        conn.close()
+    return True
+
+
 @dataclass
 class _FileInfo:
     path: str
@@ -74,8 +171,8 @@ def ros_type_name(msgtype: str) -> str:
     return msgtype if "/msg/" in msgtype else msgtype.replace("/", "/msg/", 1)
 
 
-class SplitBagWriter:
-    """Write a rosbag2 folder as a sequence of closed storage files plus an always-valid metadata.yaml."""
+class BagWriter:
+    """Write a rosbag2 folder whose metadata.yaml always describes what is durable on disk."""
 
     def __init__(self, path: Path | str, *, storage: str = "sqlite3", typestore: Typestore | None = None) -> None:
         if storage not in STORAGES:
@@ -85,13 +182,15 @@ class SplitBagWriter:
         self.typestore = typestore or jazzy_typestore()
         self.connections: list[Connection] = []
         self._qos_text: dict[int, str] = {}
-        self.counts: dict[int, int] = {}  # messages written per connection (closed and open file)
-        self._closed_counts: dict[int, int] = {}  # of those, in closed files
-        self.files: list[_FileInfo] = []
+        self.counts: dict[int, int] = {}  # messages written per connection (durable or not)
+        self._synced_counts: dict[int, int] = {}  # of those, durable and in metadata.yaml
+        self.files: list[_FileInfo] = []  # closed files
+        self._open_info: _FileInfo | None = None  # the open sqlite3 file as far as it is synced
         self._storage: _Storage | None = None
         self._file_count = 0
         self._file_start = 2**63 - 1
         self._file_end = 0
+        self._file_written = 0  # messages in the open file
         self._closed = False
         self.aborted = False
 
@@ -130,8 +229,10 @@ class SplitBagWriter:
         self.connections.append(connection)
         self._qos_text[connection.id] = yaml.safe_dump(dump_qos_v9(list(qos)), default_flow_style=False).strip()
         self.counts[connection.id] = 0
-        self._closed_counts[connection.id] = 0
+        self._synced_counts[connection.id] = 0
         self._guard(lambda: self._register(connection, new_type=True))
+        if isinstance(self._storage, _SqliteFile):
+            self.sync()  # the topic is in the file and in metadata.yaml before its first message
         return connection
 
     def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
@@ -142,43 +243,75 @@ class SplitBagWriter:
         try:
             self._guard(lambda: storage.write(connection, timestamp, data))
         except BagWriteError:
-            self.abort()  # the open file is lost; the closed files and metadata.yaml stay a valid bag
+            self.abort()  # what is not synced is lost; the synced part and metadata.yaml stay a valid bag
             raise
         self.counts[connection.id] += 1
+        self._file_written += 1
         self._file_start = min(self._file_start, timestamp)
         self._file_end = max(self._file_end, timestamp)
 
     @property
     def message_count(self) -> int:
-        """Messages in the closed files, i.e. in the bag as it is on disk now."""
-        return sum(self._closed_counts.values())
+        """Messages durable in the bag as it is on disk now (and listed in metadata.yaml)."""
+        return sum(self._synced_counts.values())
 
     @property
     def pending(self) -> int:
-        """Messages in the open file (lost if the process is killed now)."""
-        return sum(self.counts.values()) - sum(self._closed_counts.values())
+        """Messages written but not yet durable (lost if the process is killed now)."""
+        return sum(self.counts.values()) - sum(self._synced_counts.values())
+
+    @property
+    def file_count(self) -> int:
+        """Files the bag lists now (closed ones and the open sqlite3 file)."""
+        return len(self.files) + (self._open_info is not None)
+
+    def sync(self) -> None:
+        """Make every message written so far durable and listed in metadata.yaml.
+
+        sqlite3: commit and checkpoint into the one open file; MCAP: close the open file into the bag.
+        """
+        if self._storage is None or (self.pending == 0 and not isinstance(self._storage, _SqliteFile)):
+            return
+        if not isinstance(self._storage, _SqliteFile):
+            self.split()
+            return
+        storage = self._storage
+        try:
+            self._guard(storage.sync)
+        except BagWriteError:
+            self.abort()
+            raise
+        count = self._file_written
+        start, end = (self._file_start, self._file_end) if count else (0, 0)
+        assert self._open_info is not None
+        self._open_info = _FileInfo(self._open_info.path, start, end, count)
+        self._synced_counts = dict(self.counts)
+        self._write_metadata()
 
     def split(self) -> None:
-        """Close the current file into the bag (if it has messages) and start a new one."""
-        if self._storage is None or self.pending == 0:
+        """Close the open file into the bag (if it has messages) and start a new one."""
+        if self._storage is None or self._file_written == 0:
             return
         self._close_file()
         self._open_file()
+        self._write_metadata()  # lists the new file (sqlite3) from its start
 
     def close(self) -> None:
         """Close the last file and write the final metadata.yaml; the bag is complete afterwards."""
         if self._closed or self._storage is None:
             return
-        if self.pending or not self.files:
+        if self._file_written or not self.files:
             self._close_file()  # a bag has at least one file, even an empty one
         else:
             storage, self._storage = self._storage, None
             storage.abort()
             Path(storage.path).unlink(missing_ok=True)
+            self._open_info = None
+            self._write_metadata()
         self._closed = True
 
     def abort(self) -> None:
-        """Drop the open file after an error; closed files and metadata.yaml stay valid."""
+        """Drop what is not synced after an error; the synced part and metadata.yaml stay valid."""
         storage, self._storage = self._storage, None
         self.aborted = True
         if storage is not None:
@@ -201,32 +334,44 @@ class SplitBagWriter:
             self._storage.add_msgtype(connection)
         self._storage.add_connection(connection, self._qos_text[connection.id])
 
+    def _file_name(self) -> str:
+        return f"{self.path.name}_{self._file_count}.{_EXTENSION[self.storage_id]}"
+
     def _open_file(self) -> None:
         def open_storage() -> None:
-            plugin = Sqlite3Writer if self.storage_id == "sqlite3" else McapWriter
-            self._storage = plugin(self.path, CompressionMode.NONE)
+            storage: _Storage
+            if self.storage_id == "sqlite3":
+                # Under its final name from the start: the bag lists it while it is being written.
+                storage = _SqliteFile(self.path / self._file_name())
+                self._open_info = _FileInfo(self._file_name(), 0, 0, 0)
+            else:
+                storage = McapWriter(self.path, CompressionMode.NONE)
+            self._storage = storage
             seen: set[str] = set()
             for connection in self.connections:
                 if connection.msgtype not in seen:
-                    self._storage.add_msgtype(connection)
+                    storage.add_msgtype(connection)
                     seen.add(connection.msgtype)
-                self._storage.add_connection(connection, self._qos_text[connection.id])
+                storage.add_connection(connection, self._qos_text[connection.id])
+            if isinstance(storage, _SqliteFile):
+                storage.sync()
 
         self._guard(open_storage)
-        self._file_start, self._file_end = 2**63 - 1, 0
+        self._file_start, self._file_end, self._file_written = 2**63 - 1, 0, 0
 
     def _close_file(self) -> None:
         storage, self._storage = self._storage, None
         assert storage is not None
-        name = f"{self.path.name}_{self._file_count}.{_EXTENSION[self.storage_id]}"
-        count = self.pending
+        name = self._file_name()
+        count = self._file_written
         start, end = (self._file_start, self._file_end) if count else (0, 0)
         info = _FileInfo(name, start, end, count)
 
         def finish() -> None:
             metadata = self._metadata([*self.files, info], self.counts)
             storage.close(BAG_VERSION, yaml.safe_dump(metadata, default_flow_style=False))
-            os.replace(storage.path, self.path / name)
+            if Path(storage.path) != self.path / name:
+                os.replace(storage.path, self.path / name)
 
         try:
             self._guard(finish)
@@ -234,7 +379,8 @@ class SplitBagWriter:
             self.abort()
             raise
         self.files.append(info)
-        self._closed_counts = dict(self.counts)
+        self._open_info = None
+        self._synced_counts = dict(self.counts)
         self._file_count += 1
         self._write_metadata()
 
@@ -284,8 +430,9 @@ class SplitBagWriter:
         }
 
     def _write_metadata(self) -> None:
-        """metadata.yaml for the closed files only, replaced atomically (the open file is not in the bag yet)."""
-        info = self._metadata(self.files, self._closed_counts)
+        """metadata.yaml for what is durable (closed files, the open sqlite3 file as synced), replaced atomically."""
+        files = [*self.files, *([self._open_info] if self._open_info is not None else [])]
+        info = self._metadata(files, self._synced_counts)
         text = yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False)
         tmp = self.path / "metadata.yaml.tmp"
 

@@ -32,8 +32,6 @@ from fjr_control.core.errors import FjrError
 from fjr_control.ros.wire import qos_profile, time_ns
 from fjr_control.supervisor import ManagedProcess, find_executable
 
-RECORDED = wire.RUN_TOPICS
-
 
 class DemoError(FjrError):
     """A demo run could not be completed."""
@@ -74,15 +72,6 @@ class Watcher:
     def _on_command(self, msg: JointState) -> None:
         self.commands += 1
         self.last_command_ns = max(self.last_command_ns, time_ns(msg.header.stamp))
-
-    def published(self, topics: tuple[str, ...]) -> bool:
-        """Every one of ``topics`` has a writer this node has discovered."""
-        return all(self.node.count_publishers(topic) >= 1 for topic in topics)
-
-    def subscribed(self, topic: str, count: int = 1) -> bool:
-        # count_subscribers includes the watcher's own reader on the topics it reads: leave it out.
-        own = 1 if topic in (wire.JOINT_STATES, wire.JOINT_COMMANDS, wire.CLOCK) else 0
-        return self.node.count_subscribers(topic) - own >= count
 
     def spin_until(
         self,
@@ -188,10 +177,6 @@ def _check_alive(
     return check
 
 
-# The controller's writers of the run's recorded topics.
-RECORDED_BY_CONTROLLER = (wire.JOINT_COMMANDS, wire.CONTROLLER_STATE)
-
-
 def run_mode(
     mode: str, options: DemoOptions, watcher: Watcher, domain: int, *, progress: Progress, abort: threading.Event
 ) -> RunRecord:
@@ -209,26 +194,14 @@ def run_mode(
 
     started = time.monotonic()
     try:
+        # The three at once, in no particular order: the recorded writers keep a transient-local
+        # history (its first 10000 messages) that the recorder is sent when it matches them (wire.PUBLISH_QOS).
         start("fjr_recorder", "-p", f"output:={bag}", "-p", f"storage:={options.storage}", "-p", "use_sim_time:=true")
-        alive = _check_alive(processes, abort)
-        watcher.spin_until(
-            lambda: all(watcher.subscribed(t) for t in RECORDED),
-            timeout=60.0,
-            what="fjr_recorder to subscribe",
-            alive=alive,
-        )
         start("fjr_controller", "--params-file", scenario, "-p", f"control_mode:={mode}", "-p", "use_sim_time:=true")
-        watcher.spin_until(
-            # Its writers too: the recorder reads them from the first state on, and a writer that
-            # the recorder discovers only after the sim has started costs it the start of the run.
-            lambda: watcher.subscribed(wire.JOINT_STATES, 2) and watcher.published(RECORDED_BY_CONTROLLER),
-            timeout=60.0,
-            what="fjr_controller to subscribe and publish",
-            alive=alive,
-        )
         sim = start(
             "fjr_plant_sim", "--params-file", scenario, "-p", f"duration:={options.duration}", "-p", "mode:=lockstep",
-            # Recorder, controller and this watcher: the first state must reach all three.
+            # Recorder, controller and this watcher: the first state goes out once all three read it
+            # (no resend of it for a reader that matched late).
             "-p", "start_subscribers:=3",
         )  # fmt: skip
         watcher.spin_until(

@@ -429,8 +429,10 @@ class ControllerNode(LifecycleNode):
         self.health.stepped(
             stamp=wire.ns_seconds(stamp_ns(stamp)), saturated=out.saturated, deflection=x[0] - x[2], s=out.s
         )
-        if self._state_pub is None or not self._state_pub.get_subscription_count():
-            return  # nobody records the internals: save building the record
+        if self._state_pub is None:
+            return
+        # Published with no reader matched too: the transient-local history is what a recorder that
+        # matches late (the sim may start before it does) gets of the run's first steps.
         self._record.data = wire.pack_controller_state(
             stamp, out, x[0], wire.CONTROL_MODE_CODES[controller.config.control_mode]
         )

@@ -1,12 +1,21 @@
 """``fjr_recorder``: record the run's topics to a rosbag2 (version 9, sqlite3 or MCAP) with rosbags.
 
-Messages are taken as serialized CDR (``raw=True`` subscriptions) and written
-unchanged, stamped with their receive time on the node clock (system time;
-simulated time with ``use_sim_time:=true``, as ``ros2 bag record
---use-sim-time``). The bag's open file is closed into the bag every
-``split_period`` s of steady time (see fjr_control/bag/writer.py), so after a
-SIGKILL at most the last ``split_period`` s of messages is missing; SIGINT and
-SIGTERM close the bag completely.
+Each topic is subscribed once the graph shows a publisher of it, with the QoS
+its publishers offer (rosbag2's rule, wire.recording_qos): transient local
+when every publisher offers it, so a recorder that matches a writer late still
+gets the writer's history (the run's first 10000 messages of each topic, see
+wire.PUBLISH_QOS) and a recorder started before the run holds its first state
+whatever order the nodes start in. Messages are taken as serialized CDR
+(``raw=True`` subscriptions) and written unchanged, stamped with their receive
+time on the node clock (system time; simulated time with
+``use_sim_time:=true``, as ``ros2 bag record --use-sim-time``).
+
+One bag file per run by default (sqlite3). Every ``split_period`` s of steady
+time what was received is made durable (fjr_control/bag/writer.py: sqlite3
+commits into the one file, MCAP closes its open file into the bag), so after a
+SIGKILL at most the last ``split_period`` s of messages is missing;
+``max_bag_duration`` > 0 starts a new file that often. SIGINT and SIGTERM close
+the bag completely.
 """
 
 # rclpy's Jazzy wheels are only partly annotated: calls into it are untyped for mypy.
@@ -25,21 +34,21 @@ from rclpy.duration import Duration
 from rclpy.exceptions import InvalidTopicNameException, ParameterException
 from rclpy.executors import Executor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from fjr_control import wire
-from fjr_control.bag.writer import BagWriteError, SplitBagWriter
+from fjr_control.bag.writer import BagWriteError, BagWriter
 from fjr_control.core.errors import FjrError
 from fjr_control.parameters import RECORDER_SPECS
 from fjr_control.ros.params import declare_specs, descriptor, plain
 from fjr_control.ros.runtime import logger, run
-from fjr_control.ros.wire import message_class, qos_profile
+from fjr_control.ros.wire import message_class, offered_qos, qos_profile
 
 NODE_NAME = "fjr_recorder"
 DRAIN_WAIT = 0.05  # s a drain pass waits for one more message after a stop signal
 DRAIN_IDLE_PASSES = 3  # empty passes in a row that end the drain
-DISCOVERY_PERIOD = 0.2  # s between graph look-ups for topics whose type is not known yet
+DISCOVERY_PERIOD = 0.05  # s between graph look-ups for topics without a publisher yet
 
 
 class RecorderError(FjrError):
@@ -67,10 +76,10 @@ def bag_qos(profile: QoSProfile) -> Qos:
 
 
 class RecorderNode(Node):
-    """Thin adapter: raw subscriptions -> SplitBagWriter.
+    """Thin adapter: raw subscriptions -> BagWriter.
 
     A write error ends the run (exit status 1, one line on stderr) with the bag as far as it was
-    closed; a stop signal drains what the middleware has already delivered, then closes the bag.
+    synced; a stop signal drains what the middleware has already delivered, then closes the bag.
     """
 
     def __init__(self) -> None:
@@ -94,17 +103,20 @@ class RecorderNode(Node):
             except Exception as exc:  # rclpy raises RCLError as well as InvalidTopicNameException
                 raise RecorderError(f"topics: {topic!r} is not a valid topic name ({type(exc).__name__})") from exc
         output = values["output"] or time.strftime("fjr_run_%Y%m%d-%H%M%S")
-        self.writer = SplitBagWriter(Path(output), storage=values["storage"])
+        self.writer = BagWriter(Path(output), storage=values["storage"])
         self.writer.open()
         self._pending = pending
         names = ", ".join(sorted(self._pending))
         self._raw_subscriptions: list[Any] = []
         self.received = 0
-        self._subscribe_known()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._split_timer = self.create_timer(values["split_period"], self._split, clock=steady)
         self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover, clock=steady)
-        logger(self).info(f"recording {names} to {output} ({values['storage']})")
+        self._timers = [self.create_timer(values["split_period"], self._sync, clock=steady), self._discovery]
+        if values["max_bag_duration"] > 0.0:
+            self._timers.append(self.create_timer(values["max_bag_duration"], self._split, clock=steady))
+        self._discover()
+        files = f"a new file every {values['max_bag_duration']:g} s" if values["max_bag_duration"] > 0 else "one file"
+        logger(self).info(f"recording {names} to {output} ({values['storage']}, {files})")
 
     def _fail(self, exc: BaseException) -> None:
         """Stop the run with status 1; the first reason is printed when the bag is closed."""
@@ -117,35 +129,36 @@ class RecorderNode(Node):
         """An exception escaped a callback (the runtime has logged it): the recording is not trustworthy."""
         self._fail(exc)
 
+    def _sync(self) -> None:
+        try:
+            self.writer.sync()
+        except FjrError as exc:
+            self._fail(exc)
+
     def _split(self) -> None:
         try:
             self.writer.split()
         except FjrError as exc:
             self._fail(exc)
 
-    def _subscribe_known(self) -> None:
-        # The run's topics at once (their publishers offer reliable); any other is discovered
-        # from the graph, with the QoS its publishers offer.
-        for name, given in list(self._pending.items()):
-            if given.lstrip("/") in wire.RUN_TOPICS:
-                self._subscribe(name, wire.TYPES[given.lstrip("/")])
-
     def _discover(self) -> None:
+        """Subscribe every topic that now has a publisher (rosbag2 waits for one too: its QoS is the publishers')."""
         if not self._pending:
             self._discovery.cancel()
             return
         try:
-            for name, types in self.get_topic_names_and_types():
-                if name in self._pending and types:
-                    self._subscribe(name, types[0])
+            for name in list(self._pending):
+                publishers = self.get_publishers_info_by_topic(name)
+                if publishers:
+                    given = self._pending[name].lstrip("/")
+                    self._subscribe(name, wire.TYPES.get(given) or publishers[0].topic_type, publishers)
         except FjrError as exc:
             self._fail(exc)
 
-    def _subscribe(self, name: str, msgtype: str) -> None:
-        offered = [info.qos_profile for info in self.get_publishers_info_by_topic(name)]
-        best_effort = any(p.reliability == ReliabilityPolicy.BEST_EFFORT for p in offered)
-        requested = qos_profile(wire.RECORD_BEST_EFFORT_QOS if best_effort else wire.RECORD_QOS)
-        connection = self.writer.add_topic(name, msgtype, qos=[bag_qos(p) for p in (offered or [requested])])
+    def _subscribe(self, name: str, msgtype: str, publishers: Sequence[Any]) -> None:
+        offered = [info.qos_profile for info in publishers]
+        requested = qos_profile(wire.recording_qos([offered_qos(p) for p in offered]))
+        connection = self.writer.add_topic(name, msgtype, qos=[bag_qos(p) for p in offered])
         clock = self.get_clock()
         write = self.writer.write
 
@@ -159,15 +172,19 @@ class RecorderNode(Node):
                 return
             self.received += 1
 
+        # A publisher that appears later offering less (volatile against a transient-local reader) does
+        # not match; rclpy's default incompatible-QoS callback logs a warning naming the policy.
         self._raw_subscriptions.append(
             self.create_subscription(message_class(msgtype), name, on_message, requested, raw=True)
         )
         del self._pending[name]
+        durability = "transient local" if requested.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile"
+        logger(self).info(f"{name}: recording ({msgtype}, {len(offered)} publisher(s), {durability})")
 
     def stop_timers(self) -> None:
         """Before draining: only message callbacks may run then, so an idle pass means an empty queue."""
-        self._split_timer.cancel()
-        self._discovery.cancel()
+        for timer in self._timers:
+            timer.cancel()
 
     def drain(self, executor: Executor) -> None:
         """After a stop signal: take what the middleware has already delivered, then stop.

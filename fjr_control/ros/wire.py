@@ -15,16 +15,29 @@ from fjr_control.core.errors import FjrError
 
 _RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 _HISTORY = {"keep_last": HistoryPolicy.KEEP_LAST, "keep_all": HistoryPolicy.KEEP_ALL}
+_DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
 
 
 def qos_profile(qos: wire.Qos) -> QoSProfile:
-    """The rclpy QoSProfile of a wire.Qos (volatile, as rclpy's default for a depth)."""
+    """The rclpy QoSProfile of a wire.Qos."""
     return QoSProfile(  # type: ignore[no-untyped-call]
         depth=qos.depth,
         reliability=_RELIABILITY[qos.reliability],
         history=_HISTORY[qos.history],
-        durability=DurabilityPolicy.VOLATILE,
+        durability=_DURABILITY[qos.durability],
     )
+
+
+def offered_qos(profile: QoSProfile) -> tuple[wire.Reliability, wire.Durability]:
+    """A publisher's offered (reliability, durability) as wire names, for wire.recording_qos.
+
+    Anything but reliable (best effort, system default, unknown) counts as best effort, and anything
+    but transient local as volatile: the recorder then asks for no more than the writer gives.
+    """
+    reliability: wire.Reliability = "reliable" if profile.reliability == ReliabilityPolicy.RELIABLE else "best_effort"
+    durable = profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    durability: wire.Durability = "transient_local" if durable else "volatile"
+    return reliability, durability
 
 
 def message_class(msgtype: str) -> Any:

@@ -82,8 +82,9 @@ def test_every_run_topic_has_a_type_and_the_qos_profiles_are_rclpys():
     from fjr_control.ros.wire import qos_profile, topic_class
 
     assert all(topic_class(topic).__name__ == wire.TYPES[topic].rsplit("/", 1)[1] for topic in wire.RUN_TOPICS)
-    # A bare depth, as rclpy takes it, is reliable keep-last volatile: the nodes' profiles are that.
-    assert qos_profile(wire.PUBLISH_QOS) == QoSProfile(depth=10_000)
+    # A bare depth, as rclpy takes it, is reliable keep-last volatile: the nodes' profiles are that,
+    # but the recorded writers keep their history for a recorder that matches late (transient local).
+    assert qos_profile(wire.PUBLISH_QOS) == QoSProfile(depth=10_000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     assert qos_profile(wire.COMMAND_QOS) == QoSProfile(depth=10)
     assert qos_profile(wire.RECORD_QOS) == QoSProfile(
         history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
