@@ -93,7 +93,7 @@ c = writer.add_topic("/joint_states", JOINT_STATE_TYPE)
 for k in range(500):
     writer.write(c, 1000 + k, payload(k))
 writer.sync()
-for k in range(500, 30000):  # ~3 MB, more than the page cache: enough to spill pages into the WAL: they must not reach a reader
+for k in range(500, 30000):  # ~3 MB, past the page cache: pages spill into the WAL
     writer.write(c, 1000 + k, payload(k))
 if {mid_checkpoint!r}:  # as if killed between the commit and the end of its checkpoint
     writer._storage.conn.execute("COMMIT")

@@ -1,0 +1,158 @@
+"""A recorder started before the run holds the run from its first state, whatever order recorder,
+controller and sim start in (issue 13, item 5).
+
+"Before the run" here: the recorder matches the recorded writers before each has published 10000
+messages (wire.PUBLISH_QOS: the transient-local history it is then sent). The lockstep orders do not
+wait for any matching between the processes; the last test starts the recorder while a realtime
+sim and its controller are already running.
+"""
+
+from __future__ import annotations
+
+import re
+import signal
+
+import yaml
+from harness.launch import PREFIX, wait_for
+from harness.probe import Probe
+from harness.recording import read_bag, start_recorder
+
+from fjr_control.analysis.bagdata import read_run
+from fjr_control.wire import seconds_ns, stamp_ns
+
+PAPER = str(PREFIX / "share" / "fjr_control" / "config" / "paper.yaml")
+REALTIME = str(PREFIX / "share" / "fjr_control" / "config" / "realtime_1khz.yaml")
+PERIOD = 1e-4  # config/paper.yaml
+STEPS = 2000  # 0.2 s of the paper's run: states stamped 0 .. STEPS periods
+TOPICS = ("/joint_states", "/joint_commands", "/fjr_controller/state", "/fjr_plant_sim/ground_truth")
+
+
+def synced_counts(bag):
+    """Messages per topic in the bag as it is on disk now (metadata.yaml, rewritten at every sync)."""
+    meta = bag / "metadata.yaml"
+    if not meta.exists():
+        return {}
+    info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+    return {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
+
+
+def assert_whole_lockstep_run(bag):
+    """Every topic holds every state stamp 0 .. STEPS (resends and the final zero may repeat one),
+    the first joint_states message is the first state, and the controller's first record is t = 0."""
+    counts, stamps = read_bag(bag)
+    expected = {k * seconds_ns(PERIOD) for k in range(STEPS + 1)}
+    assert set(counts) == set(TOPICS)
+    for topic in TOPICS:
+        assert set(stamps[topic]) == expected, (topic, len(expected - set(stamps[topic])), min(stamps[topic]))
+    assert stamps["/joint_states"][0] == 0  # in receive order: the history came first
+    assert len(stamps["/fjr_controller/state"]) == STEPS + 1  # one record per law step, none twice
+    run = read_run(bag)
+    assert run.state is not None and run.state.stamp_ns[0] == 0 and run.state.columns["t"][0] == 0.0
+
+
+def lockstep_sim(launcher, *extra):
+    return launcher.start(
+        "fjr_plant_sim", "--ros-args", "--params-file", PAPER, "-p", f"duration:={STEPS * PERIOD}", *extra
+    )
+
+
+def controller(launcher, *extra):
+    return launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER, *extra)
+
+
+def finish(launcher, sim, recorder, bag, minimum):
+    """The sim ran to its end; stop the recorder once its synced bag has ``minimum`` messages a topic."""
+    assert sim.wait(120.0) == 0, sim.output
+    wait_for(
+        lambda: all(synced_counts(bag).get(t, 0) >= minimum.get(t, 0) for t in TOPICS),
+        timeout=60.0,
+        what=f"the recorder to have the whole run (has {synced_counts(bag)})",
+    )
+    assert recorder.stop(signal.SIGINT) == 0, recorder.output
+
+
+def test_recorder_first_then_controller_then_sim(launcher, tmp_path):
+    bag = tmp_path / "run"
+    recorder = start_recorder(launcher, bag, "-p", "split_period:=0.2")
+    wait_for(lambda: "recording" in recorder.output, timeout=60.0, what="the recorder up")
+    controller(launcher)
+    sim = lockstep_sim(launcher)  # no wait: the sim starts as soon as the controller matches it
+    finish(launcher, sim, recorder, bag, dict.fromkeys(TOPICS, STEPS + 1))
+    assert_whole_lockstep_run(bag)
+
+
+def test_sim_then_recorder_then_controller_last(launcher, tmp_path):
+    bag = tmp_path / "run"
+    sim = lockstep_sim(launcher)
+    recorder = start_recorder(launcher, bag, "-p", "split_period:=0.2")
+    # The recorder has the sim's topics (the sim waits for a controller); the controller's writers it
+    # can only discover once the controller is up, by which time the sim may have run ahead.
+    wait_for(lambda: "/joint_states: recording" in recorder.output, timeout=60.0, what="the sim discovered")
+    controller(launcher)
+    finish(launcher, sim, recorder, bag, dict.fromkeys(TOPICS, STEPS + 1))
+    assert_whole_lockstep_run(bag)
+
+
+def test_recorder_started_while_a_realtime_run_is_under_way(launcher, ros_context, tmp_path):
+    """The recorder comes 0.5 s into a realtime run (1 kHz, 6000 states, within the 10000 history)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from fjr_control.ros.wire import topic_class
+
+    steps = 6000  # config/realtime_1khz.yaml: 1 kHz
+    witness = Probe(ros_context, "witness")  # a transient-local keep-all reader of its own, up before the nodes
+    qos = QoSProfile(
+        history=HistoryPolicy.KEEP_ALL,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+    seen = {topic: witness.record(topic, topic_class(topic.lstrip("/")), qos=qos) for topic in TOPICS}
+    try:
+        launcher.start("fjr_controller", "--ros-args", "--params-file", REALTIME)
+        sim = launcher.start(
+            "fjr_plant_sim", "--ros-args", "--params-file", REALTIME, "-p", f"duration:={steps * 1e-3}"
+        )
+        witness.spin_until(lambda: len(seen["/fjr_controller/state"]) >= 500, timeout=60.0, what="0.5 s of the run")
+        bag = tmp_path / "run"
+        recorder = start_recorder(launcher, bag, "-p", "split_period:=0.2")
+        witness.spin_until(lambda: not sim.running(), timeout=120.0, what="the realtime run")
+        assert sim.wait(5.0) == 0, sim.output
+        published = int(re.search(r'"states": (\d+)', sim.output).group(1))
+        witness.spin_until(lambda: len(seen["/joint_states"]) >= published, timeout=30.0, what="every state")
+        # The controller may answer the last states after that: wait until the synced bag and the
+        # witness (still spinning) agree on every topic's count, then close the bag.
+        witness.spin_until(
+            lambda: all(synced_counts(bag).get(t, 0) == len(seen[t]) for t in TOPICS),
+            timeout=60.0,
+            what="the recorder to have what the witness has",
+        )
+        assert recorder.stop(signal.SIGINT) == 0, recorder.output
+    finally:
+        witness.close()
+    counts, stamps = read_bag(bag)
+    assert counts["/joint_states"] == published  # every state the sim published, from its first
+    from fjr_control.ros.wire import time_ns
+
+    def stamp_of(topic, msg):
+        return time_ns(msg.header.stamp) if "joint" in topic else stamp_ns(int(msg.data[0]), int(msg.data[1]))
+
+    for topic in TOPICS:  # the witness and the bag hold the same messages
+        assert sorted(stamps[topic]) == sorted(stamp_of(topic, m) for m in seen[topic]), topic
+    run = read_run(bag)
+    assert run.state is not None and run.state.columns["t"][0] == 0.0  # the controller's first step
+    first_command = min(stamps["/joint_commands"])
+    assert run.state.stamp_ns[0] == first_command
+
+
+def test_a_volatile_publisher_is_recorded_volatile(launcher, tmp_path):
+    """A rig driver that offers volatile: the recorder asks volatile (a transient-local reader would not match)."""
+    from harness.recording import start_publisher
+
+    bag = tmp_path / "run"
+    recorder = start_recorder(launcher, bag)
+    publisher = start_publisher(launcher, 50)
+    wait_for(lambda: "published 50" in publisher.output, timeout=60.0, what="the messages acknowledged")
+    assert recorder.stop(signal.SIGINT) == 0
+    counts, _ = read_bag(bag)
+    assert counts == dict.fromkeys(TOPICS, 50)
+    assert "volatile" in recorder.output and "transient local" not in recorder.output
