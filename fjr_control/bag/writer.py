@@ -113,8 +113,26 @@ class _SqliteFile:
         insert = "INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)"
         self.conn.execute(insert, (connection.id, timestamp, data))
 
+    def _reserve(self) -> None:
+        """Reserve, before a commit, the space its checkpoint will need (the open transaction's page count).
+
+        A disk that fills up fails here: the transaction is rolled back and everything committed is
+        already checkpointed, so neither the checkpoint nor the one sqlite runs when the connection
+        closes stops halfway (a file immutable readers find malformed). Readers ignore the zeros past
+        the header's page count.
+        """
+        (pages,) = self.conn.execute("PRAGMA page_count").fetchone()
+        (page_size,) = self.conn.execute("PRAGMA page_size").fetchone()
+        if os.path.getsize(self.path) < pages * page_size:
+            fd = os.open(self.path, os.O_RDWR)
+            try:
+                os.posix_fallocate(fd, 0, pages * page_size)
+            finally:
+                os.close(fd)
+
     def sync(self) -> None:
         """Commit, and checkpoint the WAL into the database file (what immutable readers read)."""
+        self._reserve()
         self.conn.execute("COMMIT")
         busy, _, _ = self.conn.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchone()
         if busy:  # no other connection writes this file: it cannot be, but never claim a sync that did not happen
@@ -123,6 +141,7 @@ class _SqliteFile:
 
     def close(self, version: int, metadata: str) -> None:
         self.conn.execute("INSERT INTO metadata(metadata_version, metadata) VALUES(?, ?)", (version, metadata))
+        self._reserve()
         self.conn.execute("COMMIT")
         # Back to a rollback journal: the WAL is checkpointed and removed, one plain file as rosbag2 leaves it.
         self.conn.execute("PRAGMA journal_mode=DELETE")

@@ -1,5 +1,5 @@
-"""fjr_recorder as ros2 run starts it: a valid rosbag2 with every message, closed on SIGINT/SIGTERM,
-a bounded loss on SIGKILL, an existing output refused."""
+"""fjr_recorder as ros2 run starts it: a valid rosbag2 with every message (one file per run, or split
+as an option), closed on SIGINT/SIGTERM, a bounded loss on SIGKILL, an existing output refused."""
 
 import json
 import signal
@@ -40,10 +40,13 @@ def test_every_message_is_recorded_and_the_bag_closed_on_a_signal(launcher, tmp_
     assert_metrics_match(metrics, independent_metrics(bag))
 
 
-def test_sigkill_loses_at_most_the_last_split_period(launcher, tmp_path):
+@pytest.mark.parametrize("files", ["one", "split"])
+def test_sigkill_loses_at_most_the_last_split_period(launcher, tmp_path, files):
+    # One file per run (the default) and split every 1 s (max_bag_duration): both keep the bound.
     split_period = 0.5
     bag = tmp_path / "run"
-    recorder = start_recorder(launcher, bag, "-p", f"split_period:={split_period}")
+    split = ["-p", "max_bag_duration:=1.0"] if files == "split" else []
+    recorder = start_recorder(launcher, bag, "-p", f"split_period:={split_period}", *split)
     publisher = start_publisher(launcher, 0, "--forever")
     wait_for(lambda: "published 3000" in publisher.output, timeout=60.0, what="3 s of publishing")
     recorder.send_signal(signal.SIGKILL)
@@ -52,7 +55,10 @@ def test_sigkill_loses_at_most_the_last_split_period(launcher, tmp_path):
     publisher.stop()
     info = check_metadata(bag, "sqlite3")  # readable as it is: no repair step
     counts, stamps = read_bag(bag)
-    assert len(info["files"]) >= 2
+    if files == "split":
+        assert len(info["files"]) >= 2
+    else:
+        assert info["relative_file_paths"] == ["run_0.db3"]
     assert set(counts) == set(TOPICS)
     # Recorded steps are a gap-free prefix of the run ...
     for topic in TOPICS:
