@@ -49,6 +49,7 @@ test-fast: setup
 bench: setup
 	$(PY) bench/core_step.py
 	$(PY) bench/record_pack.py
+	$(PY) bench/record_publish.py
 	$(PY) bench/lockstep_rate.py
 	$(PY) bench/realtime_latency.py
 	$(PY) bench/analyze_throughput.py

@@ -36,19 +36,16 @@ def test_an_excitation_run_recorded_over_dds_identifies_the_rig(launcher, ros_co
     try:
         commands = probe.record(JOINT_COMMANDS, JointState)
         recorder = launcher.start("fjr_recorder", "--ros-args", "-p", f"output:={bag}")
-        probe.spin_until(
-            lambda: (
-                probe.node.count_subscribers(JOINT_STATES) >= 1 and probe.node.count_subscribers(JOINT_COMMANDS) >= 2
-            ),
-            timeout=60.0,
-            what="fjr_recorder to subscribe",
-        )
+        # The recorder subscribes each topic once it has a publisher (and is sent the writers'
+        # history then): up is all it needs to be before the run.
+        probe.spin_until(lambda: "recording" in recorder.output, timeout=60.0, what="fjr_recorder up")
         # The controller's defaults: the nominal model is the (wrong) default one, 2 N m as on the real rig.
         controller = launcher.start(
             "fjr_controller", "--ros-args", "-p", "control_mode:=excitation", "-p", "effort_limit:=2.0"
         )
+        # The recorder reads joint_states only once the sim publishes it: the controller's reader alone here.
         probe.spin_until(
-            lambda: probe.node.count_subscribers(JOINT_STATES) >= 2, timeout=60.0, what="fjr_controller to subscribe"
+            lambda: probe.node.count_subscribers(JOINT_STATES) >= 1, timeout=60.0, what="fjr_controller to subscribe"
         )
         args = [item for name, value in sim_params.items() for item in ("-p", f"{name}:={ros_value(value)}")]
         sim = launcher.start("fjr_plant_sim", "--ros-args", *args)
