@@ -40,7 +40,7 @@ from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.parameters import SIM_SPECS, SimNodeSettings, sim_settings
 from fjr_control.ros.params import accepted, declare_specs, foreign_parameter_error, merged, refused
 from fjr_control.ros.runtime import logger, run
-from fjr_control.ros.wire import float64_record, ns_time, qos_profile, time_ns
+from fjr_control.ros.wire import RecordGate, float64_record, ns_time, qos_profile, time_ns
 from fjr_plant_sim.rig import SimulatedRig
 from fjr_plant_sim.sequencing import (
     Command,
@@ -100,6 +100,7 @@ class PlantSimNode(Node):
         publish = qos_profile(wire.PUBLISH_QOS)
         self._state_pub = self.create_publisher(JointState, wire.JOINT_STATES, publish)
         self._truth_pub = self.create_publisher(type(self._truth), wire.GROUND_TRUTH, publish)
+        self._truth_gate = RecordGate(self._truth_pub)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":
             self._clock_pub = self.create_publisher(ClockMsg, wire.CLOCK, qos_profile(wire.CLOCK_QOS))
@@ -192,14 +193,17 @@ class PlantSimNode(Node):
         self._publish_clock_and_truth()
 
     def _publish_clock_and_truth(self) -> None:
-        # The clock is skipped without subscribers (it costs a noticeable part of a period); the truth
-        # never is: its writer keeps a transient-local history for a recorder that matches late.
+        # Skipped without subscribers: building and converting them costs a noticeable part of a period.
+        # The truth only after the run's first PUBLISH_QOS.depth periods: those stay in the writer's
+        # transient-local history for a recorder that matches late.
         rig = self.rig
         stamp = self._rig_stamp
         if self.mode == "lockstep":
             self._clock_msg.clock = stamp
             if self._clock_pub.get_subscription_count():
                 self._clock_pub.publish(self._clock_msg)
+        if not self._truth_gate.open():
+            return
         f, m = rig.true_f_m()
         x = rig.x
         self._truth.data = wire.pack_ground_truth(stamp, rig.time, f, m, x, rig.applied_effort)

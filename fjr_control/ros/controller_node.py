@@ -58,7 +58,7 @@ from fjr_control.parameters import CONTROLLER_SPECS, ControllerNodeSettings, con
 from fjr_control.ros.lifecycle import FAILURE, SUCCESS, current_state, transition
 from fjr_control.ros.params import accepted, declare_specs, foreign_parameter_error, merged, refused
 from fjr_control.ros.runtime import format_exception, logger, run
-from fjr_control.ros.wire import float64_record, qos_profile
+from fjr_control.ros.wire import RecordGate, float64_record, qos_profile
 from fjr_control.ros.wire import time_ns as stamp_ns
 
 NODE_NAME = "fjr_controller"
@@ -120,6 +120,7 @@ class ControllerNode(LifecycleNode):
         self._record = float64_record(wire.CONTROLLER_STATE_LAYOUT)
         self._command_pub: Publisher | None = None
         self._state_pub: Publisher | None = None
+        self._record_gate: RecordGate | None = None
         self._ros2_control_pub: Publisher | None = None
         self._state_sub: Subscription | None = None
         self._ros2_control_msg = Float64MultiArray()
@@ -159,6 +160,7 @@ class ControllerNode(LifecycleNode):
         publish = qos_profile(wire.PUBLISH_QOS)
         self._command_pub = self.create_publisher(JointState, wire.JOINT_COMMANDS, publish)
         self._state_pub = self.create_publisher(Float64MultiArray, wire.CONTROLLER_STATE, publish)
+        self._record_gate = RecordGate(self._state_pub)
         if settings.ros2_control_topic:
             self._ros2_control_pub = self.create_publisher(
                 Float64MultiArray, settings.ros2_control_topic, qos_profile(wire.COMMAND_QOS)
@@ -181,6 +183,8 @@ class ControllerNode(LifecycleNode):
         """Answer states with the law from the next one on; it starts afresh there (t = 0)."""
         assert self.controller is not None  # the state machine activates only a configured node
         self.controller.restart()
+        if self._record_gate is not None:
+            self._record_gate.reset()  # this run's first records go into the writer's history
         self.implausible.reset()  # re-activation is what re-arms a controller the envelope disarmed
         self._warm_start()
         self.stamps = StampPolicy()  # the pause is no time jump
@@ -269,6 +273,7 @@ class ControllerNode(LifecycleNode):
         if self._state_sub is not None:
             self.destroy_subscription(self._state_sub)
         self._command_pub = self._state_pub = self._ros2_control_pub = None
+        self._record_gate = None
         self._state_sub = None
         self._names = None
 
@@ -429,14 +434,13 @@ class ControllerNode(LifecycleNode):
         self.health.stepped(
             stamp=wire.ns_seconds(stamp_ns(stamp)), saturated=out.saturated, deflection=x[0] - x[2], s=out.s
         )
-        if self._state_pub is None:
-            return
-        # Published with no reader matched too: the transient-local history is what a recorder that
-        # matches late (the sim may start before it does) gets of the run's first steps.
+        gate = self._record_gate
+        if gate is None or not gate.open():
+            return  # nobody records the internals (and the run's first records are in the history)
         self._record.data = wire.pack_controller_state(
             stamp, out, x[0], wire.CONTROL_MODE_CODES[controller.config.control_mode]
         )
-        self._state_pub.publish(self._record)
+        gate.publisher.publish(self._record)
 
     def _restart(self, why: str) -> None:
         self.faults["restarts"] += 1

@@ -40,6 +40,30 @@ def offered_qos(profile: QoSProfile) -> tuple[wire.Reliability, wire.Durability]
     return reliability, durability
 
 
+class RecordGate:
+    """Whether to build and publish the next record on ``publisher`` (a wire.PUBLISH_QOS writer).
+
+    Always for its first ``depth`` records since :meth:`reset` (the transient-local history a recorder
+    that matches late is sent: the run from its first step), then only while a reader is matched
+    (building and publishing it costs a noticeable part of a period: bench/record_publish.py).
+    """
+
+    def __init__(self, publisher: Any, depth: int = wire.PUBLISH_QOS.depth) -> None:
+        self.publisher = publisher
+        self.depth = depth
+        self.left = depth
+
+    def reset(self) -> None:
+        """A new run starts (the controller's activation): its first records go into the history again."""
+        self.left = self.depth
+
+    def open(self) -> bool:
+        if self.left > 0:
+            self.left -= 1
+            return True
+        return bool(self.publisher.get_subscription_count())
+
+
 def message_class(msgtype: str) -> Any:
     """The rclpy message class of ``pkg/msg/Type``; FjrError if it is not installed."""
     package, _, name = msgtype.replace("/msg/", "/").partition("/")

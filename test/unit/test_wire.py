@@ -91,3 +91,24 @@ def test_every_run_topic_has_a_type_and_the_qos_profiles_are_rclpys():
         durability=DurabilityPolicy.VOLATILE,
     )  # fmt: skip
     assert qos_profile(wire.RECORD_BEST_EFFORT_QOS).reliability == ReliabilityPolicy.BEST_EFFORT
+
+
+def test_the_record_gate_opens_for_the_history_then_only_while_a_reader_is_matched():
+    from fjr_control.ros.wire import RecordGate
+
+    class Publisher:
+        readers = 0
+
+        def get_subscription_count(self):
+            return self.readers
+
+    pub = Publisher()
+    gate = RecordGate(pub, depth=3)
+    # Unmatched: the first 3 records are published (the transient-local history), then none.
+    assert [gate.open() for _ in range(5)] == [True, True, True, False, False]
+    pub.readers = 1
+    assert gate.open() and gate.open()
+    pub.readers = 0
+    assert not gate.open()
+    gate.reset()  # a new run (the controller's activation): its first records go into the history again
+    assert [gate.open() for _ in range(4)] == [True, True, True, False]
