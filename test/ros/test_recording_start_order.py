@@ -94,47 +94,71 @@ def test_sim_then_recorder_then_controller_last(launcher, tmp_path):
 
 
 def test_recorder_started_while_a_realtime_run_is_under_way(launcher, ros_context, tmp_path):
-    """The recorder comes 0.5 s into a realtime run (1 kHz, 6000 states, within the 10000 history)."""
+    """The recorder comes 200 steps into a realtime run (250 Hz: a loaded 2-core machine starves a 1 kHz
+    one); the sim is stopped once the recorder has caught up, within the 10000-message history (asserted:
+    the premise of the test)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from fjr_control.ros.wire import topic_class
 
-    steps = 6000  # config/realtime_1khz.yaml: 1 kHz
     witness = Probe(ros_context, "witness")  # a transient-local keep-all reader of its own, up before the nodes
     qos = QoSProfile(
         history=HistoryPolicy.KEEP_ALL,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
-    seen = {topic: witness.record(topic, topic_class(topic.lstrip("/")), qos=qos) for topic in TOPICS}
+    # Raw bytes: the witness must not starve the recorder of CPU on a loaded machine.
+    seen = {topic: witness.record(topic, topic_class(topic.lstrip("/")), qos=qos, raw=True) for topic in TOPICS}
     try:
         launcher.start("fjr_controller", "--ros-args", "--params-file", REALTIME)
         sim = launcher.start(
-            "fjr_plant_sim", "--ros-args", "--params-file", REALTIME, "-p", f"duration:={steps * 1e-3}"
+            "fjr_plant_sim", "--ros-args", "--params-file", REALTIME, "-p", "duration:=0.0", "-p", "period:=0.004"
         )
-        witness.spin_until(lambda: len(seen["/fjr_controller/state"]) >= 500, timeout=60.0, what="0.5 s of the run")
+        witness.spin_until(lambda: len(seen["/fjr_controller/state"]) >= 200, timeout=60.0, what="200 steps of the run")
         bag = tmp_path / "run"
         recorder = start_recorder(launcher, bag, "-p", "split_period:=0.2")
-        witness.spin_until(lambda: not sim.running(), timeout=120.0, what="the realtime run")
+        # Caught up with the sim's history to within 500 states, or 9000 states gone: the run
+        # ends (the sim waits 5 s at exit for a reader still catching up).
+        witness.spin_until(
+            lambda: (
+                len(seen["/joint_states"]) >= 9000
+                or all(
+                    synced_counts(bag).get(t, 0) >= len(seen[t]) - 500 > 0
+                    for t in ("/joint_states", "/fjr_plant_sim/ground_truth")
+                )
+            ),
+            timeout=120.0,
+            what="the recorder to catch up with the sim's history",
+        )
+        sim.send_signal(signal.SIGINT)  # the witness spins meanwhile: the sim waits for its readers' acks
+        witness.spin_until(lambda: not sim.running(), timeout=30.0, what="the sim to stop")
         assert sim.wait(5.0) == 0, sim.output
-        published = int(re.search(r'"states": (\d+)', sim.output).group(1))
+        published = int(re.findall(r'"states": (\d+)', sim.output)[-1])
+        assert published < 10_000, f"the recorder matched only after {published} states, beyond the history"
         witness.spin_until(lambda: len(seen["/joint_states"]) >= published, timeout=30.0, what="every state")
         # The controller may answer the last states after that: wait until the synced bag and the
         # witness (still spinning) agree on every topic's count, then close the bag.
-        witness.spin_until(
-            lambda: all(synced_counts(bag).get(t, 0) == len(seen[t]) for t in TOPICS),
-            timeout=60.0,
-            what="the recorder to have what the witness has",
-        )
+        try:
+            witness.spin_until(
+                lambda: all(synced_counts(bag).get(t, 0) == len(seen[t]) for t in TOPICS),
+                timeout=60.0,
+                what="the recorder to have what the witness has",
+            )
+        except TimeoutError as exc:
+            have = {t: (synced_counts(bag).get(t, 0), len(seen[t])) for t in TOPICS}
+            raise AssertionError(f"(bag, witness) counts differ: {have}") from exc
         assert recorder.stop(signal.SIGINT) == 0, recorder.output
     finally:
         witness.close()
     counts, stamps = read_bag(bag)
     assert counts["/joint_states"] == published  # every state the sim published, from its first
-    from fjr_control.ros.wire import time_ns
+    from fjr_control.analysis.cdr import float64_multiarray, joint_state
 
-    def stamp_of(topic, msg):
-        return time_ns(msg.header.stamp) if "joint" in topic else stamp_ns(int(msg.data[0]), int(msg.data[1]))
+    def stamp_of(topic, raw):
+        if "joint" in topic:
+            return joint_state(raw)[0]
+        data = float64_multiarray(raw)[1]
+        return stamp_ns(int(data[0]), int(data[1]))
 
     for topic in TOPICS:  # the witness and the bag hold the same messages
         assert sorted(stamps[topic]) == sorted(stamp_of(topic, m) for m in seen[topic]), topic
