@@ -14,10 +14,14 @@ index). ``stamp_sec`` and ``stamp_nanosec`` are the stamp of the
 
 from __future__ import annotations
 
+import struct
+import sys
 from array import array
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, overload
+from typing import Any, Literal, NamedTuple, overload
+
+from fjr_control.core.errors import FjrError
 
 # --- topics and their message types ---------------------------------------------
 JOINT_STATES = "joint_states"
@@ -248,3 +252,307 @@ pack_ground_truth = GROUND_TRUTH_LAYOUT.packer(
     u_applied="u_applied",
 )
 """``pack_ground_truth(stamp, t, f, m, x, u_applied) -> array('d')``: one fjr_plant_sim/ground_truth record."""
+
+
+# --- raw CDR of the hot topics ------------------------------------------------------
+# Plain CDR (XCDR1) as rmw writes it: a 4-byte encapsulation header (0, 1 little endian / 0, 0 big
+# endian, 2 option bytes), then the fields, each aligned to its size counted from the end of the
+# header; a string is a uint32 length (NUL included), the bytes and a NUL; a sequence a uint32 count
+# and its elements. The nodes publish and take these bytes directly (rclpy raw=True and
+# publish(bytes)): no message object is built on the hot path.
+class CdrError(FjrError, ValueError):
+    """Bytes that are not the plain CDR of the expected message type."""
+
+
+_CDR_HEADER = 4
+_NATIVE_LITTLE = sys.byteorder == "little"
+
+
+class Stamp(NamedTuple):
+    """A builtin_interfaces/Time as plain integers (what the packers' ``stamp.sec``, ``stamp.nanosec`` read)."""
+
+    sec: int
+    nanosec: int
+
+
+class JointStateData(NamedTuple):
+    """The fields of a decoded sensor_msgs/JointState, as the controller and the sim use them."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    name: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+class Float64MultiArrayData(NamedTuple):
+    """A decoded std_msgs/Float64MultiArray: dims as (label, size, stride), data_offset, data."""
+
+    dim: tuple[tuple[str, int, int], ...]
+    data_offset: int
+    data: tuple[float, ...]
+
+
+class _Writer:
+    """Appends aligned CDR fields to a bytearray (header included)."""
+
+    def __init__(self, little: bool) -> None:
+        self.order = "<" if little else ">"
+        self.buf = bytearray((0, 1 if little else 0, 0, 0))
+
+    def align(self, size: int) -> None:
+        self.buf.extend(bytes(-(len(self.buf) - _CDR_HEADER) % size))
+
+    def put(self, fmt: str, *values: Any) -> int:
+        """Align to the first item's size, append; return the offset the values start at."""
+        self.align(struct.calcsize(fmt[0]))
+        at = len(self.buf)
+        self.buf.extend(struct.pack(self.order + fmt, *values))
+        return at
+
+    def string(self, text: str) -> None:
+        data = text.encode()
+        self.put("I", len(data) + 1)
+        self.buf.extend(data + b"\x00")
+
+    def doubles(self, values: Sequence[float]) -> int:
+        """A float64 sequence; the offset of its first double (where it would be if empty)."""
+        self.put("I", len(values))
+        if values:  # an empty sequence is not aligned (rmw and rosbags agree)
+            self.align(8)
+        at = len(self.buf)
+        self.buf.extend(struct.pack(f"{self.order}{len(values)}d", *values))
+        return at
+
+
+class _Reader:
+    """Reads aligned CDR fields from bytes; CdrError past the end or on a bad string."""
+
+    def __init__(self, raw: bytes) -> None:
+        if len(raw) < _CDR_HEADER or raw[0] != 0 or raw[1] not in (0, 1):
+            raise CdrError("not plain CDR (encapsulation header)")
+        self.raw, self.pos = raw, _CDR_HEADER
+        self.order = "<" if raw[1] == 1 else ">"
+
+    def get(self, fmt: str) -> tuple[Any, ...]:
+        self.pos += -(self.pos - _CDR_HEADER) % struct.calcsize(fmt.lstrip("0123456789")[0])
+        try:
+            values = struct.unpack_from(self.order + fmt, self.raw, self.pos)
+        except struct.error as exc:
+            raise CdrError(f"CDR message too short at byte {self.pos}") from exc
+        self.pos += struct.calcsize(fmt)
+        return values
+
+    def string(self) -> str:
+        (length,) = self.get("I")
+        end = self.pos + length
+        if length == 0 or end > len(self.raw) or self.raw[end - 1] != 0:
+            raise CdrError(f"bad CDR string at byte {self.pos}")
+        try:
+            text = self.raw[self.pos : end - 1].decode()
+        except UnicodeDecodeError as exc:
+            raise CdrError(f"CDR string at byte {self.pos} is not UTF-8") from exc
+        self.pos = end
+        return text
+
+    def doubles(self) -> tuple[float, ...]:
+        (count,) = self.get("I")
+        if count == 0:
+            return ()
+        if count > len(self.raw):
+            raise CdrError(f"CDR sequence of {count} doubles in {len(self.raw)} bytes")
+        values: tuple[float, ...] = self.get(f"{count}d")
+        return values
+
+
+def encode_joint_state(
+    stamp: Stamp,
+    *,
+    name: Sequence[str],
+    position: Sequence[float] = (),
+    velocity: Sequence[float] = (),
+    effort: Sequence[float] = (),
+    frame_id: str = "",
+    little: bool = _NATIVE_LITTLE,
+) -> bytes:
+    """The plain CDR of a sensor_msgs/JointState (header.stamp, header.frame_id, name, position, velocity, effort)."""
+    w = _Writer(little)
+    w.put("iI", stamp.sec, stamp.nanosec)
+    w.string(frame_id)
+    w.put("I", len(name))
+    for text in name:
+        w.string(text)
+    for values in (position, velocity, effort):
+        w.doubles(values)
+    return bytes(w.buf)
+
+
+def decode_joint_state(raw: bytes) -> JointStateData:
+    """Every field of a sensor_msgs/JointState from its plain CDR (either byte order); CdrError if it is not one."""
+    r = _Reader(raw)
+    sec, nanosec = r.get("iI")
+    frame_id = r.string()
+    (count,) = r.get("I")
+    if count > len(raw):
+        raise CdrError(f"CDR sequence of {count} names in {len(raw)} bytes")
+    name = tuple(r.string() for _ in range(count))
+    return JointStateData(sec, nanosec, frame_id, name, r.doubles(), r.doubles(), r.doubles())
+
+
+def encode_float64_multiarray(
+    dim: Sequence[tuple[str, int, int]],
+    data: Sequence[float],
+    *,
+    data_offset: int = 0,
+    little: bool = _NATIVE_LITTLE,
+) -> bytes:
+    """The plain CDR of a std_msgs/Float64MultiArray; ``dim`` as (label, size, stride)."""
+    w = _Writer(little)
+    w.put("I", len(dim))
+    for label, size, stride in dim:
+        w.string(label)
+        w.put("II", size, stride)
+    w.put("I", data_offset)
+    w.doubles(data)
+    return bytes(w.buf)
+
+
+def decode_float64_multiarray(raw: bytes) -> Float64MultiArrayData:
+    """Every field of a std_msgs/Float64MultiArray from its plain CDR; CdrError if it is not one."""
+    r = _Reader(raw)
+    (count,) = r.get("I")
+    if count > len(raw):
+        raise CdrError(f"CDR sequence of {count} dimensions in {len(raw)} bytes")
+    dims = []
+    for _ in range(count):
+        label = r.string()
+        size, stride = r.get("II")
+        dims.append((label, size, stride))
+    (data_offset,) = r.get("I")
+    return Float64MultiArrayData(tuple(dims), data_offset, r.doubles())
+
+
+def encode_clock(sec: int, nanosec: int, *, little: bool = _NATIVE_LITTLE) -> bytes:
+    """The plain CDR of a rosgraph_msgs/Clock."""
+    w = _Writer(little)
+    w.put("iI", sec, nanosec)
+    return bytes(w.buf)
+
+
+def decode_clock(raw: bytes) -> tuple[int, int]:
+    """(sec, nanosec) of a rosgraph_msgs/Clock from its plain CDR."""
+    sec, nanosec = _Reader(raw).get("iI")
+    return int(sec), int(nanosec)
+
+
+class JointStateWriter:
+    """Builds the CDR of JointStates with fixed names and sequence lengths by patching a template.
+
+    ``pack(sec, nanosec, values)``: ``values`` holds the positions, then the velocities, then the
+    efforts (``len(position) + len(velocity) + len(effort)`` floats, the counts given here). About
+    four struct calls a message: what the hot topics cost on our side.
+    """
+
+    def __init__(
+        self, name: Sequence[str], *, position: int, velocity: int, effort: int, little: bool = _NATIVE_LITTLE
+    ) -> None:
+        w = _Writer(little)
+        w.put("iI", 0, 0)
+        w.string("")
+        w.put("I", len(name))
+        for text in name:
+            w.string(text)
+        self._slices: list[tuple[struct.Struct, int, int, int]] = []  # (struct, offset, first value, end value)
+        first = 0
+        for count in (position, velocity, effort):
+            at = w.doubles([0.0] * count)
+            if count:
+                self._slices.append((struct.Struct(f"{w.order}{count}d"), at, first, first + count))
+            first += count
+        self.size = first
+        self._stamp = struct.Struct(w.order + "iI")
+        self._template = w.buf
+
+    def pack(self, sec: int, nanosec: int, values: Sequence[float]) -> bytes:
+        buf = self._template
+        self._stamp.pack_into(buf, _CDR_HEADER, sec, nanosec)
+        for packer, at, first, end in self._slices:
+            packer.pack_into(buf, at, *values[first:end])
+        return bytes(buf)
+
+
+class JointStateReader:
+    """decode_joint_state with a fast path for a run of messages of one shape (the sim's, the controller's).
+
+    After a full decode, the offsets of the message's stamp and doubles are kept; a message of the
+    same length whose non-double bytes (header, frame_id, names, the three counts) are the same is
+    then read with one struct call (bytes past the last field, as rmw's size estimate leaves, are
+    ignored, as decode_joint_state ignores them). Anything else takes the full decode, so the result is always
+    that of decode_joint_state.
+    """
+
+    def __init__(self) -> None:
+        self._length = -1
+        self._constant: list[tuple[int, bytes]] = []
+        self._struct: struct.Struct | None = None
+        self._cached: JointStateData | None = None
+        self._counts = (0, 0, 0)
+        self.fast_reads = 0  # messages read by the fast path
+
+    def read(self, raw: bytes) -> JointStateData:
+        fast = self._struct
+        if fast is not None and len(raw) == self._length and all(raw[a : a + len(c)] == c for a, c in self._constant):
+            values = fast.unpack_from(raw, 0)
+            self.fast_reads += 1
+            cached = self._cached
+            assert cached is not None
+            p, v, _ = self._counts
+            d = values[2:]
+            return JointStateData(values[0], values[1], cached.frame_id, cached.name, d[:p], d[p : p + v], d[p + v :])
+        msg = decode_joint_state(raw)
+        self._learn(raw, msg)
+        return msg
+
+    def _learn(self, raw: bytes, msg: JointStateData) -> None:
+        order = "<" if raw[1] == 1 else ">"
+        w = _Writer(order == "<")
+        w.put("iI", 0, 0)
+        w.string(msg.frame_id)
+        w.put("I", len(msg.name))
+        for text in msg.name:
+            w.string(text)
+        fmt, constant, pos = "4xiI", [], _CDR_HEADER + 8
+        for values in (msg.position, msg.velocity, msg.effort):
+            at = w.doubles(values)
+            constant.append((pos, bytes(w.buf[pos:at])))
+            fmt += f"{at - pos}x{len(values)}d"
+            pos = at + 8 * len(values)
+        if len(w.buf) > len(raw):  # cannot be: decode_joint_state read it
+            self._struct = None
+            return
+        constant.insert(0, (0, bytes(raw[:_CDR_HEADER])))
+        self._length, self._constant, self._cached = len(raw), constant, msg
+        self._struct = struct.Struct(order + fmt)
+        self._counts = (len(msg.position), len(msg.velocity), len(msg.effort))
+
+
+class RecordWriter:
+    """The CDR of one layout's Float64MultiArray records, by patching a template (``pack(values)``)."""
+
+    def __init__(self, layout: Layout, *, little: bool = _NATIVE_LITTLE) -> None:
+        size = len(layout.fields)
+        w = _Writer(little)
+        w.put("I", 1)
+        w.string(layout.label)
+        w.put("II", size, size)
+        w.put("I", 0)
+        self._at = w.doubles([0.0] * size)
+        self._data = struct.Struct(f"{w.order}{size}d")
+        self._template = w.buf
+
+    def pack(self, values: Sequence[float]) -> bytes:
+        buf = self._template
+        self._data.pack_into(buf, self._at, *values)
+        return bytes(buf)

@@ -13,11 +13,12 @@ latest valid command, zero effort once it is older than ``command_timeout``
 In both modes ``joint_states`` carries [link_joint, motor_joint] positions
 [x1, x3], velocities [x2, x4] and effort [0, applied torque over the step that
 ended at the stamp]; ``fjr_plant_sim/ground_truth`` the true f, m and x.
+The hot topics go as raw CDR (wire.py's codec): commands are taken as bytes
+(``raw=True``), states, clock and ground truth published as bytes.
 """
 
 from __future__ import annotations
 
-import array
 import json
 import math
 import time
@@ -25,7 +26,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
@@ -34,13 +34,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from fjr_control import wire
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.parameters import SIM_SPECS, SimNodeSettings, sim_settings
 from fjr_control.ros.params import accepted, declare_specs, foreign_parameter_error, merged, refused
 from fjr_control.ros.runtime import logger, run
-from fjr_control.ros.wire import float64_record, ns_time, qos_profile, time_ns
+from fjr_control.ros.wire import qos_profile
 from fjr_plant_sim.rig import SimulatedRig
 from fjr_plant_sim.sequencing import (
     Command,
@@ -85,26 +86,25 @@ class PlantSimNode(Node):
             delay = preroll(self.rig)
             if self._last_step >= 0:
                 self._last_step += delay
-        self._rig_stamp = Time()
+        self._rig_ns = 0  # the rig's time of the last state published
         self.counts: dict[str, float] = dict.fromkeys(
             ("states", "commands", "stale", "ignored", "resends", "timed_out", "callback_errors"), 0
         )
 
-        self._state = JointState()
-        self._state.name = [wire.LINK_JOINT, wire.MOTOR_JOINT]
-        self._state.position = array.array("d", [0.0, 0.0])
-        self._state.velocity = array.array("d", [0.0, 0.0])
-        self._state.effort = array.array("d", [0.0, 0.0])
-        self._truth = float64_record(wire.GROUND_TRUTH_LAYOUT)
-        self._clock_msg = ClockMsg()
+        self._state_writer = wire.JointStateWriter(
+            [wire.LINK_JOINT, wire.MOTOR_JOINT], position=2, velocity=2, effort=2
+        )
+        self._state = self._state_writer.pack(0, 0, (0.0,) * 6)  # the last state published, for a resend
+        self._commands_read = wire.JointStateReader()
+        self._truth = wire.RecordWriter(wire.GROUND_TRUTH_LAYOUT)
         publish = qos_profile(wire.PUBLISH_QOS)
         self._state_pub = self.create_publisher(JointState, wire.JOINT_STATES, publish)
-        self._truth_pub = self.create_publisher(type(self._truth), wire.GROUND_TRUTH, publish)
+        self._truth_pub = self.create_publisher(Float64MultiArray, wire.GROUND_TRUTH, publish)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":
             self._clock_pub = self.create_publisher(ClockMsg, wire.CLOCK, qos_profile(wire.CLOCK_QOS))
             self._commands = self.create_subscription(
-                JointState, wire.JOINT_COMMANDS, self._on_lockstep_command, qos_profile(wire.COMMAND_QOS)
+                JointState, wire.JOINT_COMMANDS, self._on_lockstep_command, qos_profile(wire.COMMAND_QOS), raw=True
             )
             self.pacer = LockstepPacer(
                 start_subscribers=self.settings.start_subscribers,
@@ -115,7 +115,7 @@ class PlantSimNode(Node):
             self.create_timer(self.settings.resend_interval, self._lockstep_watchdog, clock=steady)
         else:
             self._commands = self.create_subscription(
-                JointState, wire.JOINT_COMMANDS, self._on_realtime_command, qos_profile(wire.COMMAND_QOS)
+                JointState, wire.JOINT_COMMANDS, self._on_realtime_command, qos_profile(wire.COMMAND_QOS), raw=True
             )
             self.hold = RealtimeHold(command_timeout=self.settings.command_timeout)
             self.create_timer(self.period, self._realtime_tick, clock=steady)
@@ -166,52 +166,56 @@ class PlantSimNode(Node):
                 self.hold.command_timeout = self.settings.command_timeout
 
     # --- shared -----------------------------------------------------------------
-    def _command_effort(self, msg: JointState) -> float | None:
+    def _read_command(self, raw: bytes) -> wire.JointStateData | None:
+        """A command's fields, or None (counted as ignored) if the bytes are not a JointState."""
+        try:
+            return self._commands_read.read(raw)
+        except wire.CdrError:
+            self.counts["ignored"] += 1
+            return None
+
+    def _command_effort(self, msg: wire.JointStateData) -> float | None:
         """The motor_joint effort of a command, or None (counted) if it is unusable."""
         u = command_effort(msg.name, msg.effort, joint=wire.MOTOR_JOINT)
         if u is None:
             self.counts["ignored"] += 1
         return u
 
-    def _publish_state(self, stamp: Time) -> None:
-        """Measure and publish the current state (once per period); ``stamp`` is the rig's time."""
+    def _publish_state(self, rig_ns: int) -> None:
+        """Measure and publish the current state (once per period); ``rig_ns`` is the rig's time."""
         rig = self.rig
         y = rig.measure()
-        self._rig_stamp = stamp
-        ns = measurement_stamp_ns(time_ns(stamp), rig, self._period_ns)
-        stamp = ns_time(ns)
-        state = self._state
-        state.header.stamp = stamp
-        state.position[0], state.position[1] = y[0], y[2]
-        state.velocity[0], state.velocity[1] = y[1], y[3]
-        state.effort[1] = rig.applied_effort
+        self._rig_ns = rig_ns
+        ns = measurement_stamp_ns(rig_ns, rig, self._period_ns)
+        sec, nanosec = wire.ns_stamp(ns)
+        self._state = self._state_writer.pack(
+            sec, nanosec, (float(y[0]), float(y[2]), float(y[1]), float(y[3]), 0.0, rig.applied_effort)
+        )
         (self.pacer if self.mode == "lockstep" else self.hold).sent(ns)
         self.counts["states"] += 1
         # The state first: the controller computes while the clock and the truth go out.
-        self._state_pub.publish(state)
+        self._state_pub.publish(self._state)
         self._publish_clock_and_truth()
 
     def _publish_clock_and_truth(self) -> None:
         # Skipped without subscribers: building and converting them costs a noticeable part of a period.
         rig = self.rig
-        stamp = self._rig_stamp
-        if self.mode == "lockstep":
-            self._clock_msg.clock = stamp
-            if self._clock_pub.get_subscription_count():
-                self._clock_pub.publish(self._clock_msg)
+        stamp = wire.Stamp(*wire.ns_stamp(self._rig_ns))
+        if self.mode == "lockstep" and self._clock_pub.get_subscription_count():
+            self._clock_pub.publish(wire.encode_clock(stamp.sec, stamp.nanosec))
         if not self._truth_pub.get_subscription_count():
             return
         f, m = rig.true_f_m()
         x = rig.x
-        self._truth.data = wire.pack_ground_truth(stamp, rig.time, f, m, x, rig.applied_effort)
-        self._truth_pub.publish(self._truth)
+        self._truth_pub.publish(self._truth.pack(wire.pack_ground_truth(stamp, rig.time, f, m, x, rig.applied_effort)))
 
     def _resend(self) -> None:
         self._state_pub.publish(self._state)
         self._publish_clock_and_truth()
 
-    def _sim_stamp(self) -> Time:
-        return ns_time(self.rig.step_index * self._period_ns)
+    def _sim_stamp(self) -> int:
+        """The rig's time in lockstep, ns: whole periods."""
+        return self.rig.step_index * self._period_ns
 
     def _stop(self, code: int, why: str) -> None:
         if self.exit_code is None:
@@ -252,11 +256,13 @@ class PlantSimNode(Node):
                 f"{self.settings.lockstep_timeout:g} s (is fjr_controller running on this ROS_DOMAIN_ID?)",
             )
 
-    def _on_lockstep_command(self, msg: JointState) -> None:
+    def _on_lockstep_command(self, raw: bytes) -> None:
         if self.exit_code is not None:
             return
-        stamp = msg.header.stamp
-        ns = time_ns(stamp)
+        msg = self._read_command(raw)
+        if msg is None:
+            return
+        ns = wire.stamp_ns(msg.sec, msg.nanosec)
         if ns != self.pacer.pending_ns:  # before its effort: a stale command is not "ignored"
             self.counts["stale"] += 1
             return
@@ -276,15 +282,17 @@ class PlantSimNode(Node):
             self._publish_state(self._sim_stamp())
 
     # --- realtime -----------------------------------------------------------------
-    def _on_realtime_command(self, msg: JointState) -> None:
+    def _on_realtime_command(self, raw: bytes) -> None:
+        msg = self._read_command(raw)
+        if msg is None:
+            return
         u = self._command_effort(msg)
         if u is None:
             return
         self.counts["commands"] += 1
-        stamp = msg.header.stamp
         self.hold.on_command(
             u,
-            time_ns(stamp),
+            wire.stamp_ns(msg.sec, msg.nanosec),
             now=time.monotonic(),
             now_ns=self.get_clock().now().nanoseconds,
         )
@@ -297,7 +305,7 @@ class PlantSimNode(Node):
         if self._last_step >= 0 and self.rig.step_index >= self._last_step:
             self._stop(0, "realtime: done; " + json.dumps(self.stats()))
             return
-        self._publish_state(self.get_clock().now().to_msg())
+        self._publish_state(self.get_clock().now().nanoseconds)
 
     def stats(self) -> dict[str, Any]:
         """Realtime figures: state-to-command latency (s), period jitter (s), missed periods."""

@@ -4,7 +4,9 @@ Event driven: each ``joint_states`` message is one control step and one
 ``joint_commands`` message stamped with the state's stamp (effort of
 ``motor_joint``), plus one ``fjr_controller/state`` record (wire.py). The
 time of the law is the message stamp, so the node works the same with
-``use_sim_time`` and with wall time.
+``use_sim_time`` and with wall time. The hot topics go as raw CDR both ways
+(wire.py's codec: ``raw=True`` in, ``publish(bytes)`` out): no message object
+is built per step.
 
 Message -> call -> message: the rules live in the core, ROS-free and unit
 tested: a state is refused unless FlexibleJointController.check_state accepts
@@ -25,7 +27,6 @@ envelope disarm it to zero effort until it is activated again.
 
 from __future__ import annotations
 
-import array
 import math
 import os
 import time
@@ -33,7 +34,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
@@ -58,8 +58,7 @@ from fjr_control.parameters import CONTROLLER_SPECS, ControllerNodeSettings, con
 from fjr_control.ros.lifecycle import FAILURE, SUCCESS, current_state, transition
 from fjr_control.ros.params import accepted, declare_specs, foreign_parameter_error, merged, refused
 from fjr_control.ros.runtime import format_exception, logger, run
-from fjr_control.ros.wire import float64_record, qos_profile
-from fjr_control.ros.wire import time_ns as stamp_ns
+from fjr_control.ros.wire import qos_profile
 
 NODE_NAME = "fjr_controller"
 ENABLE_SERVICE = wire.ENABLE_SERVICE
@@ -108,22 +107,20 @@ class ControllerNode(LifecycleNode):
         self._reported = dict(self.faults)  # as of the last diagnostics message
         self.stamps = StampPolicy()
         self.steps = 0
-        self._names: list[str] | None = None  # the joint names the indices below belong to
+        self._names: tuple[str, ...] | None = None  # the joint names the indices below belong to
         self._link = self._motor = -1
-        self._last_stamp: Time | None = None  # of the last state stepped on
+        self._last_stamp: wire.Stamp | None = None  # of the last state stepped on
         # What the last accepted parameter change built, for the post-set callback to apply.
         self._pending: tuple[dict[str, Any], ControllerNodeSettings, Reconfiguration | None] | None = None
 
-        self._command = JointState()
-        self._command.name = [wire.MOTOR_JOINT]
-        self._command.effort = array.array("d", [0.0])
-        self._record = float64_record(wire.CONTROLLER_STATE_LAYOUT)
+        self.last_effort = 0.0  # N m, of the last command published
+        self._states = wire.JointStateReader()
+        self._command = wire.JointStateWriter([wire.MOTOR_JOINT], position=0, velocity=0, effort=1)
+        self._record = wire.RecordWriter(wire.CONTROLLER_STATE_LAYOUT)
         self._command_pub: Publisher | None = None
         self._state_pub: Publisher | None = None
         self._ros2_control_pub: Publisher | None = None
         self._state_sub: Subscription | None = None
-        self._ros2_control_msg = Float64MultiArray()
-        self._ros2_control_msg.data = array.array("d", [0.0])
         self.create_service(SetBool, ENABLE_SERVICE, self._on_enable)
         self._diagnostics_pub = self.create_publisher(
             DiagnosticArray, DIAGNOSTICS_TOPIC, qos_profile(wire.DIAGNOSTICS_QOS)
@@ -168,6 +165,7 @@ class ControllerNode(LifecycleNode):
             wire.JOINT_STATES,
             self._on_state,
             qos_profile(wire.state_qos(settings.state_queue_depth)),
+            raw=True,
         )
         logger(self).info(
             f"{config.control_mode} controller configured, {'armed' if self.enabled else 'disarmed'}: "
@@ -335,7 +333,7 @@ class ControllerNode(LifecycleNode):
             self._link, self._motor = names.index(wire.LINK_JOINT), names.index(wire.MOTOR_JOINT)
         except ValueError:
             return False
-        self._names = list(names)
+        self._names = tuple(names)  # the reader hands the same tuple back: the check above is cheap
         return True
 
     def _fault(self, kind: str, text: str) -> None:
@@ -347,16 +345,21 @@ class ControllerNode(LifecycleNode):
         """The runtime's report of an exception that escaped a callback (rclpy's own included)."""
         self.faults["callback_error"] += 1
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, raw: bytes) -> None:
         started = time.perf_counter()
+        try:
+            msg = self._states.read(raw)
+        except wire.CdrError as exc:
+            self._fault("bad_state", f"joint_states not decodable ({exc}): no command")
+            return
         try:
             self._control(msg)
         except Exception as exc:  # whatever failed, the motor gets zero and the node runs on
             self._fault("step_error", f"control step failed: {format_exception(exc)}; zero effort")
-            self._publish_command(msg.header.stamp, 0.0)
+            self._publish_command(wire.Stamp(msg.sec, msg.nanosec), 0.0)
         self.health.callback(time.perf_counter() - started)
 
-    def _control(self, msg: JointState) -> None:
+    def _control(self, msg: wire.JointStateData) -> None:
         """One state: checked completely before the stamp rules or the law see it."""
         controller, settings = self.controller, self.settings
         if controller is None or settings is None:
@@ -390,11 +393,11 @@ class ControllerNode(LifecycleNode):
             self._fault("bad_state", f"joint_states refused: {exc}; no command")
             return
         self.implausible.accepted()
-        stamp = msg.header.stamp
-        decision = self.stamps.decide(stamp_ns(stamp), jump=settings.time_jump_restart)
+        stamp = wire.Stamp(msg.sec, msg.nanosec)
+        decision = self.stamps.decide(wire.stamp_ns(msg.sec, msg.nanosec), jump=settings.time_jump_restart)
         if decision.action is StampAction.REPEAT:
             self.faults["repeated_stamp"] += 1
-            self._publish_command(stamp, self._command.effort[0])  # same answer again
+            self._publish_command(stamp, self.last_effort)  # same answer again
             return
         self.stamps.commit(decision)
         if decision.action is StampAction.SKIP:
@@ -427,14 +430,15 @@ class ControllerNode(LifecycleNode):
             return
         self._publish_command(stamp, out.u)
         self.health.stepped(
-            stamp=wire.ns_seconds(stamp_ns(stamp)), saturated=out.saturated, deflection=x[0] - x[2], s=out.s
+            stamp=wire.ns_seconds(wire.stamp_ns(msg.sec, msg.nanosec)),
+            saturated=out.saturated,
+            deflection=x[0] - x[2],
+            s=out.s,
         )
         if self._state_pub is None or not self._state_pub.get_subscription_count():
             return  # nobody records the internals: save building the record
-        self._record.data = wire.pack_controller_state(
-            stamp, out, x[0], wire.CONTROL_MODE_CODES[controller.config.control_mode]
-        )
-        self._state_pub.publish(self._record)
+        record = wire.pack_controller_state(stamp, out, x[0], wire.CONTROL_MODE_CODES[controller.config.control_mode])
+        self._state_pub.publish(self._record.pack(record))
 
     def _restart(self, why: str) -> None:
         self.faults["restarts"] += 1
@@ -500,15 +504,13 @@ class ControllerNode(LifecycleNode):
         status.values.append(KeyValue(key="lifecycle_state", value=lifecycle))
         return status
 
-    def _publish_command(self, stamp: Time, u: float) -> None:
+    def _publish_command(self, stamp: wire.Stamp, u: float) -> None:
         if self._command_pub is None:
             return  # unconfigured: no command topic
-        self._command.header.stamp = stamp
-        self._command.effort[0] = u
-        self._command_pub.publish(self._command)
+        self.last_effort = u
+        self._command_pub.publish(self._command.pack(stamp.sec, stamp.nanosec, (u,)))
         if self._ros2_control_pub is not None:
-            self._ros2_control_msg.data[0] = u
-            self._ros2_control_pub.publish(self._ros2_control_msg)
+            self._ros2_control_pub.publish(wire.encode_float64_multiarray((), (u,)))
 
     def finish(self) -> None:
         """The shutdown transition (unless it came already): the last command is zero effort."""
