@@ -125,9 +125,11 @@ def bare_round_trip_rate(n: int, domain: int, workdir: Path, *, extra: bool = Fa
         echo.wait(timeout=10)
 
 
-def lockstep_rate(periods: int, domain: int) -> dict[str, float]:
+def lockstep_rate(periods: int, domain: int, *, executor: str = "") -> dict[str, float]:
+    """The sim's periods per second; ``executor``: both nodes' executor parameter ('' = their default)."""
+    node_args = ("-p", f"executor:={executor}") if executor else ()
     result: dict[str, float] = run_controller_and_sim(
-        CONFIG, periods * 1.0e-4, env(domain), summary="lockstep: done at", timeout=600
+        CONFIG, periods * 1.0e-4, env(domain), summary="lockstep: done at", timeout=600, node_args=node_args
     )
     return result
 
@@ -156,20 +158,32 @@ def main() -> None:
     parser.add_argument("--round-trips", type=int, default=5000)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--domain", type=int, default=90 + os.getpid() % 10)
+    parser.add_argument(
+        "--executors",
+        default="events,single",
+        help="lockstep variants: the nodes' executor parameter, comma-separated ('default': no parameter, "
+        "for an install without it)",
+    )
     args = parser.parse_args()
-    rates: dict[str, list[float]] = {"bare": [], "extra": [], "nodes": []}
+    executors = [e.strip() for e in args.executors.split(",") if e.strip()]
+    rates: dict[str, list[float]] = {"bare": [], "extra": [], **{f"nodes {e}": [] for e in executors}}
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         # Interleaved and repeated: the machine is shared, so its load drifts during the run.
         for _ in range(args.repeat):
             rates["bare"].append(bare_round_trip_rate(args.round_trips, args.domain, Path(tmp)))
             rates["extra"].append(bare_round_trip_rate(args.round_trips, args.domain, Path(tmp), extra=True))
-            rates["nodes"].append(float(lockstep_rate(args.periods, args.domain)["periods_per_s"]))
+            for executor in executors:
+                rate = lockstep_rate(args.periods, args.domain, executor="" if executor == "default" else executor)
+                rates[f"nodes {executor}"].append(float(rate["periods_per_s"]))
     med = {name: statistics.median(values) for name, values in rates.items()}
     for name, what in (
-        ("bare", "bare rclpy round trip, 2 processes"),
+        ("bare", "bare rclpy round trip, 2 processes (SingleThreadedExecutor)"),
         ("extra", "same plus the nodes' extra publishes (clock, 2 records)"),
-        ("nodes", f"lockstep fjr_plant_sim + fjr_controller, paper.yaml, {args.periods} periods"),
+        *(
+            (f"nodes {e}", f"lockstep sim + controller, paper.yaml, {args.periods} periods, executor {e}")
+            for e in executors
+        ),
     ):
         runs = ", ".join(f"{v:.0f}" for v in rates[name])
         print(f"{what:72s} median {med[name]:6.0f} /s  (runs: {runs})")
@@ -179,9 +193,15 @@ def main() -> None:
         f"on the round trip besides transport: controller step {step_us:.0f} us + plant period {plant_us:.0f} us "
         f"-> bare round trip + that compute: {expected:.0f} /s ({expected / med['bare']:.2f} of bare)"
     )
+    for executor in executors:
+        ratios = ", ".join(f"{n / b:.2f}" for n, b in zip(rates[f"nodes {executor}"], rates["bare"], strict=True))
+        print(
+            f"ratio lockstep ({executor}) / bare round trip: {med[f'nodes {executor}'] / med['bare']:.2f} "
+            f"(per repeat: {ratios})"
+        )
     print(
-        f"ratio lockstep / bare round trip: {med['nodes'] / med['bare']:.2f}; "
-        f"extra publishes alone: {med['extra'] / med['bare']:.2f}  (total {time.perf_counter() - t0:.0f} s)"
+        f"extra publishes alone: {med['extra'] / med['bare']:.2f}  (total {time.perf_counter() - t0:.0f} s, "
+        f"load average at the end {os.getloadavg()[0]:.2f})"
     )
 
 

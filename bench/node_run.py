@@ -11,9 +11,20 @@ from typing import Any
 from fjr_control.supervisor import find_executable
 
 
-def run_controller_and_sim(config: Path, duration: float, env: dict[str, str], *, summary: str, timeout: float) -> Any:
-    """Both nodes on ``config`` for ``duration`` s of simulated time; the JSON after ``summary`` in the sim's log."""
-    args = ["--ros-args", "--params-file", str(config)]
+def run_controller_and_sim(
+    config: Path,
+    duration: float,
+    env: dict[str, str],
+    *,
+    summary: str,
+    timeout: float,
+    node_args: tuple[str, ...] = (),
+) -> Any:
+    """Both nodes on ``config`` for ``duration`` s of simulated time; the JSON after ``summary`` in the sim's log.
+
+    ``node_args``: more ROS arguments for both nodes (``-p executor:=single``).
+    """
+    args = ["--ros-args", "--params-file", str(config), *node_args]
     controller = subprocess.Popen(
         [str(find_executable("fjr_controller")), *args],
         env=env,

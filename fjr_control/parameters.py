@@ -32,9 +32,11 @@ __all__ = [
     "SIM_SPECS",
     "ControllerNodeSettings",
     "ParamSpec",
+    "ProcessSettings",
     "SimNodeSettings",
     "controller_config",
     "controller_settings",
+    "process_settings",
     "rig_config",
     "sim_settings",
 ]
@@ -126,6 +128,58 @@ class SimNodeSettings:
         check_fields(self)
 
 
+EXECUTORS = ("events", "single")
+
+
+def _cpu_list(text: str) -> tuple[int, ...]:
+    """``'1'``, ``'0,1'`` or ``'0-3'`` as CPU numbers; InvalidArgumentError if it is none of these."""
+    cpus: list[int] = []
+    try:
+        for part in filter(None, (p.strip() for p in text.split(","))):
+            first, _, last = part.partition("-")
+            cpus.extend(range(int(first), int(last or first) + 1))
+    except ValueError as exc:
+        raise InvalidArgumentError(f"cpu_affinity {text!r} is not a CPU list like '1', '0,1' or '0-3'") from exc
+    if any(cpu < 0 for cpu in cpus):
+        raise InvalidArgumentError(f"cpu_affinity {text!r} names a negative CPU")
+    return tuple(sorted(set(cpus)))
+
+
+@dataclass(frozen=True, kw_only=True)
+class ProcessSettings:
+    """How a node's process runs (fjr_control/ros/process.py): its executor, CPUs and scheduling."""
+
+    executor: str = param(
+        "events",
+        "the process's executor: events (rclpy's EventsExecutor: about 20x less dispatch per message) or single "
+        "(rclpy's SingleThreadedExecutor); doc/benchmarks.md, 'Executor'",
+        choices=EXECUTORS,
+        read_only=True,
+    )
+    cpu_affinity: str = param(
+        "",
+        "pin the process to these CPUs ('1', '0,1', '0-3'); '' = any CPU; where the OS refuses, one log line "
+        "and the health status say so and the node runs unpinned",
+        read_only=True,
+    )
+    sched_priority: int = param(
+        0,
+        "SCHED_FIFO realtime priority of the process (1-99, needs CAP_SYS_NICE or an rtprio limit); 0 = the "
+        "normal scheduler; where the OS refuses, one log line and the health status say so",
+        "1",
+        low=0,
+        high=99,
+        read_only=True,
+    )
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+    @property
+    def cpus(self) -> tuple[int, ...]:
+        return _cpu_list(self.cpu_affinity)
+
+
 # The sim's rig is built once: every parameter but these is read-only.
 SIM_RECONFIGURABLE = ("command_timeout",)
 
@@ -136,8 +190,11 @@ CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
     + specs(ExcitationSettings)
     + PLANT_SPECS
     + specs(ControllerNodeSettings)
+    + specs(ProcessSettings)
 )
-_SIM_ALL = specs(SimNodeSettings)[:1] + specs(RigConfig) + PLANT_SPECS + specs(SimNodeSettings)[1:]
+_SIM_ALL = (
+    specs(SimNodeSettings)[:1] + specs(RigConfig) + PLANT_SPECS + specs(SimNodeSettings)[1:] + specs(ProcessSettings)
+)
 SIM_SPECS: tuple[ParamSpec, ...] = tuple(
     ParamSpec(**{**vars(spec), "read_only": spec.name not in SIM_RECONFIGURABLE}) for spec in _SIM_ALL
 )
@@ -177,6 +234,13 @@ def sim_settings(values: Mapping[str, Any]) -> tuple[RigConfig, SimNodeSettings]
     _known(SIM_SPECS, values)
     plant = _built(from_values, PlantParameters, values)
     return _built(from_values, RigConfig, values, plant=plant), _built(from_values, SimNodeSettings, values)
+
+
+def process_settings(values: Mapping[str, Any]) -> ProcessSettings:
+    """A node's process settings from its ROS-named values (the others are ignored); checked here."""
+    settings: ProcessSettings = _built(from_values, ProcessSettings, values)
+    settings.cpus  # noqa: B018 - the CPU list's check, at start-up
+    return settings
 
 
 def rig_config(values: Mapping[str, Any]) -> RigConfig:

@@ -38,7 +38,7 @@ from std_msgs.msg import Float64MultiArray
 
 from fjr_control import wire
 from fjr_control.core.errors import FjrError, InvalidArgumentError
-from fjr_control.parameters import SIM_SPECS, SimNodeSettings, sim_settings
+from fjr_control.parameters import SIM_SPECS, SimNodeSettings, process_settings, sim_settings
 from fjr_control.ros.params import accepted, declare_specs, foreign_parameter_error, merged, refused
 from fjr_control.ros.runtime import logger, run
 from fjr_control.ros.wire import qos_profile
@@ -69,6 +69,7 @@ class PlantSimNode(Node):
         super().__init__(NODE_NAME)
         self.exit_code: int | None = None
         self._values = declare_specs(self, SIM_SPECS)  # read-only but SIM_RECONFIGURABLE
+        self.process = process_settings(self._values)  # applied by the runtime (ros/process.py)
         rig, self.settings = sim_settings(self._values)
         self.rig = SimulatedRig(rig)
         self._check_buildable()

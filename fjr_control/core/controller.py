@@ -17,7 +17,7 @@ import numpy as np
 from fjr_control.core.basis import FourierBasis, make_basis
 from fjr_control.core.bias import AccelerationBiasEstimator
 from fjr_control.core.config import BASIS_FIELDS, ControllerConfig
-from fjr_control.core.coordinates import drift_term, linearising_coordinates
+from fjr_control.core.coordinates import coordinates_of, drift_of, drift_term, linearising_coordinates
 from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
 from fjr_control.core.estimator import EstimatorProposal, StateEstimator
 from fjr_control.core.excitation import ExcitationRun
@@ -102,6 +102,8 @@ class FlexibleJointController:
 
     def restart(self) -> None:
         """Forget the reference start, the estimates and the integrators."""
+        # check_state's last array with its z, f and the config they were computed with
+        self._checked: tuple[Vector, Vector, float, ControllerConfig] | None = None
         self.start_stamp: float | None = None
         self.last_t: float | None = None
         self.reference: SineReference | SmoothStartReference | None = None
@@ -210,10 +212,14 @@ class FlexibleJointController:
         x = finite_vector("x", x, 4)
         self.envelope.check(x)
         nominal = self.config.nominal
-        z = linearising_coordinates(x, nominal)
-        f = drift_term(x, nominal)
+        z = np.asarray(coordinates_of(x, nominal), dtype=np.float64)
+        f = float(drift_of(x, nominal))
         if not (np.all(np.isfinite(z)) and math.isfinite(f)):
             raise InvalidArgumentError(f"x = {x.tolist()} gives a non-finite z = {z.tolist()} or f = {f}")
+        # The array returned is read-only and fresh: step() recognises it and reuses z and f rather
+        # than check and compute them again (a node checks each state before its stamp rules).
+        x.flags.writeable = False
+        self._checked = (x, z, f, self.config)
         return x
 
     def step(self, x: Vector, stamp: float, *, u_applied: float | None = None) -> ControlOutput:
@@ -224,7 +230,12 @@ class FlexibleJointController:
         any state ``check_state`` refuses. EstimateBoundError: the step would
         have left the estimates past their bounds; the controller has restarted.
         """
-        x = self.check_state(x)
+        checked = self._checked
+        if checked is None or x is not checked[0] or checked[3] is not self.config:
+            self.check_state(x)
+            checked = self._checked
+            assert checked is not None
+        x, z_measured, f_measured, _ = checked
         stamp = finite_scalar("stamp", stamp)
         c = self.config
         if self.start_stamp is None:
@@ -248,7 +259,9 @@ class FlexibleJointController:
             d3 = float(self.bias.w @ self.law.basis.evaluate(t)) if self.bias is not None else 0.0
             estimate = self.estimator.propose(x, dt, u_applied=u_applied, link_accel_correction=d3)
             x = finite_vector("x_hat", estimate.x_hat, 4)
-        z = linearising_coordinates(x, c.nominal)
+            z = linearising_coordinates(x, c.nominal)
+        else:
+            z = z_measured
         e = finite_vector("e", z - yd[:4], 4)
         if c.control_mode == "pi":
             s, ebar = sliding_surface(c.surface, e, self.law.integral_e, c.lambda_)
@@ -266,7 +279,10 @@ class FlexibleJointController:
             yd = np.array([self.excitation_run.start_angle, 0.0, 0.0, 0.0, 0.0])
             nan = math.nan
             return ControlOutput(t, dt, yd, z, z - yd[:4], nan, nan, nan, nan, ex.u, ex.u_raw, 0.0, ex.saturated)
-        f_offset = drift_term(x, c.nominal) if c.model_feedforward else 0.0
+        if not c.model_feedforward:
+            f_offset = 0.0
+        else:
+            f_offset = f_measured if estimate is None else drift_term(x, c.nominal)
         bias_step = None
         if self.bias is not None and (c.accel_bias_gain > 0.0 or np.any(self.bias.w)):
             # z3, z4 corrected by the learnt model error; its second derivative is a known part of z4'.

@@ -116,6 +116,9 @@ class SafetyEnvelope:
                 raise ImplausibleStateError(f"{name} = {value:.6g} is outside the plausible +-{limit:.6g}")
 
 
+_SURE_INSIDE = 0.998  # (0.999)^2 rounded down: squared ratios below it are below 1 whatever the rounding
+
+
 @dataclass(frozen=True, kw_only=True)
 class EstimateBounds:
     """Largest admissible learnt state; see the module docstring for each bound."""
@@ -172,9 +175,32 @@ class EstimateBounds:
             values["xi"] = abs(xi) / self.observer_velocity
         return {k: (v if math.isfinite(v) else math.nan) for k, v in values.items()}
 
-    def check(self, **state: object) -> None:
-        """Raise EstimateBoundError naming each quantity of ``ratios(**state)`` past (or not within) 1."""
-        ratios = self.ratios(**state)  # type: ignore[arg-type]
+    def check(
+        self,
+        *,
+        w_f: Vector,
+        w_m: Vector,
+        integral_term: float,
+        period: float,
+        w_3: Vector | None = None,
+        xi: float | None = None,
+    ) -> None:
+        """Raise EstimateBoundError naming each quantity of ``ratios(...)`` past (or not within) 1.
+
+        Every step calls this: a state well inside every bound (each ratio below 0.999, compared
+        squared, without a square root or a dict) passes at once; anything else, NaN included,
+        takes the exact ``ratios`` test.
+        """
+        inside = _SURE_INSIDE * period
+        if (
+            float(w_f @ w_f) < inside * self.f_rms * self.f_rms
+            and float(w_m @ w_m) < inside * self.m_rms * self.m_rms
+            and abs(integral_term) < _SURE_INSIDE * self.integral_term
+            and (w_3 is None or float(w_3 @ w_3) < inside * self.bias_rms * self.bias_rms)
+            and (xi is None or abs(xi) < _SURE_INSIDE * self.observer_velocity)
+        ):
+            return
+        ratios = self.ratios(w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi)
         over = [f"{k} at {v:.3g} of its bound" for k, v in ratios.items() if not v <= 1.0]
         if over:
             raise EstimateBoundError("estimates out of bounds: " + ", ".join(over))

@@ -54,7 +54,7 @@ from fjr_control.core.errors import EstimateBoundError, EstimatesFileError, FjrE
 from fjr_control.core.safety import ImplausibleRun
 from fjr_control.core.stamps import StampAction, StampPolicy
 from fjr_control.health import HealthWindow
-from fjr_control.parameters import CONTROLLER_SPECS, ControllerNodeSettings, controller_settings
+from fjr_control.parameters import CONTROLLER_SPECS, ControllerNodeSettings, controller_settings, process_settings
 from fjr_control.ros.lifecycle import FAILURE, SUCCESS, current_state, transition
 from fjr_control.ros.params import accepted, declare_specs, foreign_parameter_error, merged, refused
 from fjr_control.ros.runtime import format_exception, logger, run
@@ -94,6 +94,8 @@ class ControllerNode(LifecycleNode):
         self.exit_code: int | None = None
         self._specs = {spec.name: spec for spec in CONTROLLER_SPECS}
         self._values = declare_specs(self, CONTROLLER_SPECS)
+        self.process = process_settings(self._values)  # applied by the runtime (ros/process.py)
+        self.process_report = ""  # what it could apply, for the health status
         # Built by on_configure, dropped by on_cleanup.
         self.controller: FlexibleJointController | None = None
         self.settings: ControllerNodeSettings | None = None
@@ -502,6 +504,7 @@ class ControllerNode(LifecycleNode):
         status.message = "; ".join(reasons) if reasons else ("healthy" if lifecycle == "active" else lifecycle)
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         status.values.append(KeyValue(key="lifecycle_state", value=lifecycle))
+        status.values.append(KeyValue(key="process", value=self.process_report))
         return status
 
     def _publish_command(self, stamp: wire.Stamp, u: float) -> None:

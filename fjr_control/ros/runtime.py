@@ -1,5 +1,8 @@
 """How the three nodes run: rclpy without its signal handlers, a spin loop that can stop.
 
+A node with a ``process`` attribute (ProcessSettings) gets its CPU affinity and SCHED_FIFO
+priority applied where the OS allows (fjr_control/ros/process.py) and the executor it names.
+
 Our own SIGINT/SIGTERM handler only sets a flag; the spin loop checks it between callbacks.
 
 rclpy's own handlers shut the context down inside the signal, after which a
@@ -29,6 +32,8 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 
 from fjr_control.core.errors import FjrError
+from fjr_control.parameters import ProcessSettings
+from fjr_control.ros import process
 
 POLL = 0.1  # s, longest wait between checks of the stop flag
 
@@ -102,7 +107,15 @@ def run(
     runnable: RunnableNode = node  # type: ignore[assignment]
     draining = node if isinstance(node, DrainingNode) else None
     status: int | None = None
-    executor = SingleThreadedExecutor()
+    settings = getattr(node, "process", None)
+    if isinstance(settings, ProcessSettings):
+        not_applied = process.apply(settings)
+        report = process.describe(settings, not_applied)
+        node.process_report = report  # type: ignore[attr-defined]  # the controller's health shows it
+        (logger(node).warn if not_applied else logger(node).info)(f"process: {report}")
+        executor = process.executor(settings.executor)
+    else:
+        executor = SingleThreadedExecutor()
     executor.add_node(node)
     errors = 0
     try:

@@ -1,0 +1,50 @@
+"""A node's process: CPU affinity and SCHED_FIFO priority where the OS allows them, and the executor.
+
+Both settings are optional (ProcessSettings in fjr_control/parameters.py). A rig PC that grants
+them gets a process pinned to its CPUs and scheduled ahead of ordinary work; one that does not (no
+CAP_SYS_NICE, no rtprio limit, a CPU that is not there) runs the node all the same, says so in one
+log line, and the controller's health status carries the same text.
+"""
+
+from __future__ import annotations
+
+import os
+
+from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.experimental.events_executor import EventsExecutor
+
+from fjr_control.parameters import ProcessSettings
+
+
+def apply(settings: ProcessSettings) -> list[str]:
+    """Pin and prioritise this process as ``settings`` ask; what the OS refused, one phrase each."""
+    refused: list[str] = []
+    cpus = settings.cpus
+    if cpus:
+        try:
+            os.sched_setaffinity(0, cpus)
+        except OSError as exc:
+            refused.append(f"cpu_affinity {settings.cpu_affinity!r} refused ({exc.strerror or exc})")
+    if settings.sched_priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.sched_priority))
+        except OSError as exc:
+            refused.append(f"SCHED_FIFO priority {settings.sched_priority} refused ({exc.strerror or exc})")
+    return refused
+
+
+def describe(settings: ProcessSettings, refused: list[str]) -> str:
+    """One line for the log and the health status: what the process runs with."""
+    got = [f"executor {settings.executor}"]
+    if settings.cpus and not any(r.startswith("cpu_affinity") for r in refused):
+        got.append(f"CPUs {sorted(os.sched_getaffinity(0))}")
+    if settings.sched_priority and not any(r.startswith("SCHED_FIFO") for r in refused):
+        got.append(f"SCHED_FIFO {settings.sched_priority}")
+    return ", ".join(got) + ("; " + "; ".join(refused) + ": running without" if refused else "")
+
+
+def executor(kind: str) -> Executor:
+    """The executor of a node's process: ``events`` (rclpy's EventsExecutor) or ``single``."""
+    if kind == "events":
+        return EventsExecutor()
+    return SingleThreadedExecutor()
