@@ -19,10 +19,11 @@ def run_controller_and_sim(
     summary: str,
     timeout: float,
     node_args: tuple[str, ...] = (),
+    sim_args: tuple[str, ...] = (),
 ) -> Any:
     """Both nodes on ``config`` for ``duration`` s of simulated time; the JSON after ``summary`` in the sim's log.
 
-    ``node_args``: more ROS arguments for both nodes (``-p executor:=single``).
+    ``node_args``: more ROS arguments for both nodes (``-p executor:=single``), ``sim_args`` for the sim only.
     """
     args = ["--ros-args", "--params-file", str(config), *node_args]
     controller = subprocess.Popen(
@@ -34,7 +35,7 @@ def run_controller_and_sim(
     )
     try:
         out = subprocess.run(
-            [str(find_executable("fjr_plant_sim")), *args, "-p", f"duration:={duration!r}"],
+            [str(find_executable("fjr_plant_sim")), *args, *sim_args, "-p", f"duration:={duration!r}"],
             env=env,
             capture_output=True,
             text=True,

@@ -1,35 +1,63 @@
-"""Realtime mode at 1 kHz: state-to-command latency, period jitter and periods without a fresh command.
+"""Realtime mode: state-to-command latency, period jitter and periods without a fresh command.
 
-Starts fjr_controller and fjr_plant_sim (mode realtime, config/realtime_1khz.yaml)
-as two processes. The sim measures, on its own clock: the latency from a
-state's stamp to the arrival of the command carrying that stamp, the
-deviation of each timer period from 1 ms (steady clock), and the periods
-whose held command did not answer the previous state. Prints p50/p99/max.
+Starts fjr_controller and fjr_plant_sim (mode realtime) as two processes: by default
+config/realtime_1khz.yaml at 1 kHz; ``--config rig_2khz`` runs that scenario at its 2 kHz in
+realtime mode (its command_timeout is 5 periods here). The sim measures, on its own clock: the
+latency from a state's stamp to the arrival of the command carrying that stamp, the deviation of
+each timer period from the period (steady clock), and the periods whose held command did not
+answer the previous state. Prints p50/p99/max. ``--busy`` runs one CPU-bound process beside the
+nodes for the whole run; ``--node-args`` passes ROS arguments to both nodes
+(``-p executor:=single``, ``-p sched_priority:=10``, ``-p cpu_affinity:=1``).
 
-    .venv/bin/python bench/realtime_latency.py [--duration 10]
+    .venv/bin/python bench/realtime_latency.py [--duration 10] [--config realtime_1khz|rig_2khz] [--busy]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shlex
+import subprocess
 import sys
 from pathlib import Path
 
 from node_run import run_controller_and_sim
 
 PREFIX = Path(sys.prefix)
-CONFIG = PREFIX / "share" / "fjr_control" / "config" / "realtime_1khz.yaml"
+CONFIGS = PREFIX / "share" / "fjr_control" / "config"
+BUSY = "while True: pass"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=10.0, help="simulated (= wall) seconds")
+    parser.add_argument("--config", default="realtime_1khz", choices=("realtime_1khz", "rig_2khz"))
+    parser.add_argument("--busy", action="store_true", help="one CPU-bound process beside the nodes")
+    parser.add_argument("--node-args", default="", help="ROS arguments for both nodes, e.g. '-p executor:=single'")
     parser.add_argument("--domain", type=int, default=80 + os.getpid() % 10)
     args = parser.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    stats = run_controller_and_sim(CONFIG, args.duration, env, summary="realtime: done", timeout=args.duration + 120)
+    config = CONFIGS / f"{args.config}.yaml"
+    sim_args: tuple[str, ...] = ()
+    if args.config == "rig_2khz":
+        sim_args = ("-p", "mode:=realtime", "-p", "command_timeout:=0.0025")
+    busy = subprocess.Popen([sys.executable, "-c", BUSY]) if args.busy else None
+    try:
+        stats = run_controller_and_sim(
+            config,
+            args.duration,
+            env,
+            summary="realtime: done",
+            timeout=args.duration + 120,
+            node_args=tuple(shlex.split(args.node_args)),
+            sim_args=sim_args,
+        )
+    finally:
+        if busy is not None:
+            busy.kill()
+            busy.wait()
     us = 1e6
+    print(f"{config.name}, {args.duration:g} s, {'one CPU-bound process beside' if busy else 'nothing beside'}")
     for name in ("latency", "jitter"):
         p = stats[name]
         print(f"{name:8s} p50 {p['p50'] * us:8.0f} us   p99 {p['p99'] * us:8.0f} us   max {p['max'] * us:8.0f} us")
@@ -38,6 +66,7 @@ def main() -> None:
         f"({100.0 * stats['missed_periods'] / max(1, stats['periods']):.2f} %), "
         f"command timeouts {stats['timed_out']}, commands {stats['commands']}"
     )
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -136,8 +136,8 @@ def _cpu_list(text: str) -> tuple[int, ...]:
     cpus: list[int] = []
     try:
         for part in filter(None, (p.strip() for p in text.split(","))):
-            first, _, last = part.partition("-")
-            cpus.extend(range(int(first), int(last or first) + 1))
+            first, dash, last = part.partition("-")
+            cpus.extend(range(int(first), int(last if dash else first) + 1))
     except ValueError as exc:
         raise InvalidArgumentError(f"cpu_affinity {text!r} is not a CPU list like '1', '0,1' or '0-3'") from exc
     if any(cpu < 0 for cpu in cpus):

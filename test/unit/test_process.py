@@ -1,0 +1,75 @@
+"""Process settings (issue 12): CPU lists are checked once, and what the OS refuses is reported, not fatal."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.parameters import CONTROLLER_SPECS, SIM_SPECS, ProcessSettings, process_settings
+
+
+@pytest.mark.parametrize(
+    ("text", "cpus"), [("", ()), ("1", (1,)), ("0,1", (0, 1)), ("0-3", (0, 1, 2, 3)), ("3, 1-2", (1, 2, 3))]
+)
+def test_cpu_lists(text, cpus):
+    assert process_settings({"cpu_affinity": text}).cpus == cpus
+
+
+@pytest.mark.parametrize("text", ["a", "1-", "-1", "1,,x", "0.5"])
+def test_a_bad_cpu_list_is_refused_with_one_line(text):
+    with pytest.raises(InvalidArgumentError, match="cpu_affinity") as info:
+        process_settings({"cpu_affinity": text})
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("values", [{"sched_priority": 100}, {"sched_priority": -1}, {"executor": "multi"}])
+def test_out_of_range_process_values_are_refused(values):
+    with pytest.raises(InvalidArgumentError):
+        process_settings(values)
+
+
+def test_both_nodes_have_the_process_parameters_read_only():
+    for table in (CONTROLLER_SPECS, SIM_SPECS):
+        specs = {spec.name: spec for spec in table}
+        for name in ("executor", "cpu_affinity", "sched_priority"):
+            assert specs[name].read_only and specs[name].description
+
+
+CHILD = """
+import os, sys
+from fjr_control.parameters import ProcessSettings
+from fjr_control.ros import process
+settings = ProcessSettings(cpu_affinity=sys.argv[1], sched_priority=int(sys.argv[2]))
+refused = process.apply(settings)
+print(repr((refused, sorted(os.sched_getaffinity(0)), os.sched_getscheduler(0), process.describe(settings, refused))))
+"""
+
+
+def child(cpus: str, priority: int):
+    """Applied in a child process: a SCHED_FIFO test process must not compete with the suite."""
+    out = subprocess.run([sys.executable, "-c", CHILD, cpus, str(priority)], capture_output=True, text=True, check=True)
+    return eval(out.stdout.strip())  # our own repr of plain data
+
+
+def test_affinity_applies_where_allowed_and_is_reported_where_not():
+    allowed = sorted(os.sched_getaffinity(0))
+    refused, cpus, _, text = child(str(allowed[0]), 0)
+    assert refused == [] and cpus == [allowed[0]] and f"CPUs [{allowed[0]}]" in text
+    refused, cpus, _, text = child("4095", 0)  # no machine here has CPU 4095
+    assert len(refused) == 1 and "cpu_affinity '4095' refused" in refused[0]
+    assert cpus == allowed and "running without" in text
+
+
+def test_sched_fifo_applies_or_is_reported():
+    refused, _, policy, text = child("", 1)
+    if refused:
+        assert "SCHED_FIFO priority 1 refused" in refused[0] and policy == os.SCHED_OTHER and "running without" in text
+    else:
+        assert policy == os.SCHED_FIFO and "SCHED_FIFO 1" in text
+
+
+def test_defaults_ask_for_nothing():
+    settings = ProcessSettings()
+    assert settings.cpus == () and settings.sched_priority == 0 and settings.executor == "events"
