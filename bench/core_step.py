@@ -22,8 +22,8 @@ def best_us(stmt, number):
     return min(timeit.repeat(stmt, number=number, repeat=REPEAT)) / number * 1e6
 
 
-def main() -> None:
-    n = 300
+def bare_us(n: int) -> float:
+    """The arithmetic a step of n basis functions cannot avoid: 2 dot products, 2 axpy."""
     rng = np.random.default_rng(0)
     b, w_f, w_m = rng.normal(size=n), rng.normal(size=n), rng.normal(size=n)
 
@@ -34,6 +34,10 @@ def main() -> None:
         w_m.__iadd__(1e-6 * b)
         return f_hat, m_hat
 
+    return best_us(bare, 20000)
+
+
+def step_us(n: int) -> float:
     controller = FlexibleJointController(ControllerConfig(basis_count=n, gamma_f=1e3, gamma_m=1e-9))
     x = np.array([0.1, 0.0, 0.1, 0.0])
     state = {"t": 0.0}
@@ -42,19 +46,28 @@ def main() -> None:
         state["t"] += 1e-4
         controller.step(x, state["t"])
 
+    return best_us(step, 5000)
+
+
+def main() -> None:
+    x = np.array([0.1, 0.0, 0.1, 0.0])
     integrator_1 = PlantIntegrator(PlantParameters(), period=1e-4)
     integrator_10 = PlantIntegrator(PlantParameters(), period=1e-3)
-
-    rows = [
-        ("bare numpy: 2 dot + 2 axpy (n=300)", best_us(bare, 20000)),
-        ("controller step (asmc, fourier, n=300)", best_us(step, 5000)),
+    print(f"{'what':46s} {'us/call':>9s} {'x bare':>8s}")
+    for n in (300, 31):
+        baseline = bare_us(n)
+        for name, us in (
+            (f"bare numpy: 2 dot + 2 axpy (n={n})", baseline),
+            (f"controller step (asmc, fourier, n={n})", step_us(n)),
+        ):
+            print(f"{name:46s} {us:9.2f} {us / baseline:8.1f}")
+    # The plant's baseline is the n=300 bare work, as before: both timed in this run.
+    baseline = bare_us(300)
+    for name, us in (
         ("plant period 0.1 ms (4 RK4 sub-steps)", best_us(lambda: integrator_1.advance(x, 0.1), 5000)),
         ("plant period 1 ms (40 RK4 sub-steps)", best_us(lambda: integrator_10.advance(x, 0.1), 500)),
-    ]
-    baseline = rows[0][1]
-    print(f"{'what':42s} {'us/call':>9s} {'x bare':>8s}")
-    for name, us in rows:
-        print(f"{name:42s} {us:9.2f} {us / baseline:8.1f}")
+    ):
+        print(f"{name:46s} {us:9.2f} {us / baseline:8.1f}")
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ from typing import Any
 
 import rclpy
 from rclpy.experimental import EventsExecutor
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from fjr_control import wire
@@ -90,6 +90,14 @@ class Parts:
         return {name: s / self.periods * 1e6 for name, s in self.seconds.items()}
 
 
+def joint_state_cdr(sec: int, nanosec: int, names: list[str], **values: tuple[float, ...]) -> bytes:
+    """A JointState's CDR by rclpy (so the script also measures an install without wire's codec)."""
+    msg = JointState(name=names, **{k: [float(v) for v in vs] for k, vs in values.items()})
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    raw: bytes = serialize_message(msg)
+    return raw
+
+
 def wait_matched(executor: Any, condition: Callable[[], bool], what: str, timeout: float = 20.0) -> None:
     deadline = time.monotonic() + timeout
     while not condition():
@@ -127,9 +135,7 @@ def profile_controller(periods: int) -> dict[str, float]:
     for k in range(periods):
         y = rig.measure()
         sec, nanosec = wire.ns_stamp(k * 100_000)
-        raw = wire.encode_joint_state(
-            wire.Stamp(sec, nanosec), name=names, position=(y[0], y[2]), velocity=(y[1], y[3]), effort=(0.0, 0.0)
-        )
+        raw = joint_state_cdr(sec, nanosec, names, position=(y[0], y[2]), velocity=(y[1], y[3]), effort=(0.0, 0.0))
         t0 = time.perf_counter()
         if raw_sub:
             message: Any = raw
@@ -138,7 +144,7 @@ def profile_controller(periods: int) -> dict[str, float]:
             parts.seconds["take (deserialise a message object)"] += time.perf_counter() - t0
         callback(message)
         total += time.perf_counter() - t0
-        rig.advance(node._command.effort[0] if not raw_sub else node.last_effort)
+        rig.advance(node.last_effort if raw_sub else node._command.effort[0])
     parts.periods = periods
     result = parts.us()
     result["total"] = total / periods * 1e6
@@ -169,7 +175,7 @@ def profile_sim(periods: int) -> dict[str, float]:
     total = 0.0
     for _ in range(periods):
         sec, nanosec = wire.ns_stamp(node.pacer.pending_ns)
-        raw = wire.encode_joint_state(wire.Stamp(sec, nanosec), name=[wire.MOTOR_JOINT], effort=(0.01,))
+        raw = joint_state_cdr(sec, nanosec, [wire.MOTOR_JOINT], effort=(0.01,))
         t0 = time.perf_counter()
         if raw_sub:
             message: Any = raw
@@ -199,9 +205,7 @@ def dispatch_us(executor_kind: str, *, raw: bool, messages: int = 2000) -> float
         executor = rclpy.executors.SingleThreadedExecutor()
     executor.add_node(node)
     wait_matched(executor, lambda: pub.get_subscription_count() > 0, "dispatch topic")
-    raw_msg = wire.encode_joint_state(
-        wire.Stamp(1, 2), name=["link_joint", "motor_joint"], position=(0.1, 0.2), velocity=(0.3, 0.4), effort=(0, 1)
-    )
+    raw_msg = joint_state_cdr(1, 2, ["link_joint", "motor_joint"], position=(0.1, 0.2), velocity=(0.3, 0.4))
     # Publish in batches the reader's queue holds, then time the spins that take them.
     spent, taken = 0.0, 0
     batch = min(messages, 500)

@@ -2,7 +2,8 @@
 
 Starts fjr_controller and fjr_plant_sim (mode realtime) as two processes: by default
 config/realtime_1khz.yaml at 1 kHz; ``--config rig_2khz`` runs that scenario at its 2 kHz in
-realtime mode (its command_timeout is 5 periods here). The sim measures, on its own clock: the
+realtime mode (its command_timeout is 5 periods and
+state_queue_depth 1 here, as in realtime_1khz.yaml). The sim measures, on its own clock: the
 latency from a state's stamp to the arrival of the command carrying that stamp, the deviation of
 each timer period from the period (steady clock), and the periods whose held command did not
 answer the previous state. Prints p50/p99/max. ``--busy`` runs one CPU-bound process beside the
@@ -41,6 +42,8 @@ def main() -> None:
     sim_args: tuple[str, ...] = ()
     if args.config == "rig_2khz":
         sim_args = ("-p", "mode:=realtime", "-p", "command_timeout:=0.0025")
+        # As realtime_1khz.yaml: answer the newest state only (the file's 10 is for lockstep).
+        args.node_args = f"-p state_queue_depth:=1 {args.node_args}"
     busy = subprocess.Popen([sys.executable, "-c", BUSY]) if args.busy else None
     try:
         stats = run_controller_and_sim(
