@@ -90,3 +90,45 @@ def test_vector_field_is_eq_5():
 def test_bad_arguments_are_refused(call, message):
     with pytest.raises(InvalidArgumentError, match=message):
         call()
+
+
+def independent_rk4_period(q, u, period, substeps, p):
+    """Eq. (5) written out from the physics (I q1'' = -M g L sin q1 - K (q1 - q2), J q2'' = K (q1 - q2) + u),
+    integrated by a classical RK4 on tuples: nothing of the package's plant code is used."""
+
+    def rates(s):
+        q1, w1, q2, w2 = s
+        torque = p.stiffness * (q1 - q2)
+        return (
+            w1,
+            (-p.mass * p.gravity * p.com_length * math.sin(q1) - torque) / p.link_inertia,
+            w2,
+            (torque + u) / p.rotor_inertia,
+        )
+
+    h = period / substeps
+    for _ in range(substeps):
+        k1 = rates(q)
+        k2 = rates(tuple(a + 0.5 * h * b for a, b in zip(q, k1, strict=True)))
+        k3 = rates(tuple(a + 0.5 * h * b for a, b in zip(q, k2, strict=True)))
+        k4 = rates(tuple(a + h * b for a, b in zip(q, k3, strict=True)))
+        q = tuple(
+            a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(q, k1, k2, k3, k4, strict=True)
+        )
+    return q
+
+
+@pytest.mark.parametrize("period", [1.0e-4, 1.0e-3])
+def test_the_plant_period_is_an_independent_rk4_of_eq_5(period):
+    """The fast integrator (plain floats) against eq. (5) written out here: within 1e-9 rad over 1000 periods."""
+    integrator = PlantIntegrator(PARAMS, period=period)
+    rng = np.random.default_rng(7)
+    x, q = X0.copy(), tuple(float(v) for v in X0)
+    worst = 0.0
+    for _ in range(1000):
+        u = rng.uniform(-0.5, 0.5)
+        x = integrator.advance(x, u)
+        q = independent_rk4_period(q, u, period, integrator.substeps, PARAMS)
+        worst = max(worst, abs(x[0] - q[0]), abs(x[2] - q[2]))
+    assert worst < 1e-9, worst
+    assert np.all(np.isfinite(x)) and abs(x[0] - X0[0]) > 1e-3  # it moved: the comparison is not vacuous
