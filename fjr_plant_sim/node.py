@@ -55,6 +55,10 @@ from fjr_plant_sim.sequencing import (
 
 NODE_NAME = "fjr_plant_sim"
 FINAL_ACK_TIMEOUT = 5.0  # s to wait for the readers to acknowledge the last states (a loaded reader may lag)
+# Lockstep flow control: every this many periods the sim waits until every reader (a recorder) has
+# acknowledged its states and ground truth. A tenth of the writers' history (wire.PUBLISH_QOS), so a
+# reader that cannot keep up with a fast loop slows the loop down instead of losing messages.
+LOCKSTEP_ACK_EVERY = wire.PUBLISH_QOS.depth // 10
 
 
 def percentiles(values: Sequence[float]) -> dict[str, float]:
@@ -280,7 +284,19 @@ class PlantSimNode(Node):
             return
         assert u is not None
         if self._advance(u):
+            if self.rig.step_index % LOCKSTEP_ACK_EVERY == 0:
+                self._wait_for_readers()
             self._publish_state(self._sim_stamp())
+
+    def _wait_for_readers(self) -> None:
+        """Lockstep flow control: block until every reader has acknowledged what was published."""
+        timeout = Duration(seconds=self.settings.lockstep_timeout)
+        for pub in (self._state_pub, self._truth_pub):
+            if not pub.wait_for_all_acked(timeout):
+                logger(self).warn(
+                    f"{pub.topic_name}: a reader has not acknowledged within lockstep_timeout; going on",
+                    throttle_duration_sec=1.0,
+                )
 
     # --- realtime -----------------------------------------------------------------
     def _on_realtime_command(self, raw: bytes) -> None:
