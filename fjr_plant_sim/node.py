@@ -55,10 +55,12 @@ from fjr_plant_sim.sequencing import (
 
 NODE_NAME = "fjr_plant_sim"
 FINAL_ACK_TIMEOUT = 5.0  # s to wait for the readers to acknowledge the last states (a loaded reader may lag)
-# Lockstep flow control: every this many periods the sim waits until every reader (a recorder) has
-# acknowledged its states and ground truth. A tenth of the writers' history (wire.PUBLISH_QOS), so a
-# reader that cannot keep up with a fast loop slows the loop down instead of losing messages.
-LOCKSTEP_ACK_EVERY = wire.PUBLISH_QOS.depth // 10
+# Lockstep flow control: while a reader besides the controller is matched (a recorder), every this
+# many periods the sim waits until every reader has acknowledged its states and ground truth. Half
+# the writers' history (wire.PUBLISH_QOS): a reader that cannot keep up with the loop slows it down
+# instead of losing what the history no longer holds. Acknowledgements come with Fast DDS's
+# heartbeats (up to ~3 s), so a wait is rare, not per period.
+LOCKSTEP_ACK_EVERY = wire.PUBLISH_QOS.depth // 2
 
 
 def percentiles(values: Sequence[float]) -> dict[str, float]:
@@ -284,7 +286,9 @@ class PlantSimNode(Node):
             return
         assert u is not None
         if self._advance(u):
-            if self.rig.step_index % LOCKSTEP_ACK_EVERY == 0:
+            if self.rig.step_index % LOCKSTEP_ACK_EVERY == 0 and (
+                self._truth_pub.get_subscription_count() or self._state_pub.get_subscription_count() > 1
+            ):
                 self._wait_for_readers()
             self._publish_state(self._sim_stamp())
 
