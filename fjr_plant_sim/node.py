@@ -61,6 +61,7 @@ FINAL_ACK_TIMEOUT = 5.0  # s to wait for the readers to acknowledge the last sta
 # instead of losing what the history no longer holds. Acknowledgements come with Fast DDS's
 # heartbeats (up to ~3 s), so a wait is rare, not per period.
 LOCKSTEP_ACK_EVERY = wire.PUBLISH_QOS.depth // 2
+LOCKSTEP_ACK_WAIT = 5.0  # s at most per wait (a few heartbeats); the wait is not the controller's delay
 
 
 def percentiles(values: Sequence[float]) -> dict[str, float]:
@@ -294,13 +295,16 @@ class PlantSimNode(Node):
 
     def _wait_for_readers(self) -> None:
         """Lockstep flow control: block until every reader has acknowledged what was published."""
-        timeout = Duration(seconds=self.settings.lockstep_timeout)
+        deadline = time.monotonic() + LOCKSTEP_ACK_WAIT
         for pub in (self._state_pub, self._truth_pub):
-            if not pub.wait_for_all_acked(timeout):
+            left = Duration(seconds=max(0.0, deadline - time.monotonic()))
+            if not pub.wait_for_all_acked(left):
                 logger(self).warn(
-                    f"{pub.topic_name}: a reader has not acknowledged within lockstep_timeout; going on",
+                    f"{pub.topic_name}: a reader has not acknowledged within {LOCKSTEP_ACK_WAIT:g} s; going on",
                     throttle_duration_sec=1.0,
                 )
+        # Our own wait: the lockstep timeout and resends count from here, not from the last command.
+        self.pacer.last_progress = time.monotonic()
 
     # --- realtime -----------------------------------------------------------------
     def _on_realtime_command(self, raw: bytes) -> None:
