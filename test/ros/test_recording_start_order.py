@@ -9,8 +9,10 @@ sim and its controller are already running.
 
 from __future__ import annotations
 
+import math
 import re
 import signal
+import time
 
 import yaml
 from harness.launch import PREFIX, wait_for
@@ -23,7 +25,10 @@ from fjr_control.wire import seconds_ns, stamp_ns
 PAPER = str(PREFIX / "share" / "fjr_control" / "config" / "paper.yaml")
 REALTIME = str(PREFIX / "share" / "fjr_control" / "config" / "realtime_1khz.yaml")
 PERIOD = 1e-4  # config/paper.yaml
-STEPS = 2000  # 0.2 s of the paper's run: states stamped 0 .. STEPS periods
+# 0.8 s of the paper's run, states stamped 0 .. STEPS periods: within the writers' 10000-message
+# history, and long enough (about 4 s of lockstep) to outlast a slow discovery: at 0.2 s the sim
+# once ran its whole run and exited 3 s before the recorder had discovered it.
+STEPS = 8000
 TOPICS = ("/joint_states", "/joint_commands", "/fjr_controller/state", "/fjr_plant_sim/ground_truth")
 
 
@@ -34,6 +39,25 @@ def synced_counts(bag):
         return {}
     info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
     return {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
+
+
+def every(seconds, condition):
+    """``condition`` evaluated at most once every ``seconds`` (False in between).
+
+    spin_until evaluates its condition after each message it takes: reading the bag's metadata that
+    often (one YAML parse a message) left the witness seconds behind a 1000 messages/s run, and the
+    sim, which waits 5 s at exit for its readers, exited before the witness had every state.
+    """
+    last = [-math.inf]
+
+    def check():
+        now = time.monotonic()
+        if now - last[0] < seconds:
+            return False
+        last[0] = now
+        return condition()
+
+    return check
 
 
 def assert_whole_lockstep_run(bag):
@@ -120,12 +144,15 @@ def test_recorder_started_while_a_realtime_run_is_under_way(launcher, ros_contex
         # Caught up with the sim's history to within 500 states, or 9000 states gone: the run
         # ends (the sim waits 5 s at exit for a reader still catching up).
         witness.spin_until(
-            lambda: (
-                len(seen["/joint_states"]) >= 9000
-                or all(
-                    synced_counts(bag).get(t, 0) >= len(seen[t]) - 500 > 0
-                    for t in ("/joint_states", "/fjr_plant_sim/ground_truth")
-                )
+            every(
+                0.25,
+                lambda: (
+                    len(seen["/joint_states"]) >= 9000
+                    or all(
+                        synced_counts(bag).get(t, 0) >= len(seen[t]) - 500 > 0
+                        for t in ("/joint_states", "/fjr_plant_sim/ground_truth")
+                    )
+                ),
             ),
             timeout=120.0,
             what="the recorder to catch up with the sim's history",
