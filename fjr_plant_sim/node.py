@@ -54,14 +54,14 @@ from fjr_plant_sim.sequencing import (
 )
 
 NODE_NAME = "fjr_plant_sim"
-FINAL_ACK_TIMEOUT = 5.0  # s to wait for the readers to acknowledge the last states (a loaded reader may lag)
+FINAL_ACK_TIMEOUT = 30.0  # s to wait for the readers to acknowledge the last states (a starved recorder lagged 5 s)
 # Lockstep flow control: while a reader besides the controller is matched (a recorder), every this
 # many periods the sim waits until every reader has acknowledged its states and ground truth. Half
 # the writers' history (wire.PUBLISH_QOS): a reader that cannot keep up with the loop slows it down
 # instead of losing what the history no longer holds. Acknowledgements come with Fast DDS's
 # heartbeats (up to ~3 s), so a wait is rare, not per period.
 LOCKSTEP_ACK_EVERY = wire.PUBLISH_QOS.depth // 2
-LOCKSTEP_ACK_WAIT = 5.0  # s at most per wait (a few heartbeats); the wait is not the controller's delay
+LOCKSTEP_ACK_WAIT = 30.0  # s at most per wait (going on after 5 s once lost 2882 states of a demo bag)
 
 
 def percentiles(values: Sequence[float]) -> dict[str, float]:
