@@ -136,20 +136,28 @@ def profile_controller(periods: int) -> dict[str, float]:
         y = rig.measure()
         sec, nanosec = wire.ns_stamp(k * 100_000)
         raw = joint_state_cdr(sec, nanosec, names, position=(y[0], y[2]), velocity=(y[1], y[3]), effort=(0.0, 0.0))
-        t0 = time.perf_counter()
-        if raw_sub:
-            message: Any = raw
-        else:
-            message = deserialize_message(raw, JointState)
-            parts.seconds["take (deserialise a message object)"] += time.perf_counter() - t0
-        callback(message)
-        total += time.perf_counter() - t0
+        total += take_and_call(callback, raw, raw_sub=raw_sub, parts=parts)
         rig.advance(node.last_effort if raw_sub else node._command.effort[0])
     parts.periods = periods
     result = parts.us()
     result["total"] = total / periods * 1e6
     node.destroy_node()
     return result
+
+
+def take_and_call(callback: Any, raw: bytes, *, raw_sub: bool, parts: Parts) -> float:
+    """One message through a node's callback as the executor would hand it over; s it took.
+
+    A message-object subscription pays rclpy's deserialisation first (counted as its own part).
+    """
+    t0 = time.perf_counter()
+    if raw_sub:
+        message: Any = raw
+    else:
+        message = deserialize_message(raw, JointState)
+        parts.seconds["take (deserialise a message object)"] += time.perf_counter() - t0
+    callback(message)
+    return time.perf_counter() - t0
 
 
 def profile_sim(periods: int) -> dict[str, float]:
@@ -176,14 +184,7 @@ def profile_sim(periods: int) -> dict[str, float]:
     for _ in range(periods):
         sec, nanosec = wire.ns_stamp(node.pacer.pending_ns)
         raw = joint_state_cdr(sec, nanosec, [wire.MOTOR_JOINT], effort=(0.01,))
-        t0 = time.perf_counter()
-        if raw_sub:
-            message: Any = raw
-        else:
-            message = deserialize_message(raw, JointState)
-            parts.seconds["take (deserialise a message object)"] += time.perf_counter() - t0
-        callback(message)
-        total += time.perf_counter() - t0
+        total += take_and_call(callback, raw, raw_sub=raw_sub, parts=parts)
     parts.periods = periods
     result = parts.us()
     result["total"] = total / periods * 1e6

@@ -39,7 +39,7 @@ from fjr_control.closed_loop import run_closed_loop
 from fjr_control.core.basis import FourierBasis, make_basis
 from fjr_control.core.bias import bias_kernel, fourier_derivatives
 from fjr_control.core.config import ControllerConfig
-from fjr_control.core.controller import _input_gain_bounds, safety_limits
+from fjr_control.core.controller import config_input_gain_bounds, safety_limits
 from fjr_control.core.coordinates import coordinates_of, drift_of
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.law import LawGains, frozen_by_saturation, law_kernel
@@ -141,7 +141,7 @@ class _BatchController:
         self.nominal = c0.nominal
         self.basis = make_basis(c0.basis_type, count=c0.basis_count, period=c0.basis_period)
         self.fourier = isinstance(self.basis, FourierBasis)
-        bounds = [_input_gain_bounds(c) for c in configs]
+        bounds = [config_input_gain_bounds(c) for c in configs]
         m_nominal = np.array([b[0] for b in bounds])
         self.gains = LawGains.stacked(configs, m_floor=[b[1] for b in bounds], m_ceiling=[b[2] for b in bounds])
         self.feedforward = c0.model_feedforward

@@ -84,7 +84,7 @@ class FlexibleJointController:
     @staticmethod
     def _build_law(config: ControllerConfig) -> tuple[AdaptiveSlidingLaw, AccelerationBiasEstimator | None]:
         c = config
-        m_nominal, m_floor, m_ceiling = _input_gain_bounds(c)
+        m_nominal, m_floor, m_ceiling = config_input_gain_bounds(c)
         law = AdaptiveSlidingLaw(
             c,
             make_basis(c.basis_type, count=c.basis_count, period=c.basis_period),
@@ -132,7 +132,7 @@ class FlexibleJointController:
         rebuild = any(getattr(old, name) != getattr(config, name) for name in BASIS_FIELDS)
         try:
             law, bias = self._build_law(config) if rebuild else (None, None)
-            input_gain = _input_gain_bounds(config)  # the law's own check, for what apply() sets
+            input_gain = config_input_gain_bounds(config)  # the law's own check, for what apply() sets
             ExcitationRun(config.excitation, config.nominal, effort_limit=config.effort_limit)
             estimator_changed = (config.state_estimator, config.estimator, config.nominal) != (
                 old.state_estimator,
@@ -341,7 +341,7 @@ class Reconfiguration:
     estimator: StateEstimator | None  # the one to use from the next step (rebuilt when its settings changed)
 
 
-def _input_gain_bounds(config: ControllerConfig) -> tuple[float, float, float]:
+def config_input_gain_bounds(config: ControllerConfig) -> tuple[float, float, float]:
     """The nominal m = K/(I J) of (8) and the m_hat bounds (fractions of it) that ``config`` sets."""
     m_nominal = config.nominal.input_gain
     return input_gain_bounds(m_nominal, config.m_hat_floor * m_nominal, config.m_hat_ceiling * m_nominal)
@@ -364,7 +364,7 @@ def safety_limits(config: ControllerConfig) -> tuple[SafetyEnvelope, EstimateBou
         nominal=config.nominal,
         envelope=envelope,
         effort_limit=config.effort_limit,
-        m_ceiling=_input_gain_bounds(config)[2],
+        m_ceiling=config_input_gain_bounds(config)[2],
         eta=config.eta,
     )
     for name, value in (*vars(envelope).items(), *vars(bounds).items()):
