@@ -33,6 +33,10 @@ class Basis(Protocol):
         """Return b(t), shape (count,)."""
         ...
 
+    def evaluate_unchecked(self, t: float) -> Vector:
+        """``evaluate`` for a t the caller has already checked (a finite float)."""
+        ...
+
 
 class FourierBasis:
     """Real Fourier set: 1/sqrt(T), sqrt(2/T) cos(2 pi k t/T), sqrt(2/T) sin(2 pi k t/T).
@@ -43,19 +47,32 @@ class FourierBasis:
     def __init__(self, *, count: int, period: float):
         self.count = positive_int("basis_count", count)
         self.period = positive("basis_period", period)
-        # Odd indices 1, 3, .. hold the cosines, even indices 2, 4, .. the sines.
-        self._k_cos = np.arange(1, self.count // 2 + 1, dtype=np.float64)
-        self._k_sin = np.arange(1, (self.count - 1) // 2 + 1, dtype=np.float64)
+        # Odd indices 1, 3, .. hold the cosines of k = 1 .. count // 2, even indices 2, 4, .. the
+        # sines of k = 1 .. (count - 1) // 2: one array of k serves both (the sines use its head).
+        self._k = np.arange(1, self.count // 2 + 1, dtype=np.float64)
+        self._sin_count = (self.count - 1) // 2
+        self._k_theta = np.empty(self.count // 2)  # k theta of the current call (no per-call array)
         self._scale0 = 1.0 / math.sqrt(self.period)
         self._scale = math.sqrt(2.0 / self.period)
 
     def evaluate(self, t: float) -> Vector:
-        t = finite_scalar("t", t)
+        return self.evaluate_unchecked(finite_scalar("t", t))
+
+    def evaluate_unchecked(self, t: float) -> Vector:
+        """b(t) for a t the caller has checked (a finite float): a fresh array, as ``evaluate``.
+
+        The same ufuncs on the same numbers as sqrt(2/T) cos(k theta), sqrt(2/T) sin(k theta)
+        written out (bit for bit), with one multiply for k theta and one for the scale. The
+        angle-addition recurrences were measured and not taken (doc/benchmarks.md, issue 12).
+        """
         theta = 2.0 * math.pi * (t % self.period) / self.period
         out = np.empty(self.count)
         out[0] = self._scale0
-        out[1::2] = self._scale * np.cos(self._k_cos * theta)
-        out[2::2] = self._scale * np.sin(self._k_sin * theta)
+        k_theta = np.multiply(self._k, theta, out=self._k_theta)
+        np.cos(k_theta, out=out[1::2])
+        np.sin(k_theta[: self._sin_count], out=out[2::2])
+        tail = out[1:]
+        np.multiply(tail, self._scale, out=tail)
         return out
 
 
@@ -72,7 +89,10 @@ class LegendreBasis:
         self._norm = np.sqrt((2.0 * n + 1.0) / self.period)
 
     def evaluate(self, t: float) -> Vector:
-        t = finite_scalar("t", t)
+        return self.evaluate_unchecked(finite_scalar("t", t))
+
+    def evaluate_unchecked(self, t: float) -> Vector:
+        """b(t) for a t the caller has checked (a finite float)."""
         xi = 2.0 * (t % self.period) / self.period - 1.0
         p = np.empty(self.count)
         p[0] = 1.0

@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from fjr_control.core.basis import FourierBasis, make_basis
 from fjr_control.core.bias import AccelerationBiasEstimator
 from fjr_control.core.config import BASIS_FIELDS, ControllerConfig
-from fjr_control.core.coordinates import coordinates_of, drift_of, drift_term, linearising_coordinates
+from fjr_control.core.coordinates import coordinates_and_drift, drift_term, linearising_coordinates
 from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
 from fjr_control.core.estimator import EstimatorProposal, StateEstimator
 from fjr_control.core.excitation import ExcitationRun
@@ -30,9 +31,11 @@ from fjr_control.core.surface import sliding_surface
 from fjr_control.core.validation import finite_scalar, finite_vector
 
 
-@dataclass(frozen=True)
-class ControlOutput:
+class ControlOutput(NamedTuple):
     """One control step: the command and the internals a user debugs the law with.
+
+    A NamedTuple rather than a dataclass: one is built every step, and a tuple costs a
+    quarter of a frozen dataclass's construction.
 
     In ``pi`` mode s, ebar are still the surface of the error; f_hat and m_hat are NaN.
     In ``excitation`` mode yd is the link angle at the start of the run (held),
@@ -103,7 +106,7 @@ class FlexibleJointController:
     def restart(self) -> None:
         """Forget the reference start, the estimates and the integrators."""
         # check_state's last array with its z, f and the config they were computed with
-        self._checked: tuple[Vector, Vector, float, ControllerConfig] | None = None
+        self._checked: tuple[Vector, Vector, float, ControllerConfig, list[float]] | None = None
         self.start_stamp: float | None = None
         self.last_t: float | None = None
         self.reference: SineReference | SmoothStartReference | None = None
@@ -210,16 +213,25 @@ class FlexibleJointController:
         f of (8) under the nominal model is not finite. Changes nothing.
         """
         x = finite_vector("x", x, 4)
-        self.envelope.check(x)
+        x1, x2, x3, x4 = x.tolist()
+        self.envelope.check_values(x1, x2, x3, x4)
         nominal = self.config.nominal
-        z = np.asarray(coordinates_of(x, nominal), dtype=np.float64)
-        f = float(drift_of(x, nominal))
-        if not (np.all(np.isfinite(z)) and math.isfinite(f)):
-            raise InvalidArgumentError(f"x = {x.tolist()} gives a non-finite z = {z.tolist()} or f = {f}")
+        z_values, f = coordinates_and_drift(
+            x1,
+            x2,
+            x3,
+            x4,
+            gravity_term=nominal.gravity_term,
+            link_stiffness=nominal.link_stiffness,
+            motor_stiffness=nominal.motor_stiffness,
+        )
+        # z1, z2 are x1, x2 (finite): z3, z4 and f are what can overflow.
+        if not (math.isfinite(z_values[2]) and math.isfinite(z_values[3]) and math.isfinite(f)):
+            raise InvalidArgumentError(f"x = {x.tolist()} gives a non-finite z = {z_values} or f = {f}")
         # The array returned is read-only and fresh: step() recognises it and reuses z and f rather
         # than check and compute them again (a node checks each state before its stamp rules).
         x.flags.writeable = False
-        self._checked = (x, z, f, self.config)
+        self._checked = (x, np.array(z_values), f, self.config, z_values)
         return x
 
     def step(self, x: Vector, stamp: float, *, u_applied: float | None = None) -> ControlOutput:
@@ -235,7 +247,8 @@ class FlexibleJointController:
             self.check_state(x)
             checked = self._checked
             assert checked is not None
-        x, z_measured, f_measured, _ = checked
+        # From here on every number is checked once, where it enters; the law's kernel takes them as they are.
+        x, z_measured, f_measured, _, z_values = checked
         stamp = finite_scalar("stamp", stamp)
         c = self.config
         if self.start_stamp is None:
@@ -245,13 +258,15 @@ class FlexibleJointController:
         else:
             t = stamp - self.start_stamp
             assert self.last_t is not None and self.reference is not None
+            if not math.isfinite(t):
+                raise InvalidArgumentError(f"t must be finite, got {t}")
             dt = t - self.last_t
             if not dt > 0.0:
                 raise InvalidArgumentError(f"stamp {stamp} does not advance past the previous one (dt = {dt})")
             reference = self.reference
         if u_applied is not None:
             u_applied = finite_scalar("u_applied", u_applied)
-        yd = reference.derivatives(t)
+        yd_values = reference.derivative_values(t)
         # --- state estimator (issue 16): x_measured -> x_hat; committed once the step is accepted.
         estimate: EstimatorProposal | None = None
         if self.estimator is not None:
@@ -260,15 +275,20 @@ class FlexibleJointController:
             estimate = self.estimator.propose(x, dt, u_applied=u_applied, link_accel_correction=d3)
             x = finite_vector("x_hat", estimate.x_hat, 4)
             z = linearising_coordinates(x, c.nominal)
+            z_values = z.tolist()
         else:
             z = z_measured
-        e = finite_vector("e", z - yd[:4], 4)
+        e_values = [z_values[0] - yd_values[0], z_values[1] - yd_values[1], z_values[2] - yd_values[2]]
+        e_values.append(z_values[3] - yd_values[3])
+        _check_finite("e", e_values)
         if c.control_mode == "pi":
+            e = np.array(e_values)
             s, ebar = sliding_surface(c.surface, e, self.law.integral_e, c.lambda_)
-            pi_step = self.pi.propose(float(e[0]), dt)
+            pi_step = self.pi.propose(e_values[0], dt)
             self._commit(stamp, t, reference)
             u = self.pi.commit(pi_step)
             self._commit_estimate(estimate, u)
+            yd = np.array(yd_values)
             return ControlOutput(
                 t, dt, yd, z, e, s, ebar, math.nan, math.nan, u, self.pi.last_raw, 0.0, u != self.pi.last_raw
             )
@@ -283,17 +303,22 @@ class FlexibleJointController:
             f_offset = 0.0
         else:
             f_offset = f_measured if estimate is None else drift_term(x, c.nominal)
+        adapt = t >= self.hold_estimates_until
         bias_step = None
         if self.bias is not None and (c.accel_bias_gain > 0.0 or np.any(self.bias.w)):
             # z3, z4 corrected by the learnt model error; its second derivative is a known part of z4'.
-            bias_step = self.bias.propose(float(x[1]), float(z[2]), t, dt, adapt=t >= self.hold_estimates_until)
-            e = e.copy()
-            e[2] -= bias_step.delta3
-            e[3] -= bias_step.delta4
-            f_offset -= bias_step.delta5
-        law_step = self.law.propose(
-            e, float(yd[4]), t, dt, f_offset=f_offset, u_applied=u_applied, adapt=t >= self.hold_estimates_until
-        )
+            bias_step = self.bias.propose(float(x[1]), z_values[2], t, dt, adapt=adapt)
+            e_values[2] -= float(bias_step.delta3)
+            e_values[3] -= float(bias_step.delta4)
+            f_offset -= float(bias_step.delta5)
+            _check_finite("e", e_values)
+        yd4 = yd_values[4]
+        if not math.isfinite(yd4):
+            raise InvalidArgumentError(f"yd4 must be finite, got {yd4}")
+        if not math.isfinite(f_offset):
+            raise InvalidArgumentError(f"f_offset must be finite, got {f_offset}")
+        u_prev = self.law.last_u if u_applied is None else u_applied
+        law_step = self.law.kernel_step(e_values, yd4, t, dt, f_offset=f_offset, u_prev=u_prev, adapt=adapt)
         try:
             self.bounds.check(
                 w_f=law_step.w_f,
@@ -310,10 +335,23 @@ class FlexibleJointController:
         if bias_step is not None:
             assert self.bias is not None
             self.bias.commit(bias_step)
-        out = self.law.commit(law_step)
-        self._commit_estimate(estimate, out.u)
+        self.law.commit_kernel(law_step)
+        self._commit_estimate(estimate, law_step.u)
+        k = law_step
         return ControlOutput(
-            t, dt, yd, z, e, out.s, out.ebar, out.f_hat, out.m_hat, out.u, out.u_raw, out.u_robust, out.saturated
+            t,
+            dt,
+            np.array(yd_values),
+            z,
+            np.array(e_values),
+            k.s,
+            k.ebar,
+            k.f_hat,
+            k.m_hat,
+            k.u,
+            k.u_raw,
+            k.u_robust,
+            k.saturated,
         )
 
     def _commit_estimate(self, estimate: EstimatorProposal | None, u: float) -> None:
@@ -326,6 +364,12 @@ class FlexibleJointController:
             self.start_stamp = stamp
             self.reference = reference
         self.last_t = t
+
+
+def _check_finite(name: str, values: list[float]) -> None:
+    """InvalidArgumentError unless every value is finite (the message of ``finite_vector``)."""
+    if not all(map(math.isfinite, values)):
+        raise InvalidArgumentError(f"{name} must be finite, got {values}")
 
 
 @dataclass(frozen=True)

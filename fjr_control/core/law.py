@@ -248,12 +248,17 @@ def project_input_gain(g: LawGains, w_m: Vector, b: Vector, bb: Numbers) -> Vect
 
     The same array when m_hat is inside the bounds.
     """
+    return projected_input_gain(g, w_m, b, bb)[0]
+
+
+def projected_input_gain(g: LawGains, w_m: Vector, b: Vector, bb: Numbers) -> tuple[Vector, Numbers]:
+    """(``project_input_gain``, w^T b of the w it returns): the kernel's m_hat without a second dot."""
     m_hat = row_dot(w_m, b)
     m_target = clip(m_hat, g.m_floor, g.m_ceiling)
     if _any(m_target != m_hat):
         moved: Vector = w_m + _column((m_target - m_hat) / bb) * b
-        return moved
-    return w_m
+        return moved, row_dot(moved, b)
+    return w_m, m_hat
 
 
 def law_kernel(
@@ -304,10 +309,10 @@ def law_kernel(
             w_f = w_f + _column(g.gamma_f * s_adapt * step) * b
         if g.any_gamma_m:
             w_m = w_m + _column(g.gamma_m * s_adapt * u_prev * step) * b
-    w_m = project_input_gain(g, w_m, b, bb)
+    w_m, m_hat = projected_input_gain(g, w_m, b, bb)
     f_hat = f_offset + row_dot(w_f, b)
     # The projection already keeps m_hat in its bounds; the clamp guards round-off.
-    m_hat = clip(row_dot(w_m, b), g.m_floor, g.m_ceiling)
+    m_hat = clip(m_hat, g.m_floor, g.m_ceiling)
     u_robust = -g.robust_gain * saturation(s / g.boundary_layer)
     u_raw = (-f_hat + yd4 - ebar - g.eta * s + u_robust) / m_hat
     u: Numbers
@@ -419,9 +424,21 @@ class AdaptiveSlidingLaw:
         dt = non_negative("dt", dt)
         f_offset = finite_scalar("f_offset", f_offset)
         u_prev = self.last_u if u_applied is None else finite_scalar("u_applied", u_applied)
+        k = self.kernel_step(e.tolist(), yd4, finite_scalar("t", t), dt, f_offset=f_offset, u_prev=u_prev, adapt=adapt)
+        output = LawOutput(k.u, k.u_raw, k.u_robust, k.s, k.ebar, k.f_hat, k.m_hat, k.saturated)
+        return LawStep(output, k.w_f, k.w_m, k.integral_e)
+
+    def kernel_step(
+        self, e: list[float], yd4: float, t: float, dt: float, *, f_offset: float, u_prev: float, adapt: bool
+    ) -> KernelStep:
+        """``propose`` on numbers the caller has checked (the controller's step): the kernel's own step.
+
+        ``e`` four finite floats, ``yd4``, ``t``, ``f_offset``, ``u_prev`` finite floats, ``dt`` >= 0;
+        ``commit_kernel`` applies it.
+        """
         g = self.kernel_gains
-        b = self.basis.evaluate(t)
-        k = law_kernel(
+        b = self.basis.evaluate_unchecked(t)
+        return law_kernel(
             g,
             w_f=self.w_f,
             w_m=self.w_m,
@@ -429,7 +446,7 @@ class AdaptiveSlidingLaw:
             w_m0=self.w_m0,
             integral_e=self.integral_e,
             frozen=frozen_by_saturation(g, u_prev, self.last_u, self.last_saturated),
-            e=e.tolist(),
+            e=e,
             yd4=yd4,
             b=b,
             bb=float(b @ b),
@@ -438,8 +455,14 @@ class AdaptiveSlidingLaw:
             u_prev=u_prev,
             adapt=adapt,
         )
-        output = LawOutput(k.u, k.u_raw, k.u_robust, k.s, k.ebar, k.f_hat, k.m_hat, k.saturated)
-        return LawStep(output, k.w_f, k.w_m, k.integral_e)
+
+    def commit_kernel(self, k: KernelStep) -> None:
+        """Apply a step of ``kernel_step`` (the latest one), as ``commit`` does a ``propose``."""
+        self.w_f = k.w_f
+        self.w_m = k.w_m
+        self.integral_e = k.integral_e
+        self.last_u = k.u
+        self.last_saturated = k.saturated
 
     def commit(self, proposal: LawStep) -> LawOutput:
         """Apply a step of ``propose`` (the latest one: proposals do not compose)."""

@@ -23,6 +23,10 @@ class Reference(Protocol):
         """Return [yd, yd', yd'', yd''', yd''''] at t (s)."""
         ...
 
+    def derivative_values(self, t: float) -> list[float]:
+        """``derivatives`` as five floats, for a t the caller has checked (a finite float)."""
+        ...
+
 
 class SineReference:
     """yd(t) = a + b sin(w t) (section 4: a = b = 2 pi rad, w = 5 rad/s)."""
@@ -33,20 +37,21 @@ class SineReference:
         self.frequency = finite_scalar("frequency", frequency)
 
     def derivatives(self, t: float) -> Vector:
-        t = finite_scalar("t", t)
+        return np.array(self.derivative_values(finite_scalar("t", t)))
+
+    def derivative_values(self, t: float) -> list[float]:
+        """``derivatives`` as five floats, for a t the caller has checked (a finite float)."""
         w = self.frequency
         b = self.amplitude
         sin_wt = math.sin(w * t)
         cos_wt = math.cos(w * t)
-        return np.array(
-            [
-                self.offset + b * sin_wt,
-                b * w * cos_wt,
-                -b * w**2 * sin_wt,
-                -b * w**3 * cos_wt,
-                b * w**4 * sin_wt,
-            ]
-        )
+        return [
+            self.offset + b * sin_wt,
+            b * w * cos_wt,
+            -b * w**2 * sin_wt,
+            -b * w**3 * cos_wt,
+            b * w**4 * sin_wt,
+        ]
 
 
 # Coefficients of the degree-9 smooth step: sigma(0) = 0, sigma(1) = 1 and
@@ -73,6 +78,13 @@ class SmoothStartReference:
         t = finite_scalar("t", t)
         out: Vector = smooth_start_blend(self.base.derivatives(t), self.start, self.ramp_time, t)
         return out
+
+    def derivative_values(self, t: float) -> list[float]:
+        """``derivatives`` as five floats, for a t the caller has checked (a finite float)."""
+        if self.ramp_time == 0.0 or t >= self.ramp_time:  # smooth_start_blend returns the base as it is
+            return self.base.derivative_values(t)
+        values: list[float] = self.derivatives(t).tolist()
+        return values
 
 
 def smooth_start_blend(r: Vector, start: Any, ramp_time: float, t: float) -> Any:

@@ -105,6 +105,20 @@ class SafetyEnvelope:
     def check(self, x: Vector) -> None:
         """Raise ImplausibleStateError naming the first limit that ``x`` (finite, (4,)) breaks."""
         x1, x2, x3, x4 = (float(v) for v in x)
+        self.check_values(x1, x2, x3, x4)
+
+    def check_values(self, x1: float, x2: float, x3: float, x4: float) -> None:
+        """``check`` on the four floats of x (the controller's step has them already)."""
+        position, velocity = self.position_limit, self.velocity_limit
+        # A state inside every limit (every step of a working rig) passes without building the table.
+        if (
+            abs(x1) <= position
+            and abs(x3) <= position
+            and abs(x2) <= velocity
+            and abs(x4) <= velocity
+            and abs(x1 - x3) <= self.deflection_limit
+        ):
+            return
         for name, value, limit in (
             ("x1 (link angle)", x1, self.position_limit),
             ("x3 (motor angle)", x3, self.position_limit),
