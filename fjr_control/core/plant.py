@@ -164,42 +164,47 @@ class PlantIntegrator:
         period is tens of sub-steps, and small numpy arrays cost more than
         the four-state arithmetic itself.
         """
-        state = finite_vector("x", x, 4)
+        x1, x2, x3, x4 = finite_vector("x", x, 4).tolist()
         torque = finite_scalar("u", u)
         p = self.params
+        # Constants of the period hoisted: each is the value the sums below used to compute in place
+        # (-a sin is (-a) sin, 0.5 h d is (0.5 h) d), so the arithmetic is the same, bit for bit.
         a, k, c, b = p.gravity_term, p.link_stiffness, p.motor_stiffness, torque / p.rotor_inertia
+        minus_a = -a
         # Friction per unit inertia, 1/s; with 0 the sums below are those of eq. (5) bit for bit.
         d_1, d_3 = self.link_friction / p.link_inertia, self.motor_friction / p.rotor_inertia
         h = self._h
+        half_h = 0.5 * h
+        sixth_h = h / 6.0
         sin = math.sin
-        x1, x2, x3, x4 = (float(v) for v in state)
         for _ in range(self.substeps):
-            # Eq. (5) at the four RK4 stages.
+            # Eq. (5) at the four RK4 stages; the spring's deflection once per stage.
+            spring = x1 - x3
             d1 = x2
-            d2 = -a * sin(x1) - k * (x1 - x3) - d_1 * x2
+            d2 = minus_a * sin(x1) - k * spring - d_1 * x2
             d3 = x4
-            d4 = c * (x1 - x3) + b - d_3 * x4
-            y1, y2, y3, y4 = x1 + 0.5 * h * d1, x2 + 0.5 * h * d2, x3 + 0.5 * h * d3, x4 + 0.5 * h * d4
+            d4 = c * spring + b - d_3 * x4
+            y1, y2, y3, y4 = x1 + half_h * d1, x2 + half_h * d2, x3 + half_h * d3, x4 + half_h * d4
+            spring = y1 - y3
             e1 = y2
-            e2 = -a * sin(y1) - k * (y1 - y3) - d_1 * y2
+            e2 = minus_a * sin(y1) - k * spring - d_1 * y2
             e3 = y4
-            e4 = c * (y1 - y3) + b - d_3 * y4
-            y1, y2, y3, y4 = x1 + 0.5 * h * e1, x2 + 0.5 * h * e2, x3 + 0.5 * h * e3, x4 + 0.5 * h * e4
+            e4 = c * spring + b - d_3 * y4
+            y1, y2, y3, y4 = x1 + half_h * e1, x2 + half_h * e2, x3 + half_h * e3, x4 + half_h * e4
+            spring = y1 - y3
             f1 = y2
-            f2 = -a * sin(y1) - k * (y1 - y3) - d_1 * y2
+            f2 = minus_a * sin(y1) - k * spring - d_1 * y2
             f3 = y4
-            f4 = c * (y1 - y3) + b - d_3 * y4
+            f4 = c * spring + b - d_3 * y4
             y1, y2, y3, y4 = x1 + h * f1, x2 + h * f2, x3 + h * f3, x4 + h * f4
-            g1 = y2
-            g2 = -a * sin(y1) - k * (y1 - y3) - d_1 * y2
-            g3 = y4
-            g4 = c * (y1 - y3) + b - d_3 * y4
-            x1 += (h / 6.0) * (d1 + 2.0 * e1 + 2.0 * f1 + g1)
-            x2 += (h / 6.0) * (d2 + 2.0 * e2 + 2.0 * f2 + g2)
-            x3 += (h / 6.0) * (d3 + 2.0 * e3 + 2.0 * f3 + g3)
-            x4 += (h / 6.0) * (d4 + 2.0 * e4 + 2.0 * f4 + g4)
-        state = np.array([x1, x2, x3, x4])
-        if not np.all(np.isfinite(state)):
+            spring = y1 - y3
+            g2 = minus_a * sin(y1) - k * spring - d_1 * y2
+            g4 = c * spring + b - d_3 * y4
+            x1 += sixth_h * (d1 + 2.0 * e1 + 2.0 * f1 + y2)
+            x2 += sixth_h * (d2 + 2.0 * e2 + 2.0 * f2 + g2)
+            x3 += sixth_h * (d3 + 2.0 * e3 + 2.0 * f3 + y4)
+            x4 += sixth_h * (d4 + 2.0 * e4 + 2.0 * f4 + g4)
+        if not (math.isfinite(x1) and math.isfinite(x2) and math.isfinite(x3) and math.isfinite(x4)):
             # Only reachable with absurd torques; the caller must not apply it.
             raise FloatingPointError("plant state left the finite numbers")
-        return state
+        return np.array([x1, x2, x3, x4])

@@ -74,3 +74,24 @@ def test_a_constant_is_the_first_coefficient_times_sqrt_period():
 def test_bad_arguments_are_refused(call):
     with pytest.raises(InvalidArgumentError):
         call()
+
+
+@pytest.mark.parametrize("count", [1, 2, 3, 30, 31, 300, 301])
+def test_fourier_basis_is_the_formula_bit_for_bit(count):
+    """Issue 12 rewrote evaluate (one k theta array, ufuncs into the output): b(t) must still be
+    1/sqrt(T), sqrt(2/T) cos(k theta), sqrt(2/T) sin(k theta) with theta = 2 pi (t mod T)/T, to the bit,
+    over a long run of t (many periods, odd and even counts)."""
+    period = 1.7
+    basis = FourierBasis(count=count, period=period)
+    rng = np.random.default_rng(5)
+    for t in [0.0, period, *np.arange(0.0, 40.0, 0.0137), *rng.uniform(0.0, 1e4, 200)]:
+        theta = 2.0 * math.pi * (t % period) / period
+        expected = [1.0 / math.sqrt(period)]
+        for k in range(1, count // 2 + 1):
+            expected.append(math.sqrt(2.0 / period) * np.cos(np.float64(k) * theta))
+            if len(expected) < count:
+                expected.append(math.sqrt(2.0 / period) * np.sin(np.float64(k) * theta))
+        b = basis.evaluate(t)
+        assert b.shape == (count,)
+        np.testing.assert_array_equal(b, np.array(expected[:count]))
+        np.testing.assert_array_equal(basis.evaluate_unchecked(float(t)), b)

@@ -132,3 +132,45 @@ def test_the_plant_period_is_an_independent_rk4_of_eq_5(period):
         worst = max(worst, abs(x[0] - q[0]), abs(x[2] - q[2]))
     assert worst < 1e-9, worst
     assert np.all(np.isfinite(x)) and abs(x[0] - X0[0]) > 1e-3  # it moved: the comparison is not vacuous
+
+
+def unrolled_rk4_before_issue_12(integrator, x, u):
+    """The integrator's loop as it was before issue 12's hoisting (constants computed in place,
+    the deflection twice a stage, the final check by numpy): the arithmetic it must keep bit for bit."""
+    p = integrator.params
+    a, k, c, b = p.gravity_term, p.link_stiffness, p.motor_stiffness, u / p.rotor_inertia
+    d_1, d_3 = integrator.link_friction / p.link_inertia, integrator.motor_friction / p.rotor_inertia
+    h = integrator.period / integrator.substeps
+    x1, x2, x3, x4 = (float(v) for v in x)
+    for _ in range(integrator.substeps):
+        d1, d2 = x2, -a * math.sin(x1) - k * (x1 - x3) - d_1 * x2
+        d3, d4 = x4, c * (x1 - x3) + b - d_3 * x4
+        y1, y2, y3, y4 = x1 + 0.5 * h * d1, x2 + 0.5 * h * d2, x3 + 0.5 * h * d3, x4 + 0.5 * h * d4
+        e1, e2 = y2, -a * math.sin(y1) - k * (y1 - y3) - d_1 * y2
+        e3, e4 = y4, c * (y1 - y3) + b - d_3 * y4
+        y1, y2, y3, y4 = x1 + 0.5 * h * e1, x2 + 0.5 * h * e2, x3 + 0.5 * h * e3, x4 + 0.5 * h * e4
+        f1, f2 = y2, -a * math.sin(y1) - k * (y1 - y3) - d_1 * y2
+        f3, f4 = y4, c * (y1 - y3) + b - d_3 * y4
+        y1, y2, y3, y4 = x1 + h * f1, x2 + h * f2, x3 + h * f3, x4 + h * f4
+        g1, g2 = y2, -a * math.sin(y1) - k * (y1 - y3) - d_1 * y2
+        g3, g4 = y4, c * (y1 - y3) + b - d_3 * y4
+        x1 += (h / 6.0) * (d1 + 2.0 * e1 + 2.0 * f1 + g1)
+        x2 += (h / 6.0) * (d2 + 2.0 * e2 + 2.0 * f2 + g2)
+        x3 += (h / 6.0) * (d3 + 2.0 * e3 + 2.0 * f3 + g3)
+        x4 += (h / 6.0) * (d4 + 2.0 * e4 + 2.0 * f4 + g4)
+    return np.array([x1, x2, x3, x4])
+
+
+@pytest.mark.parametrize("period", [1.0e-4, 1.0e-3])
+@pytest.mark.parametrize("friction", [(0.0, 0.0), (2e-4, 5e-4)])
+def test_the_hoisted_integrator_is_the_old_one_bit_for_bit(period, friction):
+    """Issue 12 hoisted the period's constants out of the loop: not one bit of a state may change."""
+    integrator = PlantIntegrator(PARAMS, period=period, link_friction=friction[0], motor_friction=friction[1])
+    rng = np.random.default_rng(11)
+    x = y = X0.copy()
+    for _ in range(2000):
+        u = rng.uniform(-0.5, 0.5)
+        x = integrator.advance(x, u)
+        y = unrolled_rk4_before_issue_12(integrator, y, u)
+        np.testing.assert_array_equal(x, y)
+    assert abs(x[0] - X0[0]) > 1e-3  # it moved
