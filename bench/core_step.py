@@ -1,14 +1,24 @@
-"""Cost of one controller step (basis_count = 300) and one plant period, against bare numpy.
+"""Cost of one controller step (basis_count = 300 and 31) and one plant period, against bare numpy.
 
-The baseline is the arithmetic a step cannot avoid: two length-300 dot
-products (f_hat, m_hat) and two axpy updates (w_f, w_m), timed in the same
-run. Prints microseconds per call and the ratios.
+The baseline is the arithmetic of the filed target: two length-n dot products (f_hat, m_hat) and
+two axpy updates (w_f, w_m), timed in the same run. Two more lines say where the floor lies
+(issue 12, doc/benchmarks.md):
+
+- "floor": every numpy call a step of the law makes and cannot avoid, with no Python around it:
+  b(t) (np.empty, k theta, cos, sin, the scale: 5 calls), b^T b, the two axpy (2 calls each),
+  f_hat and m_hat (2 dots), the two norms of the estimate bounds (2 dots), the copy of x and the
+  three small arrays of the output (yd, z, e): 18 calls.
+- the plant's cost per RK4 sub-step and per period, from the 0.1 ms (4 sub-steps) and 1 ms
+  (40 sub-steps) periods: a period is its sub-steps' Python float arithmetic.
+
+Prints microseconds per call and the ratios.
 
     .venv/bin/python bench/core_step.py
 """
 
 from __future__ import annotations
 
+import math
 import timeit
 
 import numpy as np
@@ -37,6 +47,33 @@ def bare_us(n: int) -> float:
     return best_us(bare, 20000)
 
 
+def floor_us(n: int) -> float:
+    """The 18 numpy calls of a step (module docstring), back to back."""
+    rng = np.random.default_rng(0)
+    w_f, w_m = rng.normal(size=n), rng.normal(size=n)
+    k = np.arange(1, n // 2 + 1, dtype=np.float64)
+    k_theta = np.empty(n // 2)
+    sin_count = (n - 1) // 2
+    x = np.array([0.1, 0.0, 0.1, 0.0])
+    four, five = [0.1, 0.2, 0.3, 0.4], [0.1, 0.2, 0.3, 0.4, 0.5]
+
+    def floor():
+        b = np.empty(n)
+        np.multiply(k, 0.3, out=k_theta)
+        np.cos(k_theta, out=b[1::2])
+        np.sin(k_theta[:sin_count], out=b[2::2])
+        np.multiply(b[1:], 0.7, out=b[1:])
+        bb = b @ b
+        new_f = w_f + 1e-6 * b
+        new_m = w_m + 1e-9 * b
+        f_hat, m_hat = new_f @ b, new_m @ b
+        bounds = new_f @ new_f, new_m @ new_m
+        outputs = np.array(x), np.array(five), np.array(four), np.array(four)
+        return bb, f_hat, m_hat, bounds, outputs
+
+    return best_us(floor, 20000)
+
+
 def step_us(n: int) -> float:
     controller = FlexibleJointController(ControllerConfig(basis_count=n, gamma_f=1e3, gamma_m=1e-9))
     x = np.array([0.1, 0.0, 0.1, 0.0])
@@ -53,21 +90,29 @@ def main() -> None:
     x = np.array([0.1, 0.0, 0.1, 0.0])
     integrator_1 = PlantIntegrator(PlantParameters(), period=1e-4)
     integrator_10 = PlantIntegrator(PlantParameters(), period=1e-3)
-    print(f"{'what':46s} {'us/call':>9s} {'x bare':>8s}")
+    print(f"{'what':52s} {'us/call':>9s} {'x bare':>8s}")
     for n in (300, 31):
         baseline = bare_us(n)
         for name, us in (
             (f"bare numpy: 2 dot + 2 axpy (n={n})", baseline),
+            (f"floor: the numpy calls a step cannot avoid (n={n})", floor_us(n)),
             (f"controller step (asmc, fourier, n={n})", step_us(n)),
         ):
-            print(f"{name:46s} {us:9.2f} {us / baseline:8.1f}")
+            print(f"{name:52s} {us:9.2f} {us / baseline:8.1f}")
     # The plant's baseline is the n=300 bare work, as before: both timed in this run.
     baseline = bare_us(300)
+    period_1 = best_us(lambda: integrator_1.advance(x, 0.1), 5000)
+    period_10 = best_us(lambda: integrator_10.advance(x, 0.1), 500)
+    per_substep = (period_10 - period_1) / (integrator_10.substeps - integrator_1.substeps)
+    fixed = period_1 - integrator_1.substeps * per_substep
     for name, us in (
-        ("plant period 0.1 ms (4 RK4 sub-steps)", best_us(lambda: integrator_1.advance(x, 0.1), 5000)),
-        ("plant period 1 ms (40 RK4 sub-steps)", best_us(lambda: integrator_10.advance(x, 0.1), 500)),
+        ("plant period 0.1 ms (4 RK4 sub-steps)", period_1),
+        ("plant period 1 ms (40 RK4 sub-steps)", period_10),
+        ("plant: one RK4 sub-step (from the two periods)", per_substep),
+        ("plant: a period's fixed cost (checks, the array)", fixed),
     ):
-        print(f"{name:46s} {us:9.2f} {us / baseline:8.1f}")
+        print(f"{name:52s} {us:9.2f} {us / baseline:8.1f}")
+    assert math.isfinite(per_substep)
 
 
 if __name__ == "__main__":

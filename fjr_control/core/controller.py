@@ -72,6 +72,7 @@ class FlexibleJointController:
 
     def __init__(self, config: ControllerConfig) -> None:
         self.config = config
+        self._nominal_terms: tuple[object, float, float, float] = (None, 0.0, 0.0, 0.0)
         self.law, self.bias = self._build_law(config)
         self.pi = PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
         self.envelope, self.bounds = safety_limits(config)
@@ -216,14 +217,16 @@ class FlexibleJointController:
         x1, x2, x3, x4 = x.tolist()
         self.envelope.check_values(x1, x2, x3, x4)
         nominal = self.config.nominal
+        terms = self._nominal_terms
+        if terms[0] is not nominal:  # the ratios of (7)-(8), once per set of nominal parameters
+            terms = self._nominal_terms = (
+                nominal,
+                nominal.gravity_term,
+                nominal.link_stiffness,
+                nominal.motor_stiffness,
+            )
         z_values, f = coordinates_and_drift(
-            x1,
-            x2,
-            x3,
-            x4,
-            gravity_term=nominal.gravity_term,
-            link_stiffness=nominal.link_stiffness,
-            motor_stiffness=nominal.motor_stiffness,
+            x1, x2, x3, x4, gravity_term=terms[1], link_stiffness=terms[2], motor_stiffness=terms[3]
         )
         # z1, z2 are x1, x2 (finite): z3, z4 and f are what can overflow.
         if not (math.isfinite(z_values[2]) and math.isfinite(z_values[3]) and math.isfinite(f)):
@@ -305,7 +308,7 @@ class FlexibleJointController:
             f_offset = f_measured if estimate is None else drift_term(x, c.nominal)
         adapt = t >= self.hold_estimates_until
         bias_step = None
-        if self.bias is not None and (c.accel_bias_gain > 0.0 or np.any(self.bias.w)):
+        if self.bias is not None and (c.accel_bias_gain > 0.0 or self.bias.w.any()):
             # z3, z4 corrected by the learnt model error; its second derivative is a known part of z4'.
             bias_step = self.bias.propose(float(x[1]), z_values[2], t, dt, adapt=adapt)
             e_values[2] -= float(bias_step.delta3)
