@@ -308,7 +308,8 @@ class FlexibleJointController:
             f_offset = f_measured if estimate is None else drift_term(x, c.nominal)
         adapt = t >= self.hold_estimates_until
         bias_step = None
-        if self.bias is not None and (c.accel_bias_gain > 0.0 or self.bias.w.any()):
+        # count_nonzero: the test of w.any() (NaN counts) without the ufunc reduction, 0.5 against 1.5 us.
+        if self.bias is not None and (c.accel_bias_gain > 0.0 or np.count_nonzero(self.bias.w)):
             # z3, z4 corrected by the learnt model error; its second derivative is a known part of z4'.
             bias_step = self.bias.propose(float(x[1]), z_values[2], t, dt, adapt=adapt)
             e_values[2] -= float(bias_step.delta3)

@@ -120,10 +120,13 @@ OPTIONS = {
 }
 
 
-@pytest.mark.parametrize("name", OPTIONS)
+@pytest.mark.parametrize("name", [*OPTIONS, "learnt w_3, gain 0"])
 def test_the_fast_step_is_the_straightforward_step_bit_for_bit(name):
-    config = ControllerConfig(**OPTIONS[name])
+    config = ControllerConfig(**OPTIONS.get(name, {"basis_count": 21}))
     fast, plain = FlexibleJointController(config), FlexibleJointController(config)
+    if name == "learnt w_3, gain 0":  # a warm start's w_3 with adaptation off: the bias path still runs
+        w_3 = 1e-3 * np.random.default_rng(2).normal(size=21)
+        fast.bias.w, plain.bias.w = w_3.copy(), w_3.copy()
     rig = SimulatedRig(RigConfig(period=1e-4, noise_std=1e-4))
     saturated = 0
     for k in range(1500):
