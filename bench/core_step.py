@@ -11,14 +11,16 @@ two axpy updates (w_f, w_m), timed in the same run. Two more lines say where the
 - the plant's cost per RK4 sub-step and per period, from the 0.1 ms (4 sub-steps) and 1 ms
   (40 sub-steps) periods: a period is its sub-steps' Python float arithmetic.
 
-Prints microseconds per call and the ratios.
+Prints microseconds per call and the ratios. ``--pieces`` prints instead where one step's time
+goes (each piece of the step timed alone on a warmed controller).
 
-    .venv/bin/python bench/core_step.py
+    .venv/bin/python bench/core_step.py [--pieces]
 """
 
 from __future__ import annotations
 
 import math
+import sys
 import timeit
 
 import numpy as np
@@ -86,7 +88,56 @@ def step_us(n: int) -> float:
     return best_us(step, 5000)
 
 
+def pieces(n: int) -> None:
+    """Each piece of one step (asmc, fourier, n terms) timed alone, best of 7."""
+    controller = FlexibleJointController(ControllerConfig(basis_count=n, gamma_f=1e3, gamma_m=1e-9))
+    x = np.array([0.1, 0.0, 0.1, 0.0])
+    state = {"t": 0.0}
+
+    def step():
+        state["t"] += 1e-4
+        controller.step(x, state["t"])
+
+    for _ in range(100):
+        step()
+    checked = controller.check_state(x)
+
+    def step_checked():
+        state["t"] += 1e-4
+        controller.step(checked, state["t"])
+
+    law, bias, reference = controller.law, controller.bias, controller.reference
+    assert bias is not None and reference is not None
+    e = [0.01, 0.02, 0.03, 0.04]
+    b = law.basis.evaluate(0.3)
+    k = law.kernel_step(e, 1.0, 0.3, 1e-4, f_offset=0.0, u_prev=0.0, adapt=True)
+    for name, stmt in (
+        ("step (x unchecked: check_state inside)", step),
+        ("step of a checked state (the node's path)", step_checked),
+        ("  check_state", lambda: controller.check_state(x)),
+        ("  reference.derivative_values", lambda: reference.derivative_values(0.3)),
+        (
+            "  law.kernel_step (all of the law)",
+            lambda: law.kernel_step(e, 1.0, 0.3, 1e-4, f_offset=0.0, u_prev=0.0, adapt=True),
+        ),
+        ("    basis.evaluate_unchecked", lambda: law.basis.evaluate_unchecked(0.3)),
+        ("    b @ b", lambda: float(b @ b)),
+        (
+            "  bounds.check",
+            lambda: controller.bounds.check(w_f=k.w_f, w_m=k.w_m, integral_term=1e-9, period=2.0, w_3=None, xi=None),
+        ),
+        ("  np.count_nonzero(bias.w)", lambda: np.count_nonzero(bias.w)),
+        ("  np.array(yd), np.array(e)", lambda: (np.array([*e, 1.0]), np.array(e))),
+    ):
+        print(f"{name:52s} {best_us(stmt, 5000):9.2f}")
+
+
 def main() -> None:
+    if "--pieces" in sys.argv[1:]:
+        for n in (300, 31):
+            print(f"n = {n}: us")
+            pieces(n)
+        return
     x = np.array([0.1, 0.0, 0.1, 0.0])
     integrator_1 = PlantIntegrator(PlantParameters(), period=1e-4)
     integrator_10 = PlantIntegrator(PlantParameters(), period=1e-3)
