@@ -105,7 +105,10 @@ def clip(value: Numbers, low: Numbers, high: Numbers) -> Numbers:
     """``value`` limited to [low, high]: builtins for one number (fast), numpy for a batch."""
     if isinstance(value, np.ndarray):
         return np.minimum(np.maximum(value, low), high)
-    return max(low, min(high, value))
+    # max(low, min(high, value)) written out, to the same result (a NaN gives high, ties keep the
+    # bound, as the builtins, which keep their first argument unless another is strictly past it).
+    limited = value if value < high else high
+    return limited if limited > low else low
 
 
 def _not(flag: Numbers) -> Numbers:

@@ -162,3 +162,19 @@ def test_an_estimate_past_its_bound_restarts_the_controller():
         for k in range(1, 100):
             controller.step(np.array([0.5, 0.0, 0.5, 0.0]), k * 1e-4)
     assert not controller.started
+
+
+def test_clip_on_floats_is_the_builtins_to_the_sign_of_zero():
+    """law.clip writes max(low, min(high, v)) out with comparisons (issue 12): the same result for
+    every triple of special values, NaN and signed zeros in any place."""
+    import itertools
+
+    from fjr_control.core.law import clip
+
+    values = [-math.inf, -2.0, -1.0, -0.5, -0.0, 0.0, 0.5, 1.0, 2.0, math.inf, math.nan]
+    for v, low, high in itertools.product(values, repeat=3):
+        expected, got = max(low, min(high, v)), clip(v, low, high)
+        if math.isnan(expected):
+            assert math.isnan(got), (v, low, high)
+        else:
+            assert got == expected and math.copysign(1.0, got) == math.copysign(1.0, expected), (v, low, high, got)
