@@ -20,9 +20,12 @@ period ``summary`` gives the figures and a level. The thresholds (doc/interfaces
 from __future__ import annotations
 
 import math
+from array import array
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 STEP_TIME_WARN = 0.5  # of the median stamp interval
 SATURATED_WARN = 0.2  # share of the period's steps
@@ -32,12 +35,27 @@ ESTIMATE_WARN = 0.1  # of the bound of core/safety.py (it trips at 1)
 OK, WARN = 0, 1
 
 
+def percentile(values: Sequence[float] | npt.NDArray[np.float64], q: float) -> float:
+    """The q-quantile (0 <= q <= 1) of ``values``, linear between the closest ranks (np.percentile's default).
+
+    By a partition, not np.percentile: this runs inside a 1 ms control period, where np.percentile
+    costs ~0.2 ms a call and ~40 ms the first time (it imports numpy.ma).
+    """
+    data = np.asarray(values, dtype=np.float64)
+    rank = q * (data.size - 1)
+    low = math.floor(rank)
+    high = min(low + 1, data.size - 1)
+    part = np.partition(data, (low, high))
+    return float(part[low] + (part[high] - part[low]) * (rank - low))
+
+
 @dataclass
 class HealthWindow:
     """Per-period accumulators; ``summary`` reads them and starts the next period."""
 
-    step_times: list[float] = field(default_factory=list)  # s, wall time of each state's callback
-    stamps: list[float] = field(default_factory=list)  # s, of the states stepped on
+    # array('d'): an append as cheap as a list's, and read by numpy without a conversion.
+    step_times: array[float] = field(default_factory=lambda: array("d"))  # s, wall time of each state's callback
+    stamps: array[float] = field(default_factory=lambda: array("d"))  # s, of the states stepped on
     steps: int = 0
     saturated: int = 0
     max_deflection: float = 0.0  # rad, |x1 - x3|
@@ -58,11 +76,11 @@ class HealthWindow:
         self, *, period: float, deflection_limit: float, estimates: dict[str, float], ratios: dict[str, float]
     ) -> tuple[int, list[str], dict[str, str]]:
         """(level, reasons for a WARN, values as strings) of the period that ends now; then reset."""
-        times = np.array(self.step_times) if self.step_times else np.zeros(1)
-        p50, p99 = (float(v) for v in np.percentile(times, [50, 99]))
-        intervals = np.diff(self.stamps) if len(self.stamps) > 1 else np.zeros(0)
+        times = np.frombuffer(self.step_times) if self.step_times else np.zeros(1)
+        p50, p99 = percentile(times, 0.5), percentile(times, 0.99)
+        intervals = np.diff(np.frombuffer(self.stamps)) if len(self.stamps) > 1 else np.zeros(0)
         intervals = intervals[intervals > 0.0]
-        interval = float(np.median(intervals)) if intervals.size else math.nan
+        interval = percentile(intervals, 0.5) if intervals.size else math.nan
         share = self.saturated / self.steps if self.steps else 0.0
         reasons = []
         if self.steps and math.isfinite(interval) and p99 > STEP_TIME_WARN * interval:
@@ -87,8 +105,9 @@ class HealthWindow:
             **{k: f"{v:.6g}" for k, v in estimates.items()},
             **{f"{k}_of_bound": f"{v:.3g}" for k, v in ratios.items()},
         }
-        self.step_times.clear()
-        self.stamps.clear()
+        # New arrays: the old ones may still be viewed by numpy (an array in use cannot shrink).
+        self.step_times = array("d")
+        self.stamps = array("d")
         self.steps = self.saturated = 0
         self.max_deflection = self.max_s = 0.0
         return (WARN if reasons else OK), reasons, values

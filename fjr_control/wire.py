@@ -455,6 +455,61 @@ def decode_float64_multiarray(raw: bytes) -> Float64MultiArrayData:
     return Float64MultiArrayData(tuple(dims), data_offset, r.doubles())
 
 
+class DiagnosticStatusData(NamedTuple):
+    """A diagnostic_msgs/DiagnosticStatus as plain values: level 0 OK, 1 WARN, 2 ERROR, 3 STALE."""
+
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: tuple[tuple[str, str], ...]  # (key, value) pairs
+
+
+def encode_diagnostic_array(
+    stamp: Stamp, status: Sequence[DiagnosticStatusData], *, frame_id: str = "", little: bool = _NATIVE_LITTLE
+) -> bytes:
+    """The plain CDR of a diagnostic_msgs/DiagnosticArray (header, status[]).
+
+    The controller's once-a-second report: built from message objects it cost 0.5-1.5 ms of a 1 ms
+    period (and 15-40 ms the first time, loading the type support), long enough to miss periods.
+    """
+    w = _Writer(little)
+    w.put("iI", stamp.sec, stamp.nanosec)
+    w.string(frame_id)
+    w.put("I", len(status))
+    for item in status:
+        w.put("B", item.level)
+        w.string(item.name)
+        w.string(item.message)
+        w.string(item.hardware_id)
+        w.put("I", len(item.values))
+        for key, value in item.values:
+            w.string(key)
+            w.string(value)
+    return bytes(w.buf)
+
+
+def decode_diagnostic_array(raw: bytes) -> tuple[Stamp, str, tuple[DiagnosticStatusData, ...]]:
+    """(stamp, frame_id, status) of a diagnostic_msgs/DiagnosticArray from its plain CDR; CdrError if not one."""
+    r = _Reader(raw)
+    sec, nanosec = r.get("iI")
+    frame_id = r.string()
+    status = []
+    for _ in range(_count(r, raw, "statuses")):
+        (level,) = r.get("B")
+        name, message, hardware_id = r.string(), r.string(), r.string()
+        values = tuple((r.string(), r.string()) for _ in range(_count(r, raw, "key-values")))
+        status.append(DiagnosticStatusData(level, name, message, hardware_id, values))
+    return Stamp(sec, nanosec), frame_id, tuple(status)
+
+
+def _count(r: _Reader, raw: bytes, what: str) -> int:
+    (count,) = r.get("I")
+    if count > len(raw):
+        raise CdrError(f"CDR sequence of {count} {what} in {len(raw)} bytes")
+    return int(count)
+
+
 def encode_clock(sec: int, nanosec: int, *, little: bool = _NATIVE_LITTLE) -> bytes:
     """The plain CDR of a rosgraph_msgs/Clock."""
     w = _Writer(little)

@@ -34,7 +34,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
@@ -78,6 +78,7 @@ _FAULTS = (
 )
 # Faults that mean the controller itself failed, not its input: ERROR on diagnostics.
 _ERRORS = frozenset(("estimate_bound", "step_error", "callback_error"))
+OK, WARN, ERROR = 0, 1, 2  # diagnostic_msgs/DiagnosticStatus levels
 
 
 class ControllerNode(LifecycleNode):
@@ -130,7 +131,9 @@ class ControllerNode(LifecycleNode):
         )
         # Steady clock: a paused sim clock must not silence the fault report.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
+        self._last_state_at = -math.inf  # perf_counter s of the last state taken
+        self._diagnostics_due = False  # a report waits for the next command to go out
+        self.create_timer(DIAGNOSTICS_PERIOD, self._diagnostics_tick, clock=steady)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         if self._values["autostart"]:
@@ -353,7 +356,7 @@ class ControllerNode(LifecycleNode):
         self.faults["callback_error"] += 1
 
     def _on_state(self, raw: bytes) -> None:
-        started = time.perf_counter()
+        started = self._last_state_at = time.perf_counter()
         try:
             msg = self._states.read(raw)
         except wire.CdrError as exc:
@@ -365,6 +368,8 @@ class ControllerNode(LifecycleNode):
             self._fault("step_error", f"control step failed: {format_exception(exc)}; zero effort")
             self._publish_command(wire.Stamp(msg.sec, msg.nanosec), 0.0)
         self.health.callback(time.perf_counter() - started)
+        if self._diagnostics_due:  # the command is out: the rest of the period is free
+            self._publish_diagnostics()
 
     def _control(self, msg: wire.JointStateData) -> None:
         """One state: checked completely before the stamp rules or the law see it."""
@@ -454,35 +459,46 @@ class ControllerNode(LifecycleNode):
         if self.controller is not None:
             self.controller.restart()
 
+    def _diagnostics_tick(self) -> None:
+        """Once a DIAGNOSTICS_PERIOD: report now if no state is coming, else after the next command.
+
+        While states flow the report waits for the next state's command to go out: built at an
+        arbitrary point of a period it would delay the state that arrives meanwhile.
+        """
+        if time.perf_counter() - self._last_state_at < DIAGNOSTICS_PERIOD:
+            self._diagnostics_due = True
+        else:
+            self._publish_diagnostics()
+
     def _publish_diagnostics(self) -> None:
         """The fault counters; WARN while new faults came in the last period."""
-        status = DiagnosticStatus(name=f"{self.get_name()}: input", hardware_id=self.get_name())
+        self._diagnostics_due = False
         fresh = {k: v - self._reported[k] for k, v in self.faults.items() if v != self._reported[k]}
         self._reported = dict(self.faults)
         if _ERRORS.intersection(fresh) or self.implausible.tripped:
-            status.level = DiagnosticStatus.ERROR
+            level = ERROR
         else:
-            status.level = DiagnosticStatus.WARN if fresh else DiagnosticStatus.OK
+            level = WARN if fresh else OK
         lifecycle = current_state(self)
         tripped = "disarmed by implausible states until activated again; " if self.implausible.tripped else ""
-        status.message = tripped + (
+        message = tripped + (
             "faults in the last period: " + ", ".join(f"{k} {v}" for k, v in fresh.items())
             if fresh
             else (("armed" if self.enabled else "disarmed") if lifecycle == "active" else lifecycle)
         )
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in self.counters().items()]
-        status.values.append(KeyValue(key="armed", value=str(self.enabled).lower()))
-        status.values.append(KeyValue(key="lifecycle_state", value=lifecycle))
-        status.values.append(KeyValue(key="envelope_disarmed", value=str(self.implausible.tripped).lower()))
-        msg = DiagnosticArray(status=[status, self._health_status(lifecycle)])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diagnostics_pub.publish(msg)
+        values = [(k, str(v)) for k, v in self.counters().items()]
+        values.append(("armed", str(self.enabled).lower()))
+        values.append(("lifecycle_state", lifecycle))
+        values.append(("envelope_disarmed", str(self.implausible.tripped).lower()))
+        name = self.get_name()
+        status = wire.DiagnosticStatusData(level, f"{name}: input", message, name, tuple(values))
+        stamp = wire.Stamp(*wire.ns_stamp(self.get_clock().now().nanoseconds))
+        self._diagnostics_pub.publish(wire.encode_diagnostic_array(stamp, (status, self._health_status(lifecycle))))
 
-    def _health_status(self, lifecycle: str) -> DiagnosticStatus:
+    def _health_status(self, lifecycle: str) -> wire.DiagnosticStatusData:
         """Step rate and time, saturation, deflection, |s|, the estimates (fjr_control/health.py)."""
         now = time.monotonic()
         period, self._health_since = now - self._health_since, now
-        status = DiagnosticStatus(name=f"{self.get_name()}: health", hardware_id=self.get_name())
         controller = self.controller
         estimates: dict[str, float] = {}
         ratios: dict[str, float] = {}
@@ -506,12 +522,10 @@ class ControllerNode(LifecycleNode):
         level, reasons, values = self.health.summary(
             period=max(period, 1e-9), deflection_limit=limit, estimates=estimates, ratios=ratios
         )
-        status.level = DiagnosticStatus.WARN if level else DiagnosticStatus.OK
-        status.message = "; ".join(reasons) if reasons else ("healthy" if lifecycle == "active" else lifecycle)
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        status.values.append(KeyValue(key="lifecycle_state", value=lifecycle))
-        status.values.append(KeyValue(key="process", value=self.process_report))
-        return status
+        message = "; ".join(reasons) if reasons else ("healthy" if lifecycle == "active" else lifecycle)
+        pairs = (*values.items(), ("lifecycle_state", lifecycle), ("process", self.process_report))
+        name = self.get_name()
+        return wire.DiagnosticStatusData(WARN if level else OK, f"{name}: health", message, name, pairs)
 
     def _publish_command(self, stamp: wire.Stamp, u: float) -> None:
         if self._command_pub is None:

@@ -9,6 +9,7 @@ log line, and the controller's health status carries the same text.
 from __future__ import annotations
 
 import os
+from typing import Any
 
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.experimental.events_executor import EventsExecutor
@@ -16,21 +17,46 @@ from rclpy.experimental.events_executor import EventsExecutor
 from fjr_control.parameters import ProcessSettings
 
 
+def threads() -> list[int]:
+    """The ids of this process's threads (Linux: /proc/self/task); just this one elsewhere."""
+    try:
+        return sorted(int(tid) for tid in os.listdir("/proc/self/task"))
+    except OSError:
+        return [0]
+
+
 def apply(settings: ProcessSettings) -> list[str]:
-    """Pin and prioritise this process as ``settings`` ask; what the OS refused, one phrase each."""
+    """Pin and prioritise every thread of this process as ``settings`` ask; what the OS refused, one phrase each.
+
+    Every thread, not only the caller: by the time the node exists the middleware has started its own
+    (Fast DDS's receive and event threads), and a message waits on them before the executor sees it.
+    Linux applies both settings per thread; threads started later inherit them from their creator.
+    """
     refused: list[str] = []
     cpus = settings.cpus
+    tids = threads()
     if cpus:
         try:
-            os.sched_setaffinity(0, cpus)
+            for tid in tids:
+                _each_thread(os.sched_setaffinity, tid, cpus)
         except OSError as exc:
             refused.append(f"cpu_affinity {settings.cpu_affinity!r} refused ({exc.strerror or exc})")
     if settings.sched_priority:
+        param = os.sched_param(settings.sched_priority)
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.sched_priority))
+            for tid in tids:
+                _each_thread(os.sched_setscheduler, tid, os.SCHED_FIFO, param)
         except OSError as exc:
             refused.append(f"SCHED_FIFO priority {settings.sched_priority} refused ({exc.strerror or exc})")
     return refused
+
+
+def _each_thread(call: Any, tid: int, *args: Any) -> None:
+    """``call(tid, *args)``; a thread that has ended meanwhile (ESRCH) is no refusal."""
+    try:
+        call(tid, *args)
+    except ProcessLookupError:
+        pass
 
 
 def describe(settings: ProcessSettings, refused: list[str]) -> str:

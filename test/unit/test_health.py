@@ -2,9 +2,19 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from fjr_control.health import DEFLECTION_WARN, ESTIMATE_WARN, OK, SATURATED_WARN, STEP_TIME_WARN, WARN, HealthWindow
+from fjr_control.health import (
+    DEFLECTION_WARN,
+    ESTIMATE_WARN,
+    OK,
+    SATURATED_WARN,
+    STEP_TIME_WARN,
+    WARN,
+    HealthWindow,
+    percentile,
+)
 
 
 def window(n=100, *, step_time=1e-4, period=1e-3, saturated=0, deflection=0.0):
@@ -59,3 +69,12 @@ def test_each_threshold(build, kw, warn, word):
     level, reasons, _ = summary(window(**build), **kw)
     assert (level == WARN) is warn
     assert any(word in r for r in reasons) is warn
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 10, 999, 1000])
+def test_percentile_is_numpys_linear_percentile(n):
+    rng = np.random.default_rng(n)
+    for data in (rng.exponential(1e-4, n), np.round(rng.normal(0.0, 1.0, n), 1)):  # ties in the second
+        ordered = sorted(data.tolist())
+        for q in (0.0, 0.01, 0.5, 0.99, 1.0):
+            assert percentile(ordered, q) == pytest.approx(np.percentile(data, 100 * q), rel=1e-12, abs=1e-300)

@@ -38,12 +38,27 @@ def test_both_nodes_have_the_process_parameters_read_only():
 
 
 CHILD = """
-import os, sys
+import os, sys, threading
 from fjr_control.parameters import ProcessSettings
 from fjr_control.ros import process
+# A thread started before the settings, as the middleware's are: it must get them too.
+started, stop = threading.Event(), threading.Event()
+def other():
+    started.tid = threading.get_native_id()
+    started.set()
+    stop.wait()
+thread = threading.Thread(target=other)
+thread.start()
+started.wait(10)
 settings = ProcessSettings(cpu_affinity=sys.argv[1], sched_priority=int(sys.argv[2]))
 refused = process.apply(settings)
-print(repr((refused, sorted(os.sched_getaffinity(0)), os.sched_getscheduler(0), process.describe(settings, refused))))
+tid = started.tid
+assert tid in process.threads() and threading.get_native_id() in process.threads()
+seen = [(sorted(os.sched_getaffinity(t)), os.sched_getscheduler(t)) for t in (0, tid)]
+stop.set()
+thread.join()
+assert seen[0] == seen[1], seen  # the other thread got what this one got
+print(repr((refused, *seen[0], process.describe(settings, refused))))
 """
 
 

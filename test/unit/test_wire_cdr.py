@@ -229,3 +229,75 @@ def test_truncated_or_foreign_bytes_give_cdr_error():
     with pytest.raises(wire.CdrError):
         wire.decode_joint_state(bytes(huge))
     assert issubclass(wire.CdrError, ValueError)
+
+
+DIAGNOSTIC_CASES = [
+    # (sec, nanosec, frame_id, [(level, name, message, hardware_id, [(key, value), ...]), ...])
+    (0, 0, "", []),
+    (12, 34, "", [(0, "fjr_controller: input", "armed", "fjr_controller", [])]),
+    (
+        1_700_000_000,
+        999_999_999,
+        "rig",
+        [
+            (1, "a: input", "faults in the last period: bad_state 3", "a", [("bad_state", "3"), ("armed", "true")]),
+            (2, "a: health", "", "", [("step_rate", "1000"), ("process", "executor events; ünïcode"), ("", "")]),
+            (3, "b", "stale", "hw", [("k" * 17, "v" * 3)]),
+        ],
+    ),
+]
+
+
+def diagnostic_msg(sec, nanosec, frame, statuses):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    msg = DiagnosticArray()
+    msg.header.stamp = Time(sec=sec, nanosec=nanosec)
+    msg.header.frame_id = frame
+    msg.status = [
+        DiagnosticStatus(
+            level=bytes([level]),
+            name=name,
+            message=text,
+            hardware_id=hw,
+            values=[KeyValue(key=k, value=v) for k, v in kv],
+        )
+        for level, name, text, hw, kv in statuses
+    ]
+    return msg
+
+
+def diagnostic_data(statuses):
+    return [wire.DiagnosticStatusData(level, name, text, hw, tuple(kv)) for level, name, text, hw, kv in statuses]
+
+
+@pytest.mark.parametrize("little", [True, False])
+@pytest.mark.parametrize("case", DIAGNOSTIC_CASES)
+def test_diagnostic_array(case, little):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    sec, nanosec, frame, statuses = case
+    raw = wire.encode_diagnostic_array(
+        wire.Stamp(sec, nanosec), diagnostic_data(statuses), frame_id=frame, little=little
+    )
+    msg = diagnostic_msg(*case)
+    if little == wire._NATIVE_LITTLE:
+        assert same_bytes(raw, serialization.serialize_message(msg))
+    back = serialization.deserialize_message(raw, DiagnosticArray)
+    assert (back.header.stamp.sec, back.header.stamp.nanosec, back.header.frame_id) == (sec, nanosec, frame)
+    got = [
+        (
+            s.level[0] if isinstance(s.level, bytes) else s.level,
+            s.name,
+            s.message,
+            s.hardware_id,
+            [(kv.key, kv.value) for kv in s.values],
+        )
+        for s in back.status
+    ]
+    assert got == [(level, name, text, hw, list(kv)) for level, name, text, hw, kv in statuses]
+    stamp, frame_id, decoded = wire.decode_diagnostic_array(raw)
+    assert (stamp, frame_id, list(decoded)) == ((sec, nanosec), frame, diagnostic_data(statuses))
+    for end in range(len(raw)):
+        with pytest.raises(wire.CdrError):
+            wire.decode_diagnostic_array(raw[:end])
