@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 import re
+import signal
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -20,14 +22,16 @@ def run_controller_and_sim(
     timeout: float,
     node_args: tuple[str, ...] = (),
     sim_args: tuple[str, ...] = (),
+    controller: tuple[str, ...] = (),
 ) -> Any:
     """Both nodes on ``config`` for ``duration`` s of simulated time; the JSON after ``summary`` in the sim's log.
 
-    ``node_args``: more ROS arguments for both nodes (``-p executor:=single``), ``sim_args`` for the sim only.
+    ``node_args``: more ROS arguments for both nodes (``-p executor:=single``), ``sim_args`` for the sim only;
+    ``controller``: the command that stands in for fjr_controller (default: fjr_controller itself).
     """
     args = ["--ros-args", "--params-file", str(config), *node_args]
-    controller = subprocess.Popen(
-        [str(find_executable("fjr_controller")), *args],
+    process = subprocess.Popen(
+        [*(controller or (str(find_executable("fjr_controller")),)), *args],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -43,8 +47,12 @@ def run_controller_and_sim(
             check=True,
         )
     finally:
-        controller.terminate()
-        controller.wait(timeout=10)
+        process.terminate()
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)  # its own session (start_new_session)
+            process.wait()
     match = re.search(summary + r".*?; (\{.*\})", out.stdout + out.stderr)
     if not match:
         raise RuntimeError(f"no summary in the sim's output:\n{out.stdout}{out.stderr}")
