@@ -279,4 +279,7 @@ RECORDER_SPECS: tuple[ParamSpec, ...] = (
         low=0.0,
         read_only=True,
     ),
+    # Its process as the other nodes': with the SingleThreadedExecutor, taking a message cost the recorder
+    # ~145 us, most of a core at 1 kHz with four topics (doc/benchmarks.md, "The recorder's executor").
+    *specs(ProcessSettings),
 )

@@ -40,7 +40,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from fjr_control import wire
 from fjr_control.bag.writer import BagWriteError, BagWriter
 from fjr_control.core.errors import FjrError
-from fjr_control.parameters import RECORDER_SPECS
+from fjr_control.parameters import RECORDER_SPECS, process_settings
 from fjr_control.ros.params import declare_specs, descriptor, plain
 from fjr_control.ros.runtime import logger, run
 from fjr_control.ros.wire import message_class, offered_qos, qos_profile
@@ -92,6 +92,7 @@ class RecorderNode(Node):
         # The one check of each value (declare_specs only declares): the recorder has no config class.
         declared = declare_specs(self, specs)
         values = {spec.name: spec.check(declared[spec.name]) for spec in specs}
+        self.process = process_settings(values)  # applied by the runtime (ros/process.py)
         given = plain(self.declare_parameter("topics", topics_spec.default, descriptor(topics_spec)).value)
         topics = [str(t) for t in given]
         if not topics or any(not t for t in topics):

@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from fjr_control.core.errors import InvalidArgumentError
-from fjr_control.parameters import CONTROLLER_SPECS, SIM_SPECS, ProcessSettings, process_settings
+from fjr_control.parameters import CONTROLLER_SPECS, RECORDER_SPECS, SIM_SPECS, ProcessSettings, process_settings
 
 
 @pytest.mark.parametrize(
@@ -30,8 +30,8 @@ def test_out_of_range_process_values_are_refused(values):
         process_settings(values)
 
 
-def test_both_nodes_have_the_process_parameters_read_only():
-    for table in (CONTROLLER_SPECS, SIM_SPECS):
+def test_every_node_has_the_process_parameters_read_only():
+    for table in (CONTROLLER_SPECS, SIM_SPECS, RECORDER_SPECS):
         specs = {spec.name: spec for spec in table}
         for name in ("executor", "cpu_affinity", "sched_priority"):
             assert specs[name].read_only and specs[name].description
