@@ -348,6 +348,11 @@ class _Writer:
         return at
 
 
+# A compiled struct and the alignment of its first item, per byte order and format (the analysis reads
+# 10^6 messages: compiling them per field doubled its decode time).
+_FORMATS: dict[str, tuple[struct.Struct, int]] = {}
+
+
 class _Reader:
     """Reads aligned CDR fields from bytes; CdrError past the end or on a bad string."""
 
@@ -358,12 +363,19 @@ class _Reader:
         self.order = "<" if raw[1] == 1 else ">"
 
     def get(self, fmt: str) -> tuple[Any, ...]:
-        self.pos += -(self.pos - _CDR_HEADER) % struct.calcsize(fmt.lstrip("0123456789")[0])
+        key = self.order + fmt
+        compiled = _FORMATS.get(key)
+        if compiled is None:
+            compiled = (struct.Struct(key), struct.calcsize(fmt.lstrip("0123456789")[0]))
+            if len(_FORMATS) < 256:  # the formats of our types, and sequence lengths seen
+                _FORMATS[key] = compiled
+        layout, alignment = compiled
+        self.pos += -(self.pos - _CDR_HEADER) % alignment
         try:
-            values = struct.unpack_from(self.order + fmt, self.raw, self.pos)
+            values = layout.unpack_from(self.raw, self.pos)
         except struct.error as exc:
             raise CdrError(f"CDR message too short at byte {self.pos}") from exc
-        self.pos += struct.calcsize(fmt)
+        self.pos += layout.size
         return values
 
     def string(self) -> str:
