@@ -20,7 +20,7 @@ import yaml
 
 from fjr_control.batch.loop import Member, run_members
 from fjr_control.scenario import load_scenario
-from fjr_control.tuning import SEARCH_SPACE, ros_name, score, trial_members
+from fjr_control.tuning import SEARCH_SPACE, score, trial_members
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 SCENARIOS = ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_load.yaml", "rig_1khz_noisy.yaml")
@@ -29,7 +29,8 @@ DURATION, WINDOW = 8.0, 2.0
 
 def main(params_path: str) -> None:
     values = yaml.safe_load(Path(params_path).read_text())["fjr_controller"]["ros__parameters"]
-    tuned = {k.field: float(values[ros_name(k.field)]) for k in SEARCH_SPACE}
+    # Every value of the file (the gains, and the basis if it was searched), by ROS name.
+    tuned = dict(values)
     scenarios = [load_scenario(CONFIG / name) for name in SCENARIOS]
     members = []
     for sc in scenarios:

@@ -12,6 +12,12 @@ N m/s); the constraints (each feasible when <= 0) are no divergence, no
 more than a share of clipped commands over the window (the effort stays
 inside the limit; a quantised differenced velocity clips ~4 % of the steps of
 today's rig gains) and the chatter bound.
+
+The basis count and period may be searched too, as a categorical over a few
+candidates (``Basis``, ``COUNT@PERIOD``): they fix the shape of a batch, so a
+round's members with different ones run as separate batches (``group_key``
+of fjr_control/batch/loop.py); the first scenario's own basis is always a
+candidate (the first), so trial 0 is the file's controller.
 """
 
 from __future__ import annotations
@@ -48,6 +54,58 @@ SEARCH_SPACE = (
     Knob("adaptation_leakage", 0.01, 1.0, log=True),
 )
 ROS_NAMES = dict(field_specs(ControllerConfig))
+BASIS = "basis"  # the name of the categorical basis parameter in a trial
+
+
+@dataclass(frozen=True)
+class Basis:
+    """A candidate basis: ``count`` functions over ``period`` s (each candidate is its own batch)."""
+
+    count: int
+    period: float  # s
+
+    @property
+    def label(self) -> str:
+        """``COUNT@PERIOD`` (the period's repr: it parses back to the same float), as Optuna stores the choice."""
+        return f"{self.count}@{self.period!r}"
+
+
+def parse_basis(text: str) -> Basis:
+    """``COUNT@PERIOD``, the period in s or as ``2pi/W`` with W in rad/s (``117@2pi/1.3``)."""
+    count_text, sep, period_text = text.partition("@")
+    try:
+        count = int(count_text)
+        if period_text.startswith("2pi/"):
+            period = 2.0 * math.pi / float(period_text[4:])
+        else:
+            period = float(period_text)
+    except (ValueError, ZeroDivisionError) as exc:
+        raise InvalidArgumentError(f"a basis is COUNT@PERIOD (e.g. 31@1.2566 or 117@2pi/1.3), got {text!r}") from exc
+    if not sep or count < 1 or not (math.isfinite(period) and period > 0.0):
+        raise InvalidArgumentError(f"a basis is COUNT@PERIOD with COUNT >= 1 and PERIOD > 0 s, got {text!r}")
+    return Basis(count, period)
+
+
+def basis_of(config: ControllerConfig) -> Basis:
+    return Basis(config.basis_count, config.basis_period)
+
+
+def basis_candidates(own: Basis, extra: Sequence[Basis]) -> list[Basis]:
+    """The scenario's own basis first, then the others (by label, without repeats)."""
+    out = [own]
+    for b in extra:
+        if b.label not in {c.label for c in out}:
+            out.append(b)
+    return out
+
+
+def trial_values(params: dict[str, Any]) -> dict[str, Any]:
+    """A trial's config values by field name: the gains, and basis_count / basis_period if the basis was searched."""
+    values: dict[str, Any] = {k.field: float(params[k.field]) for k in SEARCH_SPACE}
+    if BASIS in params:
+        basis = parse_basis(str(params[BASIS]))
+        values["basis_count"], values["basis_period"] = basis.count, basis.period
+    return values
 
 
 def ros_name(field: str) -> str:
@@ -79,14 +137,17 @@ def perturbed_rigs(scenario: Scenario, *, perturbations: int, model_error: float
 
 
 def trial_members(
-    gains: dict[str, float],
+    gains: dict[str, Any],
     scenarios: Sequence[Scenario],
     *,
     perturbations: int,
     model_error: float,
     angle_noise: float = 0.25,
 ) -> list[Member]:
-    """The members one trial is scored on, scenario by scenario, in the order of ``perturbed_rigs``."""
+    """The members one trial is scored on, scenario by scenario, in the order of ``perturbed_rigs``.
+
+    ``gains``: config values by field or ROS name (``trial_values``: the gains, maybe the basis).
+    """
     out = []
     for scenario in scenarios:
         controller = scenario.controller.with_values(**gains)

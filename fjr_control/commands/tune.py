@@ -3,14 +3,16 @@
     fjr tune SCENARIO... [--budget N] [--batch B] [--output FILE.yaml] [--report DIR]
                          [--scheduler ADDRESS] [--storage URL] [--study NAME] [--seed S]
                          [--perturbations K] [--model-error F] [--max-chatter C] [--max-clipped P]
-                         [--duration S] [--window S]
+                         [--duration S] [--window S] [--basis COUNT@PERIOD ...]
 
 Optuna's ask-and-tell (a constrained multi-objective TPE sampler): each
 round asks ``--batch`` trials, scores all of them in one batched run
 (fjr_control/batch/: every trial x scenario x perturbation is a member; on the
 Dask cluster at ``--scheduler`` if given) and tells the results. What a trial
 is scored on and the constraints: fjr_control/tuning.py. The first trial is the
-first scenario's own gains, so the report compares with them. The study lives
+first scenario's own gains, so the report compares with them. ``--basis``
+(repeatable) adds candidate bases to a categorical choice beside the gains;
+the first scenario's own basis is always one. The study lives
 in ``--storage`` (default: DIR/study.db with --report, else in memory): run
 the same command again and it resumes, up to ``--budget`` trials in all.
 
@@ -37,7 +39,20 @@ from fjr_control.batch.engine import evaluate
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.validation import positive
 from fjr_control.scenario import Scenario, load_scenario
-from fjr_control.tuning import SEARCH_SPACE, gains_of, pareto_front, ros_name, score, trial_members
+from fjr_control.tuning import (
+    BASIS,
+    SEARCH_SPACE,
+    Basis,
+    basis_candidates,
+    basis_of,
+    gains_of,
+    pareto_front,
+    parse_basis,
+    ros_name,
+    score,
+    trial_members,
+    trial_values,
+)
 
 STUDY = "fjr-tune"
 CONSTRAINTS = ("diverged", "clipped", "chatter")
@@ -63,8 +78,12 @@ def _study(storage: str | None, name: str, seed: int) -> Any:
     )
 
 
-def _suggest(trial: Any) -> dict[str, float]:
-    return {k.field: trial.suggest_float(k.field, k.low, k.high, log=k.log) for k in SEARCH_SPACE}
+def _suggest(trial: Any, bases: list[Basis]) -> dict[str, Any]:
+    """The trial's config values by field name (the basis a categorical when there are candidates)."""
+    params: dict[str, Any] = {k.field: trial.suggest_float(k.field, k.low, k.high, log=k.log) for k in SEARCH_SPACE}
+    if len(bases) > 1:
+        params[BASIS] = trial.suggest_categorical(BASIS, [b.label for b in bases])
+    return trial_values(params)
 
 
 def tune(
@@ -83,18 +102,26 @@ def tune(
     duration: float = 8.0,
     window: float = 2.0,
     scheduler: str | None = None,
+    bases: tuple[Basis, ...] = (),
     log: Any = None,
 ) -> Any:
-    """Run the study up to ``budget`` finished trials; return it."""
+    """Run the study up to ``budget`` finished trials; return it.
+
+    ``bases``: candidate bases beside the first scenario's own (none: the basis is each file's).
+    """
     study = _study(storage, study_name, seed)
     done = [t for t in study.trials if t.state.is_finished()]
+    candidates = basis_candidates(basis_of(scenarios[0].controller), bases) if bases else []
     if not study.trials:
         # The scenario's own gains are the first trial: the hand-tuned point to beat.
         own = gains_of(scenarios[0].controller)
-        study.enqueue_trial({k.field: min(max(own[k.field], k.low), k.high) for k in SEARCH_SPACE})
+        first: dict[str, Any] = {k.field: min(max(own[k.field], k.low), k.high) for k in SEARCH_SPACE}
+        if len(candidates) > 1:
+            first[BASIS] = candidates[0].label
+        study.enqueue_trial(first)
     while len(done) < budget:
         trials = [study.ask() for _ in range(min(batch, budget - len(done)))]
-        gains = [_suggest(trial) for trial in trials]
+        gains = [_suggest(trial, candidates) for trial in trials]
         members = [
             m
             for g in gains
@@ -139,7 +166,7 @@ def chosen(study: Any) -> Any:
 
 def write_params(path: Path, trial: Any, *, command: str) -> None:
     """The chosen gains as a ROS 2 parameter file (fjr_controller section), the command in its header."""
-    params = {ros_name(k.field): float(trial.params[k.field]) for k in SEARCH_SPACE}
+    params = {ros_name(name): value for name, value in trial_values(trial.params).items()}
     header = (
         f"# Gains chosen by fjr tune (trial {trial.number}): worst RMS error {trial.values[0]:.4g} rad,\n"
         f"# worst command chatter {trial.values[1]:.4g} N m/s over its scenarios and perturbed plants.\n"
@@ -154,13 +181,18 @@ def write_report(directory: Path, study: Any, *, scenarios: list[Scenario], comm
     directory.mkdir(parents=True, exist_ok=True)
     trials = sorted((t for t in study.trials if t.values is not None), key=lambda t: t.number)
     names = [k.field for k in SEARCH_SPACE]
+    own_basis = basis_of(scenarios[0].controller)
     with open(directory / "trials.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["trial", *names, "worst_rms_error", "worst_chatter", "worst_clipped", "diverged", "feasible"])
+        writer.writerow(
+            ["trial", *names, "basis_count", "basis_period"]
+            + ["worst_rms_error", "worst_chatter", "worst_clipped", "diverged", "feasible"]
+        )
         for t in trials:
+            basis = parse_basis(t.params[BASIS]) if BASIS in t.params else own_basis
             writer.writerow(
-                [t.number, *(t.params[n] for n in names), *t.values, t.user_attrs["worst_clipped"]]
-                + [t.user_attrs["diverged"], _feasible(t)]
+                [t.number, *(t.params[n] for n in names), basis.count, basis.period, *t.values]
+                + [t.user_attrs["worst_clipped"], t.user_attrs["diverged"], _feasible(t)]
             )
     feasible = [t for t in trials if _feasible(t)]
     front = [feasible[i] for i in pareto_front([(t.values[0], t.values[1]) for t in feasible])]
@@ -175,6 +207,8 @@ def write_report(directory: Path, study: Any, *, scenarios: list[Scenario], comm
         lines.append("|---|---|---|")
         own = gains_of(scenarios[0].controller)
         lines.extend(f"| {ros_name(n)} | {best.params[n]:.4g} | {own[n]:.4g} |" for n in names)
+        chosen_basis = parse_basis(best.params[BASIS]) if BASIS in best.params else own_basis
+        lines.append(f"| basis (count@period s) | {chosen_basis.label} | {own_basis.label} |")
         lines.append("\nWorst RMS error per scenario (rad): chosen vs trial 0 (the scenario's own gains)\n")
         lines.append("| scenario | chosen | own gains |")
         lines.append("|---|---|---|")
@@ -242,6 +276,7 @@ def _tune(args: argparse.Namespace) -> int:
         duration=args.duration,
         window=args.window,
         scheduler=args.scheduler,
+        bases=tuple(parse_basis(b) for b in args.basis),
         log=sys.stdout,
     )
     best = chosen(study)
@@ -251,7 +286,7 @@ def _tune(args: argparse.Namespace) -> int:
     if best is None:
         print("no trial met the constraints: nothing chosen", file=sys.stderr)
         return 1
-    gains = ", ".join(f"{ros_name(k.field)} {best.params[k.field]:.4g}" for k in SEARCH_SPACE)
+    gains = ", ".join(f"{ros_name(name)} {value:.4g}" for name, value in trial_values(best.params).items())
     print(
         f"chosen trial {best.number}: worst RMS {best.values[0]:.3g} rad, chatter {best.values[1]:.3g} N m/s: {gains}"
     )
@@ -285,4 +320,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     sub.add_argument("--duration", type=float, default=8.0, help="simulated seconds per run (default 8)")
     sub.add_argument("--window", type=float, default=2.0, help="figures over the last WINDOW s (default 2)")
+    sub.add_argument(
+        "--basis",
+        action="append",
+        default=[],
+        metavar="COUNT@PERIOD",
+        help="a candidate basis, PERIOD in s or 2pi/W (repeatable; the first scenario's own is always one)",
+    )
     sub.set_defaults(handler=_tune)

@@ -90,3 +90,48 @@ def test_the_score_is_the_worst_case_and_a_divergence_is_infeasible():
 def test_pareto_front_keeps_the_undominated_points():
     points = [(1.0, 5.0), (2.0, 2.0), (3.0, 3.0), (0.5, 9.0), (2.0, 1.0)]
     assert pareto_front(points) == [3, 0, 4]
+
+
+def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with_its_own(tmp_path, capsys):
+    from fjr_control.batch.engine import evaluate
+    from fjr_control.tuning import parse_basis, trial_members
+
+    report, output = tmp_path / "report", tmp_path / "tuned.yaml"
+    candidates = ["15@2pi/5", "13@2pi/1.3"]
+    args = ["tune", str(RIG), *TINY, "--budget", "6", "--report", str(report), "--output", str(output)]
+    assert main([*args, *(a for c in candidates for a in ("--basis", c))]) == 0, capsys.readouterr().err
+    rows = list(csv.DictReader((report / "trials.csv").open()))
+    own = load_scenario(RIG).controller
+    # Trial 0 is the file's controller, basis included; the others draw from the three candidates.
+    assert (int(rows[0]["basis_count"]), float(rows[0]["basis_period"])) == (own.basis_count, own.basis_period)
+    allowed = {(own.basis_count, own.basis_period)} | {
+        (b.count, b.period) for b in (parse_basis(c) for c in candidates)
+    }
+    drawn = {(int(r["basis_count"]), float(r["basis_period"])) for r in rows}
+    assert drawn <= allowed and len(drawn) >= 2
+    # A trial's score is that of its gains and basis run directly: the choice reaches the controller.
+    scenario = load_scenario(RIG)
+    for row in rows:
+        values = {k.field: float(row[k.field]) for k in SEARCH_SPACE}
+        values |= {"basis_count": int(row["basis_count"]), "basis_period": float(row["basis_period"])}
+        members = trial_members(values, [scenario], perturbations=2, model_error=0.3)
+        s = score(evaluate(members, duration=0.3, window=0.1), scenarios=1)
+        assert float(row["worst_rms_error"]) == s.worst_rms
+    tuned = yaml.safe_load(output.read_text())["fjr_controller"]["ros__parameters"]
+    assert {"basis_count", "basis_period"} <= set(tuned)
+    assert isinstance(tuned["basis_count"], int)
+
+
+def test_a_basis_is_count_at_period_and_bad_ones_are_refused():
+    import pytest
+
+    from fjr_control.core.errors import InvalidArgumentError
+    from fjr_control.tuning import Basis, parse_basis
+
+    assert parse_basis("117@2pi/1.3") == Basis(117, 2 * math.pi / 1.3)
+    assert parse_basis("31@1.5") == Basis(31, 1.5)
+    b = Basis(31, 2 * math.pi / 5)
+    assert parse_basis(b.label) == b  # the label Optuna stores parses back to the same float
+    for bad in ("31", "x@1", "31@-1", "0@1", "31@2pi/0", "31@nan"):
+        with pytest.raises(InvalidArgumentError, match="COUNT@PERIOD"):
+            parse_basis(bad)
