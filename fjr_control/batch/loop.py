@@ -12,8 +12,12 @@ One batch shares what fixes the loop's shape (``group_key``): the basis, the
 surface, the reference, the nominal model, the control period, the delay,
 the velocity source. ``run_members`` groups any list of members by it (so
 different basis counts run as separate batches) and runs members that are
-not an ``asmc`` law without a state estimator (``pi``, ``excitation``, the
-Kalman estimator) one at a time through ``run_closed_loop`` itself.
+not an ``asmc`` law (``pi``, ``excitation``) one at a time through
+``run_closed_loop`` itself. With ``state_estimator: kalman`` the members'
+estimates are stepped by the estimator's own ``estimate_kernel`` of
+core/estimator.py on (4, N) arrays; its covariance, which depends on the
+stamps only, is one ``StateEstimator``'s for the batch (the estimator's
+settings are in ``group_key``).
 
 A member that would stop the single loop stops here alone: its rig leaves
 the finite numbers or |x| > 1e6 (diverged), or its controller refuses a
@@ -42,6 +46,7 @@ from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import config_input_gain_bounds, safety_limits
 from fjr_control.core.coordinates import coordinates_of, drift_of
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.estimator import StateEstimator, estimate_kernel
 from fjr_control.core.law import LawGains, frozen_by_saturation, law_kernel
 from fjr_control.core.reference import SineReference, smooth_start_blend
 from fjr_control.core.validation import positive
@@ -75,8 +80,7 @@ class MemberResult:
 
 def batchable(member: Member) -> bool:
     """Whether the batched controller runs this member (else the single loop does)."""
-    c = member.controller
-    return c.control_mode == "asmc" and c.state_estimator == "none"
+    return member.controller.control_mode == "asmc"
 
 
 def group_key(member: Member) -> tuple[Any, ...]:
@@ -93,6 +97,8 @@ def group_key(member: Member) -> tuple[Any, ...]:
         c.reference_amplitude,
         c.reference_frequency,
         c.reference_ramp_time,
+        c.state_estimator,
+        c.estimator,  # one Kalman covariance for the batch: the same model, noise settings and stamps
         r.period,
         r.max_step,
         r.delay_periods,
@@ -178,6 +184,38 @@ class _BatchController:
         self.start_stamp: float | None = None
         self.start: Array | None = None
         self.last_t = 0.0
+        # The state estimator: its covariance depends on the stamps only, so one StateEstimator
+        # keeps it for the batch; the estimates are (4, N), stepped by its estimate_kernel.
+        self.kalman = StateEstimator(c0.estimator, c0.nominal) if c0.state_estimator != "none" else None
+        self.x_hat: Array | None = None
+        self.torques = np.zeros((c0.estimator.delay_periods + 1, self.n))
+
+    def estimate(self, x: Array, t: float, dt: float, u_applied: Array | None) -> Array:
+        """x_hat of every member (``StateEstimator.propose`` then ``commit``, on a batch axis)."""
+        assert self.kalman is not None
+        torque = self.last_u if u_applied is None else u_applied
+        torques = np.vstack([self.torques[1:], torque[None, :]])
+        if self.x_hat is None or dt == 0.0:
+            x_hat = np.array(x, dtype=np.float64)
+            self.kalman.covariance, self.kalman.steady = self.kalman.start_covariance(dt), False
+        else:
+            # As the controller: the learnt z3 error (committed w_3) is a known input of the link acceleration.
+            correction: Any = self.w_3 @ self.basis.evaluate(t) if self.fourier else 0.0
+            phi, gamma, gain, covariance, steady = self.kalman.filter_gain(dt)
+            x_hat = estimate_kernel(
+                phi,
+                gamma,
+                gain,
+                x_hat=self.x_hat,
+                torque=torques[0],
+                gravity_term=self.nominal.gravity_term,
+                correction=correction,
+                y1=x[0],
+                y3=x[2],
+            )
+            self.kalman.covariance, self.kalman.steady = covariance, steady
+        self.x_hat, self.torques = x_hat, torques
+        return x_hat
 
     def reference(self, t: float) -> Any:
         """[yd .. yd''''] at t, (5, N) (the smooth start is per member: each starts where its angle was)."""
@@ -210,6 +248,8 @@ class _BatchController:
             t = stamp - self.start_stamp
             dt = t - self.last_t
         yd = self.reference(t)
+        if self.kalman is not None:
+            x = self.estimate(x, t, dt, u_applied)
         z = coordinates_of(x, self.nominal)
         e = z - yd[:4]
         f_offset: Any = drift_of(x, self.nominal) if self.feedforward else 0.0

@@ -72,6 +72,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -184,6 +185,31 @@ def steady_state(phi: Matrix, q: Matrix, r: Matrix, *, max_iter: int = 100) -> M
     return s
 
 
+def estimate_kernel(
+    phi: Matrix,
+    gamma: Matrix,
+    gain: Matrix,
+    *,
+    x_hat: Any,
+    torque: Any,
+    gravity_term: float,
+    correction: Any,
+    y1: Any,
+    y3: Any,
+) -> Any:
+    """The estimate's step (module docstring): the prior by Phi and Gamma, then the update by the gain.
+
+    x^-_k = Phi x_{k-1} + Gamma (u, g(x1_{k-1}) - delta3), x_k = x^-_k + K (y - H x^-_k). One estimator:
+    x_hat (4,) and floats; N estimators sharing Phi, Gamma and K: x_hat (4, N) and (N,) arrays (the
+    batched loop). No argument checks: ``StateEstimator.propose`` makes them.
+    """
+    # The held inputs: the torque, and gravity less the learnt z3 error.
+    inputs = np.array([torque, -gravity_term * np.sin(x_hat[0]) - correction])
+    x_prior = phi @ x_hat + gamma @ inputs
+    innovation = np.array([y1 - x_prior[0], y3 - x_prior[2]])
+    return x_prior + gain @ innovation
+
+
 @dataclass(frozen=True, kw_only=True)
 class EstimatorSettings:
     """What a user knows of the sensors and the model (see the module docstring); ROS names state_estimator_*."""
@@ -288,9 +314,29 @@ class StateEstimator:
             self._other = (dt, self._discrete(dt))
         return self._other[1]
 
-    def _known_inputs(self, x: Vector, torque: float, link_accel_correction: float) -> Vector:
-        """(u, g(x1) - delta3) held over the period: the torque, and gravity less the learnt z3 error."""
-        return np.array([torque, -self.nominal.gravity_term * math.sin(float(x[0])) - link_accel_correction])
+    def start_covariance(self, dt: float) -> Matrix:
+        """P at the start (the angles as measured): the sensor's for them, a differenced sensor's for the velocities."""
+        r = self.r[0, 0]
+        velocity_variance = 2.0 * r / (dt * dt) if dt > 0.0 else 1.0
+        return np.diag([r, velocity_variance, r, velocity_variance])
+
+    def filter_gain(self, dt: float) -> tuple[Matrix, Matrix, Matrix, Matrix, bool]:
+        """(Phi, Gamma, gain K_k, posterior P_k, steady) of the step dt (s) after the committed one; changes nothing.
+
+        The covariance side of the filter: it depends on the stamps only, never on the
+        measurements, so N estimators of one model and one noise setting share it
+        (fjr_control/batch/loop.py runs one for a batch).
+        """
+        phi, gamma, q = self.model(dt)
+        nominal = self.nominal_period(dt)
+        if self.steady and nominal:
+            return phi, gamma, self.steady_gain, self.steady_posterior, True
+        prior, gain, covariance = riccati_step(self.covariance, phi, q, self.r)
+        # Within 1e-9 of the fixed point the remaining covariance steps are round-off.
+        steady = nominal and bool(
+            np.max(np.abs(prior - self.steady_prior)) <= 1e-9 * float(np.max(np.abs(self.steady_prior)))
+        )
+        return phi, gamma, gain, covariance, steady
 
     def propose(
         self,
@@ -316,29 +362,21 @@ class StateEstimator:
         torque = self._last_command if u_applied is None else finite_scalar("u_applied", u_applied)
         torques = self.torques[1:] + (torque,)
         if self.x_hat is None or dt == 0.0:
-            # Start: the angles as measured, P from the sensor for them and from
-            # what differencing a sensor of that noise gives for the velocities.
-            r = self.r[0, 0]
-            velocity_variance = 2.0 * r / (dt * dt) if dt > 0.0 else 1.0
-            covariance = np.diag([r, velocity_variance, r, velocity_variance])
-            return EstimatorProposal(x_measured.copy(), covariance, torques, False)
+            return EstimatorProposal(x_measured.copy(), self.start_covariance(dt), torques, False)
         correction = finite_scalar("link_accel_correction", link_accel_correction)
-        phi, gamma, q = self.model(dt)
+        phi, gamma, gain, covariance, steady = self.filter_gain(dt)
         # The torque that moved the plant between the two measurements: delay_periods steps old.
-        inputs = self._known_inputs(self.x_hat, torques[0], correction)
-        x_prior = phi @ self.x_hat + gamma @ inputs
-        nominal = self.nominal_period(dt)
-        if self.steady and nominal:
-            gain, covariance = self.steady_gain, self.steady_posterior
-            steady = True
-        else:
-            prior, gain, covariance = riccati_step(self.covariance, phi, q, self.r)
-            # Within 1e-9 of the fixed point the remaining covariance steps are round-off.
-            steady = nominal and bool(
-                np.max(np.abs(prior - self.steady_prior)) <= 1e-9 * float(np.max(np.abs(self.steady_prior)))
-            )
-        innovation = np.array([x_measured[0] - x_prior[0], x_measured[2] - x_prior[2]])
-        x_hat = x_prior + gain @ innovation
+        x_hat = estimate_kernel(
+            phi,
+            gamma,
+            gain,
+            x_hat=self.x_hat,
+            torque=torques[0],
+            gravity_term=self.nominal.gravity_term,
+            correction=correction,
+            y1=x_measured[0],
+            y3=x_measured[2],
+        )
         if not (np.all(np.isfinite(x_hat)) and np.all(np.isfinite(covariance))):
             raise InvalidArgumentError(f"state estimate must be finite, got {x_hat.tolist()}")
         return EstimatorProposal(x_hat, covariance, torques, steady)

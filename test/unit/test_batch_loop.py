@@ -95,3 +95,41 @@ def test_one_batch_has_one_shape():
     members = [Member(BASE.controller, BASE.rig), Member(BASE.controller.with_values(basis_count=11), BASE.rig)]
     with pytest.raises(InvalidArgumentError, match="one group"):
         run_batch(members, duration=0.1, window=0.05)
+
+
+def kalman_members():
+    """Kalman-estimator members (rig_1khz_noisy.yaml's estimator): gains, plants, loads, seeds, motors differ."""
+    c = NOISY.controller
+    return [
+        Member(c, NOISY.rig),
+        Member(c.with_values(gamma_f=3000.0, adaptation_leakage=0.0), replace(NOISY.rig, seed=5)),
+        Member(c.with_values(accel_bias_gain=0.0, eta=50.0), replace(PERIODIC.rig, angle_noise_counts=1.0)),
+        Member(c.with_values(basis_count=31), replace(MODEL_ERROR.rig, seed=2, angle_noise_counts=0.5)),
+        Member(c.with_values(lambda_=90.0), replace(NOISY.rig, effort_limit=0.6, seed=9)),  # the motor clips
+    ]
+
+
+def test_each_kalman_member_of_a_batch_is_its_own_offline_run():
+    members = kalman_members()
+    assert len({group_key(m) for m in members}) == 1
+    results = run_batch(members, duration=DURATION, window=0.5, record=True)
+    for member, result in zip(members, results, strict=True):
+        single = run_closed_loop(member.controller, member.rig, duration=DURATION).series
+        assert result.series is not None and not result.diverged
+        for name in ("t", "u", "u_raw", "e"):
+            np.testing.assert_allclose(result.series[name], single[name], rtol=0, atol=1e-12, err_msg=name)
+    assert max(r.clipped_share for r in results) > 0.0
+    assert len({round(r.rms_error, 12) for r in results}) == len(results)
+
+
+def test_the_estimator_settings_split_the_batches_and_each_is_its_own_run():
+    other = NOISY.controller.with_values(state_estimator_torque_noise=0.1)
+    members = [Member(NOISY.controller, NOISY.rig), Member(other, NOISY.rig), Member(BASE.controller, NOISY.rig)]
+    assert len({group_key(m) for m in members}) == 3
+    results = run_members(members, duration=DURATION, window=0.5)
+    for member, result in zip(members, results, strict=True):
+        alone = run_single(member, duration=DURATION, window=0.5)
+        assert result.rms_error == pytest.approx(alone.rms_error, rel=1e-9)
+        assert result.u_total_variation_rate == pytest.approx(alone.u_total_variation_rate, rel=1e-9)
+    # The estimator's noise setting reaches the batch: the two estimates differ.
+    assert results[0].rms_error != results[1].rms_error
