@@ -56,13 +56,24 @@ def main(extra: list[str]) -> None:
         r.plant, mass=c.nominal.mass, link_inertia=c.nominal.link_inertia, stiffness=c.nominal.stiffness
     )
     load_period = 2 * math.pi / W_LOAD
+    # The controller's own state estimate (core/estimator.py) instead of the differenced velocities,
+    # set for what this rig's sensors are: 4096 counts, no noise beyond quantisation, one period of delay.
+    kalman = c.with_values(
+        state_estimator="kalman",
+        state_estimator_encoder_counts=4096,
+        state_estimator_angle_noise=0.0,
+        state_estimator_delay_periods=1,
+        state_estimator_period=r.period,
+    )
+    exact_sensors = replace(r, encoder_counts=0, velocity_source="true")
+    exact_model = replace(r, plant=nominal_plant)
     rows = [
         ("the file", c, r),
         ("no clip (limits 1000 N m)", c.with_values(effort_limit=1000.0), replace(r, effort_limit=1000.0)),
         ("constant load (no sin): model error only", c, replace(r, load_periodic_amplitude=0.0)),
         ("exact model, periodic load", c, replace(r, plant=nominal_plant)),
         ("exact model, constant load", c, replace(r, plant=nominal_plant, load_periodic_amplitude=0.0)),
-        ("exact sensors (no quantisation, true velocity)", c, replace(r, encoder_counts=0, velocity_source="true")),
+        ("exact sensors (no quantisation, true velocity)", c, exact_sensors),
         (
             "no clip, exact sensors",
             c.with_values(effort_limit=1000.0),
@@ -89,6 +100,11 @@ def main(extra: list[str]) -> None:
         ("surface proportional", c.with_values(surface="proportional"), r),
         ("lambda 150", c.with_values(lambda_=150.0), r),
         ("eta 300", c.with_values(eta=300.0), r),
+        ("Kalman estimator", kalman, r),
+        ("Kalman estimator, lambda 150", kalman.with_values(lambda_=150.0), r),
+        ("Kalman estimator, lambda 150, exact sensors", kalman.with_values(lambda_=150.0), exact_sensors),
+        ("Kalman estimator, lambda 150, exact model", kalman.with_values(lambda_=150.0), exact_model),
+        ("Kalman estimator, lambda 200", kalman.with_values(lambda_=200.0), r),
     ]
     if extra:
         rows = [row for row in rows if any(word in row[0] for word in extra)]
