@@ -1,19 +1,23 @@
 """Tuned gains against the hand-tuned ones: every 1 kHz rig scenario, and the worst case of fjr tune.
 
 For each config/rig_1khz*.yaml: RMS and max tracking error over the last 2 s
-of an 8 s run, chatter and clipped share, with (a) the file's own gains and
-(b) the gains of PARAMS.yaml (an ``fjr tune --output`` file) on top of it;
-then the worst case over the perturbed rigs of fjr_control/tuning.py (model
-error +-30 %, angle noise, one period more of delay) for both. The noisy
-scenario runs its Kalman estimator (one member at a time, as run_closed_loop).
+of an 8 s run, chatter and clipped share, with (a) the scenario files of
+BEFORE (default: config/ itself) with their own gains and (b) config/'s files
+with the values of PARAMS.yaml (an ``fjr tune --output`` file) on top; then
+the worst case over the perturbed rigs of fjr_control/tuning.py (model error
++-30 %, 0.25 counts of angle noise, one period more of delay) for both. Every
+member runs batched (the Kalman estimator included).
 
-    .venv/bin/python bench/tuned_gains.py PARAMS.yaml
+    .venv/bin/python bench/tuned_gains.py PARAMS.yaml [BEFORE]
+
+e.g. BEFORE = a directory with main's files: git archive main config | tar -x -C /tmp/main
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import yaml
@@ -27,40 +31,42 @@ SCENARIOS = ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_lo
 DURATION, WINDOW = 8.0, 2.0
 
 
-def main(params_path: str) -> None:
-    values = yaml.safe_load(Path(params_path).read_text())["fjr_controller"]["ros__parameters"]
+def main(params_path: str, before: Path) -> None:
     # Every value of the file (the gains, and the basis if it was searched), by ROS name.
-    tuned = dict(values)
-    scenarios = [load_scenario(CONFIG / name) for name in SCENARIOS]
-    members = []
-    for sc in scenarios:
-        members.append(Member(sc.controller, sc.rig))
-        members.append(Member(sc.controller.with_values(**tuned), sc.rig))
+    tuned = yaml.safe_load(Path(params_path).read_text())["fjr_controller"]["ros__parameters"]
+    old = [load_scenario(before / name) for name in SCENARIOS]
+    new = [load_scenario(CONFIG / name) for name in SCENARIOS]
+    new = [replace(sc, controller=sc.controller.with_values(**tuned)) for sc in new]
+    members = [
+        m for a, b in zip(old, new, strict=True) for m in (Member(a.controller, a.rig), Member(b.controller, b.rig))
+    ]
     started = time.perf_counter()
     results = run_members(members, duration=DURATION, window=WINDOW)
-    print(f"last {WINDOW:g} s of {DURATION:g} s; (a) the file's gains, (b) {params_path}")
-    print("| scenario | RMS (a) [rad] | RMS (b) [rad] | max (a) | max (b) | chatter (a) | chatter (b) [N m/s] |")
-    print("|---|---|---|---|---|---|---|")
+    print(f"last {WINDOW:g} s of {DURATION:g} s; (a) {before}'s files, (b) {CONFIG} + {params_path}")
+    print(
+        "| scenario | RMS (a) [rad] | RMS (b) [rad] | max (a) | max (b) | chatter (a) | chatter (b) [N m/s] "
+        "| clipped (a) | clipped (b) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for i, name in enumerate(SCENARIOS):
         a, b = results[2 * i], results[2 * i + 1]
         print(
             f"| {name} | {a.rms_error:.3g} | {b.rms_error:.3g} | {a.max_abs_error:.3g} | {b.max_abs_error:.3g} | "
-            f"{a.u_total_variation_rate:.3g} | {b.u_total_variation_rate:.3g} |"
+            f"{a.u_total_variation_rate:.3g} | {b.u_total_variation_rate:.3g} | "
+            f"{a.clipped_share:.3f} | {b.clipped_share:.3f} |"
         )
-    batchable = scenarios[:3]
-    for label, gains in (
-        ("(a) hand-tuned", {k.field: getattr(scenarios[0].controller, k.field) for k in SEARCH_SPACE}),
-        ("(b) tuned", tuned),
-    ):
-        runs = trial_members(gains, batchable, perturbations=4, model_error=0.3, angle_noise=0.25)
-        s = score(run_members(runs, duration=DURATION, window=WINDOW), scenarios=len(batchable))
-        per = ", ".join(f"{n}: {v:.3g}" for n, v in zip(SCENARIOS, s.per_scenario_rms, strict=False))
+    for label, scenarios in (("(a)", old), ("(b)", new)):
+        # Each scenario's controller as it is (its gains already in): no gains changed here.
+        runs = [m for sc in scenarios for m in trial_members({}, [sc], perturbations=4, model_error=0.3)]
+        s = score(run_members(runs, duration=DURATION, window=WINDOW), scenarios=len(scenarios))
+        per = ", ".join(f"{n}: {v:.3g}" for n, v in zip(SCENARIOS, s.per_scenario_rms, strict=True))
         print(
-            f"worst case {label}: RMS {s.worst_rms:.3g} rad, chatter {s.worst_chatter:.3g} N m/s, "
+            f"worst case {label} over the perturbed rigs: RMS {s.worst_rms:.3g} rad, "
+            f"chatter {s.worst_chatter:.3g} N m/s, "
             f"clipped {s.worst_clipped:.3f}, diverged {s.diverged} ({per})"
         )
-    print(f"wall {time.perf_counter() - started:.0f} s")
+    print(f"searched: {', '.join(k.field for k in SEARCH_SPACE)}; wall {time.perf_counter() - started:.0f} s")
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    main(sys.argv[1], Path(sys.argv[2]) if len(sys.argv) > 2 else CONFIG)

@@ -4,6 +4,7 @@ import csv
 import math
 from pathlib import Path
 
+import pytest
 import yaml
 
 from fjr_control.batch.loop import MemberResult
@@ -97,7 +98,7 @@ def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with
     from fjr_control.tuning import parse_basis, trial_members
 
     report, output = tmp_path / "report", tmp_path / "tuned.yaml"
-    candidates = ["15@2pi/5", "13@2pi/1.3"]
+    candidates = ["11@2pi/5", "13@2pi/1.3"]
     args = ["tune", str(RIG), *TINY, "--budget", "6", "--report", str(report), "--output", str(output)]
     assert main([*args, *(a for c in candidates for a in ("--basis", c))]) == 0, capsys.readouterr().err
     rows = list(csv.DictReader((report / "trials.csv").open()))
@@ -116,15 +117,14 @@ def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with
         values |= {"basis_count": int(row["basis_count"]), "basis_period": float(row["basis_period"])}
         members = trial_members(values, [scenario], perturbations=2, model_error=0.3)
         s = score(evaluate(members, duration=0.3, window=0.1), scenarios=1)
-        assert float(row["worst_rms_error"]) == s.worst_rms
+        # (to round-off: a member's batch here holds other members than in the study's round)
+        assert float(row["worst_rms_error"]) == pytest.approx(s.worst_rms, rel=1e-9)
     tuned = yaml.safe_load(output.read_text())["fjr_controller"]["ros__parameters"]
     assert {"basis_count", "basis_period"} <= set(tuned)
     assert isinstance(tuned["basis_count"], int)
 
 
 def test_a_basis_is_count_at_period_and_bad_ones_are_refused():
-    import pytest
-
     from fjr_control.core.errors import InvalidArgumentError
     from fjr_control.tuning import Basis, parse_basis
 
