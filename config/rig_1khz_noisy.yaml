@@ -5,7 +5,6 @@
 # Kalman filter on the nominal model (core/estimator.py, doc/estimator.md)
 # instead of using the differenced velocities the rig sends.
 #   fjr simulate config/rig_1khz_noisy.yaml --window 6 8
-# The controller's gains are rig_1khz.yaml's (chosen by fjr tune; its header).
 fjr_controller:
   ros__parameters:
     control_mode: asmc
@@ -13,18 +12,17 @@ fjr_controller:
     # computed z3 is biased, and the integral surface turns what is left of
     # that bias into ~4 w delta3/lambda^3 instead of 3 delta3/lambda^2.
     surface: integral
-    lambda: 160.12236325127228
-    # eta T = 0.034 at 1 ms, far from the eta T = 2 limit of the discretisation.
+    lambda: 100.0
+    # eta T = 0.1 at 1 ms, far from the eta T = 2 limit of the discretisation.
     # eta also damps the learning loop of f_hat (p^2 + eta p + gamma_f
-    # basis_count/basis_period). With differenced velocities eta = 30 made a
-    # stiffer true spring than the nominal chatter (doc/real-rig.md); with the
-    # Kalman estimate fjr tune's worst case over +-30 % plants is in doc/tuning.md.
-    eta: 33.930187920945436
+    # basis_count/basis_period): with eta = 30 a stiffer true spring than the
+    # nominal makes it chatter (README "Gains for a real rig").
+    eta: 100.0
     basis_type: fourier
-    # 15 functions = harmonics up to 35 rad/s of the reference period (fjr tune chose them).
-    basis_count: 15
+    # 31 functions = harmonics up to 75 rad/s of the reference period.
+    basis_count: 31
     basis_period: 1.2566370614359172
-    gamma_f: 4129.284321902516
+    gamma_f: 1000.0
     gamma_m: 0.0
     robust_gain: 0.0
     boundary_layer: 1.0
@@ -32,13 +30,13 @@ fjr_controller:
     # (core/bias.py): without it, s -> 0 still leaves e biased by the wrong
     # z3. L >= sqrt(gamma_3 basis_count / basis_period) keeps its observer
     # loop damped.
-    accel_bias_gain: 132.7683717936355
-    accel_bias_observer_gain: 38.723324878427114
+    accel_bias_gain: 100.0
+    accel_bias_observer_gain: 80.0
     # Bounded adaptation (core/law.py): no update over a clipped step.
     adaptation_on_saturation: freeze
     adaptation_dead_zone: 0.0
-    # sigma-modification: bounded estimates whatever the disturbance.
-    adaptation_leakage: 0.02131801385056743
+    # sigma-modification: bounded estimates whatever the disturbance (measured: 0.1/s also lowers the error).
+    adaptation_leakage: 0.1
     adaptation_normalisation: 0.0
     effort_limit: 2.0
     m_hat_floor: 0.5

@@ -1,7 +1,6 @@
 # rig_1khz_model_error.yaml with a smoothly varying load instead of the step:
 # the link mass varies as M (1 + 0.5 sin(1.3 t)) around the wrong 0.26 kg
 # (a period of 4.8 s, not a multiple of the reference's 1.26 s).
-# The controller's gains are rig_1khz.yaml's (chosen by fjr tune; its header).
 fjr_controller:
   ros__parameters:
     control_mode: asmc
@@ -9,18 +8,17 @@ fjr_controller:
     # computed z3 is biased, and the integral surface turns what is left of
     # that bias into ~4 w delta3/lambda^3 instead of 3 delta3/lambda^2.
     surface: integral
-    lambda: 160.12236325127228
-    # eta T = 0.034 at 1 ms, far from the eta T = 2 limit of the discretisation.
+    lambda: 100.0
+    # eta T = 0.1 at 1 ms, far from the eta T = 2 limit of the discretisation.
     # eta also damps the learning loop of f_hat (p^2 + eta p + gamma_f
-    # basis_count/basis_period). With differenced velocities eta = 30 made a
-    # stiffer true spring than the nominal chatter (doc/real-rig.md); with the
-    # Kalman estimate fjr tune's worst case over +-30 % plants is in doc/tuning.md.
-    eta: 33.930187920945436
+    # basis_count/basis_period): with eta = 30 a stiffer true spring than the
+    # nominal makes it chatter (doc/real-rig.md).
+    eta: 100.0
     basis_type: fourier
-    # 15 functions = harmonics up to 35 rad/s of the reference period (fjr tune chose them).
-    basis_count: 15
+    # 31 functions = harmonics up to 75 rad/s of the reference period.
+    basis_count: 31
     basis_period: 1.2566370614359172
-    gamma_f: 4129.284321902516
+    gamma_f: 1000.0
     gamma_m: 0.0
     robust_gain: 0.0
     boundary_layer: 1.0
@@ -28,13 +26,13 @@ fjr_controller:
     # (core/bias.py): without it, s -> 0 still leaves e biased by the wrong
     # z3. L >= sqrt(gamma_3 basis_count / basis_period) keeps its observer
     # loop damped.
-    accel_bias_gain: 132.7683717936355
-    accel_bias_observer_gain: 38.723324878427114
+    accel_bias_gain: 100.0
+    accel_bias_observer_gain: 80.0
     # Bounded adaptation (core/law.py): no update over a clipped step.
     adaptation_on_saturation: freeze
     adaptation_dead_zone: 0.0
-    # sigma-modification: bounded estimates whatever the disturbance.
-    adaptation_leakage: 0.02131801385056743
+    # sigma-modification: bounded estimates whatever the disturbance (measured: 0.1/s also lowers the error).
+    adaptation_leakage: 0.1
     adaptation_normalisation: 0.0
     effort_limit: 2.0
     m_hat_floor: 0.5
@@ -51,17 +49,6 @@ fjr_controller:
     # heaviest load of the variants; 1.5 N m with a 0.5 s ramp, 0.41 N m for
     # the sine alone): the rest of the 2 N m is left to the feedback.
     reference_ramp_time: 1.0
-    # The controller's Kalman estimator (core/estimator.py, doc/estimator.md) on
-    # the angles, tuned by this rig's sensors: 4096 counts, no noise beyond
-    # quantisation, 1 period of delay. It removes the 1.53 rad/s quantum of the
-    # differenced velocities, which clipped 37 % of the steps at lambda 150
-    # (doc/tuning.md, "Why the periodic-load case missed 3e-3 rad").
-    state_estimator: kalman
-    state_estimator_encoder_counts: 4096
-    state_estimator_angle_noise: 0.0
-    state_estimator_torque_noise: 0.03
-    state_estimator_delay_periods: 1
-    state_estimator_period: 1.0e-3
     mass: 0.2
     com_length: 0.02
     link_inertia: 1.35e-4

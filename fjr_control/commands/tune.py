@@ -4,6 +4,7 @@
                          [--scheduler ADDRESS] [--storage URL] [--study NAME] [--seed S]
                          [--perturbations K] [--model-error F] [--max-chatter C] [--max-clipped P]
                          [--duration S] [--window S] [--basis COUNT@PERIOD ...]
+                         [--params-file FILE.yaml ...]
 
 Optuna's ask-and-tell (a constrained multi-objective TPE sampler): each
 round asks ``--batch`` trials, scores all of them in one batched run
@@ -12,7 +13,9 @@ Dask cluster at ``--scheduler`` if given) and tells the results. What a trial
 is scored on and the constraints: fjr_control/tuning.py. The first trial is the
 first scenario's own gains, so the report compares with them. ``--basis``
 (repeatable) adds candidate bases to a categorical choice beside the gains;
-the first scenario's own basis is always one. The study lives
+the first scenario's own basis is always one. ``--params-file`` (repeatable)
+puts a file's ``fjr_controller`` values on top of every scenario's, in order,
+as ``ros2 run ... --params-file`` would (e.g. a state estimator for all). The study lives
 in ``--storage`` (default: DIR/study.db with --report, else in memory): run
 the same command again and it resumes, up to ``--budget`` trials in all.
 
@@ -38,7 +41,7 @@ import yaml
 from fjr_control.batch.engine import evaluate
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.validation import positive
-from fjr_control.scenario import Scenario, load_scenario
+from fjr_control.scenario import Scenario, ScenarioError, from_params, load_scenario
 from fjr_control.tuning import (
     BASIS,
     SEARCH_SPACE,
@@ -249,6 +252,18 @@ def _plot(path: Path, trials: list[Any], front: list[Any], best: Any, own: Any) 
     plt.close(fig)
 
 
+def overlay(scenario: Scenario, path: Path) -> Scenario:
+    """``scenario`` with the ``fjr_controller`` values of the parameter file at ``path`` on top."""
+    try:
+        document = yaml.safe_load(path.read_text())
+        values = document["fjr_controller"]["ros__parameters"]
+    except OSError as exc:
+        raise ScenarioError(f"cannot read {path}: {exc.strerror}") from exc
+    except (yaml.YAMLError, KeyError, TypeError) as exc:
+        raise ScenarioError(f"{path}: no 'fjr_controller: ros__parameters:' section") from exc
+    return from_params({**scenario.controller_params, **values}, scenario.sim_params, scenario.path)
+
+
 def _tune(args: argparse.Namespace) -> int:
     positive("duration", args.duration)
     if not 0.0 < args.window <= args.duration:
@@ -256,6 +271,8 @@ def _tune(args: argparse.Namespace) -> int:
     if args.budget < 1 or args.batch < 1:
         raise InvalidArgumentError("--budget and --batch must be >= 1")
     scenarios = [load_scenario(p) for p in args.scenario]
+    for extra in args.params_file:
+        scenarios = [overlay(sc, extra) for sc in scenarios]
     storage = args.storage
     if storage is None and args.report is not None:
         args.report.mkdir(parents=True, exist_ok=True)
@@ -326,5 +343,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         default=[],
         metavar="COUNT@PERIOD",
         help="a candidate basis, PERIOD in s or 2pi/W (repeatable; the first scenario's own is always one)",
+    )
+    sub.add_argument(
+        "--params-file",
+        action="append",
+        default=[],
+        type=Path,
+        metavar="FILE.yaml",
+        help="fjr_controller values on top of every scenario's (repeatable, in order)",
     )
     sub.set_defaults(handler=_tune)

@@ -15,27 +15,10 @@ from fjr_control.scenario import load_scenario
 from fjr_plant_sim.rig import SimulatedRig
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
-# The rig files' hand-tuned controller these members were written for (the files now hold fjr tune's
-# gains and a Kalman estimate): differenced velocities, lambda 100, 31 functions.
-HAND = dict(
-    lambda_=100.0,
-    eta=100.0,
-    gamma_f=1000.0,
-    basis_count=31,
-    accel_bias_gain=100.0,
-    accel_bias_observer_gain=80.0,
-    adaptation_leakage=0.1,
-)
-
-
-def _hand(scenario, **values):
-    return replace(scenario, controller=scenario.controller.with_values(**HAND, **values))
-
-
-BASE = _hand(load_scenario(CONFIG / "rig_1khz.yaml"), state_estimator="none")
-MODEL_ERROR = _hand(load_scenario(CONFIG / "rig_1khz_model_error.yaml"), state_estimator="none")
-NOISY = _hand(load_scenario(CONFIG / "rig_1khz_noisy.yaml"))  # its own Kalman estimator
-PERIODIC = _hand(load_scenario(CONFIG / "rig_1khz_periodic_load.yaml"), state_estimator="none")
+BASE = load_scenario(CONFIG / "rig_1khz.yaml")
+MODEL_ERROR = load_scenario(CONFIG / "rig_1khz_model_error.yaml")
+NOISY = load_scenario(CONFIG / "rig_1khz_noisy.yaml")
+PERIODIC = load_scenario(CONFIG / "rig_1khz_periodic_load.yaml")
 DURATION = 1.2
 
 

@@ -203,7 +203,7 @@ def test_settings_that_cannot_be_built_are_refused_with_a_reason(values, words):
 def test_prepare_then_apply_is_reconfigure():
     a = FlexibleJointController(RIG)
     b = FlexibleJointController(RIG)
-    new = replace(RIG, eta=50.0, basis_count=RIG.basis_count + 2)  # another basis size: a rebuild
+    new = replace(RIG, eta=50.0, basis_count=15)
     change = a.prepare(new)
     assert change.rebuild and a.config is RIG  # nothing applied yet
     a.apply(change)

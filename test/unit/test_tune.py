@@ -4,7 +4,6 @@ import csv
 import math
 from pathlib import Path
 
-import pytest
 import yaml
 
 from fjr_control.batch.loop import MemberResult
@@ -98,7 +97,7 @@ def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with
     from fjr_control.tuning import parse_basis, trial_members
 
     report, output = tmp_path / "report", tmp_path / "tuned.yaml"
-    candidates = ["11@2pi/5", "13@2pi/1.3"]
+    candidates = ["15@2pi/5", "13@2pi/1.3"]
     args = ["tune", str(RIG), *TINY, "--budget", "6", "--report", str(report), "--output", str(output)]
     assert main([*args, *(a for c in candidates for a in ("--basis", c))]) == 0, capsys.readouterr().err
     rows = list(csv.DictReader((report / "trials.csv").open()))
@@ -117,14 +116,15 @@ def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with
         values |= {"basis_count": int(row["basis_count"]), "basis_period": float(row["basis_period"])}
         members = trial_members(values, [scenario], perturbations=2, model_error=0.3)
         s = score(evaluate(members, duration=0.3, window=0.1), scenarios=1)
-        # (to round-off: a member's batch here holds other members than in the study's round)
-        assert float(row["worst_rms_error"]) == pytest.approx(s.worst_rms, rel=1e-9)
+        assert float(row["worst_rms_error"]) == s.worst_rms
     tuned = yaml.safe_load(output.read_text())["fjr_controller"]["ros__parameters"]
     assert {"basis_count", "basis_period"} <= set(tuned)
     assert isinstance(tuned["basis_count"], int)
 
 
 def test_a_basis_is_count_at_period_and_bad_ones_are_refused():
+    import pytest
+
     from fjr_control.core.errors import InvalidArgumentError
     from fjr_control.tuning import Basis, parse_basis
 
@@ -135,3 +135,26 @@ def test_a_basis_is_count_at_period_and_bad_ones_are_refused():
     for bad in ("31", "x@1", "31@-1", "0@1", "31@2pi/0", "31@nan"):
         with pytest.raises(InvalidArgumentError, match="COUNT@PERIOD"):
             parse_basis(bad)
+
+
+def test_a_params_file_goes_on_top_of_every_scenario(tmp_path):
+    from fjr_control.commands.tune import overlay
+    from fjr_control.core.errors import FjrError
+
+    extra = tmp_path / "kalman.yaml"
+    extra.write_text("fjr_controller:\n  ros__parameters:\n    state_estimator: kalman\n    lambda: 150.0\n")
+    base = load_scenario(RIG)
+    top = overlay(base, extra)
+    assert top.controller.state_estimator == "kalman" and top.controller.lambda_ == 150.0
+    assert top.controller.eta == base.controller.eta and top.rig == base.rig
+    report = tmp_path / "report"
+    args = ["tune", str(RIG), *TINY, "--budget", "2", "--report", str(report), "--params-file", str(extra)]
+    assert main(args) == 0
+    rows = list(csv.DictReader((report / "trials.csv").open()))
+    assert float(rows[0]["lambda_"]) == 150.0  # trial 0: the scenario's gains with the file on top
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("other: {}\n")
+    import pytest
+
+    with pytest.raises(FjrError, match="fjr_controller"):
+        overlay(base, bad)

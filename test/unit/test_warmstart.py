@@ -156,24 +156,8 @@ def test_estimates_past_the_safety_bounds_are_refused(config):
 
 def test_warm_start_cuts_the_early_error_on_the_model_error_rig():
     """Offline closed loop on the scenario of the DDS figure: learnt over 4 s (before its load step),
-    a warm-started run's RMS error over [1, 2] s is at most 1/4 of a cold run's (measured 0.19).
-
-    With the file's hand-tuned gains of before fjr tune (differenced velocities, lambda 100, 31
-    functions): with the tuned gains now in the file a cold run learns fast enough that a warm start
-    does not help (doc/tuning.md: cold 1.79e-3, warm 5.2e-3 rad over [1, 2] s).
-    """
+    a warm-started run's RMS error over [1, 2] s is at most 1/4 of a cold run's (measured 0.19)."""
     scenario = load_scenario(SCENARIO)
-    hand = scenario.controller.with_values(
-        state_estimator="none",
-        lambda_=100.0,
-        eta=100.0,
-        gamma_f=1000.0,
-        basis_count=31,
-        accel_bias_gain=100.0,
-        accel_bias_observer_gain=80.0,
-        adaptation_leakage=0.1,
-    )
-    scenario = replace(scenario, controller=hand)
     teacher = FlexibleJointController(scenario.controller)
     run_closed_loop(scenario.controller, scenario.rig, duration=4.0, controller=teacher)
     cold = run_closed_loop(scenario.controller, scenario.rig, duration=2.0)
