@@ -39,9 +39,9 @@ from typing import Any
 import yaml
 
 from fjr_control.batch.engine import evaluate
-from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.errors import InvalidArgumentError, ScenarioError
 from fjr_control.core.validation import positive
-from fjr_control.scenario import Scenario, ScenarioError, from_params, load_scenario
+from fjr_control.scenario import Scenario, from_params, load_scenario
 from fjr_control.tuning import (
     BASIS,
     SEARCH_SPACE,
