@@ -17,12 +17,10 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
-import yaml
-
 from fjr_control.batch.loop import Member, run_members
+from fjr_control.commands.tune import overlay
 from fjr_control.scenario import load_scenario
 from fjr_control.tuning import SEARCH_SPACE, score, trial_members
 
@@ -32,11 +30,9 @@ DURATION, WINDOW = 8.0, 2.0
 
 
 def main(params_path: str, before: Path) -> None:
-    # Every value of the file (the gains, and the basis if it was searched), by ROS name.
-    tuned = yaml.safe_load(Path(params_path).read_text())["fjr_controller"]["ros__parameters"]
     old = [load_scenario(before / name) for name in SCENARIOS]
-    new = [load_scenario(CONFIG / name) for name in SCENARIOS]
-    new = [replace(sc, controller=sc.controller.with_values(**tuned)) for sc in new]
+    # Every value of the file (gains, basis, estimator) on top, as a second --params-file would.
+    new = [overlay(load_scenario(CONFIG / name), Path(params_path)) for name in SCENARIOS]
     members = [
         m for a, b in zip(old, new, strict=True) for m in (Member(a.controller, a.rig), Member(b.controller, b.rig))
     ]
