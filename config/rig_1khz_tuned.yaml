@@ -6,9 +6,9 @@
 # the gains and the basis are trial 18 of:
 #   fjr tune config/rig_1khz.yaml config/rig_1khz_model_error.yaml config/rig_1khz_periodic_load.yaml config/rig_1khz_noisy.yaml --params-file config/rig_1khz_kalman.yaml --perturbations 0 --budget 256 --batch 64 --basis 15@2pi/5 --basis 61@2pi/5 --max-clipped 0 --report tune-report --output tuned.yaml
 # (two processes of that command ran at once on one storage, 320 trials; trial
-# 18 is of the first round of 64, the seeded start, which one process draws the
-# same.) Worst RMS error 2.98e-3 rad over the four files, no clipped step in the
-# last 2 s of 8 s; figures in doc/tuning.md ("Results at 1 kHz and 2 N m").
+# 18 is of the seeded first round: one process with --budget 64 chooses the same
+# values.) Worst RMS error 2.98e-3 rad over the four files, no clipped step in
+# the last 2 s of 8 s; figures in doc/tuning.md ("Results at 1 kHz and 2 N m").
 fjr_controller:
   ros__parameters:
     state_estimator: kalman
