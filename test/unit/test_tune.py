@@ -170,4 +170,5 @@ def test_the_tuned_rig_setting_carries_the_kalman_file_s_estimator():
     for name in ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_load.yaml", "rig_1khz_noisy.yaml"):
         scenario = overlay(load_scenario(config / name), config / "rig_1khz_tuned.yaml")
         assert scenario.controller.state_estimator == "kalman"
-        assert scenario.controller.basis_count == tuned["basis_count"] and scenario.controller.lambda_ == tuned["lambda"]
+        c = scenario.controller
+        assert c.basis_count == tuned["basis_count"] and c.lambda_ == tuned["lambda"]
