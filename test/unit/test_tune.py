@@ -162,13 +162,17 @@ def test_a_params_file_goes_on_top_of_every_scenario(tmp_path):
 
 def test_the_tuned_rig_setting_carries_the_kalman_file_s_estimator():
     config = RIG.parent
-    tuned = yaml.safe_load((config / "rig_1khz_tuned.yaml").read_text())["fjr_controller"]["ros__parameters"]
-    kalman = yaml.safe_load((config / "rig_1khz_kalman.yaml").read_text())["fjr_controller"]["ros__parameters"]
+    tuned = yaml.safe_load((config / "overlays" / "rig_1khz_tuned.yaml").read_text())["fjr_controller"][
+        "ros__parameters"
+    ]
+    kalman = yaml.safe_load((config / "overlays" / "rig_1khz_kalman.yaml").read_text())["fjr_controller"][
+        "ros__parameters"
+    ]
     assert {k: tuned[k] for k in kalman} == kalman  # the same estimator the study ran with
     from fjr_control.commands.tune import overlay
 
     for name in ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_load.yaml", "rig_1khz_noisy.yaml"):
-        scenario = overlay(load_scenario(config / name), config / "rig_1khz_tuned.yaml")
+        scenario = overlay(load_scenario(config / name), config / "overlays" / "rig_1khz_tuned.yaml")
         assert scenario.controller.state_estimator == "kalman"
         c = scenario.controller
         assert c.basis_count == tuned["basis_count"] and c.lambda_ == tuned["lambda"]

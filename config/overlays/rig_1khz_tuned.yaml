@@ -1,10 +1,10 @@
 # fjr tune's setting for the 1 kHz, 2 N m rig files, on top of any of them
 # (the fjr_controller section only):
 #   ros2 run fjr_control fjr_controller --ros-args --params-file config/rig_1khz.yaml \
-#       --params-file config/rig_1khz_tuned.yaml
-# The state estimator is config/rig_1khz_kalman.yaml's (the same six values);
+#       --params-file config/overlays/rig_1khz_tuned.yaml
+# The state estimator is config/overlays/rig_1khz_kalman.yaml's (the same six values);
 # the gains and the basis are trial 18 of:
-#   fjr tune config/rig_1khz.yaml config/rig_1khz_model_error.yaml config/rig_1khz_periodic_load.yaml config/rig_1khz_noisy.yaml --params-file config/rig_1khz_kalman.yaml --perturbations 0 --budget 256 --batch 64 --basis 15@2pi/5 --basis 61@2pi/5 --max-clipped 0 --report tune-report --output tuned.yaml
+#   fjr tune config/rig_1khz.yaml config/rig_1khz_model_error.yaml config/rig_1khz_periodic_load.yaml config/rig_1khz_noisy.yaml --params-file config/overlays/rig_1khz_kalman.yaml --perturbations 0 --budget 256 --batch 64 --basis 15@2pi/5 --basis 61@2pi/5 --max-clipped 0 --report tune-report --output tuned.yaml
 # (two processes of that command ran at once on one storage, 320 trials; trial
 # 18 is of the seeded first round: one process with --budget 64 chooses the same
 # values.) Worst RMS error 2.98e-3 rad over the four files, no clipped step in

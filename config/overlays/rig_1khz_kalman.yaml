@@ -5,9 +5,9 @@
 # state from the angles instead of the rig's differenced velocities, whose
 # 1.53 rad/s quantum drives a lambda of 150 into the 2 N m limit on 37 % of
 # the steps (doc/tuning.md, "Why the periodic-load case missed 3e-3 rad").
-#   fjr tune config/rig_1khz*.yaml --params-file config/rig_1khz_kalman.yaml ...
+#   fjr tune config/rig_1khz*.yaml --params-file config/overlays/rig_1khz_kalman.yaml ...
 #   ros2 run fjr_control fjr_controller --ros-args --params-file config/rig_1khz.yaml \
-#       --params-file config/rig_1khz_kalman.yaml
+#       --params-file config/overlays/rig_1khz_kalman.yaml
 fjr_controller:
   ros__parameters:
     state_estimator: kalman
