@@ -90,3 +90,89 @@ def test_the_score_is_the_worst_case_and_a_divergence_is_infeasible():
 def test_pareto_front_keeps_the_undominated_points():
     points = [(1.0, 5.0), (2.0, 2.0), (3.0, 3.0), (0.5, 9.0), (2.0, 1.0)]
     assert pareto_front(points) == [3, 0, 4]
+
+
+def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with_its_own(tmp_path, capsys):
+    from fjr_control.batch.engine import evaluate
+    from fjr_control.tuning import parse_basis, trial_members
+
+    report, output = tmp_path / "report", tmp_path / "tuned.yaml"
+    candidates = ["15@2pi/5", "13@2pi/1.3"]
+    args = ["tune", str(RIG), *TINY, "--budget", "6", "--report", str(report), "--output", str(output)]
+    assert main([*args, *(a for c in candidates for a in ("--basis", c))]) == 0, capsys.readouterr().err
+    rows = list(csv.DictReader((report / "trials.csv").open()))
+    own = load_scenario(RIG).controller
+    # Trial 0 is the file's controller, basis included; the others draw from the three candidates.
+    assert (int(rows[0]["basis_count"]), float(rows[0]["basis_period"])) == (own.basis_count, own.basis_period)
+    allowed = {(own.basis_count, own.basis_period)} | {
+        (b.count, b.period) for b in (parse_basis(c) for c in candidates)
+    }
+    drawn = {(int(r["basis_count"]), float(r["basis_period"])) for r in rows}
+    assert drawn <= allowed and len(drawn) >= 2
+    # A trial's score is that of its gains and basis run directly: the choice reaches the controller.
+    scenario = load_scenario(RIG)
+    for row in rows:
+        values = {k.field: float(row[k.field]) for k in SEARCH_SPACE}
+        values |= {"basis_count": int(row["basis_count"]), "basis_period": float(row["basis_period"])}
+        members = trial_members(values, [scenario], perturbations=2, model_error=0.3)
+        s = score(evaluate(members, duration=0.3, window=0.1), scenarios=1)
+        assert float(row["worst_rms_error"]) == s.worst_rms
+    tuned = yaml.safe_load(output.read_text())["fjr_controller"]["ros__parameters"]
+    assert {"basis_count", "basis_period"} <= set(tuned)
+    assert isinstance(tuned["basis_count"], int)
+
+
+def test_a_basis_is_count_at_period_and_bad_ones_are_refused():
+    import pytest
+
+    from fjr_control.core.errors import InvalidArgumentError
+    from fjr_control.tuning import Basis, parse_basis
+
+    assert parse_basis("117@2pi/1.3") == Basis(117, 2 * math.pi / 1.3)
+    assert parse_basis("31@1.5") == Basis(31, 1.5)
+    b = Basis(31, 2 * math.pi / 5)
+    assert parse_basis(b.label) == b  # the label Optuna stores parses back to the same float
+    for bad in ("31", "x@1", "31@-1", "0@1", "31@2pi/0", "31@nan"):
+        with pytest.raises(InvalidArgumentError, match="COUNT@PERIOD"):
+            parse_basis(bad)
+
+
+def test_a_params_file_goes_on_top_of_every_scenario(tmp_path):
+    from fjr_control.commands.tune import overlay
+    from fjr_control.core.errors import FjrError
+
+    extra = tmp_path / "kalman.yaml"
+    extra.write_text("fjr_controller:\n  ros__parameters:\n    state_estimator: kalman\n    lambda: 150.0\n")
+    base = load_scenario(RIG)
+    top = overlay(base, extra)
+    assert top.controller.state_estimator == "kalman" and top.controller.lambda_ == 150.0
+    assert top.controller.eta == base.controller.eta and top.rig == base.rig
+    report = tmp_path / "report"
+    args = ["tune", str(RIG), *TINY, "--budget", "2", "--report", str(report), "--params-file", str(extra)]
+    assert main(args) == 0
+    rows = list(csv.DictReader((report / "trials.csv").open()))
+    assert float(rows[0]["lambda_"]) == 150.0  # trial 0: the scenario's gains with the file on top
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("other: {}\n")
+    import pytest
+
+    with pytest.raises(FjrError, match="fjr_controller"):
+        overlay(base, bad)
+
+
+def test_the_tuned_rig_setting_carries_the_kalman_file_s_estimator():
+    config = RIG.parent
+    tuned = yaml.safe_load((config / "overlays" / "rig_1khz_tuned.yaml").read_text())["fjr_controller"][
+        "ros__parameters"
+    ]
+    kalman = yaml.safe_load((config / "overlays" / "rig_1khz_kalman.yaml").read_text())["fjr_controller"][
+        "ros__parameters"
+    ]
+    assert {k: tuned[k] for k in kalman} == kalman  # the same estimator the study ran with
+    from fjr_control.commands.tune import overlay
+
+    for name in ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_load.yaml", "rig_1khz_noisy.yaml"):
+        scenario = overlay(load_scenario(config / name), config / "overlays" / "rig_1khz_tuned.yaml")
+        assert scenario.controller.state_estimator == "kalman"
+        c = scenario.controller
+        assert c.basis_count == tuned["basis_count"] and c.lambda_ == tuned["lambda"]
