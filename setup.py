@@ -25,6 +25,8 @@ data_files = [
     ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
     (f"share/{PACKAGE}", ["package.xml"]),
     (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+    # Parameter files for the controller only, put on top of a scenario (a second --params-file).
+    (f"share/{PACKAGE}/config/overlays", sorted(glob("config/overlays/*.yaml"))),
 ]
 if any(command in sys.argv for command in ("bdist_wheel", "editable_wheel")):
     data_files.append((f"lib/{PACKAGE}", [f"resource/launchers/{name}" for name in EXECUTABLES]))
