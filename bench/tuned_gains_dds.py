@@ -4,7 +4,11 @@ For each config/rig_1khz*.yaml: fjr_plant_sim on the file (the true rig), fjr_co
 with PARAMS.yaml on top (two ``--params-file``, as a user runs it), fjr_recorder recording; then the
 RMS of the true tracking error over the last 2 s of 8 s from the bag (the ground truth's x1 against
 the controller's yd at the same stamp, as test_rig_dds.py), next to the same run offline
-(``run_closed_loop`` of the file with PARAMS on top).
+(``run_closed_loop`` of the file with PARAMS on top), twice: as the offline loop starts, and started
+as the lockstep sim starts. The sim first rests the rig ``delay_periods`` at zero effort
+(fjr_plant_sim/sequencing.preroll) so that its first state is the one measured at t = 0; the offline
+loop does not, so with a delay its rig runs one period later against the reference (a load step, a
+periodic load, the noise samples all shift by a period), which is all that separates the two.
 
     .venv/bin/python bench/tuned_gains_dds.py [PARAMS.yaml]   (default config/overlays/rig_1khz_tuned.yaml)
 """
@@ -23,8 +27,10 @@ import numpy as np
 from fjr_control.analysis.bagdata import read_run
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.commands.tune import overlay
-from fjr_control.scenario import load_scenario
+from fjr_control.scenario import Scenario, load_scenario
 from fjr_control.supervisor import find_executable
+from fjr_plant_sim.rig import SimulatedRig
+from fjr_plant_sim.sequencing import preroll
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 SCENARIOS = ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_load.yaml", "rig_1khz_noisy.yaml")
@@ -41,6 +47,15 @@ def true_rms_from_bag(bag: Path, duration: float) -> tuple[float, int]:
     keep = [i for i, ns in enumerate(state_ns.tolist()) if t[i] >= duration - WINDOW and ns in x1]
     e = np.array([x1[state_ns[i]] - yd[i] for i in keep])
     return float(np.sqrt(np.mean(e**2))), len(keep)
+
+
+def offline_rms(scenario: Scenario, *, as_the_sim: bool) -> float:
+    """RMS of the offline run's true error over the last WINDOW s; ``as_the_sim``: after the sim's preroll."""
+    rig = SimulatedRig(scenario.rig)
+    if as_the_sim:
+        preroll(rig)
+    run = run_closed_loop(scenario.controller, scenario.rig, duration=scenario.duration, rig=rig)
+    return run.rms("e", scenario.duration - WINDOW, scenario.duration)
 
 
 def run_over_dds(rig: Path, params: Path, bag: Path, env: dict[str, str]) -> None:
@@ -77,17 +92,20 @@ def run_over_dds(rig: Path, params: Path, bag: Path, env: dict[str, str]) -> Non
 def main(params: Path) -> None:
     env = dict(os.environ, ROS_DOMAIN_ID=str(70 + os.getpid() % 10), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     print(f"true RMS error over the last {WINDOW:g} s, each rig file with {params} on top")
-    print("| scenario | offline [rad] | over DDS [rad] | DDS / offline | samples |")
-    print("|---|---|---|---|---|")
+    print("| scenario | offline [rad] | offline, started as the sim [rad] | over DDS [rad] | DDS / offline | samples |")
+    print("|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory(prefix="fjr-tuned-dds-") as tmp:
         for name in SCENARIOS:
             scenario = overlay(load_scenario(CONFIG / name), params)
-            offline = run_closed_loop(scenario.controller, scenario.rig, duration=scenario.duration)
-            rms_offline = offline.rms("e", scenario.duration - WINDOW, scenario.duration)
+            rms_offline = offline_rms(scenario, as_the_sim=False)
+            rms_as_sim = offline_rms(scenario, as_the_sim=True)
             bag = Path(tmp) / name.removesuffix(".yaml")
             run_over_dds(CONFIG / name, params, bag, env)
             rms_dds, samples = true_rms_from_bag(bag, scenario.duration)
-            print(f"| {name} | {rms_offline:.4g} | {rms_dds:.4g} | {rms_dds / rms_offline:.3f} | {samples} |")
+            print(
+                f"| {name} | {rms_offline:.4g} | {rms_as_sim:.4g} | {rms_dds:.4g} | {rms_dds / rms_offline:.3f} "
+                f"| {samples} |"
+            )
 
 
 if __name__ == "__main__":

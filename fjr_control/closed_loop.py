@@ -49,15 +49,19 @@ def run_closed_loop(
     on_step: Callable[[int, int], None] | None = None,
     raise_on_divergence: bool = False,
     controller: FlexibleJointController | None = None,
+    rig: SimulatedRig | None = None,
 ) -> RunResult:
     """Run ``duration`` s; stop early (``diverged``) if the state leaves the finite numbers.
 
     ``controller``: run this one (e.g. warm-started, core/warmstart.py) instead of a fresh one built
     from ``controller_config``; it is restarted by its first step only if it was never started.
+    ``rig``: run on this one instead of a fresh one built from ``rig_config`` (e.g. started as the
+    lockstep sim starts it, after fjr_plant_sim/sequencing.preroll).
     """
     duration = positive("duration", duration)
     steps = round(duration / rig_config.period)
-    rig = SimulatedRig(rig_config)
+    if rig is None:
+        rig = SimulatedRig(rig_config)
     if controller is None:
         controller = FlexibleJointController(controller_config)
     data = {name: np.full(steps + 1, np.nan) for name in SERIES}

@@ -67,3 +67,22 @@ def test_reconfigure_keeps_estimates_unless_the_basis_changes():
         controller.config.with_values(lambda_=-1.0)
     with pytest.raises(InvalidArgumentError):
         controller.config.with_values(no_such_gain=1.0)
+
+
+def test_a_given_rig_is_run_as_given():
+    """``rig=``: the run starts from that rig as it stands (here after the lockstep sim's preroll)."""
+    from fjr_plant_sim.rig import SimulatedRig
+    from fjr_plant_sim.sequencing import preroll
+
+    scenario = load_scenario(PAPER.with_name("rig_1khz_model_error.yaml"))
+    assert scenario.rig.delay_periods == 1
+    fresh = run_closed_loop(scenario.controller, scenario.rig, duration=0.5)
+    same = run_closed_loop(scenario.controller, scenario.rig, duration=0.5, rig=SimulatedRig(scenario.rig))
+    for name in fresh.series:
+        np.testing.assert_array_equal(same.series[name], fresh.series[name])
+    rig = SimulatedRig(scenario.rig)
+    assert preroll(rig) == 1
+    started = run_closed_loop(scenario.controller, scenario.rig, duration=0.5, rig=rig)
+    # The first state is the one measured at t = 0, the rig one period on, as fjr_plant_sim starts it.
+    assert started.series["t"][0] == scenario.rig.period and fresh.series["t"][0] == 0.0
+    assert not np.array_equal(started.series["u"], fresh.series["u"])
