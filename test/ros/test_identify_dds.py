@@ -57,7 +57,8 @@ def test_an_excitation_run_recorded_over_dds_identifies_the_rig(launcher, ros_co
             return max((c.header.stamp.sec * 10**9 + c.header.stamp.nanosec for c in commands), default=-1)
 
         # The probe reads the same reliable topic: once it has the last command, the recorder has it too.
-        probe.spin_until(lambda: last_stamp() >= final_ns, timeout=30.0, what="the last command")
+        # A wait, not a bound: under load the probe (message objects, ~0.3 ms a message) lags the run.
+        probe.spin_until(lambda: last_stamp() >= final_ns, timeout=120.0, what="the last command")
         assert recorder.stop(signal.SIGINT, timeout=30.0) == 0, recorder.output
         controller.stop(signal.SIGINT, timeout=30.0)
     finally:
