@@ -361,13 +361,14 @@ class ControllerNode(LifecycleNode):
             msg = self._states.read(raw)
         except wire.CdrError as exc:
             self._fault("bad_state", f"joint_states not decodable ({exc}): no command")
-            return
-        try:
-            self._control(msg)
-        except Exception as exc:  # whatever failed, the motor gets zero and the node runs on
-            self._fault("step_error", f"control step failed: {format_exception(exc)}; zero effort")
-            self._publish_command(wire.Stamp(msg.sec, msg.nanosec), 0.0)
-        self.health.callback(time.perf_counter() - started)
+        else:
+            try:
+                self._control(msg)
+            except Exception as exc:  # whatever failed, the motor gets zero and the node runs on
+                self._fault("step_error", f"control step failed: {format_exception(exc)}; zero effort")
+                self._publish_command(wire.Stamp(msg.sec, msg.nanosec), 0.0)
+            self.health.callback(time.perf_counter() - started)
+        # After every state, answered or not (a stream of bad ones must still be reported).
         if self._diagnostics_due:  # the command is out: the rest of the period is free
             self._publish_diagnostics()
 
@@ -465,10 +466,10 @@ class ControllerNode(LifecycleNode):
         While states flow the report waits for the next state's command to go out: built at an
         arbitrary point of a period it would delay the state that arrives meanwhile.
         """
-        if time.perf_counter() - self._last_state_at < DIAGNOSTICS_PERIOD:
-            self._diagnostics_due = True
+        if self._diagnostics_due or time.perf_counter() - self._last_state_at >= DIAGNOSTICS_PERIOD:
+            self._publish_diagnostics()  # no state since the last tick, or none for a period
         else:
-            self._publish_diagnostics()
+            self._diagnostics_due = True
 
     def _publish_diagnostics(self) -> None:
         """The fault counters; WARN while new faults came in the last period."""
