@@ -390,12 +390,17 @@ class _Reader:
         self.pos = end
         return text
 
-    def doubles(self) -> tuple[float, ...]:
+    def count(self, what: str) -> int:
+        """A sequence's length; CdrError for one the bytes cannot hold (refused before any allocation)."""
         (count,) = self.get("I")
+        if count > len(self.raw):
+            raise CdrError(f"CDR sequence of {count} {what} in {len(self.raw)} bytes")
+        return int(count)
+
+    def doubles(self) -> tuple[float, ...]:
+        count = self.count("doubles")
         if count == 0:
             return ()
-        if count > len(self.raw):
-            raise CdrError(f"CDR sequence of {count} doubles in {len(self.raw)} bytes")
         values: tuple[float, ...] = self.get(f"{count}d")
         return values
 
@@ -427,10 +432,7 @@ def decode_joint_state(raw: bytes) -> JointStateData:
     r = _Reader(raw)
     sec, nanosec = r.get("iI")
     frame_id = r.string()
-    (count,) = r.get("I")
-    if count > len(raw):
-        raise CdrError(f"CDR sequence of {count} names in {len(raw)} bytes")
-    name = tuple(r.string() for _ in range(count))
+    name = tuple(r.string() for _ in range(r.count("names")))
     return JointStateData(sec, nanosec, frame_id, name, r.doubles(), r.doubles(), r.doubles())
 
 
@@ -455,11 +457,8 @@ def encode_float64_multiarray(
 def decode_float64_multiarray(raw: bytes) -> Float64MultiArrayData:
     """Every field of a std_msgs/Float64MultiArray from its plain CDR; CdrError if it is not one."""
     r = _Reader(raw)
-    (count,) = r.get("I")
-    if count > len(raw):
-        raise CdrError(f"CDR sequence of {count} dimensions in {len(raw)} bytes")
     dims = []
-    for _ in range(count):
+    for _ in range(r.count("dimensions")):
         label = r.string()
         size, stride = r.get("II")
         dims.append((label, size, stride))
@@ -507,19 +506,12 @@ def decode_diagnostic_array(raw: bytes) -> tuple[Stamp, str, tuple[DiagnosticSta
     sec, nanosec = r.get("iI")
     frame_id = r.string()
     status = []
-    for _ in range(_count(r, raw, "statuses")):
+    for _ in range(r.count("statuses")):
         (level,) = r.get("B")
         name, message, hardware_id = r.string(), r.string(), r.string()
-        values = tuple((r.string(), r.string()) for _ in range(_count(r, raw, "key-values")))
+        values = tuple((r.string(), r.string()) for _ in range(r.count("key-values")))
         status.append(DiagnosticStatusData(level, name, message, hardware_id, values))
     return Stamp(sec, nanosec), frame_id, tuple(status)
-
-
-def _count(r: _Reader, raw: bytes, what: str) -> int:
-    (count,) = r.get("I")
-    if count > len(raw):
-        raise CdrError(f"CDR sequence of {count} {what} in {len(raw)} bytes")
-    return int(count)
 
 
 def encode_clock(sec: int, nanosec: int, *, little: bool = _NATIVE_LITTLE) -> bytes:
