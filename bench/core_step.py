@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import sys
 import timeit
+from collections.abc import Callable
 
 import numpy as np
 
@@ -76,28 +77,26 @@ def floor_us(n: int) -> float:
     return best_us(floor, 20000)
 
 
-def step_us(n: int) -> float:
+def stepping(n: int) -> tuple[FlexibleJointController, np.ndarray, dict[str, float], Callable[[], None]]:
+    """The benchmarked controller (asmc, fourier, n terms), its state x, its clock and one step of it."""
     controller = FlexibleJointController(ControllerConfig(basis_count=n, gamma_f=1e3, gamma_m=1e-9))
     x = np.array([0.1, 0.0, 0.1, 0.0])
     state = {"t": 0.0}
 
-    def step():
+    def step() -> None:
         state["t"] += 1e-4
         controller.step(x, state["t"])
 
-    return best_us(step, 5000)
+    return controller, x, state, step
+
+
+def step_us(n: int) -> float:
+    return best_us(stepping(n)[3], 5000)
 
 
 def pieces(n: int) -> None:
     """Each piece of one step (asmc, fourier, n terms) timed alone, best of 7."""
-    controller = FlexibleJointController(ControllerConfig(basis_count=n, gamma_f=1e3, gamma_m=1e-9))
-    x = np.array([0.1, 0.0, 0.1, 0.0])
-    state = {"t": 0.0}
-
-    def step():
-        state["t"] += 1e-4
-        controller.step(x, state["t"])
-
+    controller, x, state, step = stepping(n)
     for _ in range(100):
         step()
     checked = controller.check_state(x)
