@@ -44,7 +44,7 @@ import numpy as np
 
 from fjr_control.core.coordinates import drift_term
 from fjr_control.core.errors import InvalidArgumentError
-from fjr_control.core.plant import PlantIntegrator, PlantParameters, Vector
+from fjr_control.core.plant import DEFAULT_MAX_STEP, PlantIntegrator, PlantParameters, Vector
 from fjr_control.core.spec import check_fields, param
 from fjr_control.core.validation import finite_scalar
 
@@ -65,8 +65,8 @@ class RigConfig:
     plant: PlantParameters = field(default_factory=PlantParameters)
     effort_limit: float = param(1.0e6, "the torque the motor can give", "N m", positive=True)
     max_step: float = param(
-        2.5e-5,
-        "largest RK4 sub-step of the plant integration (at most 100,000 sub-steps a period)",
+        DEFAULT_MAX_STEP,
+        "largest sub-step of the plant's integrating-factor RK4 (at most 100,000 sub-steps a period)",
         "s",
         low=MIN_PERIOD / 100.0,
         high=1.0,

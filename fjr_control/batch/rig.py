@@ -1,13 +1,14 @@
 """N simulated rigs advancing together: fjr_plant_sim/rig.py on a batch axis.
 
 Each member is one ``RigConfig``; what one batch shares is what fixes the
-shape of its loop: the period, the RK4 sub-step count, the measurement delay,
+shape of its loop: the period, the plant's sub-step count, the measurement delay,
 the velocity source and the initial state. Per member: the true plant, the
 motor's limit, friction, loads, noise, quantisation, velocity filter, seed.
 
 Arrays are component-first, x of shape (4, N), as ``coordinates_of`` takes
 them. The arithmetic is the one of ``SimulatedRig`` / ``PlantIntegrator``
-operation for operation, so a member matches its own rig to round-off
+operation for operation (the plant's is one function, ``lawson_substeps``,
+called on arrays), so a member matches its own rig to round-off
 (test/unit/test_batch_loop.py). Each member's noise comes from its own
 ``default_rng(seed)`` drawn in the same order as the single rig's, a block
 of steps at a time.
@@ -22,20 +23,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.core.errors import InvalidArgumentError
-from fjr_control.core.plant import MAX_SUBSTEPS
+from fjr_control.core.plant import lawson_coefficients, lawson_substeps, substep_count
 from fjr_plant_sim.rig import RigConfig
 
 Array = NDArray[np.float64]
 SHARED = ("period", "max_step", "delay_periods", "velocity_source", "initial_state")
 NOISE_BLOCK = 256  # steps of noise drawn per member at a time
-
-
-def _substeps(period: float, max_step: float) -> int:
-    """RK4 sub-steps of one period, as ``PlantIntegrator`` counts them."""
-    ratio = period / max_step
-    if not ratio <= MAX_SUBSTEPS:
-        raise InvalidArgumentError(f"period / max_step must be <= {MAX_SUBSTEPS} RK4 sub-steps a period")
-    return max(1, math.ceil(ratio - 1e-9))
 
 
 class BatchRig:
@@ -54,7 +47,7 @@ class BatchRig:
         self.period = first.period
         self.delay = first.delay_periods
         self.difference = first.velocity_source == "difference"
-        self.substeps = _substeps(first.period, first.max_step)
+        self.substeps = substep_count(first.period, first.max_step)
         self._h = self.period / self.substeps
 
         def col(values: list[float]) -> Array:
@@ -66,12 +59,16 @@ class BatchRig:
         self.com_length = col([p.com_length for p in plants])
         self.link_inertia = col([p.link_inertia for p in plants])
         self.rotor_inertia = col([p.rotor_inertia for p in plants])
-        self.link_stiffness = col([p.link_stiffness for p in plants])
-        self.motor_stiffness = col([p.motor_stiffness for p in plants])
         self.effort_limit = col([c.effort_limit for c in configs])
-        self.d_1 = col([c.link_friction for c in configs]) / self.link_inertia
-        self.d_3 = col([c.motor_friction for c in configs]) / self.rotor_inertia
-        self.friction = bool(np.any(self.d_1) or np.any(self.d_3))
+        # Each member's constants of the plant's step, as its own PlantIntegrator computes them.
+        self.coefficients = list(
+            lawson_coefficients(
+                plants,
+                self._h,
+                link_friction=[c.link_friction for c in configs],
+                motor_friction=[c.motor_friction for c in configs],
+            )
+        )
         self.step_factor = col([c.load_step_factor for c in configs])
         self.step_time = col([c.load_step_time for c in configs])
         self.periodic_amplitude = col([c.load_periodic_amplitude for c in configs])
@@ -177,51 +174,21 @@ class BatchRig:
     def advance(self, u: Array) -> Array:
         """Apply u (N,) clipped to each motor's limit for one period; return the applied torques.
 
-        RK4 of eq. (5) as ``PlantIntegrator.advance``, the same sums in the same order, on
-        (4, N) buffers in place (a period is tens of sub-steps of a few dozen array operations).
+        ``PlantIntegrator.advance`` on every member at once: the same ``lawson_substeps`` on (N,) arrays.
         """
         applied = np.minimum(np.maximum(u, -self.effort_limit), self.effort_limit)
-        minus_a, k, c = -self.gravity_term, self.link_stiffness, self.motor_stiffness
-        b = applied / self.rotor_inertia
-        h = self._h
-        half, sixth = 0.5 * h, h / 6.0
-        x = self.x.copy()
-        y = np.empty_like(x)
-        slope = np.empty_like(x)
-        total = np.empty_like(x)
-        spring = np.empty(self.n)
-        scratch = np.empty(self.n)
-        scaled = np.empty_like(x)
-
-        def field(state: Array) -> None:
-            # slope = F(state, u) of eq. (5): [x2, -a sin x1 - k (x1 - x3) - d1 x2, x4, c (x1 - x3) + b - d3 x4].
-            np.subtract(state[0], state[2], out=spring)
-            slope[0] = state[1]
-            slope[2] = state[3]
-            np.sin(state[0], out=slope[1])
-            slope[1] *= minus_a
-            np.multiply(k, spring, out=scratch)
-            slope[1] -= scratch
-            np.multiply(c, spring, out=slope[3])
-            slope[3] += b
-            if self.friction:
-                slope[1] -= np.multiply(self.d_1, state[1], out=scratch)
-                slope[3] -= np.multiply(self.d_3, state[3], out=scratch)
-
-        for _ in range(self.substeps):
-            field(x)
-            np.copyto(total, slope)
-            np.add(x, np.multiply(half, slope, out=scaled), out=y)
-            field(y)
-            total += np.multiply(2.0, slope, out=scaled)
-            np.add(x, np.multiply(half, slope, out=scaled), out=y)
-            field(y)
-            total += np.multiply(2.0, slope, out=scaled)
-            np.add(x, np.multiply(h, slope, out=scaled), out=y)
-            field(y)
-            total += slope
-            x += np.multiply(sixth, total, out=scaled)
-        self.x = x
+        x1, x2, x3, x4 = lawson_substeps(
+            self.x[0],
+            self.x[1],
+            self.x[2],
+            self.x[3],
+            torque=applied,
+            minus_a=-self.gravity_term,
+            coefficients=self.coefficients,
+            substeps=self.substeps,
+            sin=np.sin,
+        )
+        self.x = np.array([x1, x2, x3, x4])
         self.step_index += 1
         self.applied = applied
         self._set_load(self.time)

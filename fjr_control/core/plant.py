@@ -7,18 +7,24 @@ angle on the link side of the gear (rad), motor velocity (rad/s).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.expm import expm
 from fjr_control.core.spec import check_fields, param
 from fjr_control.core.validation import finite_scalar, finite_vector, non_negative, positive, positive_int
 
 Vector = NDArray[np.float64]
-# RK4 sub-steps of one period at most: 1e5 is ~0.1 s of Python work a period, already useless for a sim.
+Matrix = NDArray[np.float64]
+# Sub-steps of one period at most: 1e5 is ~0.1 s of Python work a period, already useless for a sim.
 MAX_SUBSTEPS = 100_000
+# Largest sub-step by default, s: within 2e-10 rad of a 25 us classical RK4 over 1 s (PlantIntegrator).
+DEFAULT_MAX_STEP = 2.5e-4
 
 
 # A physical floor: a micro-motor's rotor is ~1e-8 kg m^2, and I J must not underflow in K/(I J).
@@ -121,15 +127,164 @@ def rk4_step(x: Vector, u: float, h: float, params: PlantParameters) -> Vector:
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+def linear_part(
+    plants: Sequence[PlantParameters], *, link_friction: Sequence[float], motor_friction: Sequence[float]
+) -> Matrix:
+    r"""The linear part of eq. (5) with the torque u as a fifth, constant state, one per plant.
+
+    .. math::
+
+        z = \begin{bmatrix} x \\ u \end{bmatrix}, \qquad
+        z' = \tilde A z + g(z), \qquad
+        \tilde A = \begin{bmatrix}
+            0 & 1 & 0 & 0 & 0 \\
+            -K/I & -b_1/I & K/I & 0 & 0 \\
+            0 & 0 & 0 & 1 & 0 \\
+            K/J & 0 & -K/J & -b_3/J & 1/J \\
+            0 & 0 & 0 & 0 & 0
+        \end{bmatrix}, \qquad
+        g(z) = \begin{bmatrix} 0 \\ -\frac{M g L}{I} \sin x_1 \\ 0 \\ 0 \\ 0 \end{bmatrix}
+
+    ``link_friction`` b1 and ``motor_friction`` b3 (N m s/rad, one per plant) are the sim's
+    viscous friction. Shape (N, 5, 5).
+    """
+    a = np.zeros((len(plants), 5, 5))
+    for n, (p, b_1, b_3) in enumerate(zip(plants, link_friction, motor_friction, strict=True)):
+        k, c = p.link_stiffness, p.motor_stiffness
+        a[n, 0, 1] = a[n, 2, 3] = 1.0
+        a[n, 1, 0], a[n, 1, 1], a[n, 1, 2] = -k, -(b_1 / p.link_inertia), k
+        a[n, 3, 0], a[n, 3, 2], a[n, 3, 3], a[n, 3, 4] = c, -c, -(b_3 / p.rotor_inertia), 1.0 / p.rotor_inertia
+    return a
+
+
+def transition(a: Matrix, h: float, *, rotor_inertia: NDArray[np.float64]) -> Matrix:
+    r""":math:`e^{\tilde A h}` of each ``linear_part``, balanced by the spring's time scale.
+
+    In the units :math:`D = \mathrm{diag}(1, \omega, 1, \omega, J \omega^2)`,
+    :math:`\omega = \sqrt{K/I + K/J}` (velocities in rad per 1/omega, the torque in J omega^2),
+    every entry of :math:`D^{-1} \tilde A D` is of the order of omega, so few squarings are needed:
+    :math:`e^{\tilde A h} = D e^{D^{-1} \tilde A D h} D^{-1}`.
+    """
+    omega = np.sqrt(np.abs(a[:, 1, 0]) + np.abs(a[:, 3, 2]))
+    d = np.stack([np.ones_like(omega), omega, np.ones_like(omega), omega, rotor_inertia * omega * omega], axis=1)
+    balanced = expm(a * (h * d[:, None, :] / d[:, :, None]))
+    result: Matrix = balanced * (d[:, :, None] / d[:, None, :])
+    return result
+
+
+def lawson_coefficients(
+    plants: Sequence[PlantParameters],
+    h: float,
+    *,
+    link_friction: Sequence[float] | None = None,
+    motor_friction: Sequence[float] | None = None,
+) -> Matrix:
+    """The constants of ``lawson_substeps`` for sub-steps of h (s), shape (36, N): one column per plant.
+
+    Entries of e^{Ã h/2} and e^{Ã h}; they depend on K, I, J and the friction, not on M g L
+    (a varying load changes only ``minus_a``). A plant's column does not depend on the others.
+    """
+    n = len(plants)
+    a = linear_part(
+        plants,
+        link_friction=[0.0] * n if link_friction is None else link_friction,
+        motor_friction=[0.0] * n if motor_friction is None else motor_friction,
+    )
+    rotor_inertia = np.array([p.rotor_inertia for p in plants])
+    half = transition(a, 0.5 * h, rotor_inertia=rotor_inertia)
+    full = transition(a, h, rotor_inertia=rotor_inertia)
+    return np.concatenate(
+        [
+            half[:, 0, :].T,
+            full[:, :4, :].reshape(n, 20).T,
+            ((h / 6.0) * full[:, :4, 1]).T,
+            ((h / 3.0) * half[:, :4, 1]).T,
+            (0.5 * h * half[:, 0, 1])[None, :],
+            (h * half[:, 0, 1])[None, :],
+            np.full((1, n), h / 6.0),
+        ]
+    )
+
+
+Num = TypeVar("Num", float, NDArray[np.float64])
+
+
+def lawson_substeps(
+    x1: Num,
+    x2: Num,
+    x3: Num,
+    x4: Num,
+    *,
+    torque: Num,
+    minus_a: Num,
+    coefficients: Sequence[Num],
+    substeps: int,
+    sin: Callable[[Num], Num],
+) -> tuple[Num, Num, Num, Num]:
+    r"""``substeps`` integrating-factor ("Lawson") RK4 steps of eq. (5) under a constant torque.
+
+    With :math:`E = e^{\tilde A h/2}`, :math:`F = e^{\tilde A h}` (``linear_part``) and
+    :math:`g = e_2 s`, :math:`s = -a \sin x_1`, :math:`a = M g L / I`, one step is
+
+    .. math::
+
+        z_{n+1} = F z_n + \tfrac{h}{6}\left(F g_1 + 2 E (g_2 + g_3) + g_4\right),
+
+        g_1 = g(z_n),\ g_2 = g(E(z_n + \tfrac{h}{2} g_1)),\
+        g_3 = g(E z_n + \tfrac{h}{2} g_2),\ g_4 = g(F z_n + h E g_3).
+
+    The spring, the friction and the torque are integrated exactly; only the
+    gravity term is sampled, so the step is limited by a (~290 s^-2 on the
+    report's rig), not by the spring's fast mode (~242 rad/s).
+
+    One home for the arithmetic: ``PlantIntegrator`` calls it on floats with
+    ``math.sin``, ``batch.rig.BatchRig`` on (N,) arrays with ``np.sin``;
+    a batch member is its own rig to round-off.
+    """
+    (e00, e01, e02, e03, e04) = coefficients[0:5]
+    (f00, f01, f02, f03, f04, f10, f11, f12, f13, f14) = coefficients[5:15]
+    (f20, f21, f22, f23, f24, f30, f31, f32, f33, f34) = coefficients[15:25]
+    (p0, p1, p2, p3, q0, q1, q2, q3, half_h_e01, h_e01, sixth_h) = coefficients[25:36]
+    eu = e04 * torque
+    fu0, fu1, fu2, fu3 = f04 * torque, f14 * torque, f24 * torque, f34 * torque
+    for _ in range(substeps):
+        ez = e00 * x1 + e01 * x2 + e02 * x3 + e03 * x4 + eu
+        s1 = minus_a * sin(x1)
+        s2 = minus_a * sin(ez + half_h_e01 * s1)
+        s3 = minus_a * sin(ez)
+        y1 = f00 * x1 + f01 * x2 + f02 * x3 + f03 * x4 + fu0
+        s4 = minus_a * sin(y1 + h_e01 * s3)
+        m = s2 + s3
+        y2 = f10 * x1 + f11 * x2 + f12 * x3 + f13 * x4 + fu1
+        y3 = f20 * x1 + f21 * x2 + f22 * x3 + f23 * x4 + fu2
+        y4 = f30 * x1 + f31 * x2 + f32 * x3 + f33 * x4 + fu3
+        x1 = y1 + p0 * s1 + q0 * m
+        x2 = y2 + p1 * s1 + q1 * m + sixth_h * s4
+        x3 = y3 + p2 * s1 + q2 * m
+        x4 = y4 + p3 * s1 + q3 * m
+    return x1, x2, x3, x4
+
+
+def substep_count(period: float, max_step: float) -> int:
+    """Sub-steps of one period: ceil(period / max_step), at most MAX_SUBSTEPS."""
+    ratio = positive("period", period) / positive("max_step", max_step)
+    if not ratio <= MAX_SUBSTEPS:
+        raise InvalidArgumentError(f"period / max_step must be <= {MAX_SUBSTEPS} sub-steps a period, got {ratio:.3g}")
+    return max(1, math.ceil(ratio - 1e-9))
+
+
 class PlantIntegrator:
     """Advances eq. (5) by one control period under a zero-order-hold torque.
 
     ``link_friction`` b1 and ``motor_friction`` b3 (N m s/rad, default 0) add
     the viscous torques -b1 x2 and -b3 x4 of a simulated rig to eq. (5).
 
-    The period is split into ``substeps`` RK4 steps; the default keeps each
-    sub-step at or below ``max_step`` (s), which for the report's rig
-    (sqrt(K/I) ~ 235 rad/s) gives a global error far below sensor resolution.
+    The period is split into ``substeps`` integrating-factor RK4 steps
+    (``lawson_substeps``); the default keeps each at or below ``max_step``
+    (s). The linear part is exact, so for the report's rig the default
+    0.25 ms is within 2e-10 rad of a classical RK4 at 25 us over 1 s with the
+    spring's fast mode excited (test/unit/test_plant.py), at a tenth of the
+    sub-steps.
     """
 
     def __init__(
@@ -137,73 +292,52 @@ class PlantIntegrator:
         params: PlantParameters,
         *,
         period: float,
-        max_step: float = 2.5e-5,
+        max_step: float = DEFAULT_MAX_STEP,
         substeps: int | None = None,
         link_friction: float = 0.0,
         motor_friction: float = 0.0,
     ) -> None:
-        self.params = params
         # Viscous friction of a simulated rig, N m s/rad: -b1 x2 on the link, -b3 x4 on the motor (0 = eq. (5)).
         self.link_friction = non_negative("link_friction", link_friction)
         self.motor_friction = non_negative("motor_friction", motor_friction)
         self.period = positive("period", period)
         if substeps is None:
-            ratio = self.period / positive("max_step", max_step)
-            if not ratio <= MAX_SUBSTEPS:
-                raise InvalidArgumentError(
-                    f"period / max_step must be <= {MAX_SUBSTEPS} RK4 sub-steps a period, got {ratio:.3g}"
-                )
-            substeps = max(1, math.ceil(ratio - 1e-9))
+            substeps = substep_count(self.period, max_step)
         self.substeps = positive_int("substeps", substeps)
         self._h = self.period / self.substeps
+        self._linear: tuple[float, float, float] | None = None
+        self.params = params
+
+    @property
+    def params(self) -> PlantParameters:
+        """The plant; a new one with the same K, I, J (a load: M changes) keeps the coefficients."""
+        return self._params
+
+    @params.setter
+    def params(self, params: PlantParameters) -> None:
+        linear = (params.stiffness, params.link_inertia, params.rotor_inertia)
+        if linear != self._linear:
+            column = lawson_coefficients(
+                [params], self._h, link_friction=[self.link_friction], motor_friction=[self.motor_friction]
+            )
+            self.coefficients: tuple[float, ...] = tuple(column[:, 0].tolist())
+            self._linear = linear
+        self._params = params
 
     def advance(self, x: Vector, u: float) -> Vector:
-        """Return x after one period with torque u (N m) held over it.
-
-        The same arithmetic as repeated ``rk4_step`` on Python floats: a
-        period is tens of sub-steps, and small numpy arrays cost more than
-        the four-state arithmetic itself.
-        """
+        """Return x after one period with torque u (N m) held over it."""
         x1, x2, x3, x4 = finite_vector("x", x, 4).tolist()
-        torque = finite_scalar("u", u)
-        p = self.params
-        # Constants of the period hoisted: each is the value the sums below used to compute in place
-        # (-a sin is (-a) sin, 0.5 h d is (0.5 h) d), so the arithmetic is the same, bit for bit.
-        a, k, c, b = p.gravity_term, p.link_stiffness, p.motor_stiffness, torque / p.rotor_inertia
-        minus_a = -a
-        # Friction per unit inertia, 1/s; with 0 the sums below are those of eq. (5) bit for bit.
-        d_1, d_3 = self.link_friction / p.link_inertia, self.motor_friction / p.rotor_inertia
-        h = self._h
-        half_h = 0.5 * h
-        sixth_h = h / 6.0
-        sin = math.sin
-        for _ in range(self.substeps):
-            # Eq. (5) at the four RK4 stages; the spring's deflection once per stage.
-            spring = x1 - x3
-            d1 = x2
-            d2 = minus_a * sin(x1) - k * spring - d_1 * x2
-            d3 = x4
-            d4 = c * spring + b - d_3 * x4
-            y1, y2, y3, y4 = x1 + half_h * d1, x2 + half_h * d2, x3 + half_h * d3, x4 + half_h * d4
-            spring = y1 - y3
-            e1 = y2
-            e2 = minus_a * sin(y1) - k * spring - d_1 * y2
-            e3 = y4
-            e4 = c * spring + b - d_3 * y4
-            y1, y2, y3, y4 = x1 + half_h * e1, x2 + half_h * e2, x3 + half_h * e3, x4 + half_h * e4
-            spring = y1 - y3
-            f1 = y2
-            f2 = minus_a * sin(y1) - k * spring - d_1 * y2
-            f3 = y4
-            f4 = c * spring + b - d_3 * y4
-            y1, y2, y3, y4 = x1 + h * f1, x2 + h * f2, x3 + h * f3, x4 + h * f4
-            spring = y1 - y3
-            g2 = minus_a * sin(y1) - k * spring - d_1 * y2
-            g4 = c * spring + b - d_3 * y4
-            x1 += sixth_h * (d1 + 2.0 * e1 + 2.0 * f1 + y2)
-            x2 += sixth_h * (d2 + 2.0 * e2 + 2.0 * f2 + g2)
-            x3 += sixth_h * (d3 + 2.0 * e3 + 2.0 * f3 + y4)
-            x4 += sixth_h * (d4 + 2.0 * e4 + 2.0 * f4 + g4)
+        x1, x2, x3, x4 = lawson_substeps(
+            x1,
+            x2,
+            x3,
+            x4,
+            torque=finite_scalar("u", u),
+            minus_a=-self._params.gravity_term,
+            coefficients=self.coefficients,
+            substeps=self.substeps,
+            sin=math.sin,
+        )
         if not (math.isfinite(x1) and math.isfinite(x2) and math.isfinite(x3) and math.isfinite(x4)):
             # Only reachable with absurd torques; the caller must not apply it.
             raise FloatingPointError("plant state left the finite numbers")

@@ -1,4 +1,4 @@
-"""The plant (5) and its integrator: accuracy shown by convergence order and a fine reference."""
+"""The plant (5) and its integrator: accuracy shown by convergence order, exact linear motion, and a fine reference."""
 
 import math
 
@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fjr_control.core import InvalidArgumentError, PlantIntegrator, PlantParameters, rk4_step, vector_field
+from fjr_control.core.plant import lawson_coefficients, lawson_substeps, linear_part, transition
 
 PARAMS = PlantParameters()
 X0 = np.array([0.3, -2.0, 0.25, 1.5])  # a spring deflection of 0.05 rad: the fast mode is excited
@@ -92,18 +93,24 @@ def test_bad_arguments_are_refused(call, message):
         call()
 
 
-def independent_rk4_period(q, u, period, substeps, p):
-    """Eq. (5) written out from the physics (I q1'' = -M g L sin q1 - K (q1 - q2), J q2'' = K (q1 - q2) + u),
-    integrated by a classical RK4 on tuples: nothing of the package's plant code is used."""
+# The classical RK4 grid of the integrator before issue 12's third round (25 us): the reference.
+RK4_STEP = 2.5e-5
+
+
+def independent_rk4_period(q, u, period, substeps, p, *, friction=(0.0, 0.0)):
+    """Eq. (5) written out from the physics (I q1'' = -M g L sin q1 - K (q1 - q2) - b1 q1',
+    J q2'' = K (q1 - q2) + u - b3 q2'), integrated by a classical RK4 on tuples: nothing of the
+    package's plant code is used."""
+    b1, b3 = friction
 
     def rates(s):
         q1, w1, q2, w2 = s
         torque = p.stiffness * (q1 - q2)
         return (
             w1,
-            (-p.mass * p.gravity * p.com_length * math.sin(q1) - torque) / p.link_inertia,
+            (-p.mass * p.gravity * p.com_length * math.sin(q1) - torque - b1 * w1) / p.link_inertia,
             w2,
-            (torque + u) / p.rotor_inertia,
+            (torque + u - b3 * w2) / p.rotor_inertia,
         )
 
     h = period / substeps
@@ -119,58 +126,113 @@ def independent_rk4_period(q, u, period, substeps, p):
 
 
 @pytest.mark.parametrize("period", [1.0e-4, 1.0e-3])
-def test_the_plant_period_is_an_independent_rk4_of_eq_5(period):
-    """The fast integrator (plain floats) against eq. (5) written out here: within 1e-9 rad over 1000 periods."""
-    integrator = PlantIntegrator(PARAMS, period=period)
+@pytest.mark.parametrize("friction", [(0.0, 0.0), (2e-4, 5e-4)])
+def test_the_plant_period_is_an_independent_rk4_of_eq_5(period, friction):
+    """The integrator at its default sub-step (1 at 0.1 ms, 4 at 1 ms) against eq. (5) written out
+    here and integrated by a classical RK4 at 25 us: within 1e-9 rad over 1000 periods."""
+    integrator = PlantIntegrator(PARAMS, period=period, link_friction=friction[0], motor_friction=friction[1])
+    assert integrator.substeps == math.ceil(period / 2.5e-4 - 1e-9)
+    fine = math.ceil(period / RK4_STEP - 1e-9)
     rng = np.random.default_rng(7)
     x, q = X0.copy(), tuple(float(v) for v in X0)
     worst = 0.0
     for _ in range(1000):
         u = rng.uniform(-0.5, 0.5)
         x = integrator.advance(x, u)
-        q = independent_rk4_period(q, u, period, integrator.substeps, PARAMS)
+        q = independent_rk4_period(q, u, period, fine, PARAMS, friction=friction)
         worst = max(worst, abs(x[0] - q[0]), abs(x[2] - q[2]))
     assert worst < 1e-9, worst
     assert np.all(np.isfinite(x)) and abs(x[0] - X0[0]) > 1e-3  # it moved: the comparison is not vacuous
 
 
-def unrolled_rk4_before_issue_12(integrator, x, u):
-    """The integrator's loop as it was before issue 12's hoisting (constants computed in place,
-    the deflection twice a stage, the final check by numpy): the arithmetic it must keep bit for bit."""
-    p = integrator.params
-    a, k, c, b = p.gravity_term, p.link_stiffness, p.motor_stiffness, u / p.rotor_inertia
-    d_1, d_3 = integrator.link_friction / p.link_inertia, integrator.motor_friction / p.rotor_inertia
-    h = integrator.period / integrator.substeps
-    x1, x2, x3, x4 = (float(v) for v in x)
-    for _ in range(integrator.substeps):
-        d1, d2 = x2, -a * math.sin(x1) - k * (x1 - x3) - d_1 * x2
-        d3, d4 = x4, c * (x1 - x3) + b - d_3 * x4
-        y1, y2, y3, y4 = x1 + 0.5 * h * d1, x2 + 0.5 * h * d2, x3 + 0.5 * h * d3, x4 + 0.5 * h * d4
-        e1, e2 = y2, -a * math.sin(y1) - k * (y1 - y3) - d_1 * y2
-        e3, e4 = y4, c * (y1 - y3) + b - d_3 * y4
-        y1, y2, y3, y4 = x1 + 0.5 * h * e1, x2 + 0.5 * h * e2, x3 + 0.5 * h * e3, x4 + 0.5 * h * e4
-        f1, f2 = y2, -a * math.sin(y1) - k * (y1 - y3) - d_1 * y2
-        f3, f4 = y4, c * (y1 - y3) + b - d_3 * y4
-        y1, y2, y3, y4 = x1 + h * f1, x2 + h * f2, x3 + h * f3, x4 + h * f4
-        g1, g2 = y2, -a * math.sin(y1) - k * (y1 - y3) - d_1 * y2
-        g3, g4 = y4, c * (y1 - y3) + b - d_3 * y4
-        x1 += (h / 6.0) * (d1 + 2.0 * e1 + 2.0 * f1 + g1)
-        x2 += (h / 6.0) * (d2 + 2.0 * e2 + 2.0 * f2 + g2)
-        x3 += (h / 6.0) * (d3 + 2.0 * e3 + 2.0 * f3 + g3)
-        x4 += (h / 6.0) * (d4 + 2.0 * e4 + 2.0 * f4 + g4)
-    return np.array([x1, x2, x3, x4])
+def test_the_integrating_factor_step_converges_with_fourth_order():
+    # Halving the sub-step divides the error by 2^4: the error of the gravity term's sampling.
+    duration, period = 0.05, 1e-3
+    reference = PlantIntegrator(PARAMS, period=period, substeps=64)
+    errors = []
+    for substeps in (1, 2, 4):
+        integrator = PlantIntegrator(PARAMS, period=period, substeps=substeps)
+        x, y = X0.copy(), X0.copy()
+        for _ in range(round(duration / period)):
+            x, y = integrator.advance(x, 0.2), reference.advance(y, 0.2)
+        errors.append(np.max(np.abs(x - y)))
+    orders = [math.log2(errors[i] / errors[i + 1]) for i in range(2)]
+    assert all(3.6 < order < 4.4 for order in orders), (errors, orders)
 
 
-@pytest.mark.parametrize("period", [1.0e-4, 1.0e-3])
-@pytest.mark.parametrize("friction", [(0.0, 0.0), (2e-4, 5e-4)])
-def test_the_hoisted_integrator_is_the_old_one_bit_for_bit(period, friction):
-    """Issue 12 hoisted the period's constants out of the loop: not one bit of a state may change."""
-    integrator = PlantIntegrator(PARAMS, period=period, link_friction=friction[0], motor_friction=friction[1])
-    rng = np.random.default_rng(11)
-    x = y = X0.copy()
-    for _ in range(2000):
-        u = rng.uniform(-0.5, 0.5)
-        x = integrator.advance(x, u)
-        y = unrolled_rk4_before_issue_12(integrator, y, u)
-        np.testing.assert_array_equal(x, y)
-    assert abs(x[0] - X0[0]) > 1e-3  # it moved
+def exact_linear_motion(x0, u, t, p):
+    """Eq. (5) without gravity, solved by hand: the centre of inertia theta = (I x1 + J x3)/(I + J)
+    accelerates as u/(I + J); the deflection d = x1 - x3 oscillates at omega^2 = K/I + K/J about
+    -u/(J omega^2)."""
+    i, j, k = p.link_inertia, p.rotor_inertia, p.stiffness
+    omega = math.sqrt(k / i + k / j)
+    theta, theta_dot = (i * x0[0] + j * x0[2]) / (i + j), (i * x0[1] + j * x0[3]) / (i + j)
+    d_rest = -u / (j * omega**2)
+    d0, d0_dot = x0[0] - x0[2] - d_rest, x0[1] - x0[3]
+    theta_t = theta + theta_dot * t + 0.5 * u / (i + j) * t**2
+    theta_dot_t = theta_dot + u / (i + j) * t
+    d_t = d_rest + d0 * math.cos(omega * t) + d0_dot / omega * math.sin(omega * t)
+    d_dot_t = -d0 * omega * math.sin(omega * t) + d0_dot * math.cos(omega * t)
+    return np.array(
+        [
+            theta_t + j / (i + j) * d_t,
+            theta_dot_t + j / (i + j) * d_dot_t,
+            theta_t - i / (i + j) * d_t,
+            theta_dot_t - i / (i + j) * d_dot_t,
+        ]
+    )
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_the_spring_and_the_torque_are_integrated_exactly(substeps):
+    # Gravity (nearly) off: what is left of (5) is linear, and e^{A h} makes each period exact,
+    # even with a period of 20 ms, five times the spring's 26 ms oscillation / 1.3.
+    p = PARAMS.scaled(mass=1e-12)
+    period = 0.02
+    integrator = PlantIntegrator(p, period=period, substeps=substeps)
+    x = X0.copy()
+    for n in range(1, 51):
+        x = integrator.advance(x, 0.3)
+        expected = exact_linear_motion(X0, 0.3, n * period, p)
+        np.testing.assert_allclose(x, expected, rtol=0.0, atol=1e-10 * (1.0 + np.max(np.abs(expected))))
+
+
+def test_the_transition_matrix_is_the_flow_of_the_linear_part():
+    # e^{A h} e^{A h} = e^{2 A h}; d/dh e^{A h} = A e^{A h} (central difference); the torque row stays.
+    a = linear_part([PARAMS], link_friction=[2e-4], motor_friction=[5e-4])
+    j = np.array([PARAMS.rotor_inertia])
+    h = 2.5e-4
+    half, full, double = (transition(a, t, rotor_inertia=j)[0] for t in (h / 2, h, 2 * h))
+    np.testing.assert_allclose(half @ half, full, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(full @ full, double, rtol=1e-12, atol=1e-14)
+    delta = 1e-7
+    slope = (transition(a, h + delta, rotor_inertia=j)[0] - transition(a, h - delta, rotor_inertia=j)[0]) / (2 * delta)
+    np.testing.assert_allclose(slope, a[0] @ full, rtol=1e-6, atol=1e-6 * np.max(np.abs(a[0] @ full)))
+    np.testing.assert_array_equal(full[4], [0.0, 0.0, 0.0, 0.0, 1.0])
+
+
+def test_the_batch_form_of_the_step_is_the_float_form():
+    # One home for the arithmetic: a stack of plants gives each plant's own coefficients, bit for bit,
+    # and (N,) arrays through lawson_substeps give each member's floats.
+    rng = np.random.default_rng(3)
+    plants = [PARAMS.scaled(stiffness=float(f), link_inertia=float(g)) for f, g in rng.uniform(0.05, 20.0, (5, 2))]
+    h = 2.5e-4
+    stacked = lawson_coefficients(plants, h)
+    per_member = [lawson_coefficients([p], h)[:, 0] for p in plants]
+    for i, column in enumerate(per_member):
+        np.testing.assert_array_equal(stacked[:, i], column)
+    states = rng.normal(size=(4, 5)) * 0.1
+    torques = rng.uniform(-1, 1, 5)
+    minus_a = -np.array([p.gravity_term for p in plants])
+    columns = list(stacked)
+    batch = lawson_substeps(*states, torque=torques, minus_a=minus_a, coefficients=columns, substeps=4, sin=np.sin)
+    for i, c in enumerate(per_member):
+        one = lawson_substeps(
+            *(float(v) for v in states[:, i]),
+            torque=float(torques[i]),
+            minus_a=float(minus_a[i]),
+            coefficients=c.tolist(),
+            substeps=4,
+            sin=math.sin,
+        )
+        np.testing.assert_allclose([b[i] for b in batch], one, rtol=1e-15, atol=1e-15)

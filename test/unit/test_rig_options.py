@@ -246,11 +246,15 @@ def test_controller_default_has_every_new_option_off():
     assert r.velocity_source == "true" and r.load_step_factor == 1.0 and r.load_periodic_amplitude == 0.0
 
 
-def test_float_integrator_is_repeated_rk4_step():
+def test_float_integrator_is_eq_5_as_rk4_step_integrates_it():
+    # The integrating-factor step (core/plant.py) against eq. (5)'s own rk4_step on a 25 us grid, a load on.
     params = PlantParameters().scaled(mass=1.3)
     integrator = PlantIntegrator(params, period=PERIOD)
     x = np.array([0.3, -2.0, 0.25, 1.5])
     expected = x.copy()
-    for _ in range(integrator.substeps):
-        expected = rk4_step(expected, 0.7, PERIOD / integrator.substeps, params)
-    np.testing.assert_allclose(integrator.advance(x, 0.7), expected, rtol=1e-14, atol=1e-14)
+    fine = math.ceil(PERIOD / 2.5e-5 - 1e-9)
+    for _ in range(fine):
+        expected = rk4_step(expected, 0.7, PERIOD / fine, params)
+    # Angles to 1e-11 rad, velocities to 1e-8 rad/s: the sampling error of the gravity term in one period.
+    np.testing.assert_allclose(integrator.advance(x, 0.7), expected, rtol=0.0, atol=1e-8)
+    np.testing.assert_allclose(integrator.advance(x, 0.7)[::2], expected[::2], rtol=0.0, atol=1e-11)
