@@ -8,13 +8,15 @@ two axpy updates (w_f, w_m), timed in the same run. Two more lines say where the
   b(t) (np.empty, k theta, cos, sin, the scale: 5 calls), b^T b, the two axpy (2 calls each),
   f_hat and m_hat (2 dots), the two norms of the estimate bounds (2 dots), the copy of x and the
   three small arrays of the output (yd, z, e): 18 calls.
-- the plant's cost per RK4 sub-step and per period, from the 0.1 ms (4 sub-steps) and 1 ms
-  (40 sub-steps) periods: a period is its sub-steps' Python float arithmetic.
+- the plant's cost per sub-step and per period, from the 0.1 ms (1 sub-step) and 1 ms
+  (4 sub-steps) periods of its integrating-factor RK4 (core/plant.py): a period is its
+  sub-steps' Python float arithmetic. ``--rk4`` adds the classical RK4 at 25 us it replaced
+  (40 sub-steps a 1 ms period, ``rk4_step`` unrolled on floats), timed in the same run.
 
 Prints microseconds per call and the ratios. ``--pieces`` prints instead where one step's time
 goes (each piece of the step timed alone on a warmed controller).
 
-    .venv/bin/python bench/core_step.py [--pieces]
+    .venv/bin/python bench/core_step.py [--pieces] [--rk4]
 """
 
 from __future__ import annotations
@@ -131,6 +133,36 @@ def pieces(n: int) -> None:
         print(f"{name:52s} {best_us(stmt, 5000):9.2f}")
 
 
+REPORT_RIG = PlantParameters()
+
+
+def classical_rk4_period(x: np.ndarray, u: float, period: float) -> np.ndarray:
+    """The plant's period before issue 12's third round: classical RK4 of (5) at 25 us on floats."""
+    p = REPORT_RIG
+    minus_a, k, c, b = -p.gravity_term, p.link_stiffness, p.motor_stiffness, u / p.rotor_inertia
+    d_1 = d_3 = 0.0  # its friction terms, as it had them
+    substeps = math.ceil(period / 2.5e-5 - 1e-9)
+    h = period / substeps
+    half_h, sixth_h = 0.5 * h, h / 6.0
+    x1, x2, x3, x4 = x.tolist()
+    sin = math.sin
+    for _ in range(substeps):
+        d2, d4 = minus_a * sin(x1) - k * (x1 - x3) - d_1 * x2, c * (x1 - x3) + b - d_3 * x4
+        y1, y2, y3, y4 = x1 + half_h * x2, x2 + half_h * d2, x3 + half_h * x4, x4 + half_h * d4
+        e2, e4 = minus_a * sin(y1) - k * (y1 - y3) - d_1 * y2, c * (y1 - y3) + b - d_3 * y4
+        e1, e3 = y2, y4
+        y1, y2, y3, y4 = x1 + half_h * e1, x2 + half_h * e2, x3 + half_h * e3, x4 + half_h * e4
+        f2, f4 = minus_a * sin(y1) - k * (y1 - y3) - d_1 * y2, c * (y1 - y3) + b - d_3 * y4
+        f1, f3 = y2, y4
+        y1, y2, y3, y4 = x1 + h * f1, x2 + h * f2, x3 + h * f3, x4 + h * f4
+        g2, g4 = minus_a * sin(y1) - k * (y1 - y3) - d_1 * y2, c * (y1 - y3) + b - d_3 * y4
+        x1 += sixth_h * (x2 + 2.0 * e1 + 2.0 * f1 + y2)
+        x2 += sixth_h * (d2 + 2.0 * e2 + 2.0 * f2 + g2)
+        x3 += sixth_h * (x4 + 2.0 * e3 + 2.0 * f3 + y4)
+        x4 += sixth_h * (d4 + 2.0 * e4 + 2.0 * f4 + g4)
+    return np.array([x1, x2, x3, x4])
+
+
 def main() -> None:
     if "--pieces" in sys.argv[1:]:
         for n in (300, 31):
@@ -155,12 +187,18 @@ def main() -> None:
     period_10 = best_us(lambda: integrator_10.advance(x, 0.1), 500)
     per_substep = (period_10 - period_1) / (integrator_10.substeps - integrator_1.substeps)
     fixed = period_1 - integrator_1.substeps * per_substep
-    for name, us in (
-        ("plant period 0.1 ms (4 RK4 sub-steps)", period_1),
-        ("plant period 1 ms (40 RK4 sub-steps)", period_10),
-        ("plant: one RK4 sub-step (from the two periods)", per_substep),
+    rows = [
+        (f"plant period 0.1 ms ({integrator_1.substeps} sub-step)", period_1),
+        (f"plant period 1 ms ({integrator_10.substeps} sub-steps)", period_10),
+        ("plant: one sub-step (from the two periods)", per_substep),
         ("plant: a period's fixed cost (checks, the array)", fixed),
-    ):
+    ]
+    if "--rk4" in sys.argv[1:]:
+        rows += [
+            ("classical RK4 at 25 us, 0.1 ms (4 sub-steps)", best_us(lambda: classical_rk4_period(x, 0.1, 1e-4), 5000)),
+            ("classical RK4 at 25 us, 1 ms (40 sub-steps)", best_us(lambda: classical_rk4_period(x, 0.1, 1e-3), 500)),
+        ]
+    for name, us in rows:
         print(f"{name:52s} {us:9.2f} {us / baseline:8.1f}")
     assert math.isfinite(per_substep)
 
