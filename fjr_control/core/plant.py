@@ -23,7 +23,7 @@ Vector = NDArray[np.float64]
 Matrix = NDArray[np.float64]
 # Sub-steps of one period at most: 1e5 is ~0.1 s of Python work a period, already useless for a sim.
 MAX_SUBSTEPS = 100_000
-# Largest sub-step by default, s: within 2e-10 rad of a 25 us classical RK4 over 1 s (PlantIntegrator).
+# Largest sub-step by default, s: as close to eq. (5) as the 25 us classical RK4 it replaced (PlantIntegrator).
 DEFAULT_MAX_STEP = 2.5e-4
 
 
@@ -284,7 +284,7 @@ class PlantIntegrator:
     (s). The linear part is exact, so for the report's rig the default
     0.25 ms is within 2e-10 rad of a classical RK4 at 25 us over 1 s with the
     spring's fast mode excited (test/unit/test_plant.py), at a tenth of the
-    sub-steps.
+    sub-steps; against a 6.25 us RK4 it is 1.2e-10 rad off, the 25 us RK4 1.4e-10.
     """
 
     def __init__(
