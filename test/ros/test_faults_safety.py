@@ -23,7 +23,10 @@ from fjr_control.core import FlexibleJointController
 from fjr_control.parameters import controller_config
 from fjr_control.scenario import load_scenario
 
-RIG_FILE = Path(__file__).resolve().parents[2] / "config" / "rig_1khz.yaml"
+# The hand-tuned rig controller (test/fixtures/handtuned): the faults below were built for its
+# basis_count 31 and its w_f. Passed by path to --params-file, as ros2 run takes it.
+RIG_FILE = Path(__file__).resolve().parents[1] / "fixtures" / "handtuned" / "rig_1khz.yaml"
+SHIPPED = Path(__file__).resolve().parents[2] / "config"  # the scenarios the package installs
 AT_REST = {"reference_offset": 0.0, "reference_amplitude": 0.0}
 PERIOD_NS = 1_000_000  # 1 ms, as the fuzz sent them
 
@@ -180,7 +183,7 @@ def test_the_sim_refuses_a_plant_it_cannot_build(launcher, param, name):
 
 def test_the_envelope_is_finite_and_generous_for_every_shipped_scenario():
     """Each shipped scenario starts inside its own envelope, with ten turns of margin past yd."""
-    for path in sorted(RIG_FILE.parent.glob("*.yaml")):
+    for path in sorted(SHIPPED.glob("*.yaml")):
         scenario = load_scenario(path)
         env = FlexibleJointController(scenario.controller).envelope
         assert all(math.isfinite(v) for v in vars(env).values())

@@ -11,6 +11,7 @@ from harness.identification import TRUE, TRUE_B1, TRUE_B3, truth
 from harness.launch import PREFIX
 from harness.probe import Probe
 
+from fjr_control.scenario import load_scenario
 from fjr_control.wire import JOINT_COMMANDS, JOINT_STATES
 
 SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz.yaml"
@@ -85,4 +86,7 @@ def test_an_excitation_run_recorded_over_dds_identifies_the_rig(launcher, ros_co
         probe.close()
     assert values["stiffness"] == result["stiffness"]["value"]
     assert values["mass"] * 9.81 * 0.02 == pytest.approx(result["mgl"]["value"], rel=1e-12)
-    assert (values["lambda"], values["effort_limit"]) == (100.0, 2.0)  # the rest from the scenario
+    # The rest from the scenario: its gains (not the default lambda of 700) and its 2 N m.
+    own = load_scenario(SCENARIO).controller_params
+    assert own["lambda"] != 700.0 and own["effort_limit"] == 2.0
+    assert (values["lambda"], values["effort_limit"]) == (own["lambda"], own["effort_limit"])

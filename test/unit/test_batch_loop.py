@@ -14,7 +14,9 @@ from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.scenario import load_scenario
 from fjr_plant_sim.rig import SimulatedRig
 
-CONFIG = Path(__file__).resolve().parents[2] / "config"
+# The rig files with their hand-tuned controllers (test/fixtures/handtuned): these members were built on
+# them (rig_1khz.yaml without an estimator, 31 functions, one batch shape).
+CONFIG = Path(__file__).resolve().parents[1] / "fixtures" / "handtuned"
 BASE = load_scenario(CONFIG / "rig_1khz.yaml")
 MODEL_ERROR = load_scenario(CONFIG / "rig_1khz_model_error.yaml")
 NOISY = load_scenario(CONFIG / "rig_1khz_noisy.yaml")

@@ -16,6 +16,8 @@ from fjr_control.parameters import CONTROLLER_SPECS, controller_config
 from fjr_control.scenario import load_scenario
 
 RIG = load_scenario("config/rig_1khz.yaml").controller
+# The hand-tuned rig controller (31 functions): basis_count 15 below is a change of the basis for it.
+HANDTUNED = load_scenario("test/fixtures/handtuned/rig_1khz.yaml").controller
 PAPER = load_scenario("config/paper.yaml").controller
 ABSURD = (1e6, -1e6, 1e200, -1e200, 1e308, -1e308)
 # Past the envelope of the report's unlimited 1e6 N m too (its velocity limit is ~3e9 rad/s).
@@ -201,11 +203,11 @@ def test_settings_that_cannot_be_built_are_refused_with_a_reason(values, words):
 
 
 def test_prepare_then_apply_is_reconfigure():
-    a = FlexibleJointController(RIG)
-    b = FlexibleJointController(RIG)
-    new = replace(RIG, eta=50.0, basis_count=15)
+    a = FlexibleJointController(HANDTUNED)
+    b = FlexibleJointController(HANDTUNED)
+    new = replace(HANDTUNED, eta=50.0, basis_count=15)
     change = a.prepare(new)
-    assert change.rebuild and a.config is RIG  # nothing applied yet
+    assert change.rebuild and a.config is HANDTUNED  # nothing applied yet
     a.apply(change)
     b.reconfigure(new)
     x = np.array([0.01, 0.0, 0.01, 0.0])

@@ -6,6 +6,9 @@ from pathlib import Path
 from fjr_control.cli import main
 
 RIG = Path(__file__).resolve().parents[2] / "config" / "rig_1khz.yaml"
+# The hand-tuned rig controller, on the rig's differenced velocities: there eta T = 3 loses the link within
+# 1.5 s; with the shipped file's state estimator it does not within that time.
+HANDTUNED = Path(__file__).resolve().parents[1] / "fixtures" / "handtuned" / "rig_1khz.yaml"
 
 
 def test_sweep_writes_a_row_per_cell_and_flags_the_unstable_one(tmp_path, capsys):
@@ -14,7 +17,7 @@ def test_sweep_writes_a_row_per_cell_and_flags_the_unstable_one(tmp_path, capsys
     code = main(
         [
             "sweep",
-            str(RIG),
+            str(HANDTUNED),
             "--periods",
             "1e-3",
             "--lambda",

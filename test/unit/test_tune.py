@@ -12,6 +12,10 @@ from fjr_control.scenario import from_params, load_scenario
 from fjr_control.tuning import SEARCH_SPACE, pareto_front, perturbed_rigs, score
 
 RIG = Path(__file__).resolve().parents[2] / "config" / "rig_1khz.yaml"
+# The hand-tuned rig controller: 31 functions (not one of the candidates below) on the rig's differenced
+# velocities, whose members score bit for bit alike in any batch (a Kalman member's last bits depend on
+# its batch, doc/tuning.md).
+HANDTUNED = Path(__file__).resolve().parents[1] / "fixtures" / "handtuned" / "rig_1khz.yaml"
 TINY = ["--duration", "0.3", "--window", "0.1", "--perturbations", "2", "--batch", "2", "--max-clipped", "1"]
 
 
@@ -98,10 +102,10 @@ def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with
 
     report, output = tmp_path / "report", tmp_path / "tuned.yaml"
     candidates = ["15@2pi/5", "13@2pi/1.3"]
-    args = ["tune", str(RIG), *TINY, "--budget", "6", "--report", str(report), "--output", str(output)]
+    args = ["tune", str(HANDTUNED), *TINY, "--budget", "6", "--report", str(report), "--output", str(output)]
     assert main([*args, *(a for c in candidates for a in ("--basis", c))]) == 0, capsys.readouterr().err
     rows = list(csv.DictReader((report / "trials.csv").open()))
-    own = load_scenario(RIG).controller
+    own = load_scenario(HANDTUNED).controller
     # Trial 0 is the file's controller, basis included; the others draw from the three candidates.
     assert (int(rows[0]["basis_count"]), float(rows[0]["basis_period"])) == (own.basis_count, own.basis_period)
     allowed = {(own.basis_count, own.basis_period)} | {
@@ -110,7 +114,7 @@ def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with
     drawn = {(int(r["basis_count"]), float(r["basis_period"])) for r in rows}
     assert drawn <= allowed and len(drawn) >= 2
     # A trial's score is that of its gains and basis run directly: the choice reaches the controller.
-    scenario = load_scenario(RIG)
+    scenario = load_scenario(HANDTUNED)
     for row in rows:
         values = {k.field: float(row[k.field]) for k in SEARCH_SPACE}
         values |= {"basis_count": int(row["basis_count"]), "basis_period": float(row["basis_period"])}

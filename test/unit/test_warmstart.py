@@ -20,6 +20,9 @@ from fjr_control.core.errors import EstimatesFileError
 from fjr_control.scenario import load_scenario
 
 SCENARIO = "config/rig_1khz_model_error.yaml"
+# The same scenario with its hand-tuned controller (test/fixtures/handtuned): what a warm start buys
+# was measured there. With fjr tune's gains the cold run is better and the gain smaller (doc/tuning.md).
+HANDTUNED = "test/fixtures/handtuned/rig_1khz_model_error.yaml"
 
 
 def taught(config: ControllerConfig, duration: float = 0.3) -> FlexibleJointController:
@@ -155,9 +158,9 @@ def test_estimates_past_the_safety_bounds_are_refused(config):
 
 
 def test_warm_start_cuts_the_early_error_on_the_model_error_rig():
-    """Offline closed loop on the scenario of the DDS figure: learnt over 4 s (before its load step),
-    a warm-started run's RMS error over [1, 2] s is at most 1/4 of a cold run's (measured 0.19)."""
-    scenario = load_scenario(SCENARIO)
+    """Offline closed loop on the scenario of the DDS figure, hand-tuned gains: learnt over 4 s (before its
+    load step), a warm-started run's RMS error over [1, 2] s is at most 1/4 of a cold run's (measured 0.19)."""
+    scenario = load_scenario(HANDTUNED)
     teacher = FlexibleJointController(scenario.controller)
     run_closed_loop(scenario.controller, scenario.rig, duration=4.0, controller=teacher)
     cold = run_closed_loop(scenario.controller, scenario.rig, duration=2.0)
