@@ -3,7 +3,10 @@
 config/rig_1khz_noisy.yaml at full length (8 s at 1 ms, 8,000 round trips):
 the controller's Kalman filter (core/estimator.py) meets issue 16's target,
 RMS true link-angle error below 5e-3 rad over [6, 8] s, with every command
-within the 2 N m limit, and the nodes give what the offline loop gives.
+within the 2 N m limit, and the nodes give what the offline loop gives when it starts as the lockstep
+sim starts: the sim first rests the rig ``delay_periods`` at zero effort (fjr_plant_sim/sequencing.preroll),
+so that its first state is the one measured at t = 0. Without that preroll the offline rig runs a period
+later against the reference, and its load step and noise samples fall a period apart from the sim's.
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ from harness.rig_run import run_rig_lockstep
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.scenario import load_scenario
 from fjr_control.wire import Layout
+from fjr_plant_sim.rig import SimulatedRig
+from fjr_plant_sim.sequencing import preroll
 
 SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz_noisy.yaml"
 
@@ -57,11 +62,20 @@ def test_rig_1khz_with_noisy_angles_meets_the_target_over_dds(launcher, ros_cont
     window = (t >= duration - 2.0) & (t <= duration)
     assert window.sum() >= 1900, window.sum()
     rms = float(np.sqrt(np.mean(e_true[window] ** 2)))
-    offline = run_closed_loop(scenario.controller, scenario.rig, duration=duration)
-    # Offline, e is at rig time: the same true error a period later; compare the two RMS values.
+    # The offline loop on a rig started as the sim starts it. Its e is the true error at rig time, which
+    # (the rig a period ahead of its stamps) is the true error at the instant of a later state's stamp.
+    rig = SimulatedRig(scenario.rig)
+    assert preroll(rig) == 1
+    offline = run_closed_loop(scenario.controller, scenario.rig, duration=duration, rig=rig)
     offline_rms = offline.rms("e", duration - 2.0, duration)
+    periods = np.round(offline.series["t"] / scenario.rig.period).astype(int).tolist()
+    e_offline = dict(zip(periods, offline.series["e"].tolist(), strict=True))
+    diff = [
+        abs(e - e_offline[round(tk / scenario.rig.period)]) for tk, e in zip(t[window], e_true[window], strict=True)
+    ]
     print(
-        f"rig_1khz_noisy over DDS: RMS true error {rms:.3g} rad over [6, 8] s (offline {offline_rms:.3g}), "
+        f"rig_1khz_noisy over DDS: RMS true error {rms:.6g} rad over [6, 8] s (offline, started as the sim: "
+        f"{offline_rms:.6g}, {abs(rms / offline_rms - 1.0):.2e} apart; max |e difference| {max(diff):.3g} rad), "
         f"peak |u| {np.max(np.abs(efforts)):.3g} N m"
     )
     assert rms < 5e-3, f"RMS true error {rms:.3g} rad over the last 2 s"
