@@ -1,6 +1,8 @@
-"""Why rig_1khz_periodic_load.yaml misses 3e-3 rad: its error taken apart, one cause removed at a time.
+"""Why rig_1khz_periodic_load.yaml missed 3e-3 rad with its hand-tuned gains: the error taken apart.
 
-Each row is the scenario with one thing changed (the controller's gains are
+The file with its hand-tuned controller (test/fixtures/handtuned/, as it was
+before issue 15 moved fjr tune's gains into config/), one cause removed at a
+time. Each row is the scenario with one thing changed (the controller's gains are
 the file's unless the row says so), RMS and max error over the last 2 s of an
 8 s run, and the split of that window's error e(t) by least squares into
 (a) the harmonics of the reference's 5 rad/s (what a basis of period 1.2566 s
@@ -24,7 +26,7 @@ import numpy as np
 from fjr_control.batch.loop import Member, MemberResult, group_key, run_batch
 from fjr_control.scenario import load_scenario
 
-CONFIG = Path(__file__).resolve().parents[1] / "config"
+HANDTUNED = Path(__file__).resolve().parents[1] / "test" / "fixtures" / "handtuned"
 DURATION, WINDOW = 8.0, 2.0
 W_REF, W_LOAD, HARMONICS = 5.0, 1.3, 40
 
@@ -50,7 +52,7 @@ def split(t: np.ndarray, e: np.ndarray) -> tuple[float, float, float]:
 
 
 def main(extra: list[str]) -> None:
-    sc = load_scenario(CONFIG / "rig_1khz_periodic_load.yaml")
+    sc = load_scenario(HANDTUNED / "rig_1khz_periodic_load.yaml")
     c, r = sc.controller, sc.rig
     nominal_plant = replace(
         r.plant, mass=c.nominal.mass, link_inertia=c.nominal.link_inertia, stiffness=c.nominal.stiffness

@@ -10,7 +10,10 @@ member runs batched (the Kalman estimator included).
 
     .venv/bin/python bench/tuned_gains.py PARAMS.yaml [BEFORE]
 
-e.g. BEFORE = a directory with main's files: git archive main config | tar -x -C /tmp/main
+The table of doc/tuning.md compares with the hand-tuned files (config/rig_1khz*.yaml now carry the
+tuned values, so with BEFORE = config/ both columns are the same):
+
+    .venv/bin/python bench/tuned_gains.py config/overlays/rig_1khz_tuned.yaml test/fixtures/handtuned
 """
 
 from __future__ import annotations

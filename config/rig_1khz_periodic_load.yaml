@@ -1,6 +1,10 @@
 # rig_1khz_model_error.yaml with a smoothly varying load instead of the step:
 # the link mass varies as M (1 + 0.5 sin(1.3 t)) around the wrong 0.26 kg
 # (a period of 4.8 s, not a multiple of the reference's 1.26 s).
+#   fjr simulate config/rig_1khz_periodic_load.yaml --window 6 8
+# The controller section is rig_1khz.yaml's (fjr tune's gains and its Kalman
+# estimator; the command is in that file's header): RMS error over the last
+# 2 s of 8 s 2.33e-3 rad (hand-tuned: 7.09e-3, doc/tuning.md).
 fjr_controller:
   ros__parameters:
     control_mode: asmc
@@ -8,31 +12,36 @@ fjr_controller:
     # computed z3 is biased, and the integral surface turns what is left of
     # that bias into ~4 w delta3/lambda^3 instead of 3 delta3/lambda^2.
     surface: integral
-    lambda: 100.0
-    # eta T = 0.1 at 1 ms, far from the eta T = 2 limit of the discretisation.
+    # lambda, eta, the basis, gamma_f, accel_bias_gain, accel_bias_observer_gain
+    # and adaptation_leakage are fjr tune's (above). The state estimator at
+    # the end is what lets lambda be 138: on the rig's differenced velocities
+    # (1.53 rad/s a count at 1 ms) a lambda of 150 clips 37 % of the steps.
+    lambda: 138.48953028541507
+    # eta T = 0.016 at 1 ms, far from the eta T = 2 limit of the discretisation.
     # eta also damps the learning loop of f_hat (p^2 + eta p + gamma_f
-    # basis_count/basis_period): with eta = 30 a stiffer true spring than the
-    # nominal makes it chatter (doc/real-rig.md).
-    eta: 100.0
+    # basis_count/basis_period): on differenced velocities eta = 30 chattered
+    # with a stiffer true spring than the nominal (doc/real-rig.md); on the
+    # estimated state eta = 15.8 does not (K +30 %: 282 N m/s, doc/tuning.md).
+    eta: 15.789451393378842
     basis_type: fourier
-    # 31 functions = harmonics up to 75 rad/s of the reference period.
-    basis_count: 31
+    # 15 functions = harmonics up to 35 rad/s of the reference period.
+    basis_count: 15
     basis_period: 1.2566370614359172
-    gamma_f: 1000.0
+    gamma_f: 4966.111413793927
     gamma_m: 0.0
     robust_gain: 0.0
     boundary_layer: 1.0
     # FAT estimate of the nominal model's error in the link acceleration z3
     # (core/bias.py): without it, s -> 0 still leaves e biased by the wrong
-    # z3. L >= sqrt(gamma_3 basis_count / basis_period) keeps its observer
-    # loop damped.
-    accel_bias_gain: 100.0
-    accel_bias_observer_gain: 80.0
+    # z3. L >= sqrt(gamma_3 basis_count / basis_period) (70 here) keeps its
+    # observer loop damped.
+    accel_bias_gain: 411.754085914205
+    accel_bias_observer_gain: 93.39946743209006
     # Bounded adaptation (core/law.py): no update over a clipped step.
     adaptation_on_saturation: freeze
     adaptation_dead_zone: 0.0
-    # sigma-modification: bounded estimates whatever the disturbance (measured: 0.1/s also lowers the error).
-    adaptation_leakage: 0.1
+    # sigma-modification: bounded estimates whatever the disturbance.
+    adaptation_leakage: 0.06521786755285162
     adaptation_normalisation: 0.0
     effort_limit: 2.0
     m_hat_floor: 0.5
@@ -49,6 +58,18 @@ fjr_controller:
     # heaviest load of the variants; 1.5 N m with a 0.5 s ramp, 0.41 N m for
     # the sine alone): the rest of the 2 N m is left to the feedback.
     reference_ramp_time: 1.0
+    # Kalman filter on the nominal linear part of (5) (core/estimator.py,
+    # doc/estimator.md) instead of the rig's differenced velocities, tuned by
+    # what the rig's sensors are: 4096 counts per turn, 1 count of noise
+    # (rig_1khz_noisy.yaml's), 1 period of delay. torque_noise: the torque the
+    # nominal model misses; in the noisy file mostly gravity, (0.39 - 0.2) kg
+    # g L = 0.037 N m once the load has stepped.
+    state_estimator: kalman
+    state_estimator_encoder_counts: 4096
+    state_estimator_angle_noise: 1.0
+    state_estimator_torque_noise: 0.03
+    state_estimator_delay_periods: 1
+    state_estimator_period: 1.0e-3
     mass: 0.2
     com_length: 0.02
     link_inertia: 1.35e-4

@@ -5,8 +5,11 @@
 # state from the angles instead of the rig's differenced velocities, whose
 # 1.53 rad/s quantum drives a lambda of 150 into the 2 N m limit on 37 % of
 # the steps (doc/tuning.md, "Why the periodic-load case missed 3e-3 rad").
-#   fjr tune config/rig_1khz*.yaml --params-file config/overlays/rig_1khz_kalman.yaml ...
-#   ros2 run fjr_control fjr_controller --ros-args --params-file config/rig_1khz.yaml \
+# config/rig_1khz*.yaml now carry this estimator (with fjr tune's gains); on
+# top of them it changes nothing. It is the file the tune ran with, on the
+# hand-tuned versions of those files (test/fixtures/handtuned/):
+#   fjr tune test/fixtures/handtuned/rig_1khz*.yaml --params-file config/overlays/rig_1khz_kalman.yaml ...
+#   ros2 run fjr_control fjr_controller --ros-args --params-file my_rig_1khz.yaml \
 #       --params-file config/overlays/rig_1khz_kalman.yaml
 fjr_controller:
   ros__parameters:

@@ -1,6 +1,6 @@
 # fjr tune's setting for the 1 kHz, 2 N m rig files, on top of any of them
 # (the fjr_controller section only):
-#   ros2 run fjr_control fjr_controller --ros-args --params-file config/rig_1khz.yaml \
+#   ros2 run fjr_control fjr_controller --ros-args --params-file my_rig_1khz.yaml \
 #       --params-file config/overlays/rig_1khz_tuned.yaml
 # The state estimator is config/overlays/rig_1khz_kalman.yaml's (the same six values);
 # the gains and the basis are trial 18 of:
@@ -9,6 +9,10 @@
 # 18 is of the seeded first round: one process with --budget 64 chooses the same
 # values.) Worst RMS error 2.98e-3 rad over the four files, no clipped step in
 # the last 2 s of 8 s; figures in doc/tuning.md ("Results at 1 kHz and 2 N m").
+# config/rig_1khz*.yaml now carry these same values in their controller
+# sections (that command ran on their hand-tuned versions, now
+# test/fixtures/handtuned/), so on top of them this file changes nothing; it is
+# kept for a rig file of your own, and as the file fjr tune --output wrote.
 fjr_controller:
   ros__parameters:
     state_estimator: kalman

@@ -2,7 +2,8 @@
 
 The same target as the offline test (test_real_rig.py), kept at full length:
 8 s at 1 ms (8,000 round trips), RMS of the true link-angle error below
-5e-3 rad over the last 2 s, every command within the 2 N m limit.
+3e-3 rad over the last 2 s (issue 15's target with fjr tune's gains; issue 6's was 5e-3), every
+command within the 2 N m limit.
 """
 
 from __future__ import annotations
@@ -60,5 +61,5 @@ def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launc
         f"rig_1khz_model_error over DDS: RMS true error {rms:.3g} rad over the last 2 s, "
         f"peak |u| {np.max(np.abs(efforts)):.3g} N m"
     )
-    assert rms < 5e-3, f"RMS true error {rms:.3g} rad over the last 2 s"
+    assert rms < 3e-3, f"RMS true error {rms:.3g} rad over the last 2 s"  # measured 1.36e-3
     assert np.max(np.abs(e_true)) < 1.0  # never diverging

@@ -1,8 +1,8 @@
 """The 1 kHz rig with one count of angle noise, a wrong model and a load step, over DDS in lockstep.
 
 config/rig_1khz_noisy.yaml at full length (8 s at 1 ms, 8,000 round trips):
-the controller's Kalman filter (core/estimator.py) meets issue 16's target,
-RMS true link-angle error below 5e-3 rad over [6, 8] s, with every command
+the controller's Kalman filter (core/estimator.py) with fjr tune's gains meets issue 15's target,
+RMS true link-angle error below 3e-3 rad over [6, 8] s (issue 16's was 5e-3), with every command
 within the 2 N m limit, and the nodes give what the offline loop gives when it starts as the lockstep
 sim starts: the sim first rests the rig ``delay_periods`` at zero effort (fjr_plant_sim/sequencing.preroll),
 so that its first state is the one measured at t = 0. Without that preroll the offline rig runs a period
@@ -78,5 +78,9 @@ def test_rig_1khz_with_noisy_angles_meets_the_target_over_dds(launcher, ros_cont
         f"{offline_rms:.6g}, {abs(rms / offline_rms - 1.0):.2e} apart; max |e difference| {max(diff):.3g} rad), "
         f"peak |u| {np.max(np.abs(efforts)):.3g} N m"
     )
-    assert rms < 5e-3, f"RMS true error {rms:.3g} rad over the last 2 s"
-    assert abs(rms - offline_rms) < 0.05 * offline_rms, (rms, offline_rms)
+    # Measured 2.829e-3 rad (seed 0; seeds 0-7 offline 2.46-3.36e-3, doc/tuning.md): a 6 % margin.
+    assert rms < 3e-3, f"RMS true error {rms:.3g} rad over the last 2 s"
+    # The same closed loop, up to the stamps' round-off carried through the loop (the controller's t from
+    # integer ns, the offline one from the rig's float time): measured 4.8e-9 apart, 1.3e-9 rad at most.
+    assert abs(rms - offline_rms) < 1e-6 * offline_rms, (rms, offline_rms)
+    assert max(diff) < 1e-7, max(diff)

@@ -180,3 +180,25 @@ def test_the_tuned_rig_setting_carries_the_kalman_file_s_estimator():
         assert scenario.controller.state_estimator == "kalman"
         c = scenario.controller
         assert c.basis_count == tuned["basis_count"] and c.lambda_ == tuned["lambda"]
+
+
+def test_the_rig_files_carry_the_tuned_setting_and_the_fixtures_their_old_controllers():
+    """config/rig_1khz*.yaml share one controller section that has every value of the tuned overlay; the
+    hand-tuned fixtures are the same scenarios (rig sections equal) with the controller the tune started from."""
+    config = RIG.parent
+    names = ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_load.yaml", "rig_1khz_noisy.yaml")
+    tuned = yaml.safe_load((config / "overlays" / "rig_1khz_tuned.yaml").read_text())["fjr_controller"][
+        "ros__parameters"
+    ]
+    sections = []
+    for name in names:
+        document = yaml.safe_load((config / name).read_text())
+        fixture = yaml.safe_load((HANDTUNED.parent / name).read_text())
+        assert fixture["fjr_plant_sim"] == document["fjr_plant_sim"], name
+        ours, old = document["fjr_controller"]["ros__parameters"], fixture["fjr_controller"]["ros__parameters"]
+        assert {k: ours[k] for k in tuned} == tuned, name
+        assert old["basis_count"] == 31 and old["lambda"] == 100.0, name  # what the fixtures' tests were built on
+        assert set(old) <= set(ours) and {k for k in old if old[k] != ours[k]} <= set(tuned), name
+        sections.append(ours)
+    assert all(section == sections[0] for section in sections)
+    assert "fjr tune" in (config / "rig_1khz.yaml").read_text()
