@@ -12,6 +12,10 @@ from fjr_control.scenario import from_params, load_scenario
 from fjr_control.tuning import SEARCH_SPACE, pareto_front, perturbed_rigs, score
 
 RIG = Path(__file__).resolve().parents[2] / "config" / "rig_1khz.yaml"
+# The hand-tuned rig controller: 31 functions (not one of the candidates below) on the rig's differenced
+# velocities, whose members score bit for bit alike in any batch (a Kalman member's last bits depend on
+# its batch, doc/tuning.md).
+HANDTUNED = Path(__file__).resolve().parents[1] / "fixtures" / "handtuned" / "rig_1khz.yaml"
 TINY = ["--duration", "0.3", "--window", "0.1", "--perturbations", "2", "--batch", "2", "--max-clipped", "1"]
 
 
@@ -98,10 +102,10 @@ def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with
 
     report, output = tmp_path / "report", tmp_path / "tuned.yaml"
     candidates = ["15@2pi/5", "13@2pi/1.3"]
-    args = ["tune", str(RIG), *TINY, "--budget", "6", "--report", str(report), "--output", str(output)]
+    args = ["tune", str(HANDTUNED), *TINY, "--budget", "6", "--report", str(report), "--output", str(output)]
     assert main([*args, *(a for c in candidates for a in ("--basis", c))]) == 0, capsys.readouterr().err
     rows = list(csv.DictReader((report / "trials.csv").open()))
-    own = load_scenario(RIG).controller
+    own = load_scenario(HANDTUNED).controller
     # Trial 0 is the file's controller, basis included; the others draw from the three candidates.
     assert (int(rows[0]["basis_count"]), float(rows[0]["basis_period"])) == (own.basis_count, own.basis_period)
     allowed = {(own.basis_count, own.basis_period)} | {
@@ -110,7 +114,7 @@ def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with
     drawn = {(int(r["basis_count"]), float(r["basis_period"])) for r in rows}
     assert drawn <= allowed and len(drawn) >= 2
     # A trial's score is that of its gains and basis run directly: the choice reaches the controller.
-    scenario = load_scenario(RIG)
+    scenario = load_scenario(HANDTUNED)
     for row in rows:
         values = {k.field: float(row[k.field]) for k in SEARCH_SPACE}
         values |= {"basis_count": int(row["basis_count"]), "basis_period": float(row["basis_period"])}
@@ -176,3 +180,25 @@ def test_the_tuned_rig_setting_carries_the_kalman_file_s_estimator():
         assert scenario.controller.state_estimator == "kalman"
         c = scenario.controller
         assert c.basis_count == tuned["basis_count"] and c.lambda_ == tuned["lambda"]
+
+
+def test_the_rig_files_carry_the_tuned_setting_and_the_fixtures_their_old_controllers():
+    """config/rig_1khz*.yaml share one controller section that has every value of the tuned overlay; the
+    hand-tuned fixtures are the same scenarios (rig sections equal) with the controller the tune started from."""
+    config = RIG.parent
+    names = ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_load.yaml", "rig_1khz_noisy.yaml")
+    tuned = yaml.safe_load((config / "overlays" / "rig_1khz_tuned.yaml").read_text())["fjr_controller"][
+        "ros__parameters"
+    ]
+    sections = []
+    for name in names:
+        document = yaml.safe_load((config / name).read_text())
+        fixture = yaml.safe_load((HANDTUNED.parent / name).read_text())
+        assert fixture["fjr_plant_sim"] == document["fjr_plant_sim"], name
+        ours, old = document["fjr_controller"]["ros__parameters"], fixture["fjr_controller"]["ros__parameters"]
+        assert {k: ours[k] for k in tuned} == tuned, name
+        assert old["basis_count"] == 31 and old["lambda"] == 100.0, name  # what the fixtures' tests were built on
+        assert set(old) <= set(ours) and {k for k in old if old[k] != ours[k]} <= set(tuned), name
+        sections.append(ours)
+    assert all(section == sections[0] for section in sections)
+    assert "fjr tune" in (config / "rig_1khz.yaml").read_text()
