@@ -7,7 +7,10 @@ noise seed differ (fjr_control/batch/loop.py). Each figure is wall seconds
 per simulated second per configuration, the best of REPEAT runs with the
 spread (max/min) beside it; the last column is baseline / batch.
 
-    .venv/bin/python bench/batch_loop.py [N ...]
+    .venv/bin/python bench/batch_loop.py [N ...] [--scenario FILE.yaml]
+
+``--scenario`` e.g. test/fixtures/handtuned/rig_1khz_model_error.yaml, the file as it was before
+issue 15 gave the rig files the Kalman estimator and 15 functions (the figures of earlier rounds).
 """
 
 from __future__ import annotations
@@ -28,9 +31,9 @@ REPEAT = 3
 SIZES = (1, 100, 1000, 10000)
 
 
-def members(n: int) -> list[Member]:
+def members(n: int, scenario_path: Path = SCENARIO) -> list[Member]:
     """N configurations: lambda, eta, gamma_f, the true I, K, M and the noise seed drawn per member."""
-    scenario = load_scenario(SCENARIO)
+    scenario = load_scenario(scenario_path)
     rng = np.random.default_rng(0)
     out = []
     for i in range(n):
@@ -57,17 +60,20 @@ def cost(run, simulated: float, n: int) -> tuple[float, float]:
     return min(walls) / (simulated * n), max(walls) / (simulated * n)
 
 
-def main(sizes: list[int]) -> None:
-    scenario = load_scenario(SCENARIO)
-    one = members(1)[0]
+def main(sizes: list[int], scenario_path: Path = SCENARIO) -> None:
+    scenario = load_scenario(scenario_path)
+    one = members(1, scenario_path)[0]
     base_duration = 1.0
     base, base_worst = cost(lambda: run_closed_loop(one.controller, one.rig, duration=base_duration), base_duration, 1)
-    print(f"{SCENARIO.name}, period {scenario.rig.period * 1e3:g} ms, basis_count {scenario.controller.basis_count}")
+    estimator = scenario.controller.state_estimator
+    print(
+        f"{scenario_path.name}, estimator {estimator}, period {scenario.rig.period * 1e3:g} ms, basis_count {scenario.controller.basis_count}"
+    )
     print("| run | N | simulated s | wall s / config-s (best) | worst / best | offline / batch |")
     print("|---|---|---|---|---|---|")
     print(f"| offline run_closed_loop | 1 | {base_duration:g} | {base:.3g} | {base_worst / base:.2f} | 1 |")
     for n in sizes:
-        batch = members(n)
+        batch = members(n, scenario_path)
         # Fewer simulated seconds for the big batches: the cost per step is what is measured.
         duration = 1.0 if n <= 1000 else 0.2
         best, worst = cost(lambda b=batch, d=duration: run_batch(b, duration=d, window=d / 2), duration, n)
@@ -75,4 +81,10 @@ def main(sizes: list[int]) -> None:
 
 
 if __name__ == "__main__":
-    main([int(v) for v in sys.argv[1:]] or list(SIZES))
+    args = sys.argv[1:]
+    path = SCENARIO
+    if "--scenario" in args:
+        at = args.index("--scenario")
+        path = Path(args[at + 1]).resolve()
+        del args[at : at + 2]
+    main([int(v) for v in args] or list(SIZES), path)
