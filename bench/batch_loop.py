@@ -66,9 +66,8 @@ def main(sizes: list[int], scenario_path: Path = SCENARIO) -> None:
     base_duration = 1.0
     base, base_worst = cost(lambda: run_closed_loop(one.controller, one.rig, duration=base_duration), base_duration, 1)
     estimator = scenario.controller.state_estimator
-    print(
-        f"{scenario_path.name}, estimator {estimator}, period {scenario.rig.period * 1e3:g} ms, basis_count {scenario.controller.basis_count}"
-    )
+    period_ms, count = scenario.rig.period * 1e3, scenario.controller.basis_count
+    print(f"{scenario_path.name}, estimator {estimator}, period {period_ms:g} ms, basis_count {count}")
     print("| run | N | simulated s | wall s / config-s (best) | worst / best | offline / batch |")
     print("|---|---|---|---|---|---|")
     print(f"| offline run_closed_loop | 1 | {base_duration:g} | {base:.3g} | {base_worst / base:.2f} | 1 |")
