@@ -41,7 +41,10 @@ def expm(a: Stack) -> Stack:
 
     with s chosen per matrix. Squaring multiplies the relative round-off by
     about 2^s: balance A first (a diagonal similarity) so that its norm is its
-    spectral scale.
+    spectral scale. An exponential beyond the floats comes back with inf or
+    nan entries, without a warning: the caller decides (the plant's
+    integrator then refuses to advance, as for any state that leaves the
+    finite numbers).
     """
     a = np.asarray(a, dtype=np.float64)
     if a.ndim != 3 or a.shape[1] != a.shape[2] or a.shape[0] == 0:
@@ -55,11 +58,12 @@ def expm(a: Stack) -> Stack:
     identity = np.broadcast_to(np.eye(a.shape[1]), a.shape)
     total = identity.copy()
     term = identity.copy()
-    for j in range(1, TERMS + 1):
-        term = _product(term, scaled) / j
-        total = total + term
     remaining = np.array(squarings)
-    while np.any(remaining > 0):
-        total = np.where((remaining > 0)[:, None, None], _product(total, total), total)
-        remaining -= 1
+    with np.errstate(over="ignore", invalid="ignore"):
+        for j in range(1, TERMS + 1):
+            term = _product(term, scaled) / j
+            total = total + term
+        while np.any(remaining > 0):
+            total = np.where((remaining > 0)[:, None, None], _product(total, total), total)
+            remaining -= 1
     return total

@@ -236,3 +236,14 @@ def test_the_batch_form_of_the_step_is_the_float_form():
             sin=math.sin,
         )
         np.testing.assert_allclose([b[i] for b in batch], one, rtol=1e-15, atol=1e-15)
+
+
+def test_a_plant_too_stiff_for_the_floats_is_refused_at_its_first_period_without_warnings():
+    # K = 1e200: e^{A h} overflows; the integrator must not hand out a state, and say so once.
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        integrator = PlantIntegrator(PARAMS.scaled(stiffness=1e200 / PARAMS.stiffness), period=1e-3)
+        with pytest.raises(FloatingPointError, match="left the finite numbers"):
+            integrator.advance(X0, 0.1)
