@@ -58,7 +58,8 @@ from fjr_control.analysis.bagdata import JointStates, RunData
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import FlexibleJointController
 from fjr_control.core.errors import FjrError
-from fjr_control.core.estimator import expm  # one matrix exponential for the package
+from fjr_control.core.expm import expm
+from fjr_control.core.plant import DEFAULT_MAX_STEP, lawson_substeps, step_coefficients
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 
 Array = NDArray[np.float64]
@@ -79,7 +80,7 @@ MAX_MISSING = 0.01  # fraction of the grid without a state or a command
 MAX_SATURATED = 0.01  # fraction of the steps the controller reports clipped
 MAX_RELATIVE_STD = 0.05  # of I, K, J, M g L: beyond it the run does not identify
 SEGMENT_TIMES = (0.1, 0.4)  # s, output-error passes from short (robust) to long (accurate)
-MAX_SUBSTEP = 2.5e-4  # s, RK4 sub-step of the output-error simulation
+MAX_SUBSTEP = DEFAULT_MAX_STEP  # s, sub-step of the output-error simulation: the sim's default
 
 
 class IdentificationError(FjrError):
@@ -214,33 +215,22 @@ def simulate_segments(theta: Array, x0: Array, u: Array, period: float, substeps
     """Angles x1, x3 (batch, steps+1) of eq. (5) with friction, for a batch of parameter sets and starts.
 
     ``theta`` (6, batch) = [I, K, J, M g L, b1, b3], ``x0`` (4, batch), ``u`` (steps, batch) held over
-    each period; classical RK4 with ``substeps`` sub-steps a period.
+    each period; the sim's own integrator (``core.plant.lawson_substeps``, ``substeps`` sub-steps a
+    period), so the fitted model is the simulated rig's arithmetic, not another approximation of (5).
     """
     inertia, k, j, mgl, b1, b3 = theta
     inv_i, inv_j = 1.0 / inertia, 1.0 / j
-    h = period / substeps
+    coefficients = list(step_coefficients(k * inv_i, k * inv_j, j, b1 * inv_i, b3 * inv_j, h=period / substeps))
+    minus_a = -(mgl * inv_i)
     x1, x2, x3, x4 = (x0[i].copy() for i in range(4))
     steps = u.shape[0]
     out1 = np.empty((steps + 1, x0.shape[1]))
     out3 = np.empty_like(out1)
     out1[0], out3[0] = x1, x3
-    sin = np.sin
-
-    def field_(a1: Array, a2: Array, a3: Array, a4: Array, torque: Array) -> tuple[Array, Array, Array, Array]:
-        spring = k * (a1 - a3)
-        return a2, -(mgl * sin(a1) + spring + b1 * a2) * inv_i, a4, (spring + torque - b3 * a4) * inv_j
-
     for n in range(steps):
-        torque = u[n]
-        for _ in range(substeps):
-            d1, d2, d3, d4 = field_(x1, x2, x3, x4, torque)
-            e1, e2, e3, e4 = field_(x1 + 0.5 * h * d1, x2 + 0.5 * h * d2, x3 + 0.5 * h * d3, x4 + 0.5 * h * d4, torque)
-            f1, f2, f3, f4 = field_(x1 + 0.5 * h * e1, x2 + 0.5 * h * e2, x3 + 0.5 * h * e3, x4 + 0.5 * h * e4, torque)
-            g1, g2, g3, g4 = field_(x1 + h * f1, x2 + h * f2, x3 + h * f3, x4 + h * f4, torque)
-            x1 = x1 + (h / 6.0) * (d1 + 2.0 * e1 + 2.0 * f1 + g1)
-            x2 = x2 + (h / 6.0) * (d2 + 2.0 * e2 + 2.0 * f2 + g2)
-            x3 = x3 + (h / 6.0) * (d3 + 2.0 * e3 + 2.0 * f3 + g3)
-            x4 = x4 + (h / 6.0) * (d4 + 2.0 * e4 + 2.0 * f4 + g4)
+        x1, x2, x3, x4 = lawson_substeps(
+            x1, x2, x3, x4, torque=u[n], minus_a=minus_a, coefficients=coefficients, substeps=substeps, sin=np.sin
+        )
         out1[n + 1], out3[n + 1] = x1, x3
     return out1, out3
 

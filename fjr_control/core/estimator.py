@@ -78,6 +78,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.expm import expm
 from fjr_control.core.plant import PlantParameters, Vector
 from fjr_control.core.spec import check_fields, param
 from fjr_control.core.validation import finite_scalar, finite_vector, non_negative
@@ -86,26 +87,6 @@ Matrix = NDArray[np.float64]
 
 STATE_ESTIMATORS = ("none", "kalman")
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
-
-
-def expm(a: Matrix) -> Matrix:
-    """Matrix exponential by scaling and squaring of a degree-18 Taylor series.
-
-    Enough for the small, well-conditioned exponents here (|A T| of the
-    plant's eigenvalues is below 1; the scaling brings the norm below 1/2 so
-    the truncation error is below 2^-18 / 18! relative).
-    """
-    norm = float(np.max(np.sum(np.abs(a), axis=1)))
-    squarings = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
-    scaled = a / 2.0**squarings
-    result = np.eye(a.shape[0])
-    term = np.eye(a.shape[0])
-    for j in range(1, 19):
-        term = term @ scaled / j
-        result = result + term
-    for _ in range(squarings):
-        result = result @ result
-    return result
 
 
 def plant_matrices(params: PlantParameters) -> tuple[Matrix, Matrix]:
@@ -203,11 +184,17 @@ def estimate_kernel(
     x_hat (4,) and floats; N estimators sharing Phi, Gamma and K: x_hat (4, N) and (N,) arrays (the
     batched loop). No argument checks: ``StateEstimator.propose`` makes them.
     """
+    # Every sum written out in one order: one estimator and a batch member get the same bits
+    # (a matrix product's order depends on the shape: BLAS matvec for one, matmul for N).
+    p, g, k = phi.tolist(), gamma.tolist(), gain.tolist()
+    x1, x2, x3, x4 = x_hat[0], x_hat[1], x_hat[2], x_hat[3]
     # The held inputs: the torque, and gravity less the learnt z3 error.
-    inputs = np.array([torque, -gravity_term * np.sin(x_hat[0]) - correction])
-    x_prior = phi @ x_hat + gamma @ inputs
-    innovation = np.array([y1 - x_prior[0], y3 - x_prior[2]])
-    return x_prior + gain @ innovation
+    held = -gravity_term * np.sin(x1) - correction
+    prior = [
+        p[i][0] * x1 + p[i][1] * x2 + p[i][2] * x3 + p[i][3] * x4 + g[i][0] * torque + g[i][1] * held for i in range(4)
+    ]
+    r1, r3 = y1 - prior[0], y3 - prior[2]
+    return np.array([prior[i] + k[i][0] * r1 + k[i][1] * r3 for i in range(4)])
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,8 +1,9 @@
 """The matrix exponential of a stack of matrices, by scaling and squaring of its Taylor series.
 
-The plant's integrator needs e^{A h} of a 5 x 5 matrix once per rig, and the
-batched loop once per member: numpy has no ``expm`` and scipy is not a
-dependency of the core. Every product is written out element by element in a
+The one matrix exponential of the package: the plant's integrator needs
+e^{A h} of a 5 x 5 matrix once per rig and the batched loop once per member,
+the Kalman estimator its zero-order hold, the identification its filters;
+numpy has no ``expm`` and scipy is not a dependency of the core. Every product is written out element by element in a
 fixed order, so a matrix's exponential does not depend on the others in its
 stack: one rig alone and the same rig in a batch get the same bits.
 """
@@ -32,7 +33,7 @@ def _product(x: Stack, y: Stack) -> Stack:
 
 
 def expm(a: Stack) -> Stack:
-    r"""Return :math:`e^{A}` of each square, finite matrix of the stack a (shape (N, n, n)).
+    r"""Return :math:`e^{A}` of a square, finite matrix (n, n), or of each matrix of a stack (N, n, n).
 
     .. math::
 
@@ -47,8 +48,11 @@ def expm(a: Stack) -> Stack:
     finite numbers).
     """
     a = np.asarray(a, dtype=np.float64)
+    if a.ndim == 2:
+        single: Stack = expm(a[None])[0]
+        return single
     if a.ndim != 3 or a.shape[1] != a.shape[2] or a.shape[0] == 0:
-        raise InvalidArgumentError(f"expm needs a stack of square matrices (N, n, n), got shape {a.shape}")
+        raise InvalidArgumentError(f"expm needs a square matrix or a stack of them (N, n, n), got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise InvalidArgumentError("expm needs finite matrices")
     norms = np.max(np.sum(np.abs(a), axis=1), axis=1)

@@ -20,6 +20,7 @@ from fjr_control.core.spec import check_fields, param
 from fjr_control.core.validation import finite_scalar, finite_vector, non_negative, positive, positive_int
 
 Vector = NDArray[np.float64]
+Array = NDArray[np.float64]
 Matrix = NDArray[np.float64]
 # Sub-steps of one period at most: 1e5 is ~0.1 s of Python work a period, already useless for a sim.
 MAX_SUBSTEPS = 100_000
@@ -127,10 +128,8 @@ def rk4_step(x: Vector, u: float, h: float, params: PlantParameters) -> Vector:
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def linear_part(
-    plants: Sequence[PlantParameters], *, link_friction: Sequence[float], motor_friction: Sequence[float]
-) -> Matrix:
-    r"""The linear part of eq. (5) with the torque u as a fifth, constant state, one per plant.
+def linear_part(link_stiffness: Array, motor_stiffness: Array, rotor_inertia: Array, d_1: Array, d_3: Array) -> Matrix:
+    r"""The linear part of eq. (5) with the torque u as a fifth, constant state, one per entry.
 
     .. math::
 
@@ -145,19 +144,17 @@ def linear_part(
         \end{bmatrix}, \qquad
         g(z) = \begin{bmatrix} 0 \\ -\frac{M g L}{I} \sin x_1 \\ 0 \\ 0 \\ 0 \end{bmatrix}
 
-    ``link_friction`` b1 and ``motor_friction`` b3 (N m s/rad, one per plant) are the sim's
-    viscous friction. Shape (N, 5, 5).
+    Arguments (N,) each: K/I, K/J (s^-2), J (kg m^2), and the viscous friction per inertia
+    d_1 = b1/I, d_3 = b3/J (1/s) of a simulated rig. Shape (N, 5, 5).
     """
-    a = np.zeros((len(plants), 5, 5))
-    for n, (p, b_1, b_3) in enumerate(zip(plants, link_friction, motor_friction, strict=True)):
-        k, c = p.link_stiffness, p.motor_stiffness
-        a[n, 0, 1] = a[n, 2, 3] = 1.0
-        a[n, 1, 0], a[n, 1, 1], a[n, 1, 2] = -k, -(b_1 / p.link_inertia), k
-        a[n, 3, 0], a[n, 3, 2], a[n, 3, 3], a[n, 3, 4] = c, -c, -(b_3 / p.rotor_inertia), 1.0 / p.rotor_inertia
+    a = np.zeros((len(link_stiffness), 5, 5))
+    a[:, 0, 1] = a[:, 2, 3] = 1.0
+    a[:, 1, 0], a[:, 1, 1], a[:, 1, 2] = -link_stiffness, -d_1, link_stiffness
+    a[:, 3, 0], a[:, 3, 2], a[:, 3, 3], a[:, 3, 4] = motor_stiffness, -motor_stiffness, -d_3, 1.0 / rotor_inertia
     return a
 
 
-def transition(a: Matrix, h: float, *, rotor_inertia: NDArray[np.float64]) -> Matrix:
+def transition(a: Matrix, h: float, *, rotor_inertia: Array) -> Matrix:
     r""":math:`e^{\tilde A h}` of each ``linear_part``, balanced by the spring's time scale.
 
     In the units :math:`D = \mathrm{diag}(1, \omega, 1, \omega, J \omega^2)`,
@@ -172,25 +169,17 @@ def transition(a: Matrix, h: float, *, rotor_inertia: NDArray[np.float64]) -> Ma
     return result
 
 
-def lawson_coefficients(
-    plants: Sequence[PlantParameters],
-    h: float,
-    *,
-    link_friction: Sequence[float] | None = None,
-    motor_friction: Sequence[float] | None = None,
+def step_coefficients(
+    link_stiffness: Array, motor_stiffness: Array, rotor_inertia: Array, d_1: Array, d_3: Array, *, h: float
 ) -> Matrix:
-    """The constants of ``lawson_substeps`` for sub-steps of h (s), shape (36, N): one column per plant.
+    """The constants of ``lawson_substeps`` for sub-steps of h (s), shape (36, N): one column per entry.
 
-    Entries of e^{Ã h/2} and e^{Ã h}; they depend on K, I, J and the friction, not on M g L
-    (a varying load changes only ``minus_a``). A plant's column does not depend on the others.
+    Entries of e^{Ã h/2} and e^{Ã h} (``linear_part``'s arguments); they depend on K, I, J and the
+    friction, not on M g L (a varying load changes only ``minus_a``). A column does not depend on
+    the others.
     """
-    n = len(plants)
-    a = linear_part(
-        plants,
-        link_friction=[0.0] * n if link_friction is None else link_friction,
-        motor_friction=[0.0] * n if motor_friction is None else motor_friction,
-    )
-    rotor_inertia = np.array([p.rotor_inertia for p in plants])
+    a = linear_part(link_stiffness, motor_stiffness, rotor_inertia, d_1, d_3)
+    n = a.shape[0]
     half = transition(a, 0.5 * h, rotor_inertia=rotor_inertia)
     full = transition(a, h, rotor_inertia=rotor_inertia)
     return np.concatenate(
@@ -203,6 +192,29 @@ def lawson_coefficients(
             (h * half[:, 0, 1])[None, :],
             np.full((1, n), h / 6.0),
         ]
+    )
+
+
+def lawson_coefficients(
+    plants: Sequence[PlantParameters],
+    h: float,
+    *,
+    link_friction: Sequence[float] | None = None,
+    motor_friction: Sequence[float] | None = None,
+) -> Matrix:
+    """``step_coefficients`` of each plant, with its viscous friction b1, b3 (N m s/rad, default 0)."""
+    n = len(plants)
+    b_1 = np.zeros(n) if link_friction is None else np.array(link_friction, dtype=np.float64)
+    b_3 = np.zeros(n) if motor_friction is None else np.array(motor_friction, dtype=np.float64)
+    link_inertia = np.array([p.link_inertia for p in plants])
+    rotor_inertia = np.array([p.rotor_inertia for p in plants])
+    return step_coefficients(
+        np.array([p.link_stiffness for p in plants]),
+        np.array([p.motor_stiffness for p in plants]),
+        rotor_inertia,
+        b_1 / link_inertia,
+        b_3 / rotor_inertia,
+        h=h,
     )
 
 

@@ -39,11 +39,16 @@ def test_a_diagonal_matrix_gives_the_exponentials_and_a_stack_is_each_alone():
     np.testing.assert_allclose(expm(a[None])[0] @ expm(-a[None])[0], np.eye(5), atol=1e-11)
 
 
+def test_a_matrix_alone_is_the_stack_of_one():
+    a = np.array([[0.1, 2.0], [-3.0, 0.4]])
+    np.testing.assert_array_equal(expm(a), expm(a[None])[0])
+
+
 @pytest.mark.parametrize(
     ("value", "message"),
     [
-        (np.zeros((2, 3)), "stack of square"),
-        (np.zeros((1, 2, 3)), "stack of square"),
+        (np.zeros((2, 3)), "square matrix"),
+        (np.zeros((1, 2, 3)), "square matrix"),
         (np.full((1, 2, 2), np.nan), "finite"),
     ],
 )

@@ -199,8 +199,11 @@ def test_the_spring_and_the_torque_are_integrated_exactly(substeps):
 
 def test_the_transition_matrix_is_the_flow_of_the_linear_part():
     # e^{A h} e^{A h} = e^{2 A h}; d/dh e^{A h} = A e^{A h} (central difference); the torque row stays.
-    a = linear_part([PARAMS], link_friction=[2e-4], motor_friction=[5e-4])
-    j = np.array([PARAMS.rotor_inertia])
+    p = PARAMS
+    j = np.array([p.rotor_inertia])
+    a = linear_part(
+        np.array([p.link_stiffness]), np.array([p.motor_stiffness]), j, np.array([2e-4 / p.link_inertia]), 5e-4 / j
+    )
     h = 2.5e-4
     half, full, double = (transition(a, t, rotor_inertia=j)[0] for t in (h / 2, h, 2 * h))
     np.testing.assert_allclose(half @ half, full, rtol=1e-12, atol=1e-14)
