@@ -58,7 +58,6 @@ class BatchRig:
         self.gravity = col([p.gravity for p in plants])
         self.com_length = col([p.com_length for p in plants])
         self.link_inertia = col([p.link_inertia for p in plants])
-        self.rotor_inertia = col([p.rotor_inertia for p in plants])
         self.effort_limit = col([c.effort_limit for c in configs])
         # Each member's constants of the plant's step, as its own PlantIntegrator computes them.
         self.coefficients = list(
