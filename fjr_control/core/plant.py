@@ -176,7 +176,8 @@ def step_coefficients(
 
     Entries of e^{Ã h/2} and e^{Ã h} (``linear_part``'s arguments); they depend on K, I, J and the
     friction, not on M g L (a varying load changes only ``minus_a``). A column does not depend on
-    the others.
+    the others. Rows: E[0, 0:5]; F[0:4, 0:5] row by row; (h/6) F[0:4, 1]; (h/3) E[0:4, 1];
+    (h/2) E[0, 1]; h E[0, 1]; h/6 (the order ``lawson_substeps`` unpacks).
     """
     a = linear_part(link_stiffness, motor_stiffness, rotor_inertia, d_1, d_3)
     n = a.shape[0]
