@@ -42,8 +42,9 @@ def expm(a: Stack) -> Stack:
 
     with s chosen per matrix. Squaring multiplies the relative round-off by
     about 2^s: balance A first (a diagonal similarity) so that its norm is its
-    spectral scale. An exponential beyond the floats comes back with inf or
-    nan entries, without a warning: the caller decides (the plant's
+    spectral scale. A matrix with a non-finite entry gives all nan, and an
+    exponential beyond the floats comes back with inf or nan entries, without
+    a warning: the caller decides (the plant's
     integrator then refuses to advance, as for any state that leaves the
     finite numbers).
     """
@@ -53,9 +54,13 @@ def expm(a: Stack) -> Stack:
         return single
     if a.ndim != 3 or a.shape[1] != a.shape[2] or a.shape[0] == 0:
         raise InvalidArgumentError(f"expm needs a square matrix or a stack of them (N, n, n), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InvalidArgumentError("expm needs finite matrices")
-    norms = np.max(np.sum(np.abs(a), axis=1), axis=1)
+    # A matrix with a non-finite entry gets nan, the rest of its stack is computed: one bad member
+    # of a batch (a Gauss-Newton trial of fjr identify, say) must not stop the others.
+    with np.errstate(over="ignore", invalid="ignore"):
+        norms = np.max(np.sum(np.abs(a), axis=1), axis=1)
+    bad = ~np.isfinite(norms)  # a non-finite entry, or entries whose norm overflows
+    a = np.where(bad[:, None, None], 0.0, a)
+    norms = np.where(bad, 0.0, norms)
     squarings = [max(0, math.ceil(math.log2(float(norm) / SCALED_NORM))) if norm > SCALED_NORM else 0 for norm in norms]
     # Division by a power of two is exact: the scaled matrix is the one a lone matrix would get.
     scaled = a / np.array([2.0**s for s in squarings])[:, None, None]
@@ -70,4 +75,5 @@ def expm(a: Stack) -> Stack:
         while np.any(remaining > 0):
             total = np.where((remaining > 0)[:, None, None], _product(total, total), total)
             remaining -= 1
+    total[bad] = np.nan
     return total

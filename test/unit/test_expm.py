@@ -49,9 +49,17 @@ def test_a_matrix_alone_is_the_stack_of_one():
     [
         (np.zeros((2, 3)), "square matrix"),
         (np.zeros((1, 2, 3)), "square matrix"),
-        (np.full((1, 2, 2), np.nan), "finite"),
     ],
 )
 def test_bad_matrices_are_refused(value, message):
     with pytest.raises(InvalidArgumentError, match=message):
         expm(value)
+
+
+def test_a_non_finite_matrix_gives_nan_and_leaves_its_stack_alone():
+    huge = [[1e308, 0.0], [1e308, 0.0]]  # finite entries, an infinite norm
+    stack = np.array([[[0.0, 1.0], [-1.0, 0.0]], [[np.inf, 0.0], [0.0, 0.0]], [[0.5, 0.0], [0.0, 0.5]], huge])
+    result = expm(stack)
+    assert np.all(np.isnan(result[1])) and np.all(np.isnan(result[3]))
+    np.testing.assert_array_equal(result[0], expm(stack[0]))
+    np.testing.assert_array_equal(result[2], expm(stack[2]))
