@@ -59,7 +59,7 @@ from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import FlexibleJointController
 from fjr_control.core.errors import FjrError
 from fjr_control.core.expm import expm
-from fjr_control.core.plant import DEFAULT_MAX_STEP, lawson_substeps, step_coefficients
+from fjr_control.core.plant import DEFAULT_MAX_STEP, lawson_substeps, step_coefficients, substep_count
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 
 Array = NDArray[np.float64]
@@ -276,7 +276,7 @@ def output_error_stage(
     """Gauss-Newton on the segmented output error from ``theta0``: (theta, covariance, sigma, segments, x0)."""
     seg = _segments(samples, delay, segment_time)
     period = samples.period
-    substeps = max(1, math.ceil(period / MAX_SUBSTEP - 1e-9))
+    substeps = substep_count(period, MAX_SUBSTEP)
     nseg = len(seg.starts)
     x0 = _initial_states(seg, period)
     # Scaled unknowns: theta = scale * p, so every column of the Jacobian has a similar size.
@@ -420,7 +420,7 @@ def identify(samples: RunSamples, *, filter_bandwidth: float | None = None) -> I
         x0,
         seg.u,
         samples.period,
-        max(1, math.ceil(samples.period / MAX_SUBSTEP - 1e-9)),
+        substep_count(samples.period, MAX_SUBSTEP),
     )
     motion = np.concatenate([seg.y1 - seg.y1.mean(axis=0), seg.y3 - seg.y3.mean(axis=0)])
     residuals = np.concatenate([s1 - seg.y1, s3 - seg.y3])
