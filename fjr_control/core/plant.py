@@ -222,6 +222,26 @@ def lawson_coefficients(
 Num = TypeVar("Num", float, NDArray[np.float64])
 
 
+# Coulomb friction is smoothed over this velocity, rad/s: tanh(v / v_s) reaches 0.96 of the
+# full torque at 2 v_s. Sharp enough for a gearbox (1 count a period at 1 kHz and 4096 counts
+# is 1.5 rad/s), smooth enough that c / (v_s I) stays a mild rate for the plant's sub-steps.
+COULOMB_VELOCITY = 0.02
+
+
+def coulomb_friction(velocity: Num, coulomb: Num, *, smoothing: float = COULOMB_VELOCITY) -> Num:
+    r"""The smoothed Coulomb friction torque opposing ``velocity``, N m.
+
+    .. math::
+
+        \tau_c(v) = c \tanh(v / v_s)
+
+    ``coulomb`` c (N m) is the torque at full slip, ``smoothing`` v_s (rad/s) the velocity it
+    is smoothed over. One home for the rig's, the law's and the identification's friction:
+    floats and (N,) arrays alike.
+    """
+    return coulomb * np.tanh(velocity / smoothing)  # type: ignore[no-any-return]
+
+
 def lawson_substeps(
     x1: Num,
     x2: Num,
