@@ -8,7 +8,7 @@ DEPS := $(VENV)/.fjr-deps
 # index exactly as ros2 run expects, so it is re-done whenever a source changes.
 SOURCES := $(shell find fjr_control fjr_plant_sim config resource -type f -not -name '*.pyc')
 
-.PHONY: setup demo readme-figure readme-params test test-fast lint clean bench
+.PHONY: setup demo readme-figure doc-parameters readme-params test test-fast lint clean bench
 
 $(DEPS): requirements.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,9 +29,12 @@ demo: setup
 readme-figure: demo
 	mkdir -p doc && cp demo-output/fig6_error_compare.png doc/fig6_error_compare.png
 
-# The README's parameter tables, from the parameter specs (test/unit/test_parameter_docs.py fails when they differ).
-readme-params: setup
-	$(PY) -m fjr_control.parameter_docs README.md
+# The parameter tables of doc/parameters.md, from the parameter specs (test/unit/test_parameter_docs.py fails
+# when they differ): run it after adding or changing a parameter. readme-params is its old name.
+doc-parameters: setup
+	$(PY) -m fjr_control.parameter_docs doc/parameters.md
+
+readme-params: doc-parameters
 
 lint: setup
 	$(VENV)/bin/ruff check fjr_control fjr_plant_sim test bench
@@ -41,7 +44,7 @@ lint: setup
 test: lint
 	$(PY) -m pytest $(PYTEST_ARGS)
 
-# The fast loop: no DDS, no whole-scenario runs (test/unit less the slow files), under a minute.
+# The fast loop: no DDS, no whole-scenario runs (its duration: doc/benchmarks.md, "The test suite").
 test-fast: setup
 	$(PY) -m pytest -m "not ros and not slow" $(PYTEST_ARGS)
 

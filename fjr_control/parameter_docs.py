@@ -1,16 +1,18 @@
-"""The README's parameter tables, rendered from the parameter specs (no rclpy here).
+"""The parameter tables of doc/parameters.md, rendered from the parameter specs (no rclpy here).
 
 Each node's table has one row per spec: name, type, default, unit, range or
 choices, read-only, description. Only these attributes of a spec are read:
 ``name``, ``default`` (which fixes the type), ``unit``, ``low``/``high``,
-``choices``, ``full_description`` and ``read_only``, so the renderer does not
-depend on where the specs live. The description column is the text of the
-parameter's descriptor (what ``ros2 param describe`` prints), without the
-unit and range suffix that the other columns already show.
+``choices``, ``full_description`` and ``read_only``, and ``rules`` where a
+spec has it (texts of rules that tie it to other parameters, such as
+``> m_hat_floor``, shown after its range), so the renderer does not depend on
+where the specs live. The description column is the text of the parameter's
+descriptor (what ``ros2 param describe`` prints), without the unit and range
+suffix that the other columns already show.
 
-``make readme-params`` rewrites the README between the marker comments::
+``make doc-parameters`` rewrites the page between the marker comments::
 
-    python -m fjr_control.parameter_docs [--check] [README.md]
+    python -m fjr_control.parameter_docs [--check] [doc/parameters.md]
 
 ``--check`` changes nothing and exits 1 when the tables are out of date.
 """
@@ -32,6 +34,8 @@ from fjr_control.parameters import CONTROLLER_SPECS, RECORDER_SPECS, SIM_SPECS
 
 BEGIN = "<!-- parameters:begin -->"
 END = "<!-- parameters:end -->"
+DEFAULT_PAGE = Path("doc/parameters.md")
+MAKE_TARGET = "make doc-parameters"
 HEADER = ("name", "type", "default", "unit", "range", "read-only", "description")
 
 
@@ -45,7 +49,7 @@ class NodeTable:
 
 
 def node_tables() -> tuple[NodeTable, ...]:
-    """The three nodes' tables, in the README's order."""
+    """The three nodes' tables, in the page's order."""
     return (
         NodeTable("fjr_controller", CONTROLLER_SPECS),
         NodeTable("fjr_plant_sim", SIM_SPECS),
@@ -98,6 +102,16 @@ def range_text(spec: Any) -> str:
     return text
 
 
+def rules_text(spec: Any) -> str:
+    """The spec's rules across parameters (``rules``, if it has any), joined: ``> m_hat_floor``."""
+    return "; ".join(str(rule) for rule in getattr(spec, "rules", ()) or ())
+
+
+def range_cell(spec: Any) -> str:
+    """The range column: the spec's own bounds, then its rules across parameters."""
+    return "; ".join(text for text in (range_text(spec), rules_text(spec)) if text)
+
+
 def description_text(spec: Any) -> str:
     """The descriptor's text without the `` [unit]`` and `` (range)`` suffixes the other columns show."""
     text = str(spec.full_description)
@@ -124,7 +138,7 @@ def render_row(spec: Any, *, read_only: bool = False) -> str:
         type_name(spec.default),
         _code(default_text(spec.default)),
         _cell(spec.unit),
-        _cell(range_text(spec)),
+        _cell(range_cell(spec)),
         "yes" if read_only or spec.read_only else "",
         _cell(description_text(spec)),
     )
@@ -140,7 +154,7 @@ def render_table(specs: Iterable[Any], *, read_only: Iterable[str] = ()) -> str:
 
 
 def render(tables: Sequence[NodeTable] | None = None) -> str:
-    """Every node's table under its node name: what goes between the README's markers."""
+    """Every node's table under its node name: what goes between the page's markers."""
     blocks = []
     for table in node_tables() if tables is None else tables:
         blocks.append(f"`{table.node}`:\n\n{render_table(table.specs, read_only=table.read_only)}")
@@ -152,7 +166,7 @@ def replace_between_markers(text: str, body: str) -> str:
     start = text.find(BEGIN)
     end = text.find(END)
     if start < 0 or end < 0 or end < start:
-        raise FjrError(f"the README needs the markers {BEGIN} and {END}, in that order")
+        raise FjrError(f"the page needs the markers {BEGIN} and {END}, in that order")
     return text[: start + len(BEGIN)] + "\n" + body + "\n" + text[end:]
 
 
@@ -161,11 +175,11 @@ def tables_in(text: str) -> str:
     start = text.find(BEGIN)
     end = text.find(END)
     if start < 0 or end < 0 or end < start:
-        raise FjrError(f"the README needs the markers {BEGIN} and {END}, in that order")
+        raise FjrError(f"the page needs the markers {BEGIN} and {END}, in that order")
     return text[start + len(BEGIN) : end].strip("\n")
 
 
-def update_readme(path: Path, *, check: bool = False) -> bool:
+def update_page(path: Path, *, check: bool = False) -> bool:
     """Rewrite the tables in ``path`` (unless ``check``); True if they were out of date."""
     text = path.read_text()
     stale = tables_in(text) != render()
@@ -176,20 +190,20 @@ def update_readme(path: Path, *, check: bool = False) -> bool:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m fjr_control.parameter_docs", description="Rewrite the README's parameter tables."
+        prog="python -m fjr_control.parameter_docs", description="Rewrite the parameter tables of doc/parameters.md."
     )
-    parser.add_argument("readme", type=Path, nargs="?", default=Path("README.md"))
+    parser.add_argument("page", type=Path, nargs="?", default=DEFAULT_PAGE)
     parser.add_argument("--check", action="store_true", help="change nothing; exit 1 if the tables are out of date")
     args = parser.parse_args(argv)
     try:
-        stale = update_readme(args.readme, check=args.check)
+        stale = update_page(args.page, check=args.check)
     except (OSError, FjrError) as exc:
         print(f"parameter_docs: error: {exc}", file=sys.stderr)
         return 2
     if args.check and stale:
-        print(f"{args.readme}: the parameter tables are out of date; run `make readme-params`", file=sys.stderr)
+        print(f"{args.page}: the parameter tables are out of date; run `{MAKE_TARGET}`", file=sys.stderr)
         return 1
-    print(f"{args.readme}: parameter tables {'rewritten' if stale else 'already up to date'}")
+    print(f"{args.page}: parameter tables {'rewritten' if stale else 'already up to date'}")
     return 0
 
 

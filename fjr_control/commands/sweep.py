@@ -1,7 +1,8 @@
 """``fjr sweep``: the stability region a user tunes in.
 
     fjr sweep SCENARIO [--periods S ...] [--lambda L ...] [--eta E ...] [--gamma G ...]
-                       [--duration S] [--window S] [--scheduler ADDRESS] [--csv FILE] [--png FILE]
+                       [--duration S] [--window S] [--csv FILE] [--png FILE]
+                       [--scheduler ADDRESS [--tls-ca-file PEM --tls-cert PEM [--tls-key PEM]]]
 
 Each cell of the grid (control period x lambda x eta x gamma_f) is one
 closed-loop run of the scenario with those values (gamma_m and everything
@@ -13,7 +14,8 @@ chatter over the window (total variation per second of u, share of clipped
 steps), and whether it diverged: the state left the finite numbers or
 |x| > 1e6 (the runner's test), the controller refused a state, or the max
 error over the window exceeds ``--diverge-error`` rad. ``--scheduler``
-sends the batches to a Dask distributed cluster (fjr_control/batch/engine.py).
+sends the batches to a Dask distributed cluster (fjr_control/batch/engine.py;
+the TLS options: fjr_control/commands/scheduler.py).
 Writes a CSV (results only, one row per cell in the grid's order, the same
 file wherever it ran) and a PNG: one panel per (period, gamma), log10 RMS
 error over (lambda, eta), diverged cells crossed out.
@@ -34,6 +36,7 @@ import numpy as np
 
 from fjr_control.batch.engine import evaluate
 from fjr_control.batch.loop import Member
+from fjr_control.commands.scheduler import add_scheduler_options, cluster_from_args
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.validation import positive
 from fjr_control.scenario import Scenario, load_scenario
@@ -103,13 +106,16 @@ def sweep(
     window: float,
     diverge_error: float = 1.0,
     scheduler: str | None = None,
+    security: Any = None,
 ) -> list[CellResult]:
     """Run every cell in the batched loop (on the cluster at ``scheduler`` if given), in the order of ``cells``."""
     positive("duration", duration)
     if not 0.0 < window <= duration:
         raise InvalidArgumentError(f"window must be in (0, duration], got {window}")
     members = [cell_member(scenario, cell) for cell in cells]
-    results = evaluate(members, duration=duration, window=window, diverge_error=diverge_error, scheduler=scheduler)
+    results = evaluate(
+        members, duration=duration, window=window, diverge_error=diverge_error, scheduler=scheduler, security=security
+    )
     return [
         CellResult(
             cell,
@@ -182,6 +188,7 @@ def write_png(path: Path, results: list[CellResult], *, title: str) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> int:
+    scheduler, security = cluster_from_args(args)
     scenario = load_scenario(args.scenario)
     c = scenario.controller
     gammas = args.gamma if args.gamma else sorted({0.0, c.gamma_f})
@@ -198,7 +205,8 @@ def _sweep(args: argparse.Namespace) -> int:
         duration=args.duration,
         window=args.window,
         diverge_error=args.diverge_error,
-        scheduler=args.scheduler,
+        scheduler=scheduler,
+        security=security,
     )
     wall = time.perf_counter() - started
     write_csv(args.csv, results)
@@ -232,9 +240,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     sub.add_argument("--duration", type=float, default=8.0, help="simulated seconds per run (default 8)")
     sub.add_argument("--window", type=float, default=2.0, help="metrics over the last WINDOW s (default 2)")
     sub.add_argument("--diverge-error", type=float, default=1.0, help="max error counted as divergence, rad")
-    sub.add_argument(
-        "--scheduler", metavar="ADDRESS", help="Dask distributed scheduler (e.g. tcp://host:8786); default in-process"
-    )
+    add_scheduler_options(sub)
     sub.add_argument("--csv", type=Path, default=Path("sweep.csv"), help="output CSV (default sweep.csv)")
     sub.add_argument("--png", type=Path, default=Path("sweep.png"), help="output PNG (default sweep.png)")
     sub.set_defaults(handler=_sweep)

@@ -1,7 +1,8 @@
 """``fjr tune``: the gains that minimise the worst-case error over scenarios and perturbed plants.
 
     fjr tune SCENARIO... [--budget N] [--batch B] [--output FILE.yaml] [--report DIR]
-                         [--scheduler ADDRESS] [--storage URL] [--study NAME] [--seed S]
+                         [--scheduler ADDRESS [--tls-ca-file PEM --tls-cert PEM [--tls-key PEM]]]
+                         [--storage URL] [--study NAME] [--seed S]
                          [--perturbations K] [--model-error F] [--max-chatter C] [--max-clipped P]
                          [--duration S] [--window S] [--basis COUNT@PERIOD ...]
                          [--params-file FILE.yaml ...]
@@ -9,7 +10,8 @@
 Optuna's ask-and-tell (a constrained multi-objective TPE sampler): each
 round asks ``--batch`` trials, scores all of them in one batched run
 (fjr_control/batch/: every trial x scenario x perturbation is a member; on the
-Dask cluster at ``--scheduler`` if given) and tells the results. What a trial
+Dask cluster at ``--scheduler`` if given, with its TLS files:
+fjr_control/commands/scheduler.py) and tells the results. What a trial
 is scored on and the constraints: fjr_control/tuning.py. The first trial is the
 first scenario's own gains, so the report compares with them. ``--basis``
 (repeatable) adds candidate bases to a categorical choice beside the gains;
@@ -39,6 +41,7 @@ from typing import Any
 import yaml
 
 from fjr_control.batch.engine import evaluate
+from fjr_control.commands.scheduler import add_scheduler_options, cluster_from_args
 from fjr_control.core.errors import InvalidArgumentError, ScenarioError
 from fjr_control.core.validation import positive
 from fjr_control.scenario import Scenario, from_params, load_scenario
@@ -105,6 +108,7 @@ def tune(
     duration: float = 8.0,
     window: float = 2.0,
     scheduler: str | None = None,
+    security: Any = None,
     bases: tuple[Basis, ...] = (),
     log: Any = None,
 ) -> Any:
@@ -132,7 +136,7 @@ def tune(
                 g, scenarios, perturbations=perturbations, model_error=model_error, angle_noise=angle_noise
             )
         ]
-        results = evaluate(members, duration=duration, window=window, scheduler=scheduler)
+        results = evaluate(members, duration=duration, window=window, scheduler=scheduler, security=security)
         per_trial = len(members) // len(trials)
         for i, trial in enumerate(trials):
             s = score(results[i * per_trial : (i + 1) * per_trial], scenarios=len(scenarios))
@@ -270,6 +274,7 @@ def _tune(args: argparse.Namespace) -> int:
         raise InvalidArgumentError(f"window must be in (0, duration], got {args.window}")
     if args.budget < 1 or args.batch < 1:
         raise InvalidArgumentError("--budget and --batch must be >= 1")
+    scheduler, security = cluster_from_args(args)
     scenarios = [load_scenario(p) for p in args.scenario]
     for extra in args.params_file:
         scenarios = [overlay(sc, extra) for sc in scenarios]
@@ -292,7 +297,8 @@ def _tune(args: argparse.Namespace) -> int:
         max_clipped=args.max_clipped,
         duration=args.duration,
         window=args.window,
-        scheduler=args.scheduler,
+        scheduler=scheduler,
+        security=security,
         bases=tuple(parse_basis(b) for b in args.basis),
         log=sys.stdout,
     )
@@ -320,9 +326,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     sub.add_argument("--batch", type=int, default=32, help="trials asked and scored together (default 32)")
     sub.add_argument("--output", type=Path, help="write the chosen gains as a ROS 2 parameter file")
     sub.add_argument("--report", type=Path, help="directory for trials.csv, pareto.png, summary.md (and study.db)")
-    sub.add_argument(
-        "--scheduler", metavar="ADDRESS", help="Dask distributed scheduler (e.g. tcp://host:8786); default in-process"
-    )
+    add_scheduler_options(sub)
     sub.add_argument("--storage", help="Optuna storage URL (default: DIR/study.db with --report, else memory)")
     sub.add_argument("--study", default=STUDY, help=f"study name in the storage (default {STUDY})")
     sub.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")

@@ -13,14 +13,21 @@ A node that has more to do after the stop (the recorder drains what the
 middleware has already delivered, then closes its bag) gets the executor in
 ``drain`` and the last word in ``close``, which runs whether or not the
 context is still up and may turn the exit status into a failure.
+
+At start each node logs who can reach it (:func:`network_exposure`): its
+domain id, the discovery range, static peers and whether DDS security is on,
+so a user sees from the first line whether another machine could publish
+``joint_states`` or ``joint_commands`` to it (doc/real-rig.md, "Who may talk
+to the rig").
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import FrameType
 from typing import Any, Protocol, runtime_checkable
@@ -36,6 +43,13 @@ from fjr_control.parameters import ProcessSettings
 from fjr_control.ros import process
 
 POLL = 0.1  # s, longest wait between checks of the stop flag
+NETWORK_LOG = "network:"  # the start line's first word: key=value fields follow
+_REACH = {
+    "LOCALHOST": "processes on this machine only",
+    "SUBNET": "any machine on the subnet (multicast discovery)",
+    "OFF": "no other process",
+    "SYSTEM_DEFAULT": "as the middleware's own configuration says",
+}
 
 
 class RunnableNode(Protocol):
@@ -57,6 +71,42 @@ class DrainingNode(Protocol):
 
     def close(self) -> int | None:
         """Last, context up or not, before the node is destroyed; a non-zero status fails the run."""
+
+
+def discovery_range(environ: Mapping[str, str]) -> str:
+    """The discovery range of rcl: ROS_AUTOMATIC_DISCOVERY_RANGE, LOCALHOST if ROS_LOCALHOST_ONLY=1, else SUBNET."""
+    value = environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").strip().upper()
+    if value:
+        return value
+    return "LOCALHOST" if environ.get("ROS_LOCALHOST_ONLY", "").strip() == "1" else "SUBNET"
+
+
+def network_exposure(domain_id: int, environ: Mapping[str, str]) -> str:
+    """The start line: ``network:``, the fields below as ``key=value``, then in words who may publish to the node.
+
+    Fields: ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE, ROS_STATIC_PEERS, ROS_SECURITY_ENABLE and
+    ROS_SECURITY_STRATEGY, as the node runs with them; no spaces in a value (``-`` for none), so the
+    line reads back by splitting.
+    """
+    reach = discovery_range(environ)
+    peers = environ.get("ROS_STATIC_PEERS", "").strip().replace(" ", "") or "-"
+    secure = environ.get("ROS_SECURITY_ENABLE", "").strip().lower() == "true"
+    # rcl's default strategy is Permissive: a node without its keys then runs unsecured.
+    strategy = (environ.get("ROS_SECURITY_STRATEGY", "").strip() or "Permissive") if secure else "-"
+    who = _REACH.get(reach, f"unknown discovery range {reach!r}")
+    if peers != "-":
+        who += " and the static peers"
+    if secure and strategy == "Enforce":
+        who += ", authenticated by DDS security (SROS2)"
+    elif secure:
+        who += ", authenticated by DDS security where the keys are found (Permissive: else unsecured)"
+    else:
+        who += ", with no authentication"
+    return (
+        f"{NETWORK_LOG} ROS_DOMAIN_ID={domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE={reach} ROS_STATIC_PEERS={peers} "
+        f"ROS_SECURITY_ENABLE={'true' if secure else 'false'} ROS_SECURITY_STRATEGY={strategy} "
+        f"(who may publish to this node: {who})"
+    )
 
 
 def format_exception(exc: BaseException) -> str:
@@ -104,6 +154,7 @@ def run(
         print(f"{name}: error: {reason}", file=sys.stderr)
         try_shutdown()
         return startup_status
+    logger(node).info(network_exposure(node.context.get_domain_id(), os.environ))
     runnable: RunnableNode = node  # type: ignore[assignment]
     draining = node if isinstance(node, DrainingNode) else None
     status: int | None = None

@@ -1,5 +1,6 @@
-"""The README's parameter tables are the ones the specs generate, and the generator says what the specs say."""
+"""doc/parameters.md's tables are the ones the specs generate, and the generator says what the specs say."""
 
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,7 @@ from fjr_control.parameter_docs import (
     BEGIN,
     END,
     HEADER,
+    MAKE_TARGET,
     default_text,
     main,
     node_tables,
@@ -17,11 +19,11 @@ from fjr_control.parameter_docs import (
     render,
     render_table,
     tables_in,
-    update_readme,
+    update_page,
 )
 from fjr_control.parameters import CONTROLLER_SPECS, RECORDER_SPECS, SIM_RECONFIGURABLE, SIM_SPECS
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+PAGE = Path(__file__).resolve().parents[2] / "doc" / "parameters.md"
 
 
 def split_row(line):
@@ -46,9 +48,9 @@ def rows_by_node(text):
     return tables
 
 
-def test_readme_tables_are_the_generated_ones():
-    assert tables_in(README.read_text()) == render(), (
-        "README.md's parameter tables differ from the parameter specs: run `make readme-params`"
+def test_the_pages_tables_are_the_generated_ones():
+    assert tables_in(PAGE.read_text()) == render(), (
+        f"doc/parameters.md's tables differ from the parameter specs: run `{MAKE_TARGET}`"
     )
 
 
@@ -105,6 +107,33 @@ def test_a_bar_in_a_description_stays_inside_its_cell():
     assert line.replace("\\|", "").count("|") == len(HEADER) + 1
 
 
+def test_rules_across_parameters_follow_the_range_where_a_spec_names_them():
+    # A spec that names its rules (an attribute ``rules``) gets them after its own bounds; one without, only those.
+    @dataclasses.dataclass(frozen=True)
+    class RuledSpec:
+        name: str
+        default: float
+        unit: str
+        low: float | None
+        high: float | None
+        choices: tuple[str, ...]
+        full_description: str
+        read_only: bool
+        low_open: bool = True
+        rules: tuple[str, ...] = ()
+
+    ceiling = RuledSpec(
+        "m_hat_ceiling", 10.0, "1", 0.0, None, (), "upper bound [1] (> 0)", False, rules=("> m_hat_floor",)
+    )
+    cells = split_row(render_table([ceiling]).splitlines()[2])
+    assert cells[4] == "> 0; > m_hat_floor"
+    assert cells[6] == "upper bound"
+    unruled = split_row(render_table([dataclasses.replace(ceiling, rules=())]).splitlines()[2])
+    assert unruled[4] == "> 0"
+    choices = dataclasses.replace(ceiling, low=None, choices=("a", "b"), full_description="x (one of: a, b)")
+    assert split_row(render_table([choices]).splitlines()[2])[4] == "one of: a, b; > m_hat_floor"
+
+
 def test_render_table_marks_the_given_names_read_only():
     lines = render_table(CONTROLLER_SPECS[:2], read_only=[CONTROLLER_SPECS[1].name]).splitlines()
     assert len(lines) == 4
@@ -112,32 +141,32 @@ def test_render_table_marks_the_given_names_read_only():
 
 
 def test_update_rewrites_only_between_the_markers(tmp_path):
-    readme = tmp_path / "README.md"
+    page = tmp_path / "parameters.md"
     before, after = "# title\n\nintro\n\n", "\n\nmore text\n"
-    readme.write_text(f"{before}{BEGIN}\nstale table\n{END}{after}")
-    assert update_readme(readme, check=True) is True
-    assert "stale table" in readme.read_text()  # --check changes nothing
-    assert update_readme(readme) is True
-    text = readme.read_text()
+    page.write_text(f"{before}{BEGIN}\nstale table\n{END}{after}")
+    assert update_page(page, check=True) is True
+    assert "stale table" in page.read_text()  # --check changes nothing
+    assert update_page(page) is True
+    text = page.read_text()
     assert text.startswith(before + BEGIN) and text.endswith(END + after)
     assert tables_in(text) == render()
-    assert update_readme(readme) is False  # up to date now
-    assert readme.read_text() == text
+    assert update_page(page) is False  # up to date now
+    assert page.read_text() == text
 
 
 def test_main_check_exit_status_names_the_make_target(tmp_path, capsys):
-    readme = tmp_path / "README.md"
-    readme.write_text(f"{BEGIN}\nold\n{END}\n")
-    assert main(["--check", str(readme)]) == 1
-    assert "make readme-params" in capsys.readouterr().err
-    assert main([str(readme)]) == 0
-    assert main(["--check", str(readme)]) == 0
+    page = tmp_path / "parameters.md"
+    page.write_text(f"{BEGIN}\nold\n{END}\n")
+    assert main(["--check", str(page)]) == 1
+    assert "make doc-parameters" in capsys.readouterr().err
+    assert main([str(page)]) == 0
+    assert main(["--check", str(page)]) == 0
 
 
-def test_a_readme_without_markers_is_refused(tmp_path):
-    readme = tmp_path / "README.md"
-    readme.write_text("no markers here\n")
+def test_a_page_without_markers_is_refused(tmp_path):
+    page = tmp_path / "parameters.md"
+    page.write_text("no markers here\n")
     with pytest.raises(FjrError, match="markers"):
-        update_readme(readme)
-    assert main([str(readme)]) == 2
-    assert readme.read_text() == "no markers here\n"
+        update_page(page)
+    assert main([str(page)]) == 2
+    assert page.read_text() == "no markers here\n"
