@@ -1,4 +1,4 @@
-# A real rig at 1 kHz (issue 6): 2 N m motor, 4096-count encoders on both
+# A real rig at 1 kHz (doc/real-rig.md): 2 N m motor, 4096-count encoders on both
 # angles, velocities as a rig computes them (backward difference of the
 # quantised angles over one period), one period of measurement delay, and a
 # smooth start from rest at the report's -2 pi initial error.
@@ -6,7 +6,7 @@
 # The controller's nominal model is exact here; see rig_1khz_model_error.yaml
 # and rig_1khz_periodic_load.yaml for the wrong model and the varying load.
 # The controller section (gains, basis, state estimator; the same in the four
-# rig_1khz*.yaml) is fjr tune's (issue 15), trial 18 of
+# rig_1khz*.yaml) is fjr tune's (doc/tuning.md), trial 18 of
 #   fjr tune config/rig_1khz.yaml config/rig_1khz_model_error.yaml \
 #       config/rig_1khz_periodic_load.yaml config/rig_1khz_noisy.yaml \
 #       --params-file config/overlays/rig_1khz_kalman.yaml --perturbations 0 \

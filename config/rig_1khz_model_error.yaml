@@ -1,4 +1,4 @@
-# rig_1khz.yaml with a wrong model and a load step (issue 6's target case):
+# rig_1khz.yaml with a wrong model and a load step (the target case of doc/real-rig.md):
 # the true link inertia is 25 % above the nominal, the spring 20 % below,
 # the link mass 30 % above (so the true K/I is 36 % below the nominal and
 # M g L/I 4 % above), and at t = 4 s the link mass steps up by a further 50 %.

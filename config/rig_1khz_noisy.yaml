@@ -1,4 +1,4 @@
-# rig_1khz.yaml with noisy angles (issue 16): Gaussian noise of one encoder
+# rig_1khz.yaml with noisy angles (doc/estimator.md): Gaussian noise of one encoder
 # count (std) on both angles before the 4096-count quantisation, the model
 # wrong (true I +20 %, K -20 %, M +30 % against the nominal) and the link mass
 # stepping up by 50 % at t = 4 s. The controller estimates the state with a

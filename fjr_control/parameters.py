@@ -5,7 +5,7 @@ ROS name, default, unit, range and description: the core's ControllerConfig,
 PlantParameters and RigConfig, and here the nodes' own settings
 (ControllerNodeSettings, SimNodeSettings). This module only collects those
 declarations into the per-node tuples of ParamSpecs that the nodes declare
-(fjr_control/ros/params.py) and the README's tables show
+(fjr_control/ros/params.py) and the tables of doc/parameters.md show
 (fjr_control/parameter_docs.py), and builds the config objects from a set of
 ROS-named values. Each value is checked once, when its config object is
 built. No rclpy here, so the offline runner reads the same parameter files.

@@ -63,7 +63,7 @@ class FourierBasis:
 
         The same ufuncs on the same numbers as sqrt(2/T) cos(k theta), sqrt(2/T) sin(k theta)
         written out (bit for bit), with one multiply for k theta and one for the scale. The
-        angle-addition recurrences were measured and not taken (doc/benchmarks.md, issue 12).
+        angle-addition recurrences were measured and not taken (doc/benchmarks.md, "Controller step").
         """
         theta = 2.0 * math.pi * (t % self.period) / self.period
         out = np.empty(self.count)

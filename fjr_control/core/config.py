@@ -1,7 +1,7 @@
 """ControllerConfig: every tuning knob of the controller, declared once (core/spec.py).
 
 Each field carries its ROS name, unit, range and description; the ROS
-parameters, their descriptors, the README's tables and the one check of each
+parameters, their descriptors, the tables of doc/parameters.md and the one check of each
 value all come from these declarations. The law (core/law.py) reads its gains
 from this object directly, so no second copy of a field exists.
 """
@@ -109,7 +109,7 @@ class ControllerConfig:
     deflection_limit: float = param(
         0.0, "plausible spring deflection |x1 - x3|; 0 = derived from the nominal model and limit", "rad", low=0.0
     )
-    # State estimator (core/estimator.py, issue 16): x_measured -> x_hat before z of eq. (7).
+    # State estimator (core/estimator.py, doc/estimator.md): x_measured -> x_hat before z of eq. (7).
     state_estimator: str = param(
         "none",
         "estimate the state from the measured angles and the applied torque before the law uses it; none = as "
@@ -118,7 +118,7 @@ class ControllerConfig:
     )
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
     nominal: PlantParameters = field(default_factory=PlantParameters)
-    # control_mode excitation: the identification run of the bring-up (core/excitation.py, issue 14).
+    # control_mode excitation: the identification run of the bring-up (core/excitation.py, doc/identification.md).
     excitation: ExcitationSettings = field(default_factory=ExcitationSettings)
 
     def __post_init__(self) -> None:

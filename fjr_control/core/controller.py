@@ -82,7 +82,7 @@ class FlexibleJointController:
 
     @staticmethod
     def _build_estimator(config: ControllerConfig) -> StateEstimator | None:
-        """The state estimator of issue 16 (core/estimator.py), or None for ``state_estimator: none``."""
+        """The state estimator (core/estimator.py, doc/estimator.md), or None for ``state_estimator: none``."""
         return StateEstimator(config.estimator, config.nominal) if config.state_estimator != "none" else None
 
     @staticmethod
@@ -270,7 +270,7 @@ class FlexibleJointController:
         if u_applied is not None:
             u_applied = finite_scalar("u_applied", u_applied)
         yd_values = reference.derivative_values(t)
-        # --- state estimator (issue 16): x_measured -> x_hat; committed once the step is accepted.
+        # --- state estimator (doc/estimator.md): x_measured -> x_hat; committed once the step is accepted.
         estimate: EstimatorProposal | None = None
         if self.estimator is not None:
             # The learnt z3 model error (core/bias.py) is a known input of the link acceleration.
@@ -295,7 +295,7 @@ class FlexibleJointController:
             return ControlOutput(
                 t, dt, yd, z, e, s, ebar, math.nan, math.nan, u, self.pi.last_raw, 0.0, u != self.pi.last_raw
             )
-        if c.control_mode == "excitation":  # issue 14: the identification run, no tracking (core/excitation.py)
+        if c.control_mode == "excitation":  # the identification run, no tracking (core/excitation.py)
             self._commit(stamp, t, reference)  # the state passed every check: the run's step is its commit
             ex = self.excitation_run.step(x, t)
             self._commit_estimate(estimate, ex.u)

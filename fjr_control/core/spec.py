@@ -4,7 +4,7 @@ A config dataclass of the core (ControllerConfig, PlantParameters,
 RigConfig, and the nodes' own settings) declares every field with
 :func:`param`, which stores a :class:`ParamSpec` in the field's metadata.
 Everything else is derived from those fields: the ROS parameters and their
-ParameterDescriptors (fjr_control/ros/params.py), the README's tables
+ParameterDescriptors (fjr_control/ros/params.py), the tables of doc/parameters.md
 (fjr_control/parameter_docs.py), the scenario files' meaning, and the one
 check of each value (:func:`check_fields`, run by the dataclass's
 ``__post_init__``). No rclpy here.

@@ -1,4 +1,4 @@
-"""The ROS side of fjr_control, and the only place (with fjr_plant_sim/node.py) that imports rclpy.
+"""The ROS side of fjr_control: with fjr_plant_sim/node.py and demo/runs.py, all the code that imports rclpy.
 
 ``controller_node`` and ``recorder_node`` are two of the three nodes (the sim is
 ``fjr_plant_sim.node``); ``runtime`` is how all three start, spin and stop;
