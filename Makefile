@@ -44,7 +44,7 @@ lint: setup
 test: lint
 	$(PY) -m pytest $(PYTEST_ARGS)
 
-# The fast loop: no DDS, no whole-scenario runs (its duration: doc/benchmarks.md, "The test suite").
+# The fast loop: no DDS, no whole-scenario runs (its duration: doc/benchmarks.md, "Set-up, make demo and the test suite").
 test-fast: setup
 	$(PY) -m pytest -m "not ros and not slow" $(PYTEST_ARGS)
 
