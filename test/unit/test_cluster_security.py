@@ -10,6 +10,20 @@ from fjr_control.cli import main
 from fjr_control.commands.scheduler import cluster_from_args
 
 RIG = Path(__file__).resolve().parents[2] / "config" / "rig_1khz.yaml"
+TUNE = [
+    "--duration",
+    "0.3",
+    "--window",
+    "0.1",
+    "--perturbations",
+    "1",
+    "--batch",
+    "2",
+    "--max-clipped",
+    "1",
+    "--budget",
+    "2",
+]
 GRID = ["--periods", "1e-3", "--lambda", "80", "120", "--eta", "50", "--gamma", "500", "--duration", "0.4"]
 
 
@@ -90,7 +104,9 @@ def test_tls_files_without_a_tls_scheduler_are_refused(tmp_path, capsys):
 
 
 @pytest.mark.slow  # a temporary CA and two sweeps: seconds
-def test_a_sweep_on_a_tls_cluster_writes_the_same_file_and_a_client_without_certificates_is_refused(tmp_path, capsys):
+def test_sweep_and_tune_on_a_tls_cluster_give_the_in_process_results_and_a_client_without_certificates_is_refused(
+    tmp_path, capsys
+):
     # Mutual TLS on loopback: a temporary CA signs the scheduler's, the workers' and the client's certificates.
     from distributed import LocalCluster
     from distributed.security import Security
@@ -103,6 +119,7 @@ def test_a_sweep_on_a_tls_cluster_writes_the_same_file_and_a_client_without_cert
     tls = ["--tls-ca-file", str(tmp_path / "ca.pem"), "--tls-cert", str(tmp_path / "cert.pem")]
     tls += ["--tls-key", str(tmp_path / "key.pem")]
     assert main(sweep_args(tmp_path, "local")) == 0
+    assert main(["tune", str(RIG), *TUNE, "--report", str(tmp_path / "tune_local")]) == 0
     with LocalCluster(
         n_workers=1,
         threads_per_worker=1,
@@ -116,10 +133,14 @@ def test_a_sweep_on_a_tls_cluster_writes_the_same_file_and_a_client_without_cert
         capsys.readouterr()
         assert main(sweep_args(tmp_path, "tls", "--scheduler", address, *tls)) == 0
         assert "run_chunk" in cluster.scheduler.task_prefixes  # it ran there, not in this call
+        tune = ["tune", str(RIG), *TUNE, "--report", str(tmp_path / "tune_tls"), "--scheduler", address, *tls]
+        assert main(tune) == 0
         assert "warning" not in capsys.readouterr().err
         # No certificates (none given, none in Dask's configuration): one clear line, nothing written.
         assert main(sweep_args(tmp_path, "anonymous", "--scheduler", address)) == 2
         err = capsys.readouterr().err
         assert "needs TLS certificates" in err and err.count("\n") == 1
     assert (tmp_path / "tls.csv").read_bytes() == (tmp_path / "local.csv").read_bytes()
+    trials = [(tmp_path / name / "trials.csv").read_bytes() for name in ("tune_local", "tune_tls")]
+    assert trials[0] == trials[1] and trials[0].count(b"\n") == 3  # a header and the two trials
     assert not (tmp_path / "anonymous.csv").exists()
