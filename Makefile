@@ -8,7 +8,7 @@ DEPS := $(VENV)/.fjr-deps
 # index exactly as ros2 run expects, so it is re-done whenever a source changes.
 SOURCES := $(shell find fjr_control fjr_plant_sim config resource -type f -not -name '*.pyc')
 
-.PHONY: setup demo readme-figure readme-params test test-fast lint clean bench
+.PHONY: setup demo readme-figure readme-params interface-docs test test-fast lint clean bench
 
 $(DEPS): requirements.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -32,6 +32,10 @@ readme-figure: demo
 # The README's parameter tables, from the parameter specs (test/unit/test_parameter_docs.py fails when they differ).
 readme-params: setup
 	$(PY) -m fjr_control.parameter_docs README.md
+
+# doc/interfaces.md's record-layout tables, from the layouts in fjr_control/wire.py (test/unit/test_record_docs.py).
+interface-docs: setup
+	$(PY) -m fjr_control.record_docs doc/interfaces.md
 
 lint: setup
 	$(VENV)/bin/ruff check fjr_control fjr_plant_sim test bench

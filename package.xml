@@ -26,6 +26,8 @@
   <exec_depend>python3-distributed</exec_depend>
   <!-- rosdep knows no system package of rosbags: this key installs it with pip. -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- fjr export's MCAP writer: rosdep has no key of mcap itself; this key's pip package depends on it. -->
+  <exec_depend>mcap-ros2-support</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

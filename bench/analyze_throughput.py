@@ -21,11 +21,11 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "test"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "test"))  # the harness package
 
+from harness.bags import write_bag
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
-from test_analyze import write_bag
 
 from fjr_control.analysis.bagdata import read_run
 from fjr_control.analysis.metrics import compute_metrics

@@ -10,11 +10,11 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from fjr_control.commands import analyze, demo, identify, simulate, sweep, tune
+from fjr_control.commands import analyze, demo, export, identify, simulate, sweep, tune
 from fjr_control.core.errors import FjrError
 
 # Each module has register(subparsers), which adds its parser and sets ``handler``.
-COMMANDS = (simulate, analyze, demo, sweep, tune, identify)
+COMMANDS = (simulate, analyze, export, demo, sweep, tune, identify)
 
 
 def build_parser() -> argparse.ArgumentParser:

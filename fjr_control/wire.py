@@ -14,6 +14,7 @@ index). ``stamp_sec`` and ``stamp_nanosec`` are the stamp of the
 
 from __future__ import annotations
 
+import math
 import struct
 import sys
 from array import array
@@ -21,7 +22,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal, NamedTuple, overload
 
-from fjr_control.core.errors import FjrError
+from fjr_control.core.errors import FjrError, InvalidArgumentError
 
 # --- topics and their message types ---------------------------------------------
 JOINT_STATES = "joint_states"
@@ -130,12 +131,49 @@ def seconds_ns(seconds: float) -> int:
 
 
 # --- record layouts ---------------------------------------------------------------
+class Field(NamedTuple):
+    """One field of a record layout: its name, its unit (``1`` for a pure number) and what it means."""
+
+    name: str
+    unit: str
+    meaning: str
+
+
 @dataclass(frozen=True)
 class Layout:
-    """Named fields of a Float64MultiArray record."""
+    """Named fields of a Float64MultiArray record, with their units and meanings where declared.
+
+    ``units`` and ``meanings`` are empty for a layout read back from a label (an older bag's), else
+    one per field.
+    """
 
     name: str
     fields: tuple[str, ...]
+    units: tuple[str, ...] = ()
+    meanings: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for what, items in (("units", self.units), ("meanings", self.meanings)):
+            if items and len(items) != len(self.fields):
+                raise ValueError(f"{self.name}: {len(items)} {what} for {len(self.fields)} fields")
+
+    @classmethod
+    def of(cls, name: str, *fields: Field) -> Layout:
+        """A layout declared field by field (name, unit, meaning), in record order."""
+        return cls(name, tuple(f.name for f in fields), tuple(f.unit for f in fields), tuple(f.meaning for f in fields))
+
+    @property
+    def described(self) -> tuple[Field, ...]:
+        """Every field with its unit and meaning ("" where this layout declares none)."""
+        units = self.units or ("",) * len(self.fields)
+        meanings = self.meanings or ("",) * len(self.fields)
+        return tuple(Field(*item) for item in zip(self.fields, units, meanings, strict=True))
+
+    def unit(self, field: str) -> str:
+        """The unit of ``field`` ("" if this layout declares none); KeyError for a field it lacks."""
+        if field not in self.fields:
+            raise KeyError(field)
+        return self.units[self.fields.index(field)] if self.units else ""
 
     @property
     def label(self) -> str:
@@ -184,36 +222,39 @@ class Layout:
         return dict(zip(fields, (float(v) for v in data), strict=True))
 
 
-CONTROLLER_STATE_LAYOUT = Layout(
-    "fjr_controller_state",
-    (
-        "stamp_sec",  # of the joint_states message answered
-        "stamp_nanosec",
-        "t",  # s since the reference start
-        "dt",  # s, step length used by the update laws
-        "yd",  # rad, and its derivatives yd1 .. yd4 (rad/s^k)
-        "yd1",
-        "yd2",
-        "yd3",
-        "yd4",
-        "y",  # rad, measured link angle
-        "e",  # rad, z1 - yd of the state the law used (the measured x, or x_hat with state_estimator), e1 .. e3 from z
-        "e1",
-        "e2",
-        "e3",
-        "s",  # sliding variable of eq. (9) (or the integral surface)
-        "ebar",
-        "f_hat",  # estimate of f, rad/s^4 (NaN in pi mode)
-        "m_hat",  # estimate of m, rad/(N m s^4) (NaN in pi mode)
-        "u",  # N m, the command published (after the limit)
-        "u_raw",  # N m, before the limit
-        "u_robust",  # robust term of eq. (23)
-        "saturated",  # 1 if the limit was active
-        "mode",  # 0 asmc, 1 pi, 2 excitation
-    ),
-)
 CONTROL_MODE_CODES: Mapping[str, float] = {"asmc": 0.0, "pi": 1.0, "excitation": 2.0}
 """The ``mode`` field of the controller state."""
+
+CONTROLLER_STATE_LAYOUT = Layout.of(
+    "fjr_controller_state",
+    Field("stamp_sec", "s", "stamp of the `joint_states` message answered: whole seconds (an exact integer)"),
+    Field("stamp_nanosec", "ns", "that stamp's nanoseconds, 0 to 999999999 (an exact integer)"),
+    Field("t", "s", "time since the reference start"),
+    Field("dt", "s", "step length used by the update laws"),
+    Field("yd", "rad", "reference link angle"),
+    Field("yd1", "rad/s", "first derivative of the reference"),
+    Field("yd2", "rad/s^2", "second derivative of the reference"),
+    Field("yd3", "rad/s^3", "third derivative of the reference"),
+    Field("yd4", "rad/s^4", "fourth derivative of the reference"),
+    Field("y", "rad", "measured link angle x1"),
+    Field(
+        "e",
+        "rad",
+        "tracking error z1 - yd of the state the law used: the measured x, or x_hat with `state_estimator`",
+    ),
+    Field("e1", "rad/s", "first derivative of the error, from the nominal z"),
+    Field("e2", "rad/s^2", "second derivative of the error (corrected by the z3 estimate when it is on)"),
+    Field("e3", "rad/s^3", "third derivative of the error (corrected by the z3 estimate when it is on)"),
+    Field("s", "rad/s^3", "sliding variable of eq. (9), or the integral surface"),
+    Field("ebar", "rad/s^4", "the ebar of the sliding variable"),
+    Field("f_hat", "rad/s^4", "estimate of f used by the step (NaN in `pi` mode)"),
+    Field("m_hat", "rad/(N m s^4)", "estimate of m used by the step (NaN in `pi` mode)"),
+    Field("u", "N m", "the command published, after the limit"),
+    Field("u_raw", "N m", "the command before the limit"),
+    Field("u_robust", "rad/s^4", "robust term u_r of eq. (23)"),
+    Field("saturated", "1", "1 if the limit was active, else 0"),
+    Field("mode", "1", ", ".join(f"{code:g} `{mode}`" for mode, code in CONTROL_MODE_CODES.items())),
+)
 
 pack_controller_state = CONTROLLER_STATE_LAYOUT.packer(
     "stamp, out, y, mode",  # the joint_states stamp, the core's StepOutput, the measured y, a CONTROL_MODE_CODES
@@ -244,20 +285,23 @@ pack_controller_state = CONTROLLER_STATE_LAYOUT.packer(
 )
 """``pack_controller_state(stamp, out, y, mode) -> array('d')``: one fjr_controller/state record."""
 
-GROUND_TRUTH_LAYOUT = Layout(
+GROUND_TRUTH_LAYOUT = Layout.of(
     "fjr_plant_sim_ground_truth",
-    (
-        "stamp_sec",  # rig time of the true state: the stamp of the joint_states published with it,
-        "stamp_nanosec",  # or delay_periods later than that stamp when the measurement is delayed
-        "t",  # s of simulated time
-        "f",  # true f(x) of eq. (8), rad/s^4
-        "m",  # true m = K/(I J)
-        "x1",  # true state (before noise, quantisation and delay)
-        "x2",
-        "x3",
-        "x4",
-        "u_applied",  # N m, torque applied over the step that ended at the stamp
+    Field(
+        "stamp_sec",
+        "s",
+        "rig time of the true state: the stamp of the `joint_states` published with it, or `delay_periods` "
+        "later than that stamp; whole seconds (an exact integer)",
     ),
+    Field("stamp_nanosec", "ns", "that stamp's nanoseconds, 0 to 999999999 (an exact integer)"),
+    Field("t", "s", "simulated time"),
+    Field("f", "rad/s^4", "true f(x) of eq. (8), at the current load"),
+    Field("m", "rad/(N m s^4)", "true m = K/(I J), at the current load"),
+    Field("x1", "rad", "true link angle, before noise, quantisation and delay"),
+    Field("x2", "rad/s", "true link velocity"),
+    Field("x3", "rad", "true motor angle, on the link side of the gear"),
+    Field("x4", "rad/s", "true motor velocity"),
+    Field("u_applied", "N m", "torque applied over the period that ended at the stamp"),
 )
 pack_ground_truth = GROUND_TRUTH_LAYOUT.packer(
     "stamp, t, f, m, x, u_applied",  # the rig's stamp and time (s), true f and m, true state x (4), N m
@@ -273,6 +317,9 @@ pack_ground_truth = GROUND_TRUTH_LAYOUT.packer(
     u_applied="u_applied",
 )
 """``pack_ground_truth(stamp, t, f, m, x, u_applied) -> array('d')``: one fjr_plant_sim/ground_truth record."""
+
+RECORD_LAYOUTS: Mapping[str, Layout] = {CONTROLLER_STATE: CONTROLLER_STATE_LAYOUT, GROUND_TRUTH: GROUND_TRUTH_LAYOUT}
+"""The layout of each record topic (doc/interfaces.md's tables are rendered from these)."""
 
 
 # --- raw CDR of the hot topics ------------------------------------------------------
@@ -636,3 +683,125 @@ class RecordWriter:
         buf = self._template
         self._data.pack_into(buf, self._at, *values)
         return bytes(buf)
+
+
+class RecordReader:
+    """decode_float64_multiarray with a fast path for a run of records of one layout (a record topic).
+
+    After a full decode, a message of the same length whose bytes before the data (header, dims,
+    label, data_offset, count) are the same is read with one struct call; anything else takes the
+    full decode, so the result is always that of decode_float64_multiarray.
+    """
+
+    def __init__(self) -> None:
+        self._length = -1
+        self._prefix = b""
+        self._struct: struct.Struct | None = None
+        self._cached: Float64MultiArrayData | None = None
+        self.fast_reads = 0  # messages read by the fast path
+
+    def read(self, raw: bytes) -> Float64MultiArrayData:
+        fast, cached = self._struct, self._cached
+        if fast is not None and cached is not None and len(raw) == self._length and raw.startswith(self._prefix):
+            self.fast_reads += 1
+            return Float64MultiArrayData(cached.dim, cached.data_offset, fast.unpack_from(raw, len(self._prefix)))
+        msg = decode_float64_multiarray(raw)
+        if msg.data:  # the doubles end the message: what is before them fixes the layout
+            w = _Writer(raw[1] == 1)
+            w.put("I", len(msg.dim))
+            for label, size, stride in msg.dim:
+                w.string(label)
+                w.put("II", size, stride)
+            w.put("I", msg.data_offset)
+            at = w.doubles(msg.data)
+            self._length, self._prefix, self._cached = len(raw), bytes(raw[:at]), msg
+            self._struct = struct.Struct(f"{w.order}{len(msg.data)}d")
+        return msg
+
+
+# --- the plant state on sensor_msgs/JointState -----------------------------------------
+class JointMap:
+    """The plant state x = (x1, x2, x3, x4) and the torque u on ``sensor_msgs/JointState``, by joint name.
+
+    ``joint_states``: ``link_joint`` carries x1 (rad) and x2 (rad/s) as its position and velocity,
+    ``motor_joint`` x3 (rad, on the link side of the gear) and x4 (rad/s); the motor's effort, where
+    present, is the torque applied over the period that ended at the stamp (N m). ``joint_commands``:
+    ``name: [motor_joint]``, ``effort: [u]`` (N m). Joints are found by name, never by index, so
+    their order is free and other joints may be present. Every part of the package that turns a
+    state or a command into a message or back goes through this class.
+    """
+
+    def __init__(self, *, link_joint: str = LINK_JOINT, motor_joint: str = MOTOR_JOINT) -> None:
+        if not link_joint or not motor_joint or link_joint == motor_joint:
+            raise InvalidArgumentError(
+                f"the link and motor joints need two distinct names, got {link_joint!r} and {motor_joint!r}"
+            )
+        self.link_joint, self.motor_joint = link_joint, motor_joint
+        self._names: tuple[str, ...] | None = None  # the names the indices below are of
+        self._link = self._motor = -1
+
+    def _find(self, names: Sequence[str]) -> bool:
+        if names == self._names:  # the readers hand the same tuple back: a cheap check
+            return True
+        try:
+            self._link, self._motor = names.index(self.link_joint), names.index(self.motor_joint)
+        except ValueError:
+            return False
+        self._names = tuple(names)
+        return True
+
+    def state(self, msg: JointStateData) -> tuple[float, float, float, float] | None:
+        """(x1, x2, x3, x4) of a ``joint_states`` message, or None.
+
+        None without either joint, or with ``position`` or ``velocity`` not as long as ``name``. The
+        values are not checked for finiteness (the caller's rule).
+        """
+        n = len(msg.name)
+        if not self._find(msg.name) or len(msg.position) != n or len(msg.velocity) != n:
+            return None
+        i, j = self._link, self._motor
+        return (msg.position[i], msg.velocity[i], msg.position[j], msg.velocity[j])
+
+    def reported_effort(self, msg: JointStateData) -> float | None:
+        """The motor's effort of a ``joint_states`` message (the applied torque, N m), or None.
+
+        None where ``effort`` is not as long as ``name``, the motor joint is missing, or the value
+        is not finite.
+        """
+        effort = msg.effort
+        if not self._find(msg.name) or len(effort) != len(msg.name):
+            return None
+        u = float(effort[self._motor])
+        return u if math.isfinite(u) else None
+
+    def state_writer(self, *, little: bool = _NATIVE_LITTLE) -> JointStateWriter:
+        """The writer of ``joint_states`` (names link, motor); its values are :meth:`state_values`."""
+        return JointStateWriter([self.link_joint, self.motor_joint], position=2, velocity=2, effort=2, little=little)
+
+    @staticmethod
+    def state_values(x: Sequence[float] | Any, applied_effort: float) -> tuple[float, ...]:
+        """The values of :meth:`state_writer` for state ``x`` and the motor torque applied (N m)."""
+        return (float(x[0]), float(x[2]), float(x[1]), float(x[3]), 0.0, float(applied_effort))
+
+    def command_writer(self, *, little: bool = _NATIVE_LITTLE) -> JointStateWriter:
+        """The writer of ``joint_commands``: ``pack(sec, nanosec, (u,))``."""
+        return JointStateWriter([self.motor_joint], position=0, velocity=0, effort=1, little=little)
+
+    def command_effort(self, names: Sequence[str], efforts: Sequence[float]) -> float | None:
+        """The motor's effort in a command (N m), or None if the command cannot be used.
+
+        None without the motor joint, without an effort for it, or for a value that is not finite.
+        """
+        try:
+            u = efforts[list(names).index(self.motor_joint)]
+        except (ValueError, IndexError):
+            return None
+        return float(u) if math.isfinite(u) else None
+
+    @staticmethod
+    def joint_value(names: Sequence[str], values: Sequence[float], joint: str) -> float:
+        """The value of ``joint`` in one of a message's sequences; NaN where the message lacks it."""
+        if joint not in names:
+            return math.nan
+        i = names.index(joint)
+        return float(values[i]) if i < len(values) else math.nan

@@ -48,7 +48,6 @@ from fjr_plant_sim.sequencing import (
     LockstepPacer,
     RealtimeHold,
     Watchdog,
-    command_effort,
     measurement_stamp_ns,
     preroll,
 )
@@ -99,9 +98,8 @@ class PlantSimNode(Node):
             ("states", "commands", "stale", "ignored", "resends", "timed_out", "callback_errors"), 0
         )
 
-        self._state_writer = wire.JointStateWriter(
-            [wire.LINK_JOINT, wire.MOTOR_JOINT], position=2, velocity=2, effort=2
-        )
+        self._joints = wire.JointMap()
+        self._state_writer = self._joints.state_writer()
         self._state = self._state_writer.pack(0, 0, (0.0,) * 6)  # the last state published, for a resend
         self._commands_read = wire.JointStateReader()
         self._truth = wire.RecordWriter(wire.GROUND_TRUTH_LAYOUT)
@@ -185,7 +183,7 @@ class PlantSimNode(Node):
 
     def _command_effort(self, msg: wire.JointStateData) -> float | None:
         """The motor_joint effort of a command, or None (counted) if it is unusable."""
-        u = command_effort(msg.name, msg.effort, joint=wire.MOTOR_JOINT)
+        u = self._joints.command_effort(msg.name, msg.effort)
         if u is None:
             self.counts["ignored"] += 1
         return u
@@ -197,9 +195,7 @@ class PlantSimNode(Node):
         self._rig_ns = rig_ns
         ns = measurement_stamp_ns(rig_ns, rig, self._period_ns)
         sec, nanosec = wire.ns_stamp(ns)
-        self._state = self._state_writer.pack(
-            sec, nanosec, (float(y[0]), float(y[2]), float(y[1]), float(y[3]), 0.0, rig.applied_effort)
-        )
+        self._state = self._state_writer.pack(sec, nanosec, self._joints.state_values(y, rig.applied_effort))
         (self.pacer if self.mode == "lockstep" else self.hold).sent(ns)
         self.counts["states"] += 1
         # The state first: the controller computes while the clock and the truth go out.

@@ -3,8 +3,9 @@
 ``fjr_plant_sim/node.py`` only turns messages and timers into calls of these
 classes and their answers into messages (doc/interfaces.md, "The sim").
 
-- :func:`command_effort`: the motor_joint effort of a command, or None when it
-  is unusable (no motor_joint, too short, not finite): ignored and counted.
+- A command's motor effort is ``fjr_control.wire.JointMap.command_effort``:
+  None when it is unusable (no motor joint, too short, not finite), ignored
+  and counted.
 - :func:`preroll` and :func:`measurement_stamp_ns`: a state is stamped with
   its measurement time, ``delay_periods`` before the rig's time; in lockstep
   the rig first rests ``delay_periods`` at zero effort, so the first state is
@@ -25,21 +26,9 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Sequence
 
 from fjr_control.wire import ns_seconds
 from fjr_plant_sim.rig import SimulatedRig
-
-MOTOR_JOINT = "motor_joint"
-
-
-def command_effort(names: Sequence[str], efforts: Sequence[float], *, joint: str = MOTOR_JOINT) -> float | None:
-    """The effort of ``joint`` in a command, or None if the command cannot be used."""
-    try:
-        u = efforts[list(names).index(joint)]
-    except (ValueError, IndexError):
-        return None
-    return float(u) if math.isfinite(u) else None
 
 
 def preroll(rig: SimulatedRig) -> int:

@@ -1,18 +1,19 @@
 """Read a run from a rosbag2 (fjr_recorder's or ``ros2 bag record``'s, sqlite3 or MCAP) into numpy arrays.
 
-Only the topics the metrics need are read and deserialized: the controller
-state and the ground truth records, the commands, and ``joint_states`` only
-when there is no controller state to take the time axis from. Topics are
-matched by name with or without the leading ``/`` or a namespace.
+Only the topics the metrics need are read and decoded: the controller state
+and the ground truth records, the commands, and ``joint_states`` only when
+there is no controller state to take the time axis from. Topics are matched
+by name with or without the leading ``/`` or a namespace. The messages are
+decoded by the package's one CDR codec (fjr_control/wire.py), the one the
+nodes use; bytes it refuses are a BagReadError naming the topic.
 """
 
 from __future__ import annotations
 
-import math
 import sqlite3
 from array import array
 from collections import defaultdict
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +23,6 @@ import numpy as np
 from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
 
-from fjr_control.analysis.cdr import float64_multiarray, joint_state
 from fjr_control.bag.writer import jazzy_typestore, recover_sqlite
 from fjr_control.core.errors import FjrError
 from fjr_control.wire import (
@@ -34,7 +34,11 @@ from fjr_control.wire import (
     MOTOR_JOINT,
     RUN_TOPICS,
     TYPES,
+    CdrError,
+    JointMap,
+    JointStateReader,
     Layout,
+    RecordReader,
     stamp_ns,
 )
 
@@ -105,7 +109,7 @@ class _Rows:
         self.data = np.empty((max(capacity, 16), width))
         self.count = 0
 
-    def append(self, values: NDArray[np.float64]) -> None:
+    def append(self, values: Sequence[float]) -> None:
         if len(values) != len(self.names):
             raise BagReadError(f"a record has {len(values)} values for {len(self.names)} fields")
         if self.count == len(self.data):
@@ -177,7 +181,7 @@ def _reason(exc: BaseException) -> str:
 
 
 @contextmanager
-def _reading(path: Path) -> Iterator[Any]:
+def open_bag(path: Path) -> Iterator[Any]:
     """An open reader of the bag at ``path``; whatever fails while reading is a one-line BagReadError."""
     reader = _open_reader(path)
     try:
@@ -190,22 +194,28 @@ def _reading(path: Path) -> Iterator[Any]:
         reader.close()
 
 
-def read_run(path: Path | str, *, topics: Iterable[str] = RUN_TOPICS) -> RunData:
+def read_run(
+    path: Path | str,
+    *,
+    topics: Iterable[str] = RUN_TOPICS,
+    link_joint: str = LINK_JOINT,
+    motor_joint: str = MOTOR_JOINT,
+) -> RunData:
     """Load the run's topics from the bag at ``path``; raise BagReadError for a bad bag."""
     path = Path(path)
-    with _reading(path) as reader:
-        return _read(reader, path, set(topics))
+    with open_bag(path) as reader:
+        return _read(reader, path, set(topics), link_joint, motor_joint)
 
 
-def _joint_value(values: Any, names: list[str], joint: str) -> float:
-    """The value of ``joint`` (found by name, never by index); NaN where the message lacks it."""
-    if joint not in names:
-        return math.nan
-    i = names.index(joint)
-    return float(values[i]) if i < len(values) else math.nan
+def _decoded(decoder: Any, raw: bytes, topic: str) -> Any:
+    """A message decoded by ``decoder.read``; BagReadError if its bytes are not the CDR of its type."""
+    try:
+        return decoder.read(raw)
+    except CdrError as exc:
+        raise BagReadError(f"a message on {topic} is not the CDR of its type: {exc}") from exc
 
 
-def _read(reader: Any, path: Path, wanted: set[str]) -> RunData:
+def _read(reader: Any, path: Path, wanted: set[str], link_joint: str, motor_joint: str) -> RunData:
     run = RunData(path=path, total_messages=int(reader.message_count))
     by_topic: dict[str, list[Any]] = defaultdict(list)
     for connection in reader.connections:
@@ -228,32 +238,29 @@ def _read(reader: Any, path: Path, wanted: set[str]) -> RunData:
     # Growing buffers, not arrays sized from the metadata counts: a bag's counts may be wrong.
     cmd_stamp, cmd_u = array("q"), array("d")
     js_stamp, js_y = array("q"), array("d")
-    deserialize = reader.deserialize
+    joints = JointMap(link_joint=link_joint, motor_joint=motor_joint)
+    readers: dict[int, Any] = {}  # one per connection: a topic's messages share their shape
     for connection, _, raw in reader.messages(connections=connections):
         topic = topic_of[connection.id]
         if topic in (CONTROLLER_STATE, GROUND_TRUTH):
-            record = float64_multiarray(raw)
-            if record is None:  # not plain CDR as rmw writes it: the generic path
-                msg = deserialize(raw, connection.msgtype)
-                record = (msg.layout.dim[0].label, msg.data) if msg.layout.dim else None
-            if record is not None:
-                label, values = record
+            decode = readers.get(connection.id) or readers.setdefault(connection.id, RecordReader())
+            record = _decoded(decode, raw, connection.topic)
+            if record.dim:  # a record without a layout says nothing: skipped
+                label = record.dim[0][0]
                 group = rows[topic].get(label)
                 if group is None:
-                    group = rows[topic][label] = _Rows(label, len(values), run.message_counts[topic])
-                group.append(values)
+                    group = rows[topic][label] = _Rows(label, len(record.data), run.message_counts[topic])
+                group.append(record.data)
             continue
-        js = joint_state(raw)
-        if js is None:
-            msg = deserialize(raw, connection.msgtype)
-            js = (stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec), msg.name, msg.position, msg.effort)
-        stamp, names, position, effort = js
+        decode = readers.get(connection.id) or readers.setdefault(connection.id, JointStateReader())
+        js = _decoded(decode, raw, connection.topic)
+        stamp = stamp_ns(js.sec, js.nanosec)
         if topic == JOINT_COMMANDS:
             cmd_stamp.append(stamp)
-            cmd_u.append(_joint_value(effort, names, MOTOR_JOINT))
+            cmd_u.append(joints.joint_value(js.name, js.effort, joints.motor_joint))
         else:
             js_stamp.append(stamp)
-            js_y.append(_joint_value(position, names, LINK_JOINT))
+            js_y.append(joints.joint_value(js.name, js.position, joints.link_joint))
     if rows[CONTROLLER_STATE]:
         run.state = _records(rows[CONTROLLER_STATE], True)
     if rows[GROUND_TRUTH]:
@@ -278,13 +285,16 @@ class JointStates:
     motor_position: Array
 
 
-def read_joint_states(path: Path | str) -> JointStates | None:
+def read_joint_states(
+    path: Path | str, *, link_joint: str = LINK_JOINT, motor_joint: str = MOTOR_JOINT
+) -> JointStates | None:
     """The link and motor angles of every ``joint_states`` message, in stamp order; None without the topic.
 
     For the identification (analysis/identify.py), which needs the motor angle that ``read_run`` skips.
     """
     path = Path(path)
-    with _reading(path) as reader:
+    joints = JointMap(link_joint=link_joint, motor_joint=motor_joint)
+    with open_bag(path) as reader:
         connections = [c for c in reader.connections if _match(c.topic) == JOINT_STATES]
         for connection in connections:
             if connection.msgtype != TYPES[JOINT_STATES]:
@@ -294,16 +304,12 @@ def read_joint_states(path: Path | str) -> JointStates | None:
         if not connections:
             return None
         stamps, link, motor = array("q"), array("d"), array("d")
+        decoders = {c.id: JointStateReader() for c in connections}
         for connection, _, raw in reader.messages(connections=connections):
-            decoded = joint_state(raw)
-            if decoded is None:
-                msg = reader.deserialize(raw, connection.msgtype)
-                ns, names, position = stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec), msg.name, msg.position
-            else:
-                ns, names, position, _ = decoded
-            stamps.append(ns)
-            link.append(_joint_value(position, list(names), LINK_JOINT))
-            motor.append(_joint_value(position, list(names), MOTOR_JOINT))
+            msg = _decoded(decoders[connection.id], raw, connection.topic)
+            stamps.append(stamp_ns(msg.sec, msg.nanosec))
+            link.append(joints.joint_value(msg.name, msg.position, joints.link_joint))
+            motor.append(joints.joint_value(msg.name, msg.position, joints.motor_joint))
     if not stamps:
         return None
     stamp = np.frombuffer(stamps, dtype=np.int64)

@@ -33,7 +33,8 @@ import sqlite3
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from types import TracebackType
+from typing import Any, Literal, Protocol
 
 import yaml
 from rosbags.interfaces import Connection, ConnectionExtRosbag2, MessageDefinition, MessageDefinitionFormat, Qos
@@ -191,9 +192,27 @@ def ros_type_name(msgtype: str) -> str:
 
 
 class BagWriter:
-    """Write a rosbag2 folder whose metadata.yaml always describes what is durable on disk."""
+    """Write a rosbag2 folder whose metadata.yaml always describes what is durable on disk.
+
+    A context manager: ``with BagWriter(path) as bag:`` opens the bag (:meth:`open`) and closes it
+    (:meth:`close`) at the end of the block, also when the block raises::
+
+        with BagWriter(path, storage="mcap") as bag:
+            connection = bag.add_topic("joint_states", "sensor_msgs/msg/JointState")
+            bag.write(connection, stamp_ns, raw)
+
+    Every error is a :class:`BagWriteError` (an FjrError), chained from the OSError or
+    sqlite3.Error behind it. After a write error the writer has aborted: what was not synced is
+    lost, the synced part and its metadata.yaml stay a valid bag, and the writer is closed.
+    """
 
     def __init__(self, path: Path | str, *, storage: str = "sqlite3", typestore: Typestore | None = None) -> None:
+        """A writer of the bag folder ``path`` (not created before :meth:`open`).
+
+        Raises:
+            BagWriteError: ``storage`` is neither ``sqlite3`` nor ``mcap``.
+
+        """
         if storage not in STORAGES:
             raise BagWriteError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
         self.path = Path(path)
@@ -214,8 +233,26 @@ class BagWriter:
         self.aborted = False
 
     # -- life cycle ---------------------------------------------------------------------------
+    def __enter__(self) -> BagWriter:
+        """Open the bag (:meth:`open`, with its errors) and return this writer."""
+        self.open()
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, traceback: TracebackType | None
+    ) -> Literal[False]:
+        """Close the bag (:meth:`close`, with its errors), also when the block raised; never swallows an error."""
+        self.close()
+        return False
+
     def open(self) -> None:
-        """Create the bag folder (never an existing path) and its first file."""
+        """Create the bag folder (never an existing path) and its first file.
+
+        Raises:
+            BagWriteError: the path exists already (a bag is never overwritten), the folder cannot be
+                created, or its first file or metadata.yaml cannot be written.
+
+        """
         if os.path.lexists(self.path):
             raise BagWriteError(f"output {self.path} exists already; refusing to overwrite it")
         try:
@@ -226,7 +263,15 @@ class BagWriter:
         self._write_metadata()
 
     def add_topic(self, topic: str, msgtype: str, *, qos: Sequence[Qos] = ()) -> Connection:
-        """Register a topic (once) with its type and the QoS profiles offered by its publishers."""
+        """Register a topic (once) with its type and the QoS profiles offered by its publishers.
+
+        Raises:
+            BagWriteError: the bag is not open (or closed), the topic was added before, its type is not
+                in the ROS 2 Jazzy type store, or the file cannot be written.
+
+        """
+        if self._storage is None:
+            raise BagWriteError(f"bag {self.path} is not open")
         msgtype = ros_type_name(msgtype)
         if any(c.topic == topic for c in self.connections):
             raise BagWriteError(f"topic {topic} added twice")
@@ -255,7 +300,13 @@ class BagWriter:
         return connection
 
     def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
-        """Append one serialized (CDR) message, ``timestamp`` in ns."""
+        """Append one serialized (CDR) message, ``timestamp`` in ns.
+
+        Raises:
+            BagWriteError: the bag is not open (or closed), or the file cannot be written (a full disk,
+                the folder removed); the writer has then aborted (see the class).
+
+        """
         storage = self._storage
         if storage is None:
             raise BagWriteError(f"bag {self.path} is closed")
@@ -288,6 +339,13 @@ class BagWriter:
         """Make every message written so far durable and listed in metadata.yaml.
 
         sqlite3: commit and checkpoint into the one open file; MCAP: close the open file into the bag.
+        Nothing to do once the bag is closed.
+
+        Raises:
+            BagWriteError: the commit, the checkpoint or metadata.yaml cannot be written (the space a
+                checkpoint needs is reserved first, so a full disk fails before it); the writer has
+                then aborted.
+
         """
         if self._storage is None or (self.pending == 0 and not isinstance(self._storage, _SqliteFile)):
             return
@@ -308,7 +366,13 @@ class BagWriter:
         self._write_metadata()
 
     def split(self) -> None:
-        """Close the open file into the bag (if it has messages) and start a new one."""
+        """Close the open file into the bag (if it has messages) and start a new one.
+
+        Raises:
+            BagWriteError: the open file cannot be closed or the next one created; the writer has then
+                aborted.
+
+        """
         if self._storage is None or self._file_written == 0:
             return
         self._close_file()
@@ -316,7 +380,15 @@ class BagWriter:
         self._write_metadata()  # lists the new file (sqlite3) from its start
 
     def close(self) -> None:
-        """Close the last file and write the final metadata.yaml; the bag is complete afterwards."""
+        """Close the last file and write the final metadata.yaml; the bag is complete afterwards.
+
+        Closing a closed (or aborted, or never opened) writer does nothing.
+
+        Raises:
+            BagWriteError: the last file or metadata.yaml cannot be written; the writer has then aborted
+                and the bag holds what was synced.
+
+        """
         if self._closed or self._storage is None:
             return
         if self._file_written or not self.files:
@@ -330,7 +402,7 @@ class BagWriter:
         self._closed = True
 
     def abort(self) -> None:
-        """Drop what is not synced after an error; the synced part and metadata.yaml stay valid."""
+        """Drop what is not synced after an error; the synced part and metadata.yaml stay valid. Never raises."""
         storage, self._storage = self._storage, None
         self.aborted = True
         if storage is not None:

@@ -179,12 +179,13 @@ def test_recorder_started_while_a_realtime_run_is_under_way(launcher, ros_contex
         witness.close()
     counts, stamps = read_bag(bag)
     assert counts["/joint_states"] == published  # every state the sim published, from its first
-    from fjr_control.analysis.cdr import float64_multiarray, joint_state
+    from fjr_control.wire import decode_float64_multiarray, decode_joint_state
 
     def stamp_of(topic, raw):
         if "joint" in topic:
-            return joint_state(raw)[0]
-        data = float64_multiarray(raw)[1]
+            msg = decode_joint_state(raw)
+            return stamp_ns(msg.sec, msg.nanosec)
+        data = decode_float64_multiarray(raw).data
         return stamp_ns(int(data[0]), int(data[1]))
 
     for topic in TOPICS:  # the witness and the bag hold the same messages

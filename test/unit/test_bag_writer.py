@@ -14,6 +14,7 @@ from rosbags.highlevel import AnyReader
 
 from fjr_control.analysis.bagdata import read_run
 from fjr_control.bag.writer import BagWriter, recover_sqlite
+from fjr_control.core.errors import FjrError
 from fjr_control.wire import JOINT_STATE_TYPE, recording_qos
 
 TOPIC = "/joint_states"
@@ -170,3 +171,34 @@ def test_the_recorder_asks_for_what_every_publisher_offers(offered, reliability,
     qos = recording_qos(offered)
     assert (qos.reliability, qos.durability) == (reliability, durability)
     assert qos.history == ("keep_all" if reliability == "reliable" else "keep_last")
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_as_a_context_manager_the_bag_is_complete_after_the_block_even_when_it_raises(tmp_path, storage):
+    from fjr_control.bag.writer import BagWriteError
+
+    bag = tmp_path / "run"
+    with pytest.raises(RuntimeError, match="the block failed"), BagWriter(bag, storage=storage) as writer:
+        connection = writer.add_topic(TOPIC, JOINT_STATE_TYPE)
+        write(writer, connection, range(5))
+        raise RuntimeError("the block failed")  # not swallowed, and the bag is closed all the same
+    assert stamps(bag) == list(range(5))
+    assert metadata(bag)["message_count"] == 5
+    assert not list(bag.glob("*-wal"))  # closed: a plain file
+    with pytest.raises(BagWriteError, match="exists already"), BagWriter(bag, storage=storage):
+        pass  # entering opens, and an existing bag is refused there
+    closed = BagWriter(tmp_path / "never_opened", storage=storage)
+    with pytest.raises(BagWriteError, match="not open"):
+        closed.add_topic(TOPIC, JOINT_STATE_TYPE)
+    with pytest.raises(BagWriteError, match="closed"):
+        writer.write(connection, 0, payload(0))
+    assert isinstance(BagWriteError("x"), FjrError)
+
+
+def test_an_error_of_the_file_system_is_a_bag_write_error_chained_from_it(tmp_path):
+    from fjr_control.bag.writer import BagWriteError
+
+    (tmp_path / "file").write_text("not a folder")
+    with pytest.raises(BagWriteError, match="cannot create bag folder") as caught, BagWriter(tmp_path / "file" / "run"):
+        pass
+    assert isinstance(caught.value.__cause__, OSError)

@@ -17,6 +17,7 @@ PYTHON_ROSDEP_KEYS = {
     "optuna": "python3-optuna",  # fjr tune
     "distributed": "python3-distributed",  # fjr tune/sweep --scheduler
     "rosbags": "python3-rosbags-pip",  # no system package in rosdep; the key installs it with pip
+    "mcap": "mcap-ros2-support",  # fjr export; no key of mcap itself: this pip package depends on it
     "yaml": "python3-yaml",
 }
 # ROS packages that do not follow the *_msgs / *_srvs / *_interfaces naming, for a machine

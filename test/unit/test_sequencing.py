@@ -6,18 +6,19 @@ import math
 
 import pytest
 
+from fjr_control.wire import JointMap
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 from fjr_plant_sim.sequencing import (
     Command,
     LockstepPacer,
     RealtimeHold,
     Watchdog,
-    command_effort,
     measurement_stamp_ns,
     preroll,
 )
 
 MS = 1_000_000
+command_effort = JointMap().command_effort  # the sim's reading of a command
 
 
 @pytest.mark.parametrize(

@@ -1,21 +1,24 @@
-"""wire.py's own CDR codec against rclpy's serialisation, field by field, in both byte orders.
+"""The package's one CDR codec (fjr_control/wire.py), which the nodes and the bag reader share.
 
-rclpy (rmw_fastrtps) writes the host's byte order; a big-endian message is made by our encoder and
-read back by rclpy's deserializer, which honours the encapsulation header. Needs rclpy, not DDS.
+Against rclpy's serialisation, field by field, in both byte orders: rclpy (rmw_fastrtps) writes the
+host's byte order; a big-endian message is made by our encoder and read back by rclpy's
+deserializer, which honours the encapsulation header. Against rosbags' serializer (what a bag of
+``ros2 bag record`` or rosbags holds), in both byte orders. Bytes that are not the type's CDR are a
+CdrError, chained from what found them wrong. Needs rclpy, not DDS.
 """
 
 import math
 import struct
 
+import numpy as np
 import pytest
+from builtin_interfaces.msg import Time
+from rclpy import serialization
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from fjr_control import wire
-
-serialization = pytest.importorskip("rclpy.serialization")
-from builtin_interfaces.msg import Time  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
 SPECIAL = [0.0, -0.0, 1.5, -2.25e-300, 5e-324, 1.7976931348623157e308, math.inf, -math.inf, math.nan, math.pi]
 
@@ -301,3 +304,105 @@ def test_diagnostic_array(case, little):
     for end in range(len(raw)):
         with pytest.raises(wire.CdrError):
             wire.decode_diagnostic_array(raw[:end])
+
+
+# --- against rosbags' serializer (the bytes of a bag) -----------------------------------------
+@pytest.fixture(scope="module")
+def store():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+@pytest.mark.parametrize("little", [True, False])
+@pytest.mark.parametrize("labels", [["a:x,y"], ["abc:x", "second dim"], ["odd length label:p"]])
+@pytest.mark.parametrize("count", [0, 1, 5])
+def test_float64_multiarray_of_rosbags(store, little, labels, count):
+    T = store.types
+    Dim, Lay, FA = (
+        T["std_msgs/msg/MultiArrayDimension"],
+        T["std_msgs/msg/MultiArrayLayout"],
+        T["std_msgs/msg/Float64MultiArray"],
+    )
+    data = np.random.default_rng(count).normal(size=count)
+    msg = FA(layout=Lay(dim=[Dim(label=lb, size=count, stride=count) for lb in labels], data_offset=3), data=data)
+    raw = bytes(store.serialize_cdr(msg, FA.__msgtype__, little_endian=little))
+    reader = wire.RecordReader()
+    for decoded in (wire.decode_float64_multiarray(raw), reader.read(raw), reader.read(raw)):
+        assert [d[0] for d in decoded.dim] == labels
+        assert all(d[1:] == (count, count) for d in decoded.dim) and decoded.data_offset == 3
+        np.testing.assert_array_equal(decoded.data, data)
+    assert reader.fast_reads == (1 if count else 0)  # the second read of the same shape
+
+
+@pytest.mark.parametrize("little", [True, False])
+@pytest.mark.parametrize("frame", ["", "base", "abcd"])
+@pytest.mark.parametrize("sizes", [(2, 2, 2), (1, 0, 1), (0, 0, 0), (3, 3, 0)])
+def test_joint_state_of_rosbags(store, little, frame, sizes):
+    T = store.types
+    JS, Header, Time_ = T["sensor_msgs/msg/JointState"], T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+    rng = np.random.default_rng(sum(sizes))
+    names = ["link_joint", "motor_joint", "x"][: max(sizes[0], sizes[2])]
+    msg = JS(
+        header=Header(stamp=Time_(sec=1_700_000_123, nanosec=987_654_321), frame_id=frame),
+        name=names,
+        position=rng.normal(size=sizes[0]),
+        velocity=rng.normal(size=sizes[1]),
+        effort=rng.normal(size=sizes[2]),
+    )
+    raw = bytes(store.serialize_cdr(msg, JS.__msgtype__, little_endian=little))
+    reader = wire.JointStateReader()
+    for decoded in (wire.decode_joint_state(raw), reader.read(raw), reader.read(raw)):
+        assert wire.stamp_ns(decoded.sec, decoded.nanosec) == 1_700_000_123_987_654_321
+        assert list(decoded.name) == names and decoded.frame_id == frame
+        for field in ("position", "velocity", "effort"):
+            np.testing.assert_array_equal(getattr(decoded, field), getattr(msg, field))
+
+
+UNDECODABLE = [b"", b"\x00\x01\x00\x00", b"\x00\x01\x00\x00\x05\x00\x00\x00abc", b"\x01\x02garbage!"]
+
+
+@pytest.mark.parametrize("raw", UNDECODABLE)
+def test_undecodable_bytes_are_one_error_type(raw):
+    for decode in (
+        wire.decode_float64_multiarray,
+        wire.decode_joint_state,
+        wire.RecordReader().read,
+        wire.JointStateReader().read,
+    ):
+        with pytest.raises(wire.CdrError):
+            decode(raw)
+
+
+def test_a_cdr_error_is_chained_from_what_found_the_bytes_wrong():
+    raw = wire.encode_float64_multiarray([("fjr:a,b", 2, 2)], [1.0, 2.0])
+    with pytest.raises(wire.CdrError) as short:
+        wire.decode_float64_multiarray(raw[:-3])
+    assert isinstance(short.value.__cause__, struct.error)
+    bad = bytearray(wire.encode_joint_state(wire.Stamp(1, 2), name=["ab"], frame_id="xy"))
+    bad[16] = 0xFF  # the first byte of frame_id: not UTF-8
+    with pytest.raises(wire.CdrError) as text:
+        wire.decode_joint_state(bytes(bad))
+    assert isinstance(text.value.__cause__, UnicodeDecodeError)
+    assert issubclass(wire.CdrError, wire.FjrError) and issubclass(wire.CdrError, ValueError)
+
+
+@pytest.mark.parametrize("little", [True, False])
+def test_record_reader_takes_the_fast_path_only_for_the_same_layout(little):
+    reader = wire.RecordReader()
+    state = wire.RecordWriter(wire.CONTROLLER_STATE_LAYOUT, little=little)
+    truth = wire.RecordWriter(wire.GROUND_TRUTH_LAYOUT, little=little)
+    for k in range(6):
+        for layout, writer in ((wire.CONTROLLER_STATE_LAYOUT, state), (wire.GROUND_TRUTH_LAYOUT, truth)):
+            data = values(k, len(layout.fields))
+            raw = writer.pack(data)
+            for _ in range(2):  # the second read of the same layout is a fast one
+                assert_multi_equal(reader.read(raw), serialization.deserialize_message(raw, Float64MultiArray))
+    assert reader.fast_reads == 12
+    # Another label of the same length is not mistaken for the cached one.
+    a = wire.encode_float64_multiarray([("x:aa", 1, 1)], [1.0], little=little)
+    b = wire.encode_float64_multiarray([("x:bb", 1, 1)], [2.0], little=little)
+    reader.read(a)
+    assert reader.read(b).dim[0][0] == "x:bb"
+    with pytest.raises(wire.CdrError):
+        reader.read(a[:-1])
