@@ -110,15 +110,14 @@ class ControllerNode(LifecycleNode):
         self._reported = dict(self.faults)  # as of the last diagnostics message
         self.stamps = StampPolicy()
         self.steps = 0
-        self._names: tuple[str, ...] | None = None  # the joint names the indices below belong to
-        self._link = self._motor = -1
+        self._joints = wire.JointMap()
         self._last_stamp: wire.Stamp | None = None  # of the last state stepped on
         # What the last accepted parameter change built, for the post-set callback to apply.
         self._pending: tuple[dict[str, Any], ControllerNodeSettings, Reconfiguration | None] | None = None
 
         self.last_effort = 0.0  # N m, of the last command published
         self._states = wire.JointStateReader()
-        self._command = wire.JointStateWriter([wire.MOTOR_JOINT], position=0, velocity=0, effort=1)
+        self._command = self._joints.command_writer()
         self._record = wire.RecordWriter(wire.CONTROLLER_STATE_LAYOUT)
         self._command_pub: Publisher | None = None
         self._state_pub: Publisher | None = None
@@ -278,7 +277,6 @@ class ControllerNode(LifecycleNode):
         self._command_pub = self._state_pub = self._ros2_control_pub = None
         self._record_gate = None
         self._state_sub = None
-        self._names = None
 
     def _zero_now(self, *, wait: bool = False) -> None:
         """Zero effort for the last stamp seen (a driver holding the last command gets zero now)."""
@@ -336,16 +334,6 @@ class ControllerNode(LifecycleNode):
         return response
 
     # --- the control step -----------------------------------------------------------
-    def _find_joints(self, names: Sequence[str]) -> bool:
-        if self._names is not None and names == self._names:
-            return True
-        try:
-            self._link, self._motor = names.index(wire.LINK_JOINT), names.index(wire.MOTOR_JOINT)
-        except ValueError:
-            return False
-        self._names = tuple(names)  # the reader hands the same tuple back: the check above is cheap
-        return True
-
     def _fault(self, kind: str, text: str) -> None:
         self.faults[kind] += 1
         log = logger(self).error if kind in _ERRORS else logger(self).warn
@@ -377,17 +365,15 @@ class ControllerNode(LifecycleNode):
         controller, settings = self.controller, self.settings
         if controller is None or settings is None:
             return  # unconfigured (the subscription goes with cleanup; a state already taken is dropped)
-        names = msg.name
-        position, velocity = msg.position, msg.velocity
-        n = len(names)
-        if not self._find_joints(names) or len(position) != n or len(velocity) != n:
+        joints = self._joints
+        x = joints.state(msg)
+        if x is None:
             self._fault(
                 "bad_state",
-                f"joint_states without {wire.LINK_JOINT} and {wire.MOTOR_JOINT} positions and velocities: no command",
+                f"joint_states without {joints.link_joint} and {joints.motor_joint} positions and velocities: "
+                "no command",
             )
             return
-        i, j = self._link, self._motor
-        x = (position[i], velocity[i], position[j], velocity[j])
         if not all(math.isfinite(v) for v in x):
             self._fault("bad_state", "joint_states with a non-finite value: no command")
             return
@@ -423,10 +409,7 @@ class ControllerNode(LifecycleNode):
         if not (self.active and self.enabled) or self.implausible.tripped:
             self._publish_command(stamp, 0.0)
             return
-        effort = msg.effort
-        u_applied = None
-        if controller.started and len(effort) == n and math.isfinite(effort[j]):
-            u_applied = float(effort[j])
+        u_applied = joints.reported_effort(msg) if controller.started else None
         try:
             out = controller.step(state, t, u_applied=u_applied)
         except EstimateBoundError as exc:  # the core has restarted: the next state is a fresh start
