@@ -112,3 +112,46 @@ def test_the_record_gate_opens_for_the_history_then_only_while_a_reader_is_match
     assert not gate.open()
     gate.reset()  # a new run (the controller's activation): its first records go into the history again
     assert [gate.open() for _ in range(4)] == [True, True, True, False]
+
+
+def test_the_joint_map_finds_the_state_by_name_in_any_order_among_other_joints():
+    import math
+
+    from fjr_control.wire import JointMap, JointStateData
+
+    joints = JointMap()
+
+    def msg(names, position, velocity, effort=()):
+        return JointStateData(0, 0, "", tuple(names), tuple(position), tuple(velocity), tuple(effort))
+
+    x = joints.state(msg(["elbow", "motor_joint", "link_joint"], [9.0, 3.0, 1.0], [8.0, 4.0, 2.0], [7.0, 0.5, 0.0]))
+    assert x == (1.0, 2.0, 3.0, 4.0)
+    assert joints.reported_effort(msg(["motor_joint", "link_joint"], [3, 1], [4, 2], [0.5, 0.0])) == 0.5
+    for bad in (
+        msg(["link_joint"], [1.0], [2.0]),  # no motor joint
+        msg(["link_joint", "motor_joint"], [1.0], [2.0, 4.0]),  # position shorter than name
+        msg(["link_joint", "motor_joint"], [1.0, 3.0], [2.0, 4.0, 5.0]),  # velocity longer than name
+    ):
+        assert joints.state(bad) is None
+    two = ["link_joint", "motor_joint"]
+    for effort in ((), (0.0,), (0.0, math.nan), (0.0, math.inf)):
+        assert joints.reported_effort(msg(two, [1, 3], [2, 4], effort)) is None
+    renamed = JointMap(link_joint="arm_joint", motor_joint="motor1")  # a URDF's names
+    assert renamed.state(msg(["motor1", "x", "arm_joint"], [3, 0, 1], [4, 0, 2])) == (1, 2, 3, 4)
+    assert renamed.state(msg(two, [1, 3], [2, 4])) is None
+    with pytest.raises(ValueError, match="two distinct names"):
+        JointMap(link_joint="j", motor_joint="j")
+
+
+@pytest.mark.parametrize("names", [{}, {"link_joint": "arm_joint", "motor_joint": "motor1"}])
+def test_the_joint_map_writes_what_it_reads(names):
+    from fjr_control.wire import JointMap, decode_joint_state
+
+    joints = JointMap(**names)
+    raw = joints.state_writer().pack(5, 6, joints.state_values([0.1, 0.2, 0.3, 0.4], 1.5))
+    msg = decode_joint_state(raw)
+    assert (msg.sec, msg.nanosec) == (5, 6)
+    assert joints.state(msg) == (0.1, 0.2, 0.3, 0.4) and joints.reported_effort(msg) == 1.5
+    command = decode_joint_state(joints.command_writer().pack(5, 6, (-2.5,)))
+    assert list(command.name) == [joints.motor_joint] and command.position == () and command.velocity == ()
+    assert joints.command_effort(command.name, command.effort) == -2.5
