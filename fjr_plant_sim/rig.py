@@ -20,7 +20,9 @@ counts per turn a difference at 1 ms is quantised to 1.53 rad/s.
 
 Friction (``link_friction`` b1, ``motor_friction`` b3, default 0): viscous
 torques -b1 x2 on the link and -b3 x4 on the motor added to eq. (5), as a
-real rig has; the controller's nominal model has none.
+real rig has. Coulomb friction (``link_coulomb`` c1, ``motor_coulomb`` c3, N m,
+default 0): -c tanh(v / v_s) on each, smoothed over v_s = 0.02 rad/s
+(core/plant.py ``coulomb_friction``, the law's and the identification's too).
 
 Load (the link mass M of eq. (5), i.e. the gravity torque M g L; I is held):
 M(t) = M * (``load_step_factor`` if t >= ``load_step_time``)
@@ -101,6 +103,12 @@ class RigConfig:
     motor_friction: float = param(
         0.0, "viscous friction b3 on the motor (torque -b3 x4); 0 = none", "N m s/rad", low=0.0
     )
+    link_coulomb: float = param(
+        0.0, "Coulomb friction c1 on the link (torque -c1 tanh(x2 / 0.02 rad/s)); 0 = none", "N m", low=0.0
+    )
+    motor_coulomb: float = param(
+        0.0, "Coulomb friction c3 on the motor (torque -c3 tanh(x4 / 0.02 rad/s)); 0 = none", "N m", low=0.0
+    )
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -130,6 +138,8 @@ class SimulatedRig:
             max_step=config.max_step,
             link_friction=config.link_friction,
             motor_friction=config.motor_friction,
+            link_coulomb=config.link_coulomb,
+            motor_coulomb=config.motor_coulomb,
         )
         self._rng = np.random.default_rng(config.seed)
         self.reset()

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.analysis.metrics import command_chatter, tracking_metrics
-from fjr_control.batch.rig import BatchRig
+from fjr_control.batch.rig import BatchRig, plant_substeps
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.core.basis import FourierBasis, make_basis
 from fjr_control.core.bias import bias_kernel, fourier_derivatives
@@ -101,6 +101,7 @@ def group_key(member: Member) -> tuple[Any, ...]:
         c.estimator,  # one Kalman covariance for the batch: the same model, noise settings and stamps
         r.period,
         r.max_step,
+        plant_substeps(r),  # Coulomb friction may shorten a member's sub-step
         r.delay_periods,
         r.velocity_source,
         r.initial_state,

@@ -1,9 +1,9 @@
 """N simulated rigs advancing together: fjr_plant_sim/rig.py on a batch axis.
 
 Each member is one ``RigConfig``; what one batch shares is what fixes the
-shape of its loop: the period, the plant's sub-step count, the measurement delay,
+shape of its loop: the period, the plant's sub-step count (``plant_substeps``), the measurement delay,
 the velocity source and the initial state. Per member: the true plant, the
-motor's limit, friction, loads, noise, quantisation, velocity filter, seed.
+motor's limit, friction (viscous and Coulomb), loads, noise, quantisation, velocity filter, seed.
 
 Arrays are component-first, x of shape (4, N), as ``coordinates_of`` takes
 them. The arithmetic is the one of ``SimulatedRig`` / ``PlantIntegrator``
@@ -23,12 +23,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.core.errors import InvalidArgumentError
-from fjr_control.core.plant import lawson_coefficients, lawson_substeps, substep_count
+from fjr_control.core.plant import coulomb_max_step, lawson_coefficients, lawson_substeps, substep_count
 from fjr_plant_sim.rig import RigConfig
 
 Array = NDArray[np.float64]
 SHARED = ("period", "max_step", "delay_periods", "velocity_source", "initial_state")
 NOISE_BLOCK = 256  # steps of noise drawn per member at a time
+
+
+def plant_substeps(config: RigConfig) -> int:
+    """The sub-steps a period of this rig's plant integrator (``PlantIntegrator``'s own count)."""
+    limit = coulomb_max_step(config.plant, link_coulomb=config.link_coulomb, motor_coulomb=config.motor_coulomb)
+    return substep_count(config.period, min(config.max_step, limit))
 
 
 class BatchRig:
@@ -47,7 +53,11 @@ class BatchRig:
         self.period = first.period
         self.delay = first.delay_periods
         self.difference = first.velocity_source == "difference"
-        self.substeps = substep_count(first.period, first.max_step)
+        # Each member's sub-step count as its own rig's integrator takes it (Coulomb friction may shorten it).
+        substeps = {plant_substeps(c) for c in configs}
+        if len(substeps) != 1:
+            raise InvalidArgumentError(f"one batch shares its plant's sub-step count, got {sorted(substeps)}")
+        self.substeps = substeps.pop()
         self._h = self.period / self.substeps
 
         def col(values: list[float]) -> Array:
@@ -68,6 +78,12 @@ class BatchRig:
                 motor_friction=[c.motor_friction for c in configs],
             )
         )
+        # Coulomb friction per inertia, c1 / I and c3 / J (rad/s^2); None: no member has any.
+        link_coulomb = col([c.link_coulomb for c in configs])
+        motor_coulomb = col([c.motor_coulomb for c in configs])
+        self.coulomb: tuple[Array, Array] | tuple[None, None] = (None, None)
+        if np.any(link_coulomb > 0.0) or np.any(motor_coulomb > 0.0):
+            self.coulomb = (link_coulomb / self.link_inertia, motor_coulomb / col([p.rotor_inertia for p in plants]))
         self.step_factor = col([c.load_step_factor for c in configs])
         self.step_time = col([c.load_step_time for c in configs])
         self.periodic_amplitude = col([c.load_periodic_amplitude for c in configs])
@@ -186,6 +202,8 @@ class BatchRig:
             coefficients=self.coefficients,
             substeps=self.substeps,
             sin=np.sin,
+            link_coulomb=self.coulomb[0],
+            motor_coulomb=self.coulomb[1],
         )
         self.x = np.array([x1, x2, x3, x4])
         self.step_index += 1

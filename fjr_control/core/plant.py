@@ -172,17 +172,21 @@ def transition(a: Matrix, h: float, *, rotor_inertia: Array) -> Matrix:
 def step_coefficients(
     link_stiffness: Array, motor_stiffness: Array, rotor_inertia: Array, d_1: Array, d_3: Array, *, h: float
 ) -> Matrix:
-    """The constants of ``lawson_substeps`` for sub-steps of h (s), shape (36, N): one column per entry.
+    """The constants of ``lawson_substeps`` for sub-steps of h (s), shape (COEFFICIENT_ROWS, N): one column per entry.
 
     Entries of e^{Ã h/2} and e^{Ã h} (``linear_part``'s arguments); they depend on K, I, J and the
     friction, not on M g L (a varying load changes only ``minus_a``). A column does not depend on
-    the others. Rows: E[0, 0:5]; F[0:4, 0:5] row by row; (h/6) F[0:4, 1]; (h/3) E[0:4, 1];
-    (h/2) E[0, 1]; h E[0, 1]; h/6 (the order ``lawson_substeps`` unpacks).
+    the others. Rows 0-35, all the gravity term needs: E[0, 0:5]; F[0:4, 0:5] row by row;
+    (h/6) F[0:4, 1]; (h/3) E[0:4, 1]; (h/2) E[0, 1]; h E[0, 1]; h/6. Rows 36-64, what the Coulomb
+    terms add: E[1, 0:5]; E[3, 0:5]; (h/2) E[i, j] for (i, j) = (0, 3), (1, 1), (1, 3), (3, 1), (3, 3);
+    h/2; h E[i, j] for the same (i, j); (h/6) F[0:4, 3]; (h/3) E[0:4, 3] (the order ``lawson_substeps``
+    unpacks).
     """
     a = linear_part(link_stiffness, motor_stiffness, rotor_inertia, d_1, d_3)
     n = a.shape[0]
     half = transition(a, 0.5 * h, rotor_inertia=rotor_inertia)
     full = transition(a, h, rotor_inertia=rotor_inertia)
+    pairs = ((0, 3), (1, 1), (1, 3), (3, 1), (3, 3))
     return np.concatenate(
         [
             half[:, 0, :].T,
@@ -192,8 +196,20 @@ def step_coefficients(
             (0.5 * h * half[:, 0, 1])[None, :],
             (h * half[:, 0, 1])[None, :],
             np.full((1, n), h / 6.0),
+            half[:, 1, :].T,
+            half[:, 3, :].T,
+            np.stack([0.5 * h * half[:, i, j] for i, j in pairs]),
+            np.full((1, n), 0.5 * h),
+            np.stack([h * half[:, i, j] for i, j in pairs]),
+            ((h / 6.0) * full[:, :4, 3]).T,
+            ((h / 3.0) * half[:, :4, 3]).T,
         ]
     )
+
+
+# Rows of ``step_coefficients``: the gravity term's, then the Coulomb terms'.
+GRAVITY_ROWS = 36
+COEFFICIENT_ROWS = 65
 
 
 def lawson_coefficients(
@@ -239,7 +255,10 @@ def coulomb_friction(velocity: Num, coulomb: Num, *, smoothing: float = COULOMB_
     is smoothed over. One home for the rig's, the law's and the identification's friction:
     floats and (N,) arrays alike.
     """
-    return coulomb * np.tanh(velocity / smoothing)  # type: ignore[no-any-return]
+    if isinstance(velocity, float) and isinstance(coulomb, float):
+        # The plant's float path calls this 16 times a sub-step: math's tanh, not numpy's scalar one.
+        return coulomb * math.tanh(velocity / smoothing)
+    return coulomb * np.tanh(velocity / smoothing)
 
 
 def lawson_substeps(
@@ -253,11 +272,21 @@ def lawson_substeps(
     coefficients: Sequence[Num],
     substeps: int,
     sin: Callable[[Num], Num],
+    link_coulomb: Num | None = None,
+    motor_coulomb: Num | None = None,
 ) -> tuple[Num, Num, Num, Num]:
     r"""``substeps`` integrating-factor ("Lawson") RK4 steps of eq. (5) under a constant torque.
 
-    With :math:`E = e^{\tilde A h/2}`, :math:`F = e^{\tilde A h}` (``linear_part``) and
-    :math:`g = e_2 s`, :math:`s = -a \sin x_1`, :math:`a = M g L / I`, one step is
+    With :math:`E = e^{\tilde A h/2}`, :math:`F = e^{\tilde A h}` (``linear_part``) and the sampled
+    nonlinear terms :math:`g(z) = e_2 s + e_4 r`,
+
+    .. math::
+
+        s = -a \sin x_1 - \frac{\tau_c(x_2; c_1)}{I}, \qquad
+        r = -\frac{\tau_c(x_4; c_3)}{J}, \qquad a = \frac{M g L}{I}
+
+    (:math:`\tau_c` = ``coulomb_friction``, c1 ``link_coulomb`` / I and c3 ``motor_coulomb`` / J
+    given per inertia, rad/s^2), one step is
 
     .. math::
 
@@ -266,9 +295,12 @@ def lawson_substeps(
         g_1 = g(z_n),\ g_2 = g(E(z_n + \tfrac{h}{2} g_1)),\
         g_3 = g(E z_n + \tfrac{h}{2} g_2),\ g_4 = g(F z_n + h E g_3).
 
-    The spring, the friction and the torque are integrated exactly; only the
-    gravity term is sampled, so the step is limited by a (~290 s^-2 on the
-    report's rig), not by the spring's fast mode (~242 rad/s).
+    The spring, the viscous friction and the torque are integrated exactly; only
+    gravity and Coulomb friction are sampled, so the step is limited by a (~290 s^-2
+    on the report's rig) and the friction's rate c/(v_s I) (``coulomb_max_step``), not
+    by the spring's fast mode (~242 rad/s). Without Coulomb terms (both None) the loop
+    is the gravity term's alone; with them, every Coulomb product is added after the
+    gravity term's, so a member whose c1 = c3 = 0 gets the same numbers either way.
 
     One home for the arithmetic: ``PlantIntegrator`` calls it on floats with
     ``math.sin``, ``batch.rig.BatchRig`` on (N,) arrays with ``np.sin``;
@@ -280,22 +312,75 @@ def lawson_substeps(
     (p0, p1, p2, p3, q0, q1, q2, q3, half_h_e01, h_e01, sixth_h) = coefficients[25:36]
     eu = e04 * torque
     fu0, fu1, fu2, fu3 = f04 * torque, f14 * torque, f24 * torque, f34 * torque
+    if link_coulomb is None and motor_coulomb is None:
+        for _ in range(substeps):
+            ez = e00 * x1 + e01 * x2 + e02 * x3 + e03 * x4 + eu
+            s1 = minus_a * sin(x1)
+            s2 = minus_a * sin(ez + half_h_e01 * s1)
+            s3 = minus_a * sin(ez)
+            y1 = f00 * x1 + f01 * x2 + f02 * x3 + f03 * x4 + fu0
+            s4 = minus_a * sin(y1 + h_e01 * s3)
+            m = s2 + s3
+            y2 = f10 * x1 + f11 * x2 + f12 * x3 + f13 * x4 + fu1
+            y3 = f20 * x1 + f21 * x2 + f22 * x3 + f23 * x4 + fu2
+            y4 = f30 * x1 + f31 * x2 + f32 * x3 + f33 * x4 + fu3
+            x1 = y1 + p0 * s1 + q0 * m
+            x2 = y2 + p1 * s1 + q1 * m + sixth_h * s4
+            x3 = y3 + p2 * s1 + q2 * m
+            x4 = y4 + p3 * s1 + q3 * m
+        return x1, x2, x3, x4
+    c1 = 0.0 * torque if link_coulomb is None else link_coulomb
+    c3 = 0.0 * torque if motor_coulomb is None else motor_coulomb
+    (e10, e11, e12, e13, e14, e30, e31, e32, e33, e34) = coefficients[36:46]
+    (half_h_e03, half_h_e11, half_h_e13, half_h_e31, half_h_e33, half_h) = coefficients[46:52]
+    (h_e03, h_e11, h_e13, h_e31, h_e33) = coefficients[52:57]
+    (pm0, pm1, pm2, pm3, qm0, qm1, qm2, qm3) = coefficients[57:65]
+    eu1, eu3 = e14 * torque, e34 * torque
     for _ in range(substeps):
         ez = e00 * x1 + e01 * x2 + e02 * x3 + e03 * x4 + eu
-        s1 = minus_a * sin(x1)
-        s2 = minus_a * sin(ez + half_h_e01 * s1)
-        s3 = minus_a * sin(ez)
+        ez1 = e10 * x1 + e11 * x2 + e12 * x3 + e13 * x4 + eu1
+        ez3 = e30 * x1 + e31 * x2 + e32 * x3 + e33 * x4 + eu3
+        s1 = minus_a * sin(x1) - coulomb_friction(x2, c1)
+        r1 = -coulomb_friction(x4, c3)
+        s2 = minus_a * sin(ez + half_h_e01 * s1 + half_h_e03 * r1) - coulomb_friction(
+            ez1 + half_h_e11 * s1 + half_h_e13 * r1, c1
+        )
+        r2 = -coulomb_friction(ez3 + half_h_e31 * s1 + half_h_e33 * r1, c3)
+        s3 = minus_a * sin(ez) - coulomb_friction(ez1 + half_h * s2, c1)
+        r3 = -coulomb_friction(ez3 + half_h * r2, c3)
         y1 = f00 * x1 + f01 * x2 + f02 * x3 + f03 * x4 + fu0
-        s4 = minus_a * sin(y1 + h_e01 * s3)
-        m = s2 + s3
         y2 = f10 * x1 + f11 * x2 + f12 * x3 + f13 * x4 + fu1
-        y3 = f20 * x1 + f21 * x2 + f22 * x3 + f23 * x4 + fu2
         y4 = f30 * x1 + f31 * x2 + f32 * x3 + f33 * x4 + fu3
-        x1 = y1 + p0 * s1 + q0 * m
-        x2 = y2 + p1 * s1 + q1 * m + sixth_h * s4
-        x3 = y3 + p2 * s1 + q2 * m
-        x4 = y4 + p3 * s1 + q3 * m
+        s4 = minus_a * sin(y1 + h_e01 * s3 + h_e03 * r3) - coulomb_friction(y2 + h_e11 * s3 + h_e13 * r3, c1)
+        r4 = -coulomb_friction(y4 + h_e31 * s3 + h_e33 * r3, c3)
+        m = s2 + s3
+        mr = r2 + r3
+        y3 = f20 * x1 + f21 * x2 + f22 * x3 + f23 * x4 + fu2
+        x1 = y1 + p0 * s1 + q0 * m + (pm0 * r1 + qm0 * mr)
+        x2 = y2 + p1 * s1 + q1 * m + sixth_h * s4 + (pm1 * r1 + qm1 * mr)
+        x3 = y3 + p2 * s1 + q2 * m + (pm2 * r1 + qm2 * mr)
+        x4 = y4 + p3 * s1 + q3 * m + (pm3 * r1 + qm3 * mr + sixth_h * r4)
     return x1, x2, x3, x4
+
+
+# Largest h c / (v_s I) of a sub-step: RK4 is stable on the friction's stiff rate up to 2.78;
+# 1 keeps a margin and the stage error of that mode below 1 % a step.
+COULOMB_STEP_RATE = 1.0
+
+
+def coulomb_max_step(params: PlantParameters, *, link_coulomb: float, motor_coulomb: float) -> float:
+    r"""The largest sub-step (s) that keeps the smoothed Coulomb friction stable, inf without it.
+
+    Near v = 0, :math:`\tau_c` is a viscous torque of slope c / v_s: a decay rate
+    :math:`\kappa = c / (v_s I)` (link) and :math:`c / (v_s J)` (motor) that RK4 samples, so
+    :math:`h \le` ``COULOMB_STEP_RATE`` / kappa (0.09 ms for 0.03 N m on the report's link,
+    1.4 ms on its motor).
+    """
+    rate = max(
+        link_coulomb / (COULOMB_VELOCITY * params.link_inertia),
+        motor_coulomb / (COULOMB_VELOCITY * params.rotor_inertia),
+    )
+    return COULOMB_STEP_RATE / rate if rate > 0.0 else math.inf
 
 
 def substep_count(period: float, max_step: float) -> int:
@@ -310,15 +395,24 @@ class PlantIntegrator:
     """Advances eq. (5) by one control period under a zero-order-hold torque.
 
     ``link_friction`` b1 and ``motor_friction`` b3 (N m s/rad, default 0) add
-    the viscous torques -b1 x2 and -b3 x4 of a simulated rig to eq. (5).
+    the viscous torques -b1 x2 and -b3 x4 of a simulated rig to eq. (5);
+    ``link_coulomb`` c1 and ``motor_coulomb`` c3 (N m, default 0) the smoothed
+    Coulomb torques -c1 tanh(x2 / v_s) and -c3 tanh(x4 / v_s) (``coulomb_friction``).
 
     The period is split into ``substeps`` integrating-factor RK4 steps
     (``lawson_substeps``); the default keeps each at or below ``max_step``
-    (s). The linear part is exact, so for the report's rig the default
+    (s) and, with Coulomb friction, at or below ``coulomb_max_step``. The linear
+    part is exact, so for the report's rig the default
     0.25 ms is within 2e-10 rad of a classical RK4 at 25 us over 1 s with the
     spring's fast mode excited (test/unit/test_plant.py), at a tenth of the
     sub-steps; against a 6.25 us RK4 it is 1.2e-10 rad off, the 25 us RK4 1.4e-10.
+
+    ``advance(x, u, interval=...)`` integrates over another interval than the
+    period (a jittered rig's true sampling interval), its sub-steps counted the
+    same way; the coefficients of the last ``INTERVAL_CACHE`` intervals are kept.
     """
+
+    INTERVAL_CACHE = 4096
 
     def __init__(
         self,
@@ -329,16 +423,27 @@ class PlantIntegrator:
         substeps: int | None = None,
         link_friction: float = 0.0,
         motor_friction: float = 0.0,
+        link_coulomb: float = 0.0,
+        motor_coulomb: float = 0.0,
     ) -> None:
         # Viscous friction of a simulated rig, N m s/rad: -b1 x2 on the link, -b3 x4 on the motor (0 = eq. (5)).
         self.link_friction = non_negative("link_friction", link_friction)
         self.motor_friction = non_negative("motor_friction", motor_friction)
+        # Coulomb friction, N m: -c tanh(v / v_s) on each (0 = none).
+        self.link_coulomb = non_negative("link_coulomb", link_coulomb)
+        self.motor_coulomb = non_negative("motor_coulomb", motor_coulomb)
         self.period = positive("period", period)
+        self.max_step = min(
+            positive("max_step", max_step),
+            coulomb_max_step(params, link_coulomb=self.link_coulomb, motor_coulomb=self.motor_coulomb),
+        )
         if substeps is None:
-            substeps = substep_count(self.period, max_step)
+            substeps = substep_count(self.period, self.max_step)
         self.substeps = positive_int("substeps", substeps)
         self._h = self.period / self.substeps
         self._linear: tuple[float, float, float] | None = None
+        self._intervals: dict[float, tuple[int, tuple[float, ...]]] = {}
+        self._coulomb: tuple[float | None, float | None] = (None, None)
         self.params = params
 
     @property
@@ -350,16 +455,39 @@ class PlantIntegrator:
     def params(self, params: PlantParameters) -> None:
         linear = (params.stiffness, params.link_inertia, params.rotor_inertia)
         if linear != self._linear:
-            column = lawson_coefficients(
-                [params], self._h, link_friction=[self.link_friction], motor_friction=[self.motor_friction]
-            )
-            self.coefficients: tuple[float, ...] = tuple(column[:, 0].tolist())
+            self.coefficients: tuple[float, ...] = self._coefficients(params, self._h)
+            self._intervals.clear()
             self._linear = linear
+            if self.link_coulomb or self.motor_coulomb:
+                self._coulomb = (self.link_coulomb / params.link_inertia, self.motor_coulomb / params.rotor_inertia)
         self._params = params
 
-    def advance(self, x: Vector, u: float) -> Vector:
-        """Return x after one period with torque u (N m) held over it."""
+    def _coefficients(self, params: PlantParameters, h: float) -> tuple[float, ...]:
+        column = lawson_coefficients(
+            [params], h, link_friction=[self.link_friction], motor_friction=[self.motor_friction]
+        )
+        return tuple(column[:, 0].tolist())
+
+    def interval_coefficients(self, interval: float) -> tuple[int, tuple[float, ...]]:
+        """(sub-steps, coefficients) of one ``interval`` (s): the period's, or computed once and kept."""
+        if interval == self.period:
+            return self.substeps, self.coefficients
+        cached = self._intervals.get(interval)
+        if cached is None:
+            substeps = substep_count(interval, self.max_step)
+            if len(self._intervals) >= self.INTERVAL_CACHE:
+                self._intervals.clear()
+            cached = self._intervals[interval] = (substeps, self._coefficients(self._params, interval / substeps))
+        return cached
+
+    def advance(self, x: Vector, u: float, *, interval: float | None = None) -> Vector:
+        """Return x after one period (or ``interval`` s) with torque u (N m) held over it."""
         x1, x2, x3, x4 = finite_vector("x", x, 4).tolist()
+        if interval is None:
+            substeps, coefficients = self.substeps, self.coefficients
+        else:
+            substeps, coefficients = self.interval_coefficients(positive("interval", interval))
+        link_coulomb, motor_coulomb = self._coulomb
         x1, x2, x3, x4 = lawson_substeps(
             x1,
             x2,
@@ -367,9 +495,11 @@ class PlantIntegrator:
             x4,
             torque=finite_scalar("u", u),
             minus_a=-self._params.gravity_term,
-            coefficients=self.coefficients,
-            substeps=self.substeps,
+            coefficients=coefficients,
+            substeps=substeps,
             sin=math.sin,
+            link_coulomb=link_coulomb,
+            motor_coulomb=motor_coulomb,
         )
         if not (math.isfinite(x1) and math.isfinite(x2) and math.isfinite(x3) and math.isfinite(x4)):
             # Only reachable with absurd torques; the caller must not apply it.

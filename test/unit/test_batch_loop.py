@@ -37,6 +37,8 @@ def rig_members():
         ),
         # A motor weaker than the controller thinks: the freeze rule sees the motor's clipping.
         Member(BASE.controller.with_values(lambda_=140.0), replace(MODEL_ERROR.rig, effort_limit=0.6)),
+        # Coulomb friction on both (the Coulomb loop of the plant; the members above have none).
+        Member(BASE.controller, replace(MODEL_ERROR.rig, seed=11, link_coulomb=0.005, motor_coulomb=0.03)),
     ]
 
 

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from fjr_control.core import InvalidArgumentError, PlantIntegrator, PlantParameters, rk4_step, vector_field
-from fjr_control.core.plant import lawson_coefficients, lawson_substeps, linear_part, transition
+from fjr_control.core.plant import (
+    COULOMB_STEP_RATE,
+    COULOMB_VELOCITY,
+    lawson_coefficients,
+    lawson_substeps,
+    linear_part,
+    transition,
+)
 
 PARAMS = PlantParameters()
 X0 = np.array([0.3, -2.0, 0.25, 1.5])  # a spring deflection of 0.05 rad: the fast mode is excited
@@ -97,20 +104,22 @@ def test_bad_arguments_are_refused(call, message):
 RK4_STEP = 2.5e-5
 
 
-def independent_rk4_period(q, u, period, substeps, p, *, friction=(0.0, 0.0)):
-    """Eq. (5) written out from the physics (I q1'' = -M g L sin q1 - K (q1 - q2) - b1 q1',
-    J q2'' = K (q1 - q2) + u - b3 q2'), integrated by a classical RK4 on tuples: nothing of the
-    package's plant code is used."""
+def independent_rk4_period(q, u, period, substeps, p, *, friction=(0.0, 0.0), coulomb=(0.0, 0.0)):
+    """Eq. (5) written out from the physics (I q1'' = -M g L sin q1 - K (q1 - q2) - b1 q1' - c1 tanh(q1'/v_s),
+    J q2'' = K (q1 - q2) + u - b3 q2' - c3 tanh(q2'/v_s), v_s = 0.02 rad/s), integrated by a classical
+    RK4 on tuples: nothing of the package's plant code is used."""
     b1, b3 = friction
+    c1, c3 = coulomb
 
     def rates(s):
         q1, w1, q2, w2 = s
         torque = p.stiffness * (q1 - q2)
         return (
             w1,
-            (-p.mass * p.gravity * p.com_length * math.sin(q1) - torque - b1 * w1) / p.link_inertia,
+            (-p.mass * p.gravity * p.com_length * math.sin(q1) - torque - b1 * w1 - c1 * math.tanh(w1 / 0.02))
+            / p.link_inertia,
             w2,
-            (torque + u - b3 * w2) / p.rotor_inertia,
+            (torque + u - b3 * w2 - c3 * math.tanh(w2 / 0.02)) / p.rotor_inertia,
         )
 
     h = period / substeps
@@ -250,3 +259,111 @@ def test_a_plant_too_stiff_for_the_floats_is_refused_at_its_first_period_without
         integrator = PlantIntegrator(PARAMS.scaled(stiffness=1e200 / PARAMS.stiffness), period=1e-3)
         with pytest.raises(FloatingPointError, match="left the finite numbers"):
             integrator.advance(X0, 0.1)
+
+
+# --- Coulomb friction: the second sampled term ------------------------------------------------
+@pytest.mark.parametrize("coulomb", [(1e-3, 1e-2), (0.0, 1e-2), (1e-3, 0.0)])
+def test_with_coulomb_friction_the_step_converges_with_fourth_order(coulomb):
+    """Against eq. (5) with c tanh(v / v_s) written out and a classical RK4 at 1 us: halving the
+    sub-step divides the error by ~2^4 while the velocities stay within a few v_s (the smoothed
+    friction is resolved; slow friction-damped motion, the spring mode excited by the friction)."""
+    assert COULOMB_VELOCITY == 0.02  # the reference writes v_s out
+    period = 1e-3
+    x0 = np.array([0.0, 0.015, 0.0, 0.01])
+    references, q = [], tuple(float(v) for v in x0)
+    for _ in range(20):
+        q = independent_rk4_period(q, 0.0, period, 1000, PARAMS, coulomb=coulomb)
+        references.append(q)
+    errors = []
+    for substeps in (1, 2, 4):
+        integrator = PlantIntegrator(
+            PARAMS, period=period, substeps=substeps, link_coulomb=coulomb[0], motor_coulomb=coulomb[1]
+        )
+        x, worst = x0.copy(), 0.0
+        for q in references:
+            x = integrator.advance(x, 0.0)
+            worst = max(worst, abs(x[0] - q[0]), abs(x[2] - q[2]))
+        errors.append(worst)
+    orders = [math.log2(errors[i] / errors[i + 1]) for i in range(2)]
+    assert all(3.6 < order < 4.6 for order in orders), (errors, orders)
+    # The friction acted: without it the state is elsewhere by far more than the error.
+    free = PlantIntegrator(PARAMS, period=period, substeps=4)
+    y = x0.copy()
+    for _ in references:
+        y = free.advance(y, 0.0)
+    assert np.max(np.abs(y - np.array(references[-1]))) > 1e3 * errors[-1]
+
+
+@pytest.mark.parametrize(("coulomb", "tolerance"), [((0.0, 0.03), 1e-5), ((0.03, 0.0), 5e-5), ((0.005, 0.03), 1.5e-4)])
+def test_with_coulomb_friction_the_default_substeps_are_stable_and_track_a_fine_rk4(coulomb, tolerance):
+    """A random +-0.5 N m torque through zero velocity again and again, 100 periods at 1 kHz: the
+    default sub-step keeps h c / (v_s I) <= COULOMB_STEP_RATE (a link's 0.03 N m needs 12 sub-steps,
+    not 4) and stays near a classical RK4 at 2.5 us. The error is the sampling of the sharp tanh
+    at each zero crossing (the classical RK4 at the same step has the same)."""
+    period = 1e-3
+    integrator = PlantIntegrator(PARAMS, period=period, link_coulomb=coulomb[0], motor_coulomb=coulomb[1])
+    h = period / integrator.substeps
+    rate = max(coulomb[0] / PARAMS.link_inertia, coulomb[1] / PARAMS.rotor_inertia) / COULOMB_VELOCITY
+    assert h * rate <= COULOMB_STEP_RATE and integrator.substeps >= 4
+    rng = np.random.default_rng(7)
+    x, q = X0.copy(), tuple(float(v) for v in X0)
+    worst, crossings, last = 0.0, 0, (q[1], q[3])
+    for _ in range(100):
+        u = rng.uniform(-0.5, 0.5)
+        x = integrator.advance(x, u)
+        q = independent_rk4_period(q, u, period, 400, PARAMS, coulomb=coulomb)
+        worst = max(worst, abs(x[0] - q[0]), abs(x[2] - q[2]))
+        crossings += min((q[1] > 0) != (last[0] > 0), coulomb[0] > 0) + min((q[3] > 0) != (last[1] > 0), coulomb[1] > 0)
+        last = (q[1], q[3])
+    assert worst < tolerance, worst
+    assert crossings >= 5  # the friction switched sign: the hard case was exercised
+
+
+def test_zero_coulomb_arrays_take_the_gravity_path_numbers():
+    # A batch member with c1 = c3 = 0 beside members with friction goes through the Coulomb loop:
+    # every Coulomb product is added after the gravity term's, so it gets its own rig's numbers.
+    rng = np.random.default_rng(5)
+    plants = [PARAMS.scaled(stiffness=float(f)) for f in rng.uniform(0.5, 2.0, 3)]
+    columns = list(lawson_coefficients(plants, 2.5e-4))
+    states = rng.normal(size=(4, 3))
+    torques = rng.uniform(-1, 1, 3)
+    minus_a = -np.array([p.gravity_term for p in plants])
+    plain = lawson_substeps(*states, torque=torques, minus_a=minus_a, coefficients=columns, substeps=4, sin=np.sin)
+    zero = np.zeros(3)
+    friction_loop = lawson_substeps(
+        *states,
+        torque=torques,
+        minus_a=minus_a,
+        coefficients=columns,
+        substeps=4,
+        sin=np.sin,
+        link_coulomb=zero,
+        motor_coulomb=zero,
+    )
+    np.testing.assert_allclose(np.array(friction_loop), np.array(plain), rtol=1e-15, atol=1e-15)
+    with_friction = lawson_substeps(
+        *states,
+        torque=torques,
+        minus_a=minus_a,
+        coefficients=columns,
+        substeps=4,
+        sin=np.sin,
+        link_coulomb=zero + 50.0,
+        motor_coulomb=zero,
+    )
+    assert np.max(np.abs(np.array(with_friction) - np.array(plain))) > 1e-6
+
+
+@pytest.mark.parametrize("coulomb", [(0.0, 0.0), (0.0, 0.03)])
+def test_an_interval_other_than_the_period_is_integrated_as_a_rig_of_that_period(coulomb):
+    # A jittered rig advances over its true interval: the same as an integrator built for it.
+    integrator = PlantIntegrator(PARAMS, period=1e-3, link_coulomb=coulomb[0], motor_coulomb=coulomb[1])
+    for interval in (0.6e-3, 1.04e-3, 1.3e-3):
+        own = PlantIntegrator(PARAMS, period=interval, link_coulomb=coulomb[0], motor_coulomb=coulomb[1])
+        x, y = X0.copy(), X0.copy()
+        for _ in range(20):
+            x = integrator.advance(x, 0.1, interval=interval)
+            y = own.advance(y, 0.1)
+        np.testing.assert_allclose(x, y, rtol=1e-13, atol=1e-13)
+        assert own.substeps == math.ceil(interval / 2.5e-4 - 1e-9)
+    assert np.max(np.abs(integrator.advance(X0, 0.1, interval=1.3e-3) - integrator.advance(X0, 0.1))) > 1e-5
