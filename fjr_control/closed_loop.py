@@ -4,7 +4,10 @@ The same sampled-data loop the two nodes run in lockstep: at t_k the rig is
 measured, the controller computes u_k, the rig holds u_k over [t_k, t_k+1].
 The measurement carries the stamp of its sampling (``measurement_time``,
 earlier than t_k by the rig's delay); the series ``t``, ``yd`` and ``e`` are
-at rig time, so ``e`` is the true tracking error.
+at rig time, so ``e`` is the true tracking error. A state the rig loses on
+the wire (``state_loss``, fjr_plant_sim/sequencing.lost_state) is not given
+to the controller: the rig holds the last command over the next interval,
+and the row repeats the controller's last output.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from fjr_control.core.controller import FlexibleJointController
 from fjr_control.core.errors import DivergenceError
 from fjr_control.core.validation import positive
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
+from fjr_plant_sim.sequencing import lost_state
 
 SERIES = ("t", "yd", "y", "e", "s", "f_hat", "m_hat", "f", "m", "u", "u_raw", "x1", "x2", "x3", "x4")
 
@@ -66,13 +70,19 @@ def run_closed_loop(
         controller = FlexibleJointController(controller_config)
     data = {name: np.full(steps + 1, np.nan) for name in SERIES}
     diverged = False
+    last_step = rig.step_index + steps
     for k in range(steps + 1):
         x_meas = rig.measure()
-        # Stamped with its sampling time, as a rig would: with a delay the
-        # controller's t lags the rig's, and the true error is taken at rig time.
-        out = controller.step(x_meas, rig.measurement_time, u_applied=rig.applied_effort if k else None)
+        lost = k > 0 and lost_state(rig, last_step=last_step)
+        if not lost:
+            # Stamped with its sampling time, as a rig would: with a delay the
+            # controller's t lags the rig's, and the true error is taken at rig time.
+            out = controller.step(x_meas, rig.measurement_time, u_applied=rig.applied_effort if k else None)
         f_true, m_true = rig.true_f_m()
-        yd_now = out.yd[0] if rig.measurement_time == rig.time else controller.reference_at(rig.time)
+        if not lost and rig.measurement_time == rig.time:
+            yd_now = out.yd[0]
+        else:
+            yd_now = controller.reference_at(rig.time)
         row = {
             "t": rig.time,
             "yd": yd_now,

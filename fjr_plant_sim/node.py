@@ -10,6 +10,13 @@ whose command has not come (discovery at start-up) and enforces
 latest valid command, zero effort once it is older than ``command_timeout``
 (steady clock). States are stamped with the node's clock.
 
+In both modes ``stamp_jitter`` and ``state_loss`` (the rig's clock and wire,
+seeded by ``seed``; fjr_plant_sim/rig.py) apply: the physics runs over each
+drawn interval (lockstep stamps are the rig's true sampling times; in
+realtime the timer's period follows the drawn intervals), and a lost state is
+not published (clock and ground truth are): the rig holds the last command,
+and in lockstep goes on without waiting for an answer. ``lost`` counts them.
+
 In both modes ``joint_states`` carries [link_joint, motor_joint] positions
 [x1, x3], velocities [x2, x4] and effort [0, applied torque over the step that
 ended at the stamp]; ``fjr_plant_sim/ground_truth`` the true f, m and x.
@@ -49,6 +56,7 @@ from fjr_plant_sim.sequencing import (
     RealtimeHold,
     Watchdog,
     command_effort,
+    lost_state,
     measurement_stamp_ns,
     preroll,
 )
@@ -96,7 +104,7 @@ class PlantSimNode(Node):
                 self._last_step += delay
         self._rig_ns = 0  # the rig's time of the last state published
         self.counts: dict[str, float] = dict.fromkeys(
-            ("states", "commands", "stale", "ignored", "resends", "timed_out", "callback_errors"), 0
+            ("states", "lost", "commands", "stale", "ignored", "resends", "timed_out", "callback_errors"), 0
         )
 
         self._state_writer = wire.JointStateWriter(
@@ -127,7 +135,7 @@ class PlantSimNode(Node):
                 JointState, wire.JOINT_COMMANDS, self._on_realtime_command, qos_profile(wire.COMMAND_QOS), raw=True
             )
             self.hold = RealtimeHold(command_timeout=self.settings.command_timeout)
-            self.create_timer(self.period, self._realtime_tick, clock=steady)
+            self._tick_timer = self.create_timer(self.period, self._realtime_tick, clock=steady)
             if self.settings.command_timeout == 0.0:
                 logger(self).warn("command_timeout 0: the last command is held forever if the controller stops")
         self._specs = {spec.name: spec for spec in SIM_SPECS}
@@ -225,8 +233,22 @@ class PlantSimNode(Node):
         self._publish_clock_and_truth()
 
     def _sim_stamp(self) -> int:
-        """The rig's time in lockstep, ns: whole periods."""
-        return self.rig.step_index * self._period_ns
+        """The rig's time in lockstep, ns: whole periods (jittered: the sum of the true intervals)."""
+        return self.rig.time_ns
+
+    def _skip_lost(self, u: float) -> bool:
+        """Lockstep: hold u over every lost state (sampled; only clock and truth go out).
+
+        False (the node stops) if the plant diverged.
+        """
+        while lost_state(self.rig, last_step=self._last_step):
+            self.counts["lost"] += 1
+            self.rig.measure()  # sampled by the rig, lost on the wire
+            self._rig_ns = self._sim_stamp()
+            self._publish_clock_and_truth()
+            if not self._advance(u):
+                return False
+        return True
 
     def _stop(self, code: int, why: str) -> None:
         if self.exit_code is None:
@@ -289,8 +311,10 @@ class PlantSimNode(Node):
             self._stop(0, f"lockstep: done at t = {self.rig.time:.6g} s; " + json.dumps(self.counts))
             return
         assert u is not None
-        if self._advance(u):
-            if self.rig.step_index % LOCKSTEP_ACK_EVERY == 0 and (
+        before = self.rig.step_index
+        # A lost state is not answered: the rig holds u over the next interval and goes on.
+        if self._advance(u) and self._skip_lost(u):
+            if self.rig.step_index // LOCKSTEP_ACK_EVERY != before // LOCKSTEP_ACK_EVERY and (
                 self._truth_pub.get_subscription_count() or self._state_pub.get_subscription_count() > 1
             ):
                 self._wait_for_readers()
@@ -330,8 +354,19 @@ class PlantSimNode(Node):
         self.counts["timed_out"] = self.hold.timed_out
         if u is not None and not self._advance(u):
             return
+        interval = self.rig.clock.interval
+        if interval is not None:
+            # The wall timer follows the drawn intervals (a period or two late: rcl sets the next call
+            # before this callback runs); the physics ran over the drawn one, the stamp is the wall clock's.
+            self._tick_timer.timer_period_ns = round(interval * 1e9)
         if self._last_step >= 0 and self.rig.step_index >= self._last_step:
             self._stop(0, "realtime: done; " + json.dumps(self.stats()))
+            return
+        if u is not None and lost_state(self.rig, last_step=self._last_step):
+            self.counts["lost"] += 1  # sampled, not published: the hold keeps the last command
+            self.rig.measure()
+            self._rig_ns = self.get_clock().now().nanoseconds
+            self._publish_clock_and_truth()
             return
         self._publish_state(self.get_clock().now().nanoseconds)
 

@@ -29,6 +29,16 @@ M(t) = M * (``load_step_factor`` if t >= ``load_step_time``)
        * (1 + ``load_periodic_amplitude`` sin(``load_periodic_frequency`` t)),
 held constant over each period. ``true_f_m`` follows it.
 
+Clock and wire (``stamp_jitter``, ``state_loss``, default 0; drawn from their
+own generator seeded by ``seed``, so the noise is the same with or without
+them): each sampling interval is period + N(0, stamp_jitter), clipped to [0.5,
+1.5] periods and rounded to the ns; the plant is integrated over it, ``time``
+is the sum of the intervals and the state is stamped with it. After each
+period the rig draws whether the new state is lost (``state_lost``): the
+caller does not publish it, the controller does not answer it, and the rig
+holds the last command over the next interval. Draw order per period: the
+interval, then the loss. Differenced velocities divide by the true interval.
+
 ``measurement_time`` is the rig time at which the last ``measure()`` was
 sampled: ``delay_periods`` periods before ``time``. A rig stamps its states
 with it (as a JointState header would), so a controller that keys its
@@ -103,6 +113,23 @@ class RigConfig:
     motor_friction: float = param(
         0.0, "viscous friction b3 on the motor (torque -b3 x4); 0 = none", "N m s/rad", low=0.0
     )
+    stamp_jitter: float = param(
+        0.0,
+        "std of each sampling interval about the period (interval = period + N(0, stamp_jitter), clipped to "
+        "[0.5, 1.5] periods, seeded by seed); the physics runs over it and the state is stamped with its true "
+        "sampling time; 0 = none",
+        "s",
+        low=0.0,
+        high=1.0,
+    )
+    state_loss: float = param(
+        0.0,
+        "probability that a state is lost on the wire, seeded by seed (the rig holds its last command; the "
+        "first and last state of a run are never lost); 0 = none",
+        "1",
+        low=0.0,
+        high=0.99,
+    )
     link_coulomb: float = param(
         0.0, "Coulomb friction c1 on the link (torque -c1 tanh(x2 / 0.02 rad/s)); 0 = none", "N m", low=0.0
     )
@@ -127,6 +154,42 @@ class RigConfig:
         return factor
 
 
+TIMING_STREAM = 1  # the clock and wire's generator: default_rng([seed, TIMING_STREAM]), apart from the noise's
+
+
+class RigClock:
+    """A rig's clock and wire: the next sampling interval and whether the next state is lost.
+
+    ``tick()`` is called once a period, before the plant is advanced: it returns the interval
+    (s, None without jitter: the period) and sets ``lost`` for the state at its end. One
+    generator, seeded by ``seed`` apart from the noise's, drawn in a fixed order per period
+    (a normal for the interval if ``stamp_jitter`` > 0, then a uniform if ``state_loss`` > 0):
+    the single rig, the lockstep node and the batched rigs draw the same numbers.
+    """
+
+    def __init__(self, config: RigConfig) -> None:
+        self.jitter = config.stamp_jitter
+        self.loss = config.state_loss
+        self.jittered = self.jitter > 0.0
+        self.period_ns = round(config.period * 1e9)
+        self._low_ns = max(1, round(0.5 * config.period * 1e9))
+        self._high_ns = round(1.5 * config.period * 1e9)
+        self._rng = np.random.default_rng([config.seed, TIMING_STREAM])
+        self.time_ns = 0  # the sum of the intervals, ns (jittered only)
+        self.interval: float | None = None  # s, the last interval (None without jitter)
+        self.lost = False
+
+    def tick(self) -> float | None:
+        if self.jittered:
+            drawn = self.period_ns + self.jitter * 1e9 * float(self._rng.standard_normal())
+            interval_ns = min(self._high_ns, max(self._low_ns, round(drawn)))
+            self.time_ns += interval_ns
+            self.interval = interval_ns * 1e-9
+        if self.loss > 0.0:
+            self.lost = float(self._rng.random()) < self.loss
+        return self.interval
+
+
 class SimulatedRig:
     """Holds the true state; ``measure()`` gives what the sensors report."""
 
@@ -142,16 +205,19 @@ class SimulatedRig:
             motor_coulomb=config.motor_coulomb,
         )
         self._rng = np.random.default_rng(config.seed)
+        self.period_ns = round(config.period * 1e9)
         self.reset()
 
     def reset(self) -> None:
         self.x = np.array(self.config.initial_state, dtype=np.float64)
         self.step_index = 0
+        self.clock = RigClock(self.config)
         self.applied_effort = 0.0
-        self._pending: collections.deque[tuple[float, Vector]] = collections.deque()
+        self._pending: collections.deque[tuple[float, int, Vector]] = collections.deque()
         self._last_angles: tuple[float, float] | None = None
         self._velocity = np.zeros(2)
         self.measurement_time = 0.0
+        self.measurement_time_ns = 0
         self._sensed_index = -1
         self._set_load(0.0)
 
@@ -165,8 +231,20 @@ class SimulatedRig:
 
     @property
     def time(self) -> float:
-        """Simulated time of the current state, s (k * period, no accumulated round-off)."""
+        """Simulated time of the current state, s (k * period, no round-off; jittered: the sum of the intervals)."""
+        if self.clock.jittered:
+            return self.clock.time_ns * 1e-9
         return self.step_index * self.config.period
+
+    @property
+    def time_ns(self) -> int:
+        """``time`` in whole ns (k * the period in ns without jitter)."""
+        return self.clock.time_ns if self.clock.jittered else self.step_index * self.period_ns
+
+    @property
+    def state_lost(self) -> bool:
+        """Whether the current state is lost on the wire (``state_loss``): not published, not answered."""
+        return self.clock.lost
 
     def true_f_m(self) -> tuple[float, float]:
         """True f(x) and m of eq. (8) at the current state and load."""
@@ -180,7 +258,8 @@ class SimulatedRig:
     def advance(self, u: float) -> float:
         """Apply u (clipped to the motor's limit) for one period; return the applied torque."""
         applied = self.clip(u)
-        self.x = self.integrator.advance(self.x, applied)
+        interval = self.clock.tick()
+        self.x = self.integrator.advance(self.x, applied, interval=interval)
         self.step_index += 1
         self.applied_effort = applied
         self._set_load(self.time)
@@ -204,10 +283,12 @@ class SimulatedRig:
             if self._last_angles is None:
                 raw = np.zeros(2)  # the rig starts at rest
             else:
-                raw = np.array([angles[0] - self._last_angles[0], angles[1] - self._last_angles[1]]) / c.period
+                dt = c.period if self.clock.interval is None else self.clock.interval
+                raw = np.array([angles[0] - self._last_angles[0], angles[1] - self._last_angles[1]]) / dt
             self._last_angles = angles
             if c.velocity_filter_time > 0.0 and self.step_index > 0:
-                self._velocity += (c.period / (c.velocity_filter_time + c.period)) * (raw - self._velocity)
+                dt = c.period if self.clock.interval is None else self.clock.interval
+                self._velocity += (dt / (c.velocity_filter_time + dt)) * (raw - self._velocity)
             else:
                 self._velocity = raw
             y[1], y[3] = self._velocity
@@ -221,18 +302,18 @@ class SimulatedRig:
         """
         delay = self.config.delay_periods
         if self._sensed_index == self.step_index:
-            return self._pending[0][1].copy()
+            return self._pending[0][2].copy()
         self._sensed_index = self.step_index
         if not self._pending:
             # Before t = 0 the rig rested in its initial state.
             rest = self._sense(self.x)
             for j in range(delay, 0, -1):
-                self._pending.append((-j * self.config.period, rest.copy()))
-            self._pending.append((self.time, rest))
+                self._pending.append((-j * self.config.period, -j * self.period_ns, rest.copy()))
+            self._pending.append((self.time, self.time_ns, rest))
         else:
-            self._pending.append((self.time, self._sense(self.x)))
+            self._pending.append((self.time, self.time_ns, self._sense(self.x)))
         while len(self._pending) > delay + 1:
             self._pending.popleft()
-        stamp, value = self._pending[0]
-        self.measurement_time = stamp
+        stamp, stamp_ns, value = self._pending[0]
+        self.measurement_time, self.measurement_time_ns = stamp, stamp_ns
         return value.copy()

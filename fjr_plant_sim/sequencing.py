@@ -10,6 +10,10 @@ classes and their answers into messages (doc/interfaces.md, "The sim").
   the rig first rests ``delay_periods`` at zero effort, so the first state is
   the one measured at t = 0 (no stamp < 0) and a run of ``duration`` ends with
   the state measured at t = duration.
+- :func:`lost_state`: whether the state the rig now holds is lost on the
+  wire (``state_loss``): never the run's first or last; the caller does not
+  publish it, and in lockstep does not wait for its answer, the rig holds its
+  last command over the next interval.
 - :class:`LockstepPacer`: lockstep pacing. Start once enough readers and a
   commander are matched; advance on the command stamped like the pending
   state; resend the pending state when its command has not come within
@@ -52,10 +56,22 @@ def preroll(rig: SimulatedRig) -> int:
 
 
 def measurement_stamp_ns(rig_ns: int, rig: SimulatedRig, period_ns: int) -> int:
-    """The stamp of the state ``rig.measure()`` just gave: rig time less its delay, in whole periods."""
-    if rig.measurement_time == rig.time:
-        return rig_ns
-    return rig_ns - round((rig.time - rig.measurement_time) / rig.config.period) * period_ns
+    """The stamp of the state ``rig.measure()`` just gave: ``rig_ns`` less the rig's delay.
+
+    The delay is the rig's own, in ns: whole periods (``period_ns`` each) without jitter, the
+    sum of the true intervals with it. In lockstep ``rig_ns`` is the rig's time, so the stamp
+    is the true sampling time.
+    """
+    del period_ns  # the rig counts its periods in ns itself
+    return rig_ns - (rig.time_ns - rig.measurement_time_ns)
+
+
+def lost_state(rig: SimulatedRig, *, last_step: int) -> bool:
+    """Whether the rig's current state, after an ``advance``, is lost: drawn by the rig, never the ``last_step``-th.
+
+    The first state of a run is published before any advance, so it is never asked about.
+    """
+    return rig.state_lost and rig.step_index != last_step
 
 
 class Watchdog(enum.Enum):
