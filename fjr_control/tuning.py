@@ -6,7 +6,11 @@ file's own rig plus ``perturbations`` rigs whose true plant is the nominal
 model scaled by +-``model_error`` in I, K and M (the corners of that box, in
 a fixed order), each with ``angle_noise`` encoder counts (std) of angle noise
 (its own seed) on the file's quantisation, delay and loads; one more with a period more of
-delay. The objectives, both minimised, are the worst RMS tracking error over
+delay. Every rig gets a rig's clock and wire: ``stamp_jitter`` (a fraction of the period,
+default 5 %) and ``state_loss`` (default 1 %), each only where the file has less; one batch
+shares its clock and wire (fjr_control/batch/rig.py ``timing_key``), so with either on every
+rig of a scenario has the one seed ``TIMING_SEED`` (the same clock, wire and noise draws: common
+random numbers across the perturbed plants). The objectives, both minimised, are the worst RMS tracking error over
 all of them and the worst command chatter (total variation of u per second,
 N m/s); the constraints (each feasible when <= 0) are no divergence, no
 more than a share of clipped commands over the window (the effort stays
@@ -117,10 +121,40 @@ def gains_of(config: ControllerConfig) -> dict[str, float]:
     return {k.field: float(getattr(config, k.field)) for k in SEARCH_SPACE}
 
 
-def perturbed_rigs(scenario: Scenario, *, perturbations: int, model_error: float, angle_noise: float) -> list[Any]:
-    """The file's rig, then ``perturbations`` rigs around the nominal model (module docstring)."""
+STAMP_JITTER = 0.05  # of the period: fjr tune's default clock
+STATE_LOSS = 0.01  # fjr tune's default wire
+TIMING_SEED = 1000  # every rig of a scenario, when its clock or wire has faults
+
+
+def perturbed_rigs(
+    scenario: Scenario,
+    *,
+    perturbations: int,
+    model_error: float,
+    angle_noise: float,
+    stamp_jitter: float = 0.0,
+    state_loss: float = 0.0,
+) -> list[Any]:
+    """The file's rig, then ``perturbations`` rigs around the nominal model (module docstring).
+
+    ``stamp_jitter`` (a fraction of the period) and ``state_loss`` (a probability) on every rig,
+    where the file has less.
+    """
     if not 0.0 <= model_error < 1.0:
         raise InvalidArgumentError(f"model_error must be in [0, 1), got {model_error}")
+    if not 0.0 <= stamp_jitter <= 1.0 or not 0.0 <= state_loss < 0.99:
+        raise InvalidArgumentError(
+            f"stamp_jitter must be in [0, 1] periods and state_loss in [0, 0.99), got {stamp_jitter}, {state_loss}"
+        )
+    rigs = _perturbed(scenario, perturbations=perturbations, model_error=model_error, angle_noise=angle_noise)
+    jitter = max(scenario.rig.stamp_jitter, stamp_jitter * scenario.rig.period)
+    loss = max(scenario.rig.state_loss, state_loss)
+    if jitter > 0.0 or loss > 0.0:
+        rigs = [replace(r, stamp_jitter=jitter, state_loss=loss, seed=TIMING_SEED) for r in rigs]
+    return rigs
+
+
+def _perturbed(scenario: Scenario, *, perturbations: int, model_error: float, angle_noise: float) -> list[Any]:
     rigs = [scenario.rig]
     nominal = scenario.controller.nominal
     corners = list(itertools.product((1.0 + model_error, 1.0 - model_error), repeat=3))
@@ -143,16 +177,25 @@ def trial_members(
     perturbations: int,
     model_error: float,
     angle_noise: float = 0.25,
+    stamp_jitter: float = 0.0,
+    state_loss: float = 0.0,
 ) -> list[Member]:
     """The members one trial is scored on, scenario by scenario, in the order of ``perturbed_rigs``.
 
     ``gains``: config values by field or ROS name (``trial_values``: the gains, maybe the basis).
+    ``stamp_jitter`` (of the period), ``state_loss``: the rigs' clock and wire (``fjr tune`` passes
+    ``STAMP_JITTER`` and ``STATE_LOSS`` by default).
     """
     out = []
     for scenario in scenarios:
         controller = scenario.controller.with_values(**gains)
         for rig in perturbed_rigs(
-            scenario, perturbations=perturbations, model_error=model_error, angle_noise=angle_noise
+            scenario,
+            perturbations=perturbations,
+            model_error=model_error,
+            angle_noise=angle_noise,
+            stamp_jitter=stamp_jitter,
+            state_loss=state_loss,
         ):
             out.append(Member(controller, rig))
     return out

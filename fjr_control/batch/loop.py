@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.analysis.metrics import command_chatter, tracking_metrics
-from fjr_control.batch.rig import BatchRig, plant_substeps
+from fjr_control.batch.rig import BatchRig, plant_max_step, timing_key
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.core.basis import FourierBasis, make_basis
 from fjr_control.core.bias import bias_kernel, fourier_derivatives
@@ -101,7 +101,8 @@ def group_key(member: Member) -> tuple[Any, ...]:
         c.estimator,  # one Kalman covariance for the batch: the same model, noise settings and stamps
         r.period,
         r.max_step,
-        plant_substeps(r),  # Coulomb friction may shorten a member's sub-step
+        plant_max_step(r),  # Coulomb friction may shorten a member's sub-step
+        timing_key(r),  # the clock and wire: one batch shares one time
         r.delay_periods,
         r.velocity_source,
         r.initial_state,
@@ -347,13 +348,17 @@ def run_batch(
         for k in range(steps + 1):
             x_meas = rig.measure()
             stamp = rig.measurement_time
-            u, saturated, u_raw, yd, refused, over = controller.step(x_meas, stamp, rig.applied if k else None)
-            for reason, flags in (("implausible state", refused), ("estimates past their bounds", over)):
-                stopped = live & flags
-                for j in np.flatnonzero(stopped):
-                    failure[int(j)] = reason
-                live &= ~stopped
-            if rig.time == stamp:
+            # A lost state (the batch's shared clock and wire) is not given to the controllers:
+            # the rig holds their last commands, as run_closed_loop has it.
+            lost = 0 < k < steps and rig.state_lost
+            if not lost:
+                u, saturated, u_raw, yd, refused, over = controller.step(x_meas, stamp, rig.applied if k else None)
+                for reason, flags in (("implausible state", refused), ("estimates past their bounds", over)):
+                    stopped = live & flags
+                    for j in np.flatnonzero(stopped):
+                        failure[int(j)] = reason
+                    live &= ~stopped
+            if not lost and rig.time == stamp:
                 yd_now = yd[0]
             else:
                 yd_now = controller.reference(rig.time - (controller.start_stamp or 0.0))[0]

@@ -23,18 +23,32 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.core.errors import InvalidArgumentError
-from fjr_control.core.plant import coulomb_max_step, lawson_coefficients, lawson_substeps, substep_count
-from fjr_plant_sim.rig import RigConfig
+from fjr_control.core.plant import (
+    IntervalLadder,
+    PlantIntegrator,
+    coulomb_max_step,
+    lawson_coefficients,
+    lawson_substeps,
+    linear_part,
+    substep_count,
+)
+from fjr_plant_sim.rig import RigClock, RigConfig
 
 Array = NDArray[np.float64]
 SHARED = ("period", "max_step", "delay_periods", "velocity_source", "initial_state")
 NOISE_BLOCK = 256  # steps of noise drawn per member at a time
 
 
-def plant_substeps(config: RigConfig) -> int:
-    """The sub-steps a period of this rig's plant integrator (``PlantIntegrator``'s own count)."""
+def plant_max_step(config: RigConfig) -> float:
+    """The largest sub-step of this rig's plant integrator (``PlantIntegrator.max_step``: Coulomb may shorten it)."""
     limit = coulomb_max_step(config.plant, link_coulomb=config.link_coulomb, motor_coulomb=config.motor_coulomb)
-    return substep_count(config.period, min(config.max_step, limit))
+    return min(config.max_step, limit)
+
+
+def timing_key(config: RigConfig) -> tuple[float, float, int | None]:
+    """What fixes a rig's clock and wire (``RigClock``): one batch shares them, so its members share one time."""
+    faulty = config.stamp_jitter > 0.0 or config.state_loss > 0.0
+    return (config.stamp_jitter, config.state_loss, config.seed if faulty else None)
 
 
 class BatchRig:
@@ -53,12 +67,21 @@ class BatchRig:
         self.period = first.period
         self.delay = first.delay_periods
         self.difference = first.velocity_source == "difference"
-        # Each member's sub-step count as its own rig's integrator takes it (Coulomb friction may shorten it).
-        substeps = {plant_substeps(c) for c in configs}
-        if len(substeps) != 1:
-            raise InvalidArgumentError(f"one batch shares its plant's sub-step count, got {sorted(substeps)}")
-        self.substeps = substeps.pop()
+        # Each member's sub-step as its own rig's integrator takes it (Coulomb friction may shorten it),
+        # and its clock and wire: one batch shares them.
+        for name, key in (
+            ("plant's largest sub-step", plant_max_step),
+            ("stamp_jitter, state_loss and seed", timing_key),
+        ):
+            keys = {key(c) for c in configs}
+            if len(keys) != 1:
+                raise InvalidArgumentError(f"one batch shares its {name}, got {sorted(map(str, keys))}")
+        self.max_step = plant_max_step(first)
+        self.substeps = substep_count(self.period, self.max_step)
         self._h = self.period / self.substeps
+        self._h_ns = max(1, round(self._h * 1e9))
+        self._intervals: dict[int, list[Array]] = {}
+        self._ladder: IntervalLadder | None = None
 
         def col(values: list[float]) -> Array:
             return np.array(values, dtype=np.float64)
@@ -70,14 +93,8 @@ class BatchRig:
         self.link_inertia = col([p.link_inertia for p in plants])
         self.effort_limit = col([c.effort_limit for c in configs])
         # Each member's constants of the plant's step, as its own PlantIntegrator computes them.
-        self.coefficients = list(
-            lawson_coefficients(
-                plants,
-                self._h,
-                link_friction=[c.link_friction for c in configs],
-                motor_friction=[c.motor_friction for c in configs],
-            )
-        )
+        self._plants = plants
+        self.coefficients = self._coefficients(self._h)
         # Coulomb friction per inertia, c1 / I and c3 / J (rad/s^2); None: no member has any.
         link_coulomb = col([c.link_coulomb for c in configs])
         motor_coulomb = col([c.motor_coulomb for c in configs])
@@ -97,15 +114,47 @@ class BatchRig:
             [c.period / (c.velocity_filter_time + c.period) if c.velocity_filter_time > 0.0 else 1.0 for c in configs]
         )
         self._filtered = np.array([c.velocity_filter_time > 0.0 for c in configs])
+        self.filter_time = col([c.velocity_filter_time for c in configs])
         # Draws per step of each member's generator: 4 normals, then 2 for the angles.
         self._draws = [(4 if c.noise_std > 0.0 else 0) + (2 if c.angle_noise_counts > 0.0 else 0) for c in configs]
         self._noisy = [i for i, d in enumerate(self._draws) if d]
         self._rngs = {i: np.random.default_rng(configs[i].seed) for i in self._noisy}
         self.reset()
 
+    def _coefficients(self, h: float) -> list[Array]:
+        return list(
+            lawson_coefficients(
+                self._plants,
+                h,
+                link_friction=[c.link_friction for c in self.configs],
+                motor_friction=[c.motor_friction for c in self.configs],
+            )
+        )
+
+    def rest_coefficients(self, rest_ns: int) -> list[Array]:
+        """Each member's constants of one sub-step of ``rest_ns`` ns, as its ``PlantIntegrator`` has them."""
+        cached = self._intervals.get(rest_ns)
+        if cached is None:
+            if self._ladder is None:
+                rotor = np.array([p.rotor_inertia for p in self._plants])
+                a = linear_part(
+                    np.array([p.link_stiffness for p in self._plants]),
+                    np.array([p.motor_stiffness for p in self._plants]),
+                    rotor,
+                    np.array([c.link_friction for c in self.configs]) / self.link_inertia,
+                    np.array([c.motor_friction for c in self.configs]) / rotor,
+                )
+                self._ladder = IntervalLadder(a, rotor_inertia=rotor, h0_ns=self._h_ns)
+            if len(self._intervals) >= PlantIntegrator.INTERVAL_CACHE:
+                self._intervals.clear()
+            cached = self._intervals[rest_ns] = list(self._ladder.coefficients(rest_ns))
+        return cached
+
     def reset(self) -> None:
         self.x = np.repeat(np.array(self.configs[0].initial_state, dtype=np.float64)[:, None], self.n, axis=1)
         self.step_index = 0
+        self.clock = RigClock(self.configs[0])
+        self._times: list[float] = []  # sampling times of the delay line's samples (jittered)
         self.applied = np.zeros(self.n)
         self._pending: list[Array] = []
         self._last_angles: Array | None = None
@@ -116,12 +165,21 @@ class BatchRig:
 
     @property
     def time(self) -> float:
+        if self.clock.jittered:
+            return self.clock.time_ns * 1e-9
         return self.step_index * self.period
 
     @property
     def measurement_time(self) -> float:
-        """Rig time of the sample ``measure`` returns: ``delay`` periods before ``time``."""
+        """Rig time of the sample ``measure`` returns: ``delay`` periods (jittered: samples) before ``time``."""
+        if self.clock.jittered:
+            return self._times[0]
         return (self.step_index - self.delay) * self.period
+
+    @property
+    def state_lost(self) -> bool:
+        """Whether the current state is lost on the wire (the batch's shared ``RigClock``)."""
+        return self.clock.lost
 
     def _set_load(self, t: float) -> None:
         factor = np.where((self.step_factor != 1.0) & (t >= self.step_time), self.step_factor, 1.0)
@@ -165,10 +223,15 @@ class BatchRig:
             if self._last_angles is None:
                 raw = np.zeros((2, self.n))
             else:
-                raw = (angles - self._last_angles) / self.period
+                raw = (angles - self._last_angles) / (
+                    self.period if self.clock.interval is None else self.clock.interval
+                )
             self._last_angles = angles
             if self.step_index > 0:
-                filtered = self._velocity + self.filter_gain * (raw - self._velocity)
+                dt = self.clock.interval
+                # Jittered: the single rig's gain over the true interval, dt / (tau + dt).
+                gain = self.filter_gain if dt is None else dt / (self.filter_time + dt)
+                filtered = self._velocity + gain * (raw - self._velocity)
                 self._velocity = np.where(self._filtered, filtered, raw)
             else:
                 self._velocity = raw
@@ -180,10 +243,13 @@ class BatchRig:
         if not self._pending:
             rest = self._sense(0)
             self._pending = [rest.copy() for _ in range(self.delay)] + [rest]
+            self._times = [-j * self.period for j in range(self.delay, 0, -1)] + [self.time]
         else:
             self._pending.append(self._sense(self.step_index))
+            self._times.append(self.time)
         while len(self._pending) > self.delay + 1:
             self._pending.pop(0)
+            self._times.pop(0)
         return self._pending[0].copy()
 
     def advance(self, u: Array) -> Array:
@@ -192,19 +258,30 @@ class BatchRig:
         ``PlantIntegrator.advance`` on every member at once: the same ``lawson_substeps`` on (N,) arrays.
         """
         applied = np.minimum(np.maximum(u, -self.effort_limit), self.effort_limit)
-        x1, x2, x3, x4 = lawson_substeps(
-            self.x[0],
-            self.x[1],
-            self.x[2],
-            self.x[3],
-            torque=applied,
-            minus_a=-self.gravity_term,
-            coefficients=self.coefficients,
-            substeps=self.substeps,
-            sin=np.sin,
-            link_coulomb=self.coulomb[0],
-            motor_coulomb=self.coulomb[1],
-        )
+        interval = self.clock.tick()
+        if interval is None:
+            pieces = [(self.substeps, self.coefficients)]
+        else:
+            # As PlantIntegrator.advance: whole sub-steps of the period's, then one of the rest.
+            m, rest = divmod(round(interval * 1e9), self._h_ns)
+            pieces = [(m, self.coefficients)] if m else []
+            if rest:
+                pieces.append((1, self.rest_coefficients(rest)))
+        x1, x2, x3, x4 = self.x[0], self.x[1], self.x[2], self.x[3]
+        for substeps, coefficients in pieces:
+            x1, x2, x3, x4 = lawson_substeps(
+                x1,
+                x2,
+                x3,
+                x4,
+                torque=applied,
+                minus_a=-self.gravity_term,
+                coefficients=coefficients,
+                substeps=substeps,
+                sin=np.sin,
+                link_coulomb=self.coulomb[0],
+                motor_coulomb=self.coulomb[1],
+            )
         self.x = np.array([x1, x2, x3, x4])
         self.step_index += 1
         self.applied = applied

@@ -2,7 +2,8 @@
 
     fjr tune SCENARIO... [--budget N] [--batch B] [--output FILE.yaml] [--report DIR]
                          [--scheduler ADDRESS] [--storage URL] [--study NAME] [--seed S]
-                         [--perturbations K] [--model-error F] [--max-chatter C] [--max-clipped P]
+                         [--perturbations K] [--model-error F] [--stamp-jitter F] [--state-loss P]
+                         [--max-chatter C] [--max-clipped P]
                          [--duration S] [--window S] [--basis COUNT@PERIOD ...]
                          [--params-file FILE.yaml ...]
 
@@ -18,6 +19,8 @@ puts a file's ``fjr_controller`` values on top of every scenario's, in order,
 as ``ros2 run ... --params-file`` would (e.g. a state estimator for all). The study lives
 in ``--storage`` (default: DIR/study.db with --report, else in memory): run
 the same command again and it resumes, up to ``--budget`` trials in all.
+Every rig runs on a rig's clock and wire: ``--stamp-jitter`` (of the period, default
+0.05) and ``--state-loss`` (default 0.01); 0 and 0 give the simulator's exact clock.
 
 ``--report DIR`` writes trials.csv (one row per trial in trial order),
 pareto.png (worst RMS error against worst chatter, the Pareto front of the
@@ -45,6 +48,8 @@ from fjr_control.scenario import Scenario, from_params, load_scenario
 from fjr_control.tuning import (
     BASIS,
     SEARCH_SPACE,
+    STAMP_JITTER,
+    STATE_LOSS,
     Basis,
     basis_candidates,
     basis_of,
@@ -100,6 +105,8 @@ def tune(
     perturbations: int = 4,
     model_error: float = 0.3,
     angle_noise: float = 0.25,
+    stamp_jitter: float = STAMP_JITTER,
+    state_loss: float = STATE_LOSS,
     max_chatter: float = math.inf,
     max_clipped: float = 0.1,
     duration: float = 8.0,
@@ -129,7 +136,13 @@ def tune(
             m
             for g in gains
             for m in trial_members(
-                g, scenarios, perturbations=perturbations, model_error=model_error, angle_noise=angle_noise
+                g,
+                scenarios,
+                perturbations=perturbations,
+                model_error=model_error,
+                angle_noise=angle_noise,
+                stamp_jitter=stamp_jitter,
+                state_loss=state_loss,
             )
         ]
         results = evaluate(members, duration=duration, window=window, scheduler=scheduler)
@@ -288,6 +301,8 @@ def _tune(args: argparse.Namespace) -> int:
         perturbations=args.perturbations,
         model_error=args.model_error,
         angle_noise=args.angle_noise,
+        stamp_jitter=args.stamp_jitter,
+        state_loss=args.state_loss,
         max_chatter=args.max_chatter,
         max_clipped=args.max_clipped,
         duration=args.duration,
@@ -331,6 +346,18 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     sub.add_argument("--max-chatter", type=float, default=math.inf, help="bound on the chatter, N m/s (default none)")
     sub.add_argument(
         "--angle-noise", type=float, default=0.25, help="encoder noise of the perturbed rigs, counts std (default 0.25)"
+    )
+    sub.add_argument(
+        "--stamp-jitter",
+        type=float,
+        default=STAMP_JITTER,
+        help=f"std of the rigs' sampling intervals, a fraction of the period (default {STAMP_JITTER:g})",
+    )
+    sub.add_argument(
+        "--state-loss",
+        type=float,
+        default=STATE_LOSS,
+        help=f"probability that a rig's state is lost (default {STATE_LOSS:g})",
     )
     sub.add_argument(
         "--max-clipped", type=float, default=0.1, help="largest share of clipped steps in the window (default 0.1)"

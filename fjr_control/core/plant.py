@@ -183,28 +183,45 @@ def step_coefficients(
     unpacks).
     """
     a = linear_part(link_stiffness, motor_stiffness, rotor_inertia, d_1, d_3)
-    n = a.shape[0]
     half = transition(a, 0.5 * h, rotor_inertia=rotor_inertia)
     full = transition(a, h, rotor_inertia=rotor_inertia)
+    return coefficient_rows(half, full, h)
+
+
+def _row_layout() -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Where each row of ``step_coefficients`` comes from: an entry of [E, F, 1] (flat) and its factor."""
+
+    def half(i: int, j: int) -> int:
+        return 5 * i + j
+
+    def full(i: int, j: int) -> int:
+        return 25 + 5 * i + j
+
+    one = 50
+    unit, sixth, third, halved, whole = range(5)  # factors 1, h/6, h/3, h/2, h
     pairs = ((0, 3), (1, 1), (1, 3), (3, 1), (3, 3))
-    return np.concatenate(
-        [
-            half[:, 0, :].T,
-            full[:, :4, :].reshape(n, 20).T,
-            ((h / 6.0) * full[:, :4, 1]).T,
-            ((h / 3.0) * half[:, :4, 1]).T,
-            (0.5 * h * half[:, 0, 1])[None, :],
-            (h * half[:, 0, 1])[None, :],
-            np.full((1, n), h / 6.0),
-            half[:, 1, :].T,
-            half[:, 3, :].T,
-            np.stack([0.5 * h * half[:, i, j] for i, j in pairs]),
-            np.full((1, n), 0.5 * h),
-            np.stack([h * half[:, i, j] for i, j in pairs]),
-            ((h / 6.0) * full[:, :4, 3]).T,
-            ((h / 3.0) * half[:, :4, 3]).T,
-        ]
-    )
+    rows: list[tuple[int, int]] = [(half(0, j), unit) for j in range(5)]
+    rows += [(full(i, j), unit) for i in range(4) for j in range(5)]
+    rows += [(full(i, 1), sixth) for i in range(4)] + [(half(i, 1), third) for i in range(4)]
+    rows += [(half(0, 1), halved), (half(0, 1), whole), (one, sixth)]
+    rows += [(half(1, j), unit) for j in range(5)] + [(half(3, j), unit) for j in range(5)]
+    rows += [(half(i, j), halved) for i, j in pairs] + [(one, halved)]
+    rows += [(half(i, j), whole) for i, j in pairs]
+    rows += [(full(i, 3), sixth) for i in range(4)] + [(half(i, 3), third) for i in range(4)]
+    source, factor = zip(*rows, strict=True)
+    return np.array(source, dtype=np.intp), np.array(factor, dtype=np.intp)
+
+
+_ROW_SOURCE, _ROW_FACTOR = _row_layout()
+
+
+def coefficient_rows(half: Matrix, full: Matrix, h: float) -> Matrix:
+    """``step_coefficients``' rows from E = e^{Ã h/2} and F = e^{Ã h}, (N, 5, 5) each: entry times factor."""
+    n = half.shape[0]
+    entries = np.concatenate([half.reshape(n, 25), full.reshape(n, 25), np.ones((n, 1))], axis=1)
+    factors = np.array([1.0, h / 6.0, h / 3.0, 0.5 * h, h])[_ROW_FACTOR]
+    result: Matrix = (entries[:, _ROW_SOURCE] * factors).T
+    return np.ascontiguousarray(result)
 
 
 # Rows of ``step_coefficients``: the gravity term's, then the Coulomb terms'.
@@ -391,6 +408,29 @@ def substep_count(period: float, max_step: float) -> int:
     return max(1, math.ceil(ratio - 1e-9))
 
 
+class IntervalLadder:
+    r"""The constants of one sub-step of any whole-ns length r below a sub-step h0, by products.
+
+    A jittered rig's interval (whole ns) is ``m`` sub-steps of the period's own h0 and one of
+    the rest r = interval - m h0 < h0. :math:`e^{\tilde A r/2} = \prod_j e^{\tilde A 2^j\,\mathrm{ns}/2}`
+    over the set bits j of r in ns (one exponential per bit, computed once per plant; a product
+    per interval), :math:`e^{\tilde A r}` its square: a few 5 x 5 products an interval instead of
+    two exponentials (the exponential costs ~30 products). ``a`` (N, 5, 5): ``linear_part``.
+    """
+
+    def __init__(self, a: Matrix, *, rotor_inertia: Array, h0_ns: int) -> None:
+        self.pieces = [transition(a, 0.5e-9 * (1 << j), rotor_inertia=rotor_inertia) for j in range(h0_ns.bit_length())]
+
+    def coefficients(self, rest_ns: int) -> Matrix:
+        """``step_coefficients`` of one sub-step of ``rest_ns`` ns (0 < rest_ns < 2^len(pieces)), (65, N)."""
+        half: Matrix | None = None
+        for j, piece in enumerate(self.pieces):
+            if rest_ns >> j & 1:
+                half = piece if half is None else np.matmul(half, piece)
+        assert half is not None, "rest_ns must be > 0"
+        return coefficient_rows(half, np.matmul(half, half), rest_ns * 1e-9)
+
+
 class PlantIntegrator:
     """Advances eq. (5) by one control period under a zero-order-hold torque.
 
@@ -408,8 +448,9 @@ class PlantIntegrator:
     sub-steps; against a 6.25 us RK4 it is 1.2e-10 rad off, the 25 us RK4 1.4e-10.
 
     ``advance(x, u, interval=...)`` integrates over another interval than the
-    period (a jittered rig's true sampling interval), its sub-steps counted the
-    same way; the coefficients of the last ``INTERVAL_CACHE`` intervals are kept.
+    period (a jittered rig's true sampling interval, whole ns): as many of the
+    period's own sub-steps as fit, then one of the rest (``IntervalLadder``);
+    the constants of the last ``INTERVAL_CACHE`` rests are kept.
     """
 
     INTERVAL_CACHE = 4096
@@ -441,8 +482,10 @@ class PlantIntegrator:
             substeps = substep_count(self.period, self.max_step)
         self.substeps = positive_int("substeps", substeps)
         self._h = self.period / self.substeps
+        self._h_ns = max(1, round(self._h * 1e9))  # a jittered interval is whole sub-steps of this and a rest
         self._linear: tuple[float, float, float] | None = None
-        self._intervals: dict[float, tuple[int, tuple[float, ...]]] = {}
+        self._intervals: dict[int, tuple[float, ...]] = {}
+        self._ladder: IntervalLadder | None = None
         self._coulomb: tuple[float | None, float | None] = (None, None)
         self.params = params
 
@@ -457,6 +500,7 @@ class PlantIntegrator:
         if linear != self._linear:
             self.coefficients: tuple[float, ...] = self._coefficients(params, self._h)
             self._intervals.clear()
+            self._ladder = None
             self._linear = linear
             if self.link_coulomb or self.motor_coulomb:
                 self._coulomb = (self.link_coulomb / params.link_inertia, self.motor_coulomb / params.rotor_inertia)
@@ -468,39 +512,54 @@ class PlantIntegrator:
         )
         return tuple(column[:, 0].tolist())
 
-    def interval_coefficients(self, interval: float) -> tuple[int, tuple[float, ...]]:
-        """(sub-steps, coefficients) of one ``interval`` (s): the period's, or computed once and kept."""
-        if interval == self.period:
-            return self.substeps, self.coefficients
-        cached = self._intervals.get(interval)
+    def rest_coefficients(self, rest_ns: int) -> tuple[float, ...]:
+        """The constants of one sub-step of ``rest_ns`` ns (shorter than the period's sub-step), kept."""
+        cached = self._intervals.get(rest_ns)
         if cached is None:
-            substeps = substep_count(interval, self.max_step)
+            if self._ladder is None:
+                p = self._params
+                a = linear_part(
+                    np.array([p.link_stiffness]),
+                    np.array([p.motor_stiffness]),
+                    np.array([p.rotor_inertia]),
+                    np.array([self.link_friction / p.link_inertia]),
+                    np.array([self.motor_friction / p.rotor_inertia]),
+                )
+                self._ladder = IntervalLadder(a, rotor_inertia=np.array([p.rotor_inertia]), h0_ns=self._h_ns)
             if len(self._intervals) >= self.INTERVAL_CACHE:
                 self._intervals.clear()
-            cached = self._intervals[interval] = (substeps, self._coefficients(self._params, interval / substeps))
+            cached = self._intervals[rest_ns] = tuple(self._ladder.coefficients(rest_ns)[:, 0].tolist())
         return cached
 
     def advance(self, x: Vector, u: float, *, interval: float | None = None) -> Vector:
-        """Return x after one period (or ``interval`` s) with torque u (N m) held over it."""
+        """Return x after one period (or ``interval`` s, whole ns) with torque u (N m) held over it.
+
+        An ``interval`` is m sub-steps of the period's own h0 and one of the rest (``IntervalLadder``).
+        """
         x1, x2, x3, x4 = finite_vector("x", x, 4).tolist()
-        if interval is None:
-            substeps, coefficients = self.substeps, self.coefficients
-        else:
-            substeps, coefficients = self.interval_coefficients(positive("interval", interval))
+        torque = finite_scalar("u", u)
         link_coulomb, motor_coulomb = self._coulomb
-        x1, x2, x3, x4 = lawson_substeps(
-            x1,
-            x2,
-            x3,
-            x4,
-            torque=finite_scalar("u", u),
-            minus_a=-self._params.gravity_term,
-            coefficients=coefficients,
-            substeps=substeps,
-            sin=math.sin,
-            link_coulomb=link_coulomb,
-            motor_coulomb=motor_coulomb,
-        )
+        if interval is None:
+            pieces = [(self.substeps, self.coefficients)]
+        else:
+            m, rest = divmod(round(positive("interval", interval) * 1e9), self._h_ns)
+            pieces = [(m, self.coefficients)] if m else []
+            if rest:
+                pieces.append((1, self.rest_coefficients(rest)))
+        for substeps, coefficients in pieces:
+            x1, x2, x3, x4 = lawson_substeps(
+                x1,
+                x2,
+                x3,
+                x4,
+                torque=torque,
+                minus_a=-self._params.gravity_term,
+                coefficients=coefficients,
+                substeps=substeps,
+                sin=math.sin,
+                link_coulomb=link_coulomb,
+                motor_coulomb=motor_coulomb,
+            )
         if not (math.isfinite(x1) and math.isfinite(x2) and math.isfinite(x3) and math.isfinite(x4)):
             # Only reachable with absurd torques; the caller must not apply it.
             raise FloatingPointError("plant state left the finite numbers")

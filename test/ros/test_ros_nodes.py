@@ -374,3 +374,54 @@ def test_lockstep_sim_waits_for_the_command_with_the_pending_stamp(launcher, pro
     send(0.0, stamp_ns_=2_000_000)  # answers the state at duration: the run ends
     assert sim.wait(30.0) == 0
     assert '"stale": 1' in sim.output and '"ignored": 2' in sim.output and '"commands": 3' in sim.output
+
+
+def test_lockstep_with_a_rigs_clock_wire_and_friction_is_the_offline_loop(launcher, probe):
+    """Jittered intervals, lost states and Coulomb friction (seeded): the lockstep nodes and the offline
+    loop run the same closed loop. A lost state is not published (the truth is) and not answered."""
+    from dataclasses import replace
+
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from fjr_control.closed_loop import run_closed_loop
+    from fjr_control.scenario import load_scenario
+
+    faults = {"stamp_jitter": 5.0e-6, "state_loss": 0.05, "motor_coulomb": 0.01, "noise_std": 1.0e-4, "seed": 3}
+    states = probe.record(JOINT_STATES, JointState)
+    truth = probe.record(GROUND_TRUTH, Float64MultiArray)
+    sim = launcher.start(
+        "fjr_plant_sim",
+        "--ros-args",
+        "--params-file",
+        PAPER,
+        "-p",
+        "duration:=0.05",
+        "-p",
+        "start_subscribers:=2",
+        *(arg for name, value in faults.items() for arg in ("-p", f"{name}:={value}")),
+    )
+    probe.spin_until(
+        lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[-2:]), timeout=30.0, what="sim writers"
+    )
+    launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER)
+    probe.spin_until(lambda: not sim.running(), timeout=60.0, what="a short lockstep run")
+    assert sim.wait(5.0) == 0, sim.output
+    counts = json.loads(re.findall(r"\{.*\}", sim.output)[-1])
+    scenario = load_scenario(PAPER)
+    rig = replace(scenario.rig, **faults)
+    offline = run_closed_loop(scenario.controller, rig, duration=0.05)
+    t_ns = np.round(offline.series["t"] * 1e9).astype(np.int64)
+    probe.spin_until(lambda: truth and truth_ns(truth[-1]) == int(t_ns[-1]), timeout=30.0, what="the last ground truth")
+    stamps = {stamp_ns(m) for m in states}
+    published = np.array([int(t) in stamps for t in t_ns])
+    assert counts["lost"] == len(t_ns) - published.sum() > 5  # lost states, not waited for
+    intervals = np.diff(t_ns)
+    assert intervals.std() > 2e3 and np.all(np.abs(intervals - 100_000) <= 50_000)  # jittered, clipped
+    row = {int(t): k for k, t in enumerate(t_ns)}
+    rows = [record(m) for m in truth]
+    assert len(rows) >= 250 and all(truth_ns(m) in row for m in truth)
+    index = [row[truth_ns(m)] for m in truth]
+    true_x = np.array([[r["x1"], r["x2"], r["x3"], r["x4"]] for r in rows])
+    expected = np.column_stack([offline.series[name][index] for name in ("x1", "x2", "x3", "x4")])
+    assert np.allclose(true_x, expected, rtol=1e-9, atol=1e-12), np.max(np.abs(true_x - expected))

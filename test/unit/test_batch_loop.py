@@ -137,3 +137,43 @@ def test_the_estimator_settings_split_the_batches_and_each_is_its_own_run():
         assert result.u_total_variation_rate == pytest.approx(alone.u_total_variation_rate, rel=1e-9)
     # The estimator's noise setting reaches the batch: the two estimates differ.
     assert results[0].rms_error != results[1].rms_error
+
+
+def faulty(members, *, seed=9):
+    """The same members on a rig's clock and wire (one batch shares them: the seed too) with Coulomb friction."""
+    return [
+        Member(
+            m.controller,
+            replace(m.rig, seed=seed, stamp_jitter=50e-6, state_loss=0.05, motor_coulomb=0.02 + 0.005 * (i % 3)),
+        )
+        for i, m in enumerate(members)
+    ]
+
+
+@pytest.mark.parametrize("members", [rig_members, kalman_members], ids=["law", "kalman"])
+def test_each_member_of_a_jittered_lossy_batch_with_coulomb_friction_is_its_own_offline_run(members):
+    batch_members = faulty(members())
+    assert len({group_key(m) for m in batch_members}) == 1
+    # The Kalman members' per-interval models carry round-off through 1200 jittered steps: measured
+    # 1.06e-12 N m apart at the last step (the law members stay within 1e-12).
+    tolerance = 1e-12 if members is rig_members else 5e-12
+    results = run_batch(batch_members, duration=DURATION, window=0.5, record=True)
+    for member, result in zip(batch_members, results, strict=True):
+        single = run_closed_loop(member.controller, member.rig, duration=DURATION).series
+        assert result.series is not None and not result.diverged
+        for name in ("t", "u", "u_raw", "e"):
+            np.testing.assert_allclose(result.series[name], single[name], rtol=0, atol=tolerance, err_msg=name)
+    t = results[0].series["t"]
+    assert np.std(np.diff(t)) > 3e-5  # the shared clock jittered
+    u = results[0].series["u"]
+    assert np.sum(u[1:] == u[:-1]) > 20  # lost states held the last command
+
+
+def test_the_clock_and_wire_split_the_batches():
+    one = Member(BASE.controller, replace(BASE.rig, stamp_jitter=50e-6, seed=1))
+    assert group_key(one) != group_key(Member(BASE.controller, replace(one.rig, seed=2)))
+    assert group_key(Member(BASE.controller, replace(BASE.rig, seed=1))) == group_key(
+        Member(BASE.controller, replace(BASE.rig, seed=2))
+    )  # without faults the seed is the noise's only
+    with pytest.raises(InvalidArgumentError, match="stamp_jitter"):
+        BatchRig([one.rig, replace(one.rig, seed=2)])

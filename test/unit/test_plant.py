@@ -355,15 +355,15 @@ def test_zero_coulomb_arrays_take_the_gravity_path_numbers():
 
 
 @pytest.mark.parametrize("coulomb", [(0.0, 0.0), (0.0, 0.03)])
-def test_an_interval_other_than_the_period_is_integrated_as_a_rig_of_that_period(coulomb):
-    # A jittered rig advances over its true interval: the same as an integrator built for it.
+def test_an_interval_other_than_the_period_is_integrated_over_that_interval(coulomb):
+    # A jittered rig advances over its true interval (whole ns): the period's sub-steps and one of the
+    # rest, against eq. (5) written out and a classical RK4 at ~2.5 us over the same interval.
     integrator = PlantIntegrator(PARAMS, period=1e-3, link_coulomb=coulomb[0], motor_coulomb=coulomb[1])
-    for interval in (0.6e-3, 1.04e-3, 1.3e-3):
-        own = PlantIntegrator(PARAMS, period=interval, link_coulomb=coulomb[0], motor_coulomb=coulomb[1])
-        x, y = X0.copy(), X0.copy()
-        for _ in range(20):
-            x = integrator.advance(x, 0.1, interval=interval)
-            y = own.advance(y, 0.1)
-        np.testing.assert_allclose(x, y, rtol=1e-13, atol=1e-13)
-        assert own.substeps == math.ceil(interval / 2.5e-4 - 1e-9)
+    for interval in (0.6e-3, 1.000001e-3, 1.043217e-3, 1.3e-3):
+        x, q = X0.copy(), tuple(float(v) for v in X0)
+        for k in range(20):
+            u = 0.2 * math.sin(0.3 * k)
+            x = integrator.advance(x, u, interval=interval)
+            q = independent_rk4_period(q, u, interval, round(interval / 2.5e-6), PARAMS, coulomb=coulomb)
+        assert max(abs(x[0] - q[0]), abs(x[2] - q[2])) < 1e-9, (interval, x, q)
     assert np.max(np.abs(integrator.advance(X0, 0.1, interval=1.3e-3) - integrator.advance(X0, 0.1))) > 1e-5

@@ -202,3 +202,23 @@ def test_the_rig_files_carry_the_tuned_setting_and_the_fixtures_their_old_contro
         sections.append(ours)
     assert all(section == sections[0] for section in sections)
     assert "fjr tune" in (config / "rig_1khz.yaml").read_text()
+
+
+def test_fjr_tune_scores_on_a_rigs_clock_and_wire_in_one_batch():
+    from fjr_control.batch.loop import group_key
+    from fjr_control.tuning import STAMP_JITTER, STATE_LOSS, trial_members
+
+    scenario = load_scenario(RIG)
+    rigs = perturbed_rigs(
+        scenario, perturbations=4, model_error=0.3, angle_noise=0.5, stamp_jitter=STAMP_JITTER, state_loss=STATE_LOSS
+    )
+    assert (STAMP_JITTER, STATE_LOSS) == (0.05, 0.01)
+    assert all(r.stamp_jitter == 0.05 * scenario.rig.period and r.state_loss == 0.01 for r in rigs)
+    assert len({r.seed for r in rigs}) == 1  # one clock and wire: one batch
+    assert rigs[1].plant != rigs[2].plant and rigs[4].delay_periods == scenario.rig.delay_periods + 1
+    members = trial_members(
+        {}, [scenario], perturbations=4, model_error=0.3, stamp_jitter=STAMP_JITTER, state_loss=STATE_LOSS
+    )
+    assert len({group_key(m) for m in members if m.rig.delay_periods == scenario.rig.delay_periods}) == 1
+    # Without them, today's rigs.
+    assert perturbed_rigs(scenario, perturbations=4, model_error=0.3, angle_noise=0.5)[0] == scenario.rig
