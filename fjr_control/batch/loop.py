@@ -49,6 +49,7 @@ from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.estimator import StateEstimator, estimate_kernel
 from fjr_control.core.law import LawGains, frozen_by_saturation, law_kernel
 from fjr_control.core.reference import SineReference, smooth_start_blend
+from fjr_control.core.safety import squared_ratio, within
 from fjr_control.core.validation import positive
 from fjr_plant_sim.rig import RigConfig
 
@@ -174,11 +175,10 @@ class _BatchController:
         self.position_limit = np.array([v.position_limit for v in env])
         self.velocity_limit = np.array([v.velocity_limit for v in env])
         self.deflection_limit = np.array([v.deflection_limit for v in env])
-        root = math.sqrt(self.basis.period)
-        self.f_norm = np.array([b.f_rms for b in est]) * root
-        self.m_norm = np.array([b.m_rms for b in est]) * root
+        self.f_rms = np.array([b.f_rms for b in est])
+        self.m_rms = np.array([b.m_rms for b in est])
         self.integral_bound = np.array([b.integral_term for b in est])
-        self.bias_norm = np.array([b.bias_rms for b in est]) * root
+        self.bias_rms = np.array([b.bias_rms for b in est])
         self.xi_bound = np.array([b.observer_velocity for b in est])
         self.lambda4 = np.array([c.lambda_**4 for c in configs])
         self.start_stamp: float | None = None
@@ -298,15 +298,18 @@ class _BatchController:
             u_prev=u_prev,
             adapt=True,
         )
-        over = (
-            (np.sqrt(np.einsum("ij,ij->i", k.w_f, k.w_f)) > self.f_norm)
-            | (np.sqrt(np.einsum("ij,ij->i", k.w_m, k.w_m)) > self.m_norm)
-            | (np.abs(self.lambda4 * k.integral_e) > self.integral_bound)
+        # The bounds decided as EstimateBounds.past decides them (core/safety.py), per member.
+        period = self.basis.period
+        over = ~(
+            within(squared_ratio(np.einsum("ij,ij->i", k.w_f, k.w_f), bound=self.f_rms, period=period))
+            & within(squared_ratio(np.einsum("ij,ij->i", k.w_m, k.w_m), bound=self.m_rms, period=period))
+            & within(np.abs(self.lambda4 * k.integral_e) / self.integral_bound)
         )
         if self.fourier:
             assert bias_on is not None
-            over |= bias_on & (
-                (np.sqrt(np.einsum("ij,ij->i", bias.w, bias.w)) > self.bias_norm) | (np.abs(bias.xi) > self.xi_bound)
+            over |= bias_on & ~(
+                within(squared_ratio(np.einsum("ij,ij->i", bias.w, bias.w), bound=self.bias_rms, period=period))
+                & within(np.abs(bias.xi) / self.xi_bound)
             )
             self.w_3, self.xi, self.rate = bias.w, bias.xi, bias.rate
         self.w_f, self.w_m, self.integral_e = k.w_f, k.w_m, k.integral_e

@@ -56,8 +56,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-
-import numpy as np
+from typing import Any
 
 from fjr_control.core.errors import EstimateBoundError, ImplausibleStateError, InvalidArgumentError
 from fjr_control.core.plant import PlantParameters, Vector
@@ -130,7 +129,26 @@ class SafetyEnvelope:
                 raise ImplausibleStateError(f"{name} = {value:.6g} is outside the plausible +-{limit:.6g}")
 
 
-_SURE_INSIDE = 0.998  # (0.999)^2 rounded down: squared ratios below it are below 1 whatever the rounding
+def squared_ratio(squared_norm: Any, *, bound: Any, period: float) -> Any:
+    r"""The measure a vector estimate's bound is decided on (floats or arrays alike).
+
+    .. math::
+
+        q = \frac{w^T w}{\bar w^2\, T} = \Big(\frac{\|w\| / \sqrt T}{\bar w}\Big)^2,
+
+    ``squared_norm`` :math:`w^T w`, ``bound`` :math:`\bar w` (the RMS bound), ``period`` T (s).
+    The estimate is within its bound when ``within(q)``.
+    """
+    return squared_norm / (bound * bound * period)
+
+
+def within(measure: Any) -> Any:
+    """The one boundary test of every estimate bound: a measure at most 1 (NaN is not).
+
+    The measure is ``squared_ratio`` for a vector, |v| over its bound for a scalar; floats or
+    arrays alike.
+    """
+    return measure <= 1.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -166,6 +184,32 @@ class EstimateBounds:
             observer_velocity=ESTIMATE_MARGIN * envelope.velocity_limit,
         )
 
+    def measures(
+        self,
+        *,
+        w_f: Vector,
+        w_m: Vector,
+        integral_term: float,
+        period: float,
+        w_3: Vector | None = None,
+        xi: float | None = None,
+    ) -> dict[str, float]:
+        """Each quantity's measure, ``within`` its bound when <= 1.
+
+        ``squared_ratio`` for the vectors, |v| over the bound for the scalars; ``past`` (so
+        ``check``) and ``ratios`` both read these.
+        """
+        values = {
+            "w_f": float(squared_ratio(float(w_f @ w_f), bound=self.f_rms, period=period)),
+            "w_m": float(squared_ratio(float(w_m @ w_m), bound=self.m_rms, period=period)),
+            "integral": abs(integral_term) / self.integral_term,
+        }
+        if w_3 is not None:
+            values["w_3"] = float(squared_ratio(float(w_3 @ w_3), bound=self.bias_rms, period=period))
+        if xi is not None:
+            values["xi"] = abs(xi) / self.observer_velocity
+        return values
+
     def ratios(
         self,
         *,
@@ -176,18 +220,28 @@ class EstimateBounds:
         w_3: Vector | None = None,
         xi: float | None = None,
     ) -> dict[str, float]:
-        """Each learnt quantity over its bound (NaN for a non-finite one): > 1 means out of bounds."""
-        root = math.sqrt(period)
-        values = {
-            "w_f": float(np.linalg.norm(w_f)) / root / self.f_rms,
-            "w_m": float(np.linalg.norm(w_m)) / root / self.m_rms,
-            "integral": abs(integral_term) / self.integral_term,
-        }
-        if w_3 is not None:
-            values["w_3"] = float(np.linalg.norm(w_3)) / root / self.bias_rms
-        if xi is not None:
-            values["xi"] = abs(xi) / self.observer_velocity
-        return {k: (v if math.isfinite(v) else math.nan) for k, v in values.items()}
+        """Each learnt quantity over its bound (NaN for a non-finite one), for reports.
+
+        Decide with ``past``, not with these: a ratio is the square root of a ``measures`` value,
+        and a measure a rounding past 1 can have a ratio of exactly 1.
+        """
+        values = self.measures(w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi)
+        out = {k: (math.sqrt(v) if k in _SQUARED else v) for k, v in values.items()}
+        return {k: (v if math.isfinite(v) else math.nan) for k, v in out.items()}
+
+    def past(
+        self,
+        *,
+        w_f: Vector,
+        w_m: Vector,
+        integral_term: float,
+        period: float,
+        w_3: Vector | None = None,
+        xi: float | None = None,
+    ) -> list[str]:
+        """The names of the quantities not ``within`` their bounds (empty: the step may go on)."""
+        values = self.measures(w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi)
+        return [k for k, v in values.items() if not within(v)]
 
     def check(
         self,
@@ -199,25 +253,16 @@ class EstimateBounds:
         w_3: Vector | None = None,
         xi: float | None = None,
     ) -> None:
-        """Raise EstimateBoundError naming each quantity of ``ratios(...)`` past (or not within) 1.
-
-        Every step calls this: a state well inside every bound (each ratio below 0.999, compared
-        squared, without a square root or a dict) passes at once; anything else, NaN included,
-        takes the exact ``ratios`` test.
-        """
-        inside = _SURE_INSIDE * period
-        if (
-            float(w_f @ w_f) < inside * self.f_rms * self.f_rms
-            and float(w_m @ w_m) < inside * self.m_rms * self.m_rms
-            and abs(integral_term) < _SURE_INSIDE * self.integral_term
-            and (w_3 is None or float(w_3 @ w_3) < inside * self.bias_rms * self.bias_rms)
-            and (xi is None or abs(xi) < _SURE_INSIDE * self.observer_velocity)
-        ):
-            return
-        ratios = self.ratios(w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi)
-        over = [f"{k} at {v:.3g} of its bound" for k, v in ratios.items() if not v <= 1.0]
+        """Raise EstimateBoundError naming each quantity that ``past`` names, with its ratio."""
+        over = self.past(w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi)
         if over:
-            raise EstimateBoundError("estimates out of bounds: " + ", ".join(over))
+            ratios = self.ratios(w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi)
+            raise EstimateBoundError(
+                "estimates out of bounds: " + ", ".join(f"{k} at {ratios[k]:.3g} of its bound" for k in over)
+            )
+
+
+_SQUARED = frozenset({"w_f", "w_m", "w_3"})  # the measures that are squared ratios
 
 
 class ImplausibleRun:

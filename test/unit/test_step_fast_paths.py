@@ -1,8 +1,8 @@
-"""The step's fast paths give exactly what the full checks give (issue 12).
+"""The step's fast paths give exactly what the full checks give.
 
 - check_state's array is read-only and step() reuses its z and f: the step is bit for bit the
   step on an unchecked copy of the same state, and a config applied in between is not bypassed.
-- EstimateBounds.check's quick pass agrees with the exact ratios test on both sides of every bound.
+- EstimateBounds.check, its past and the batch's array test decide each bound as one (safety.within).
 """
 
 import math
@@ -12,7 +12,7 @@ import pytest
 
 from fjr_control.core import ControllerConfig, FlexibleJointController
 from fjr_control.core.errors import EstimateBoundError, ImplausibleStateError
-from fjr_control.core.safety import EstimateBounds
+from fjr_control.core.safety import EstimateBounds, squared_ratio, within
 
 
 def outputs(controller, states, *, checked):
@@ -53,9 +53,8 @@ def bounds():
     return EstimateBounds(f_rms=3.0, m_rms=2.0, integral_term=0.5, bias_rms=7.0, observer_velocity=11.0)
 
 
-@pytest.mark.parametrize("which", ["w_f", "w_m", "integral", "w_3", "xi"])
-@pytest.mark.parametrize("ratio", [0.0, 0.5, 0.9985, 0.9995, 0.999999, 1.0, 1.000001, 1.5, math.inf, math.nan])
-def test_quick_bound_check_agrees_with_the_ratios(bounds, which, ratio):
+def bound_state(bounds, which, ratio):
+    """A learnt state with ``which`` at ``ratio`` of its bound and the rest at 0.3 of theirs."""
     period = 1.7
     rng = np.random.default_rng(1)
     unit = rng.normal(size=31)
@@ -76,11 +75,37 @@ def test_quick_bound_check_agrees_with_the_ratios(bounds, which, ratio):
         state["integral_term"] = -ratio * bounds.integral_term
     else:
         state["xi"] = ratio * bounds.observer_velocity
-    exact_ok = all(v <= 1.0 for v in bounds.ratios(**state).values())
+    return state
+
+
+@pytest.mark.parametrize("which", ["w_f", "w_m", "integral", "w_3", "xi"])
+@pytest.mark.parametrize("ratio", [0.0, 0.5, 0.9985, 0.9995, 0.999999, 1.0, 1.000001, 1.5, math.inf, math.nan])
+def test_the_bound_check_and_the_batch_decide_as_past_does(bounds, which, ratio):
+    """check refuses exactly what past names; the batch's array test names the same; off the
+    boundary that is the intended side. At exactly 1 rounding may go either way: only the
+    agreement is asserted there (and the reported ratio is 1 to rounding)."""
+    state = bound_state(bounds, which, ratio)
+    past = bounds.past(**state)
     try:
         bounds.check(**state)
         passed = True
     except EstimateBoundError:
         passed = False
-    assert passed == exact_ok
-    assert passed == (ratio <= 1.0 or (which in scale and bounds.ratios(**state)[which] <= 1.0))
+    assert passed == (not past)
+    assert set(past) <= {which}
+    # The batch's test (batch/loop.py): the same measures through within(), on a batch axis of 2.
+    period = state["period"]
+    w_f = np.stack([state["w_f"]] * 2)
+    w_3 = np.stack([state["w_3"]] * 2)
+    batch_within = (
+        within(squared_ratio(np.einsum("ij,ij->i", w_f, w_f), bound=np.full(2, bounds.f_rms), period=period))
+        & within(squared_ratio(np.full(2, state["w_m"] @ state["w_m"]), bound=bounds.m_rms, period=period))
+        & within(np.abs(np.full(2, state["integral_term"])) / bounds.integral_term)
+        & within(squared_ratio(np.einsum("ij,ij->i", w_3, w_3), bound=bounds.bias_rms, period=period))
+        & within(np.abs(np.full(2, state["xi"])) / bounds.observer_velocity)
+    )
+    assert batch_within.tolist() == [passed, passed]
+    if math.isfinite(ratio) and abs(ratio - 1.0) < 1e-9:
+        assert bounds.ratios(**state)[which] == pytest.approx(1.0, rel=1e-12)
+    else:
+        assert passed == (ratio <= 1.0)
