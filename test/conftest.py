@@ -1,11 +1,23 @@
 """Shared fixtures and markers.
 
-The tree mirrors what a test needs: ``unit/`` runs no DDS, ``ros/`` starts nodes over DDS (marked
-``ros``), ``system/`` builds, installs or runs the whole demo (marked ``ros`` and ``slow``).
-``pytest -m "not ros and not slow"`` is the fast loop. ROS tests take ``launcher`` (node processes
+The tree mirrors what a test needs: ``unit/`` runs no DDS, ``ros/`` starts nodes over DDS,
+``system/`` builds, installs or runs the whole demo. ROS tests take ``launcher`` (node processes
 in a private domain), ``ros_context`` (an in-test rclpy context), ``probe`` (an in-test node) and
-``rig`` (the probe as the rig of one controller). The harness package (``test/harness``) is on
-the path through pytest.ini's ``pythonpath``.
+``rig`` (the probe as the rig of one controller); all of them rest on ``ros_domain``. The harness
+package (``test/harness``) is on the path through pytest.ini's ``pythonpath``.
+
+Markers are set per test, by what the test does, not by its file:
+
+- ``ros``: added here to every test that uses ``ros_domain`` (so any of the fixtures above). A
+  new DDS test that takes one of them is marked without anything written.
+- ``slow``: written on the test (``@pytest.mark.slow``, or ``pytestmark`` for a file of them) when
+  its call takes more than about 3 s on an idle 2-core machine: whole offline scenario runs,
+  fits, builds. The session summary lists every test neither ``ros`` nor ``slow`` whose call took
+  longer than ``SLOW_SECONDS``, so a new one is seen (a hint, as a loaded machine lengthens all).
+- ``timing``: written on a test that asserts a wall-clock bound (a timeout's length); such a
+  bound is measured from message stamps where a stamp exists and keeps the slack it needs.
+
+``make test`` runs every marker; ``make test-fast`` is ``-m "not ros and not slow"``.
 """
 
 from __future__ import annotations
@@ -71,26 +83,21 @@ def rig(probe: Probe) -> Rig:
     return Rig(probe)
 
 
-TEST_ROOT = Path(__file__).parent
-# Unit tests that take more than a few seconds each (offline runs of whole scenarios).
-SLOW_UNIT = frozenset(
-    {
-        "test_estimator.py",
-        "test_identify.py",
-        "test_real_rig.py",
-        "test_sweep.py",
-    }
-)
+SLOW_SECONDS = 3.0  # s of a test's call phase, idle: above it a test is marked slow
+UNMARKED_SLOW: list[tuple[float, str]] = []  # (s, test) neither ros nor slow, over SLOW_SECONDS
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Mark by place: ros/ is ``ros``; system/ is ``ros`` and ``slow``; the slow unit files ``slow``."""
+    """``ros`` on every test that uses ``ros_domain``; ``slow`` and ``timing`` are written on tests."""
     for item in items:
-        part = Path(str(item.path)).relative_to(TEST_ROOT).parts
-        if part[0] in ("ros", "system"):
+        if "ros_domain" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.ros)
-        if part[0] == "system" or (part[0] == "unit" and part[-1] in SLOW_UNIT):
-            item.add_marker(pytest.mark.slow)
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    keywords = report.keywords
+    if report.when == "call" and report.duration > SLOW_SECONDS and "ros" not in keywords and "slow" not in keywords:
+        UNMARKED_SLOW.append((report.duration, report.nodeid))
 
 
 @pytest.hookimpl(wrapper=True)
@@ -101,7 +108,9 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
 
 
 def pytest_terminal_summary(terminalreporter: Any) -> None:
-    """The fault tests' tally: bad inputs fed per kind, commands checked, unsafe commands seen."""
+    """Unmarked slow tests; the fault tests' tally: bad inputs fed per kind, commands checked, unsafe seen."""
+    for seconds, nodeid in sorted(UNMARKED_SLOW, reverse=True):
+        terminalreporter.write_line(f"not marked slow, took {seconds:.1f} s: {nodeid}")
     faultkit = sys.modules.get("harness.faults")
     if faultkit is None or not (faultkit.FED or faultkit.CHECKED):
         return

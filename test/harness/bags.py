@@ -3,6 +3,9 @@ messages independently of the package, and the fjr command line run as a user ru
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import io
 import math
 import subprocess
 import sys
@@ -22,66 +25,86 @@ STEPS = 1500  # 1.5 s at 1 ms
 OLD_STATE_LAYOUT = Layout("fjr_controller_state", tuple(f for f in CONTROLLER_STATE_LAYOUT.fields if f != "u_raw"))
 
 
-def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False):
-    """A bag like ``ros2 bag record`` makes of a run: one connection per topic, receive-time stamps.
-
-    ``mixed``: every third state record in an older layout (without u_raw), steps in reverse order.
-    """
-    from rosbags.rosbag2 import StoragePlugin, Writer
+@functools.cache
+def _store():
+    """The Jazzy typestore (rosbags imported on first use only)."""
     from rosbags.typesys import Stores, get_typestore
 
-    store = get_typestore(Stores.ROS2_JAZZY)
-    T = store.types
-    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    JS, FA = T["sensor_msgs/msg/JointState"], T["std_msgs/msg/Float64MultiArray"]
-    Dim, Lay = T["std_msgs/msg/MultiArrayDimension"], T["std_msgs/msg/MultiArrayLayout"]
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def bag_joint_state(stamp, *, names, position=(), velocity=(), effort=()):
+    """A rosbags JointState stamped ``stamp`` (ns)."""
+    T = _store().types
+    sec, nsec = divmod(stamp, 10**9)
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id="")
+    return T["sensor_msgs/msg/JointState"](
+        header=header,
+        name=list(names),
+        position=np.array(position, dtype=float),
+        velocity=np.array(velocity, dtype=float),
+        effort=np.array(effort, dtype=float),
+    )
+
+
+def bag_record(layout, values):
+    """A rosbags Float64MultiArray record of ``layout`` (fields not in ``values`` are 0)."""
+    T = _store().types
+    n = len(layout.fields)
+    dims = [T["std_msgs/msg/MultiArrayDimension"](label=layout.label, size=n, stride=n)]
+    data = np.array(layout.pack({name: values.get(name, 0.0) for name in layout.fields}))
+    return T["std_msgs/msg/Float64MultiArray"](
+        layout=T["std_msgs/msg/MultiArrayLayout"](dim=dims, data_offset=0), data=data
+    )
+
+
+def write_bag(path, messages, *, storage="sqlite3"):
+    """A bag like ``ros2 bag record`` makes: ``messages`` (topic, receive time ns, rosbags message)
+    written in their order, one connection per topic, of the message's type."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = _store()
     plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         conns = {}
-        for topic in topics:
-            msgtype = "sensor_msgs/msg/JointState" if "joint" in topic else "std_msgs/msg/Float64MultiArray"
-            conns[topic] = writer.add_connection(topic, msgtype, typestore=store)
+        for topic, received, msg in messages:
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msg.__msgtype__, typestore=store)
+            writer.write(conns[topic], received, store.serialize_cdr(msg, msg.__msgtype__))
+    return path
 
-        def record(layout, values):
-            n = len(layout.fields)
-            dims = [Dim(label=layout.label, size=n, stride=n)]
-            return FA(layout=Lay(dim=dims, data_offset=0), data=np.array(layout.pack(values)))
 
+def run_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False):
+    """The run of ``run_values`` as a recorded bag; receive times 50 us after the stamps.
+
+    ``mixed``: every third state record in an older layout (without u_raw), steps in reverse order
+    (received in reverse stamp order).
+    """
+
+    def messages():
         for k in reversed(range(steps)) if mixed else range(steps):
             v = run_values(k)
             sec, nsec = divmod(v["stamp_ns"], 10**9)
-            header = Header(stamp=Time(sec=sec, nanosec=nsec), frame_id="")
             stamp = {"stamp_sec": sec, "stamp_nanosec": nsec}
+            state_layout = OLD_STATE_LAYOUT if mixed and k % 3 == 0 else CONTROLLER_STATE_LAYOUT
             msgs = {
-                "/joint_states": JS(
-                    header=header,
-                    name=["link_joint", "motor_joint"],
-                    position=np.array([v["y"], v["x3"]]),
-                    velocity=np.array([v["x2"], v["x4"]]),
-                    effort=np.array([0.0, v["u"]]),
+                "/joint_states": bag_joint_state(
+                    v["stamp_ns"],
+                    names=["link_joint", "motor_joint"],
+                    position=[v["y"], v["x3"]],
+                    velocity=[v["x2"], v["x4"]],
+                    effort=[0.0, v["u"]],
                 ),
-                "/joint_commands": JS(
-                    header=header,
-                    name=["motor_joint"],
-                    position=np.array([]),
-                    velocity=np.array([]),
-                    effort=np.array([v["u"]]),
-                ),
-                "/fjr_controller/state": record(
-                    state_layout := OLD_STATE_LAYOUT if mixed and k % 3 == 0 else CONTROLLER_STATE_LAYOUT,
-                    {n: v.get(n, 0.0) for n in state_layout.fields} | stamp,
-                ),
-                "/fjr_plant_sim/ground_truth": record(
-                    GROUND_TRUTH_LAYOUT,
-                    {n: v.get(n, 0.0) for n in GROUND_TRUTH_LAYOUT.fields} | stamp | {"x1": v["y"]},
-                ),
+                "/joint_commands": bag_joint_state(v["stamp_ns"], names=["motor_joint"], effort=[v["u"]]),
+                "/fjr_controller/state": bag_record(state_layout, v | stamp),
+                "/fjr_plant_sim/ground_truth": bag_record(GROUND_TRUTH_LAYOUT, v | stamp | {"x1": v["y"]}),
             }
             msgs["/other/joint_chatter"] = msgs["/joint_states"]  # a topic the analysis does not know
-            # Receive time 50 us after the stamp; in mixed mode received in reverse stamp order.
             received = T0_NS + (steps - k) * 10**6 if mixed else v["stamp_ns"] + 50_000
             for topic in topics:
-                writer.write(conns[topic], received, store.serialize_cdr(msgs[topic], conns[topic].msgtype))
-    return path
+                yield topic, received, msgs[topic]
+
+    return write_bag(path, messages(), storage=storage)
 
 
 def independent_metrics(path, window=None, band=1e-2):
@@ -125,10 +148,25 @@ def independent_metrics(path, window=None, band=1e-2):
     return out
 
 
-def fjr(*args, check=True):
-    command = [sys.executable, "-m", "fjr_control.cli", *map(str, args)]
-    # From / so the installed package runs, as the fjr executable would, not this checkout.
-    out = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd="/", check=False)
+def fjr(*args, check=True, process=False):
+    """``fjr *args``: in this process (the CLI's ``main``, output captured), or as a user runs it
+    (``process``: a new interpreter on the installed package). Both give returncode, stdout, stderr.
+
+    In-process saves an interpreter start and the imports per call; one test per command keeps
+    the separate process.
+    """
+    argv = [str(a) for a in args]
+    if process:
+        command = [sys.executable, "-m", "fjr_control.cli", *argv]
+        # From / so the installed package runs, as the fjr executable would, not this checkout.
+        out = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd="/", check=False)
+    else:
+        from fjr_control.cli import main
+
+        stdout, stderr = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+            code = main(argv)
+        out = subprocess.CompletedProcess(argv, code, stdout.getvalue(), stderr.getvalue())
     if check:
         assert out.returncode == 0, out.stderr
     return out

@@ -6,10 +6,12 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
-from collections.abc import Sequence
 from typing import Any
 
 from fjr_control.wire import CONTROLLER_STATE, DIAGNOSTICS, JOINT_COMMANDS, JOINT_STATES
+from harness.messages import stamp_ns, state_msg
+
+__all__ = ["stamp_ns", "state_msg"]  # the fault tests import them from here too
 
 # kind of bad input -> how many the tests fed to a node; unsafe commands seen (must stay 0).
 FED: Counter[str] = Counter()
@@ -25,39 +27,6 @@ def check_command(u: float, limit: float, group: str) -> bool:
     if not safe:
         UNSAFE[group] += 1
     return safe
-
-
-def stamp_ns(msg: Any) -> int:
-    from fjr_control.ros.wire import time_ns
-
-    return time_ns(msg.header.stamp)
-
-
-def to_time(ns: int) -> Any:
-    from fjr_control.ros.wire import ns_time
-
-    return ns_time(ns)
-
-
-def state_msg(
-    stamp_ns_: int,
-    x: Sequence[float] = (0.0, 0.0, 0.0, 0.0),
-    *,
-    names: Sequence[str] = ("link_joint", "motor_joint"),
-    position: Sequence[float] | None = None,
-    velocity: Sequence[float] | None = None,
-    effort: Sequence[float] = (0.0, 0.0),
-) -> Any:
-    from sensor_msgs.msg import JointState
-
-    msg = JointState(
-        name=list(names),
-        position=list((x[0], x[2]) if position is None else position),
-        velocity=list((x[1], x[3]) if velocity is None else velocity),
-        effort=list(effort),
-    )
-    msg.header.stamp = to_time(stamp_ns_)
-    return msg
 
 
 def bad_states(stamp: int) -> list[tuple[str, Any]]:

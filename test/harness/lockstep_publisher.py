@@ -12,12 +12,15 @@ The values are the functions of run_values(k), so tests can recompute them.
 
 import math
 import sys
+from pathlib import Path
+
+if not __package__:  # run as a script: the harness package's parent on the path, as pytest has it
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from fjr_control.ros.wire import topic_class
 from fjr_control.wire import (
@@ -30,6 +33,7 @@ from fjr_control.wire import (
     ns_stamp,
     seconds_ns,
 )
+from harness.messages import record_msg
 
 DT = 1e-3
 T0_NS = 1_700_000_000 * NS_PER_S  # stamp of step 0
@@ -61,13 +65,6 @@ def run_values(k):
     }
 
 
-def record(layout, values):
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=layout.label, size=len(layout.fields), stride=len(layout.fields))]
-    msg.data = layout.pack({name: values.get(name, 0.0) for name in layout.fields})
-    return msg
-
-
 def publish_step(pubs, k):
     v = run_values(k)
     sec, nsec = ns_stamp(v["stamp_ns"])
@@ -86,8 +83,8 @@ def publish_step(pubs, k):
     # In the order of RUN_TOPICS: joint_states, joint_commands, controller state, ground truth.
     pubs[0].publish(js)
     pubs[1].publish(cmd)
-    pubs[2].publish(record(CONTROLLER_STATE_LAYOUT, state))
-    pubs[3].publish(record(GROUND_TRUTH_LAYOUT, truth))
+    pubs[2].publish(record_msg(CONTROLLER_STATE_LAYOUT, state))
+    pubs[3].publish(record_msg(GROUND_TRUTH_LAYOUT, truth))
 
 
 def main():

@@ -17,7 +17,12 @@ def keep_all_qos() -> Any:
 
 
 class Probe:
-    """Records messages per topic as (arrival monotonic time, message)."""
+    """Records messages per topic: the message, its arrival (monotonic, s) and its DDS source timestamp.
+
+    The source timestamp (ns, the publisher's system clock when it wrote the sample) times a
+    publisher's action without this process's scheduling in the figure: the arrival is later by
+    however far this process lags on a loaded machine.
+    """
 
     def __init__(self, context: Any, name: str = "probe") -> None:
         import rclpy
@@ -28,16 +33,19 @@ class Probe:
         self.executor.add_node(self.node)
         self.got: dict[str, list[Any]] = {}
         self.arrivals: dict[str, list[float]] = {}
+        self.sources: dict[str, list[int]] = {}
         self.subscriptions: list[Any] = []
 
     def record(self, topic: str, msg_type: Any, *, qos: Any = None, raw: bool = False) -> list[Any]:
         """Messages of ``topic`` as they come; ``raw``: serialized bytes (cheap while a fast run lasts)."""
         store: list[Any] = self.got.setdefault(topic, [])
         times = self.arrivals.setdefault(topic, [])
+        sources = self.sources.setdefault(topic, [])
 
-        def keep(msg: Any) -> None:
+        def keep(msg: Any, info: Any) -> None:  # two arguments: rclpy passes the MessageInfo
             store.append(msg)
             times.append(time.monotonic())
+            sources.append(int(info["source_timestamp"]))
 
         self.subscriptions.append(
             self.node.create_subscription(msg_type, topic, keep, keep_all_qos() if qos is None else qos, raw=raw)

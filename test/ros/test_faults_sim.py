@@ -1,4 +1,4 @@
-"""Issue 7, sim (what any rig driver must do): bad commands ignored and counted, over-limit commands
+"""The sim (what any rig driver must do): bad commands ignored and counted, over-limit commands
 clipped, zero effort once no fresh command came within command_timeout (steady clock, also with a
 paused sim clock), a controller killed mid-run (realtime: zero effort; lockstep: a waiting message,
 then a clear stop), a sim killed mid-run and restarted (the controller re-arms and repeats the run).
@@ -10,6 +10,7 @@ import math
 import signal
 import time
 
+import pytest
 from harness.faults import FED, MEASURED, check_command, stamp_ns
 
 from fjr_control.wire import CLOCK, JOINT_COMMANDS, JOINT_STATES
@@ -17,7 +18,7 @@ from fjr_control.wire import CLOCK, JOINT_COMMANDS, JOINT_STATES
 PERIOD = 0.005  # s, realtime period of these tests
 TIMEOUT = 0.05  # s, command_timeout
 LIMIT = 3.0  # N m, the rig's effort_limit
-SLACK = 0.05  # s of scheduling noise allowed on a shared 2-core machine
+SLACK = 0.05  # s of the sim's own scheduling noise allowed on a shared 2-core machine
 
 
 def realtime_sim(launcher, *extra):
@@ -46,12 +47,11 @@ class Driver:
 
         self.probe = probe
         self.states = probe.record(JOINT_STATES, JointState)
-        self.state_times = probe.arrivals[JOINT_STATES]  # monotonic arrival of each state
+        self.state_sources = probe.sources[JOINT_STATES]  # the sim's system time as it wrote each state
         self.pub = probe.node.create_publisher(JointState, JOINT_COMMANDS, 10)
         self.on = False
         self.u = 1.0
-        self.last_sent = math.nan  # monotonic time of the last command sent
-        self.last_sent_ns = 0  # and its system time (the clock of the realtime sim's stamps)
+        self.last_sent_ns = 0  # system time of the last command sent (the clock of the sim's stamps)
         self.extra: list = []  # (kind, msg) bad commands to send with the next answer
         probe.node.create_subscription(JointState, JOINT_STATES, self._answer, 10)
 
@@ -71,7 +71,7 @@ class Driver:
         command = self.command(self.u)
         # Taken before publish: the sim may hold the command before publish() returns here, and a
         # time taken after it (this process descheduled) would make the timeout look short.
-        self.last_sent, self.last_sent_ns = time.monotonic(), time.time_ns()
+        self.last_sent_ns = time.time_ns()
         self.pub.publish(command)
 
     def wait_ready(self):
@@ -88,22 +88,24 @@ class Driver:
     def time_to_zero(self, *, by_stamp=True):
         """Answer with 1 N m until it is applied, stop, return the time from the last command sent to
         the first state reporting zero effort (s), checking the hold before it. ``by_stamp``: the
-        state's stamp (the sim's system time when it applied zero: exact); else its arrival here
-        (an upper bound, late by however far this process lags)."""
+        state's header stamp (the sim's system time when it applied zero); else, for a sim on a
+        paused clock, its DDS source timestamp (the sim's system time when it wrote that state).
+        Either is the sim's clock, not this process's arrival time, so this process lagging under
+        load does not lengthen the figure."""
         self.u, self.on = 1.0, True
         start = len(self.states)
         self.spin_until(lambda: len(self.states) > start + 5 and self.applied() == 1.0, "1 N m applied")
         self.on = False
-        last, last_ns = self.last_sent, self.last_sent_ns
+        last_ns = self.last_sent_ns
         first = len(self.states)
         self.spin_until(lambda: self.applied() == 0.0, "zero effort after the timeout")
         zero = len(self.states) - 1
         assert all(m.effort[1] == 1.0 for m in self.states[first:zero]), "zero effort before the timeout"
-        if by_stamp:
-            return (stamp_ns(self.states[zero]) - last_ns) * 1e-9
-        return self.state_times[zero] - last
+        written = stamp_ns(self.states[zero]) if by_stamp else self.state_sources[zero]
+        return (written - last_ns) * 1e-9
 
 
+@pytest.mark.timing
 def test_realtime_sim_ignores_bad_commands_clips_and_times_out(launcher, probe):
     sim = realtime_sim(launcher)
     driver = Driver(probe)
@@ -152,6 +154,7 @@ def test_realtime_sim_ignores_bad_commands_clips_and_times_out(launcher, probe):
     assert f'"ignored": {fed},' in sim.output, sim.output[-2000:]
 
 
+@pytest.mark.timing
 def test_a_paused_sim_clock_does_not_defeat_the_command_timeout(launcher, probe):
     from rosgraph_msgs.msg import Clock
 
@@ -174,6 +177,7 @@ def test_a_paused_sim_clock_does_not_defeat_the_command_timeout(launcher, probe)
     assert sim.stop(signal.SIGINT) == 0
 
 
+@pytest.mark.timing
 def test_realtime_sim_goes_on_at_zero_effort_when_the_controller_dies(launcher, probe):
     from sensor_msgs.msg import JointState
 

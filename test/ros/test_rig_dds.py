@@ -10,19 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 from harness.launch import PREFIX
+from harness.messages import record_stamp_ns, unpack_record
 from harness.rig_run import run_rig_lockstep
 
-from fjr_control import wire
 from fjr_control.scenario import load_scenario
-from fjr_control.wire import Layout
 
 SCENARIO = PREFIX / "share" / "fjr_control" / "config" / "rig_1khz_model_error.yaml"
-
-
-def stamp_ns(msg) -> int:
-    from fjr_control.ros.wire import time_ns
-
-    return time_ns(msg.header.stamp)
 
 
 def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launcher, ros_context):
@@ -41,12 +34,12 @@ def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launc
     rows = [deserialize_message(m, Float64MultiArray) for m in internals]
     ctrl = {}
     for msg in rows:
-        r = Layout.unpack(msg.layout.dim[0].label, msg.data)
-        ctrl[wire.stamp_ns(int(r["stamp_sec"]), int(r["stamp_nanosec"]))] = r
+        r = unpack_record(msg)
+        ctrl[record_stamp_ns(r)] = r
     true_x1 = {}
     for msg in (deserialize_message(m, Float64MultiArray) for m in truth):
-        r = Layout.unpack(msg.layout.dim[0].label, msg.data)
-        true_x1[wire.stamp_ns(int(r["stamp_sec"]), int(r["stamp_nanosec"]))] = r["x1"]
+        r = unpack_record(msg)
+        true_x1[record_stamp_ns(r)] = r["x1"]
     # The controller's yd at a state's stamp (the measurement time) against the true angle at that time.
     t, e_true = [], []
     for stamp, r in ctrl.items():

@@ -14,43 +14,22 @@ import signal
 import numpy as np
 import pytest
 from harness.launch import PREFIX
+from harness.messages import record_stamp_ns, stamp_ns, state_msg
+from harness.messages import unpack_record as record
 
 from fjr_control.wire import (
     CONTROLLER_STATE,
     GROUND_TRUTH,
     JOINT_COMMANDS,
     JOINT_STATES,
-    Layout,
     seconds_ns,
 )
-from fjr_control.wire import stamp_ns as wire_stamp_ns
 
 PAPER = str(PREFIX / "share" / "fjr_control" / "config" / "paper.yaml")
 
 
-def stamp_ns(msg) -> int:
-    from fjr_control.ros.wire import time_ns
-
-    return time_ns(msg.header.stamp)
-
-
 def truth_ns(msg) -> int:
-    r = record(msg)
-    return wire_stamp_ns(int(r["stamp_sec"]), int(r["stamp_nanosec"]))
-
-
-def record(msg) -> dict[str, float]:
-    return Layout.unpack(msg.layout.dim[0].label, msg.data)
-
-
-def state_msg(stamp_s: float, x=(0.0, 0.0, 0.0, 0.0), *, names=("link_joint", "motor_joint"), effort=(0.0, 0.0)):
-    from sensor_msgs.msg import JointState
-
-    from fjr_control.ros.wire import ns_time
-
-    msg = JointState(name=list(names), position=[x[0], x[2]], velocity=[x[1], x[3]], effort=list(effort))
-    msg.header.stamp = ns_time(seconds_ns(stamp_s))
-    return msg
+    return record_stamp_ns(record(msg))
 
 
 def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
@@ -223,7 +202,7 @@ def test_controller_parameters_arming_and_bad_input(launcher, probe):
         stamp = k[0] * 1e-4
         k[0] += 1
         n = len(commands)
-        rig.publish(state_msg(stamp, **kwargs))
+        rig.publish(state_msg(seconds_ns(stamp), **kwargs))
         probe.spin_until(lambda: len(commands) > n, timeout=10.0, what=f"the command for t = {stamp}")
         assert stamp_ns(commands[-1]) == round(stamp * 1e9)
         return commands[-1].effort[0]
@@ -263,9 +242,9 @@ def test_controller_parameters_arming_and_bad_input(launcher, probe):
 
     # Bad states get no command: NaN, a missing joint, a stamp that does not advance.
     n = len(commands)
-    rig.publish(state_msg(k[0] * 1e-4, (math.nan, 0.0, 0.0, 0.0)))
-    rig.publish(state_msg(k[0] * 1e-4, names=("link_joint", "elbow")))
-    rig.publish(state_msg((k[0] - 2) * 1e-4))
+    rig.publish(state_msg(seconds_ns(k[0] * 1e-4), (math.nan, 0.0, 0.0, 0.0)))
+    rig.publish(state_msg(seconds_ns(k[0] * 1e-4), names=("link_joint", "elbow")))
+    rig.publish(state_msg(seconds_ns((k[0] - 2) * 1e-4)))
     assert exchange() != 0.0  # the next good state is answered ...
     assert len(commands) == n + 1  # ... and nothing else was
 

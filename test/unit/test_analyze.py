@@ -6,14 +6,15 @@ import math
 
 import numpy as np
 import pytest
-from harness.bags import STEPS, assert_metrics_match, fjr, independent_metrics, write_bag
+from harness.bags import STEPS, assert_metrics_match, fjr, independent_metrics, run_bag
 from harness.lockstep_publisher import run_values
 
 
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
 def test_metrics_match_the_raw_messages(tmp_path, storage):
-    bag = write_bag(tmp_path / "run", storage=storage)
-    got = json.loads(fjr("analyze", bag, "--json").stdout)
+    bag = run_bag(tmp_path / "run", storage=storage)
+    # One run as a user runs it (a new process on the installed package); the rest in-process.
+    got = json.loads(fjr("analyze", bag, "--json", process=storage == "sqlite3").stdout)
     expected = independent_metrics(bag)
     assert set(expected) == {
         "rms_error", "max_abs_error", "settling_time", "peak_effort", "rms_effort",
@@ -28,17 +29,17 @@ def test_metrics_match_the_raw_messages(tmp_path, storage):
 
 
 def test_records_of_two_layout_versions_out_of_order(tmp_path):
-    bag = write_bag(tmp_path / "run", steps=500, mixed=True)
+    bag = run_bag(tmp_path / "run", steps=500, mixed=True)
     got = json.loads(fjr("analyze", bag, "--json").stdout)
     assert got["samples"] == 500
     assert_metrics_match(got, independent_metrics(bag))
     assert got["max_abs_error"] == pytest.approx(0.2, rel=1e-9)  # e(0), now the last message of the bag
-    in_order = json.loads(fjr("analyze", write_bag(tmp_path / "in_order", steps=500), "--json").stdout)
+    in_order = json.loads(fjr("analyze", run_bag(tmp_path / "in_order", steps=500), "--json").stdout)
     assert got["settling_time"] == in_order["settling_time"] is not None  # computed in stamp order
 
 
 def test_window_and_band(tmp_path):
-    bag = write_bag(tmp_path / "run")
+    bag = run_bag(tmp_path / "run")
     got = json.loads(fjr("analyze", bag, "--json", "--window", "0.5", "1.2", "--band", "0.05").stdout)
     assert got["window"] == [0.5, 1.2] and got["samples"] == 701
     assert_metrics_match(got, independent_metrics(bag, window=(0.5, 1.2), band=0.05))
@@ -48,7 +49,7 @@ def test_window_and_band(tmp_path):
 
 
 def test_a_bag_without_some_topics_gives_what_it_can(tmp_path):
-    bag = write_bag(tmp_path / "run", storage="mcap", topics=("/joint_states", "/joint_commands"), steps=300)
+    bag = run_bag(tmp_path / "run", storage="mcap", topics=("/joint_states", "/joint_commands"), steps=300)
     out = fjr("analyze", bag, "--json")
     got = json.loads(out.stdout)
     assert got["missing_topics"] == ["fjr_controller/state", "fjr_plant_sim/ground_truth"]
@@ -85,14 +86,14 @@ def test_a_bad_bag_gives_one_line_and_exit_2(tmp_path, case, message):
     if case == "empty_dir":
         bag.mkdir()
     elif case == "corrupt_db3":
-        corrupt_sqlite(write_bag(bag, steps=10))
+        corrupt_sqlite(run_bag(bag, steps=10))
     elif case == "truncated_mcap":
-        truncate_mcap(write_bag(bag, storage="mcap", steps=200))
+        truncate_mcap(run_bag(bag, storage="mcap", steps=200))
     elif case == "bad_metadata":
-        write_bag(bag, steps=10)
+        run_bag(bag, steps=10)
         (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [unclosed\n")
     elif case == "no_known_topics":
-        write_bag(bag, topics=("/other/joint_chatter",), steps=5)
+        run_bag(bag, topics=("/other/joint_chatter",), steps=5)
     out = fjr("analyze", bag, "--json", check=False)
     assert out.returncode == 2, (out.stdout, out.stderr)
     assert out.stdout == ""
@@ -101,8 +102,8 @@ def test_a_bad_bag_gives_one_line_and_exit_2(tmp_path, case, message):
 
 
 def test_figures_are_written(tmp_path):
-    adaptive = write_bag(tmp_path / "asmc", steps=400)
-    baseline = write_bag(tmp_path / "pi", storage="mcap", steps=300)
+    adaptive = run_bag(tmp_path / "asmc", steps=400)
+    baseline = run_bag(tmp_path / "pi", storage="mcap", steps=300)
     plots = tmp_path / "figs"
     got = json.loads(
         fjr("analyze", adaptive, "--compare", baseline, "--labels", "adaptive", "PI", "--plots", plots, "--json").stdout
@@ -135,7 +136,7 @@ def test_command_chatter_of_a_sine_and_of_clipped_steps():
 
 
 def test_analyze_reports_the_command_chatter(tmp_path):
-    bag = write_bag(tmp_path / "run")
+    bag = run_bag(tmp_path / "run")
     got = json.loads(fjr("analyze", bag, "--json").stdout)
     values = [run_values(k) for k in range(STEPS)]
     u = np.array([v["u"] for v in values])

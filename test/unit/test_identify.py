@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import yaml
-from harness.bags import fjr
+from harness.bags import bag_joint_state, bag_record, fjr, write_bag
 from harness.identification import TRUE, TRUE_B1, TRUE_B3, truth
 
 from fjr_control.analysis.identify import (
@@ -52,56 +52,32 @@ def identified(excitation_run):
     return identify(excitation_run)
 
 
-def write_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joint_commands")):
+def samples_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joint_commands")):
     """joint_states (both angles) and joint_commands as a recorded run, plus fjr_controller/state if asked."""
-    from rosbags.rosbag2 import Writer
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    T = store.types
-    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    JS, FA = T["sensor_msgs/msg/JointState"], T["std_msgs/msg/Float64MultiArray"]
-    Dim, Lay = T["std_msgs/msg/MultiArrayDimension"], T["std_msgs/msg/MultiArrayLayout"]
     if saturated is not None:
         topics = (*topics, "/fjr_controller/state")
-    with Writer(path, version=9) as writer:
-        conns = {
-            t: writer.add_connection(
-                t, "sensor_msgs/msg/JointState" if "joint" in t else "std_msgs/msg/Float64MultiArray", typestore=store
-            )
-            for t in topics
-        }
-        n_fields = len(CONTROLLER_STATE_LAYOUT.fields)
+
+    def messages():
         for k in range(len(samples.t)):
             ns = T0_NS + k * round(samples.period * 1e9)
             sec, nsec = divmod(ns, 10**9)
-            header = Header(stamp=Time(sec=sec, nanosec=nsec), frame_id="")
             msgs = {
-                "/joint_states": JS(
-                    header=header,
-                    name=["link_joint", "motor_joint"],
-                    position=np.array([samples.y1[k], samples.y3[k]]),
-                    velocity=np.zeros(2),
-                    effort=np.zeros(2),
+                "/joint_states": bag_joint_state(
+                    ns,
+                    names=["link_joint", "motor_joint"],
+                    position=[samples.y1[k], samples.y3[k]],
+                    velocity=[0, 0],
+                    effort=[0, 0],
                 ),
-                "/joint_commands": JS(
-                    header=header,
-                    name=["motor_joint"],
-                    position=np.array([]),
-                    velocity=np.array([]),
-                    effort=np.array([samples.u[k]]),
-                ),
+                "/joint_commands": bag_joint_state(ns, names=["motor_joint"], effort=[samples.u[k]]),
             }
             if saturated is not None:
                 flags = {"stamp_sec": sec, "stamp_nanosec": nsec, "saturated": float(saturated[k])}
-                values = dict.fromkeys(CONTROLLER_STATE_LAYOUT.fields, 0.0) | flags
-                dims = [Dim(label=CONTROLLER_STATE_LAYOUT.label, size=n_fields, stride=n_fields)]
-                msgs["/fjr_controller/state"] = FA(
-                    layout=Lay(dim=dims, data_offset=0), data=np.array(CONTROLLER_STATE_LAYOUT.pack(values))
-                )
+                msgs["/fjr_controller/state"] = bag_record(CONTROLLER_STATE_LAYOUT, flags)
             for topic in topics:
-                writer.write(conns[topic], ns + 50_000, store.serialize_cdr(msgs[topic], conns[topic].msgtype))
-    return path
+                yield topic, ns + 50_000, msgs[topic]
+
+    return write_bag(path, messages())
 
 
 def test_the_fit_simulation_is_the_rigs_integration_with_friction():
@@ -147,8 +123,10 @@ def test_identified_parameters_are_within_1_percent_of_the_truth(identified):
 
 
 def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, excitation_run, identified):
-    bag = write_bag(tmp_path / "run", excitation_run)
-    out = fjr("identify", bag, "--json", "--output", tmp_path / "nominal.yaml", "--plot", tmp_path / "fit.png")
+    bag = samples_bag(tmp_path / "run", excitation_run)
+    out = fjr(
+        "identify", bag, "--json", "--output", tmp_path / "nominal.yaml", "--plot", tmp_path / "fit.png", process=True
+    )
     result = json.loads(out.stdout)
     assert set(result) == {*PARAMETERS, "fit"} and result["fit"]["delay_periods"] == 1
     for name in PARAMETERS:  # the bag holds the same samples: the same numbers
@@ -167,7 +145,7 @@ def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, excitat
 
 
 def refusal(tmp_path, samples, **kwargs):
-    bag = write_bag(tmp_path / "bag", samples, **kwargs)
+    bag = samples_bag(tmp_path / "bag", samples, **kwargs)
     out = fjr("identify", bag, *kwargs.pop("args", ()), check=False)
     assert out.returncode == 2 and out.stdout == "", out
     lines = out.stderr.strip().splitlines()
@@ -203,7 +181,7 @@ def test_a_bag_without_commands_is_refused(tmp_path):
 
 
 def test_a_window_too_short_is_refused(tmp_path, excitation_run):
-    bag = write_bag(tmp_path / "bag", excitation_run)
+    bag = samples_bag(tmp_path / "bag", excitation_run)
     out = fjr("identify", bag, "--window", "1", "2.5", check=False)
     assert out.returncode == 2 and "too short" in out.stderr and len(out.stderr.strip().splitlines()) == 1
 
