@@ -41,7 +41,7 @@ lint: setup
 test: lint
 	$(PY) -m pytest $(PYTEST_ARGS)
 
-# The fast loop: no DDS, no whole-scenario runs (test/unit less the slow files), under a minute.
+# The fast loop: no DDS, no test marked slow (whole-scenario runs, fits, builds; test/conftest.py).
 test-fast: setup
 	$(PY) -m pytest -m "not ros and not slow" $(PYTEST_ARGS)
 

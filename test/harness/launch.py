@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import json
 import os
 import sys
 import time
@@ -77,6 +78,19 @@ def executable_path(executable: str) -> Path:
 
 
 NodeProcess = ManagedProcess
+
+
+def logged_summary(output: str) -> dict[str, Any]:
+    """The last JSON summary a node logged (``...; {json}``: the sim's counts at the end of its run)."""
+    for line in reversed(output.splitlines()):
+        _, sep, tail = line.partition("; {")
+        if sep:
+            try:
+                summary: dict[str, Any] = json.loads("{" + tail)
+            except json.JSONDecodeError:
+                continue
+            return summary
+    raise AssertionError(f"no JSON summary in the log: {output[-2000:]}")
 
 
 class Launcher:

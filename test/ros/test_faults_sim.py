@@ -12,6 +12,7 @@ import time
 
 import pytest
 from harness.faults import FED, MEASURED, check_command, stamp_ns
+from harness.launch import logged_summary
 
 from fjr_control.wire import CLOCK, JOINT_COMMANDS, JOINT_STATES
 
@@ -151,7 +152,7 @@ def test_realtime_sim_ignores_bad_commands_clips_and_times_out(launcher, probe):
     )
     assert all(TIMEOUT <= t <= TIMEOUT + PERIOD + SLACK for t in times), times
     assert sim.stop(signal.SIGINT) == 0
-    assert f'"ignored": {fed},' in sim.output, sim.output[-2000:]
+    assert logged_summary(sim.output)["ignored"] == fed, sim.output[-2000:]
 
 
 @pytest.mark.timing

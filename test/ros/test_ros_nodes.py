@@ -13,7 +13,7 @@ import signal
 
 import numpy as np
 import pytest
-from harness.launch import PREFIX
+from harness.launch import PREFIX, logged_summary
 from harness.messages import record_stamp_ns, stamp_ns, state_msg
 from harness.messages import unpack_record as record
 
@@ -313,7 +313,8 @@ def test_realtime_sim_ignores_bad_commands_and_times_out(launcher, probe):
     seen = {m.effort[1] for m in states[first:]}
     assert seen <= {2.0, 0.0}, seen
     assert sim.stop(signal.SIGINT) == 0
-    assert '"ignored": 10' in sim.output and '"timed_out": ' in sim.output
+    counts = logged_summary(sim.output)
+    assert counts["ignored"] == 10 and counts["timed_out"] > 0, counts
 
 
 def test_lockstep_sim_stops_with_an_error_without_a_controller(launcher):
@@ -352,4 +353,5 @@ def test_lockstep_sim_waits_for_the_command_with_the_pending_stamp(launcher, pro
     assert states[2].effort[1] == 20.0
     send(0.0, stamp_ns_=2_000_000)  # answers the state at duration: the run ends
     assert sim.wait(30.0) == 0
-    assert '"stale": 1' in sim.output and '"ignored": 2' in sim.output and '"commands": 3' in sim.output
+    counts = logged_summary(sim.output)
+    assert (counts["stale"], counts["ignored"], counts["commands"]) == (1, 2, 3), counts

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # a colcon build into a fresh workspace
+
 ROOT = Path(__file__).resolve().parents[2]
 COLCON = Path(sys.prefix) / "bin" / "colcon"
 

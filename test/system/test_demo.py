@@ -3,8 +3,11 @@
 import json
 import subprocess
 
+import pytest
 from harness.launch import executable_path, private_domain
 from PIL import Image
+
+pytestmark = pytest.mark.slow  # the whole demo: several node processes, bags, figures
 
 
 def test_demo_writes_bags_figures_metrics_and_report(ros_domain, tmp_path):

@@ -101,6 +101,7 @@ def test_a_bad_bag_gives_one_line_and_exit_2(tmp_path, case, message):
     assert len(lines) == 1 and lines[0].startswith("fjr: error: ") and message in lines[0], out.stderr
 
 
+@pytest.mark.slow
 def test_figures_are_written(tmp_path):
     adaptive = run_bag(tmp_path / "asmc", steps=400)
     baseline = run_bag(tmp_path / "pi", storage="mcap", steps=300)

@@ -18,6 +18,7 @@ def paper():
     return load_scenario(PAPER)
 
 
+@pytest.mark.slow
 def test_adaptive_law_tracks_the_reports_reference(paper):
     result = run_closed_loop(paper.controller, paper.rig, duration=4.0)
     assert not result.diverged
@@ -27,6 +28,7 @@ def test_adaptive_law_tracks_the_reports_reference(paper):
     assert np.all(np.abs(result.series["u"]) <= paper.controller.effort_limit)
 
 
+@pytest.mark.slow
 def test_pi_baseline_swings_as_in_figure_6(paper):
     result = run_closed_loop(paper.controller.with_values(control_mode="pi"), paper.rig, duration=4.0)
     assert result.rms("e", 1.0, 4.0) > 1.0

@@ -98,6 +98,7 @@ def test_converges_on_the_noise_free_plant_from_a_wrong_velocity():
     assert late[0] < 1e-6 and late[2] < 1e-6 and late[1] < 1e-3 and late[3] < 1e-3, late
 
 
+@pytest.mark.slow
 def test_noise_reduction_is_what_its_covariance_predicts():
     """The linear model driven by the noise the filter assumes: the error covariance is the steady P.
 
@@ -240,6 +241,7 @@ def rms(scenario, counts, *, seed=0, adaptive=True):
     return run_closed_loop(controller, rig, duration=8.0).rms("e", 6.0, 8.0)
 
 
+@pytest.mark.slow
 def test_targets_offline_with_model_error_and_load_step():
     """Issue 16's targets over [6, 8] s of 8 s: 0.5 count < 3e-3, 1 count < 5e-3 and 3x off, none as today."""
     scenario = load_scenario(NOISY)

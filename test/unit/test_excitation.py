@@ -125,6 +125,7 @@ def test_bad_excitation_settings_are_refused(values, message):
         controller_config({"control_mode": "excitation", **values})
 
 
+@pytest.mark.slow
 def test_the_defaults_give_a_complete_run_at_2_nm_within_30_s():
     config = ControllerConfig(control_mode="excitation", effort_limit=2.0)
     assert config.excitation.duration + 1.0 <= 30.0

@@ -96,6 +96,7 @@ def test_the_fit_simulation_is_the_rigs_integration_with_friction():
     assert np.max(np.abs(s3[:, 0] - np.array(expected)[:, 2])) < 1e-12
 
 
+@pytest.mark.slow
 def test_the_torque_fixes_the_scale_of_every_parameter(excitation_run):
     # The link equation is homogeneous; the motor equation carries u. Scaling u by c with the same angles
     # is the rig with every parameter scaled by c: the estimates scale by c, all four (and the frictions).
@@ -108,6 +109,7 @@ def test_the_torque_fixes_the_scale_of_every_parameter(excitation_run):
     assert np.allclose(tripled, 3.0 * base, rtol=1e-9, atol=0.0)
 
 
+@pytest.mark.slow
 def test_identified_parameters_are_within_1_percent_of_the_truth(identified):
     true = truth()
     for name, value in true.items():
@@ -122,6 +124,7 @@ def test_identified_parameters_are_within_1_percent_of_the_truth(identified):
     assert identified.residual_rms < 1.2 * math.sqrt(q**2 / 12 + 5e-4**2)
 
 
+@pytest.mark.slow
 def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, excitation_run, identified):
     bag = samples_bag(tmp_path / "run", excitation_run)
     out = fjr(
@@ -161,6 +164,7 @@ def test_a_run_without_excitation_is_refused(tmp_path):
     assert "no excitation" in refusal(tmp_path, quiet(5000))
 
 
+@pytest.mark.slow
 def test_a_short_run_is_refused(tmp_path, excitation_run):
     n = 800
     short = RunSamples(
@@ -180,12 +184,14 @@ def test_a_bag_without_commands_is_refused(tmp_path):
     assert "no joint_states" in refusal(tmp_path / "b", quiet(2000), topics=("/joint_commands",))
 
 
+@pytest.mark.slow
 def test_a_window_too_short_is_refused(tmp_path, excitation_run):
     bag = samples_bag(tmp_path / "bag", excitation_run)
     out = fjr("identify", bag, "--window", "1", "2.5", check=False)
     assert out.returncode == 2 and "too short" in out.stderr and len(out.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_a_sweep_that_misses_the_spring_mode_is_refused():
     # 0.5-2 Hz moves the link as a rigid pendulum only: K, I and J are not in the data.
     rig = RigConfig(

@@ -30,6 +30,7 @@ def test_scenario_is_the_issues_rig(model_error):
     assert rig.load_step_factor == 1.5 and rig.load_step_time == 4.0
 
 
+@pytest.mark.slow
 def test_model_error_and_load_step_meet_the_target(model_error):
     adaptive = run_closed_loop(model_error.controller, model_error.rig, duration=8.0)
     off = run_closed_loop(
@@ -47,6 +48,7 @@ def test_model_error_and_load_step_meet_the_target(model_error):
     assert np.max(np.abs(adaptive.window("e", 0.0, 8.0))) < 0.2
 
 
+@pytest.mark.slow
 def test_estimates_stay_bounded_when_the_effort_saturates_from_t0(model_error):
     # The report's -2 pi step with a 2 N m motor: the law asks for far more from t = 0.
     config = model_error.controller.with_values(reference_ramp_time=0.0)

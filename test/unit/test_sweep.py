@@ -3,6 +3,8 @@
 import csv
 from pathlib import Path
 
+import pytest
+
 from fjr_control.cli import main
 
 RIG = Path(__file__).resolve().parents[2] / "config" / "rig_1khz.yaml"
@@ -11,6 +13,7 @@ RIG = Path(__file__).resolve().parents[2] / "config" / "rig_1khz.yaml"
 HANDTUNED = Path(__file__).resolve().parents[1] / "fixtures" / "handtuned" / "rig_1khz.yaml"
 
 
+@pytest.mark.slow
 def test_sweep_writes_a_row_per_cell_and_flags_the_unstable_one(tmp_path, capsys):
     out_csv, out_png = tmp_path / "grid.csv", tmp_path / "grid.png"
     # eta T = 3 at 1 ms is past the eta T = 2 limit of the sampled reaching law.
@@ -56,6 +59,7 @@ def test_sweep_refuses_a_bad_window(tmp_path, capsys):
     assert "window" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_sweep_on_a_dask_cluster_writes_the_same_file(tmp_path):
     # A real LocalCluster, two workers (threads in this process: process workers would import the
     # package twice more and take seconds); the cells go to it as batches, a period per batch.

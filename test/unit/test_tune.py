@@ -4,6 +4,7 @@ import csv
 import math
 from pathlib import Path
 
+import pytest
 import yaml
 
 from fjr_control.batch.loop import MemberResult
@@ -19,6 +20,7 @@ HANDTUNED = Path(__file__).resolve().parents[1] / "fixtures" / "handtuned" / "ri
 TINY = ["--duration", "0.3", "--window", "0.1", "--perturbations", "2", "--batch", "2", "--max-clipped", "1"]
 
 
+@pytest.mark.slow
 def test_tune_writes_a_report_and_a_params_file_that_overrides_the_scenario(tmp_path, capsys):
     report, output = tmp_path / "report", tmp_path / "tuned.yaml"
     code = main(["tune", str(RIG), *TINY, "--budget", "4", "--report", str(report), "--output", str(output)])
@@ -53,6 +55,7 @@ def test_tune_writes_a_report_and_a_params_file_that_overrides_the_scenario(tmp_
     assert len(again) == 6 and again[:4] == rows
 
 
+@pytest.mark.slow
 def test_tune_on_a_dask_cluster_scores_the_same_trials(tmp_path):
     from distributed import LocalCluster
 
@@ -96,6 +99,7 @@ def test_pareto_front_keeps_the_undominated_points():
     assert pareto_front(points) == [3, 0, 4]
 
 
+@pytest.mark.slow
 def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with_its_own(tmp_path, capsys):
     from fjr_control.batch.engine import evaluate
     from fjr_control.tuning import parse_basis, trial_members

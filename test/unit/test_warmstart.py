@@ -157,6 +157,7 @@ def test_estimates_past_the_safety_bounds_are_refused(config):
         warmstart.restore(FlexibleJointController(config), huge)
 
 
+@pytest.mark.slow
 def test_warm_start_cuts_the_early_error_on_the_model_error_rig():
     """Offline closed loop on the scenario of the DDS figure, hand-tuned gains: learnt over 4 s (before its
     load step), a warm-started run's RMS error over [1, 2] s is at most 1/4 of a cold run's (measured 0.19)."""
