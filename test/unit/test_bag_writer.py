@@ -89,11 +89,14 @@ from fjr_control.bag.writer import BagWriter
 from fjr_control.wire import JOINT_STATE_TYPE
 writer = BagWriter({bag!r})
 writer.open()
+# A small page cache (64 pages, 256 KiB): the writes below spill past it into the WAL, as ~3 MB
+# would past the default cache, without writing 3 MB.
+writer._storage.conn.execute("PRAGMA cache_size=64")
 c = writer.add_topic("/joint_states", JOINT_STATE_TYPE)
 for k in range(500):
     writer.write(c, 1000 + k, payload(k))
 writer.sync()
-for k in range(500, 30000):  # ~3 MB, past the page cache: pages spill into the WAL
+for k in range(500, {count}):
     writer.write(c, 1000 + k, payload(k))
 if {mid_checkpoint!r}:  # as if killed between the commit and the end of its checkpoint
     writer._storage.conn.execute("COMMIT")
@@ -105,17 +108,18 @@ os._exit(9)
 def test_a_killed_writer_leaves_the_synced_messages_readable(tmp_path, mid_checkpoint):
     bag = tmp_path / "run"
     here = str(__import__("pathlib").Path(__file__).parent)
-    script = KILLED.format(paths=[here, *sys.path], bag=str(bag), mid_checkpoint=mid_checkpoint)
+    count = 6000
+    script = KILLED.format(paths=[here, *sys.path], bag=str(bag), mid_checkpoint=mid_checkpoint, count=count)
     run = subprocess.run([sys.executable, "-c", textwrap.dedent(script)], capture_output=True, text=True, check=False)
     assert run.returncode == 9, run.stderr
-    assert (bag / "run_0.db3-wal").exists()
+    assert (bag / "run_0.db3-wal").stat().st_size > 64 * 4096  # uncommitted pages spilled past the cache
     # As it is, with no repair step: exactly the synced prefix, consistent with metadata.yaml.
     assert metadata(bag)["message_count"] == 500 and stamps(bag) == list(range(500))
     # fjr's reader first completes an interrupted checkpoint: then every committed message is there.
     data = read_run(bag)
-    assert len(data.joint_stamp_ns) == (30000 if mid_checkpoint else 500)
+    assert len(data.joint_stamp_ns) == (count if mid_checkpoint else 500)
     assert not (bag / "run_0.db3-wal").exists()
-    assert stamps(bag) == list(range(30000 if mid_checkpoint else 500))
+    assert stamps(bag) == list(range(count if mid_checkpoint else 500))
     assert recover_sqlite(bag / "run_0.db3") is False  # nothing left to recover
 
 

@@ -78,20 +78,22 @@ def test_bad_arguments_are_refused(call):
 
 @pytest.mark.parametrize("count", [1, 2, 3, 30, 31, 300, 301])
 def test_fourier_basis_is_the_formula_bit_for_bit(count):
-    """Issue 12 rewrote evaluate (one k theta array, ufuncs into the output): b(t) must still be
-    1/sqrt(T), sqrt(2/T) cos(k theta), sqrt(2/T) sin(k theta) with theta = 2 pi (t mod T)/T, to the bit,
-    over a long run of t (many periods, odd and even counts)."""
+    """evaluate (one k theta array, ufuncs into the output) is, to the bit, 1/sqrt(T),
+    sqrt(2/T) cos(k theta), sqrt(2/T) sin(k theta) with theta = 2 pi (t mod T)/T, over a long run of
+    t (many periods, odd and even counts). The formula is evaluated for all t at once (the same
+    operations on each element as one t at a time, in a fraction of the time)."""
     period = 1.7
     basis = FourierBasis(count=count, period=period)
     rng = np.random.default_rng(5)
-    for t in [0.0, period, *np.arange(0.0, 40.0, 0.0137), *rng.uniform(0.0, 1e4, 200)]:
-        theta = 2.0 * math.pi * (t % period) / period
-        expected = [1.0 / math.sqrt(period)]
-        for k in range(1, count // 2 + 1):
-            expected.append(math.sqrt(2.0 / period) * np.cos(np.float64(k) * theta))
-            if len(expected) < count:
-                expected.append(math.sqrt(2.0 / period) * np.sin(np.float64(k) * theta))
-        b = basis.evaluate(t)
-        assert b.shape == (count,)
-        np.testing.assert_array_equal(b, np.array(expected[:count]))
-        np.testing.assert_array_equal(basis.evaluate_unchecked(float(t)), b)
+    ts = np.array([0.0, period, *np.arange(0.0, 40.0, 0.0137), *rng.uniform(0.0, 1e4, 200)])
+    theta = 2.0 * math.pi * (ts % period) / period
+    k_theta = theta[:, None] * np.arange(1, count // 2 + 1, dtype=np.float64)[None, :]
+    expected = np.empty((len(ts), 2 * (count // 2) + 1))
+    expected[:, 0] = 1.0 / math.sqrt(period)
+    expected[:, 1::2] = math.sqrt(2.0 / period) * np.cos(k_theta)
+    expected[:, 2::2] = math.sqrt(2.0 / period) * np.sin(k_theta)
+    got = np.array([basis.evaluate(t).copy() for t in ts])  # a copy: evaluate may reuse its output
+    unchecked = np.array([basis.evaluate_unchecked(float(t)).copy() for t in ts])
+    assert got.shape == (len(ts), count)
+    np.testing.assert_array_equal(got, expected[:, :count])
+    np.testing.assert_array_equal(unchecked, got)
