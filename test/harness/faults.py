@@ -9,7 +9,7 @@ from collections import Counter
 from typing import Any
 
 from fjr_control.wire import CONTROLLER_STATE, DIAGNOSTICS, JOINT_COMMANDS, JOINT_STATES
-from harness.messages import stamp_ns, state_msg
+from harness.messages import diagnostic_value, stamp_ns, state_msg
 
 __all__ = ["stamp_ns", "state_msg"]  # the fault tests import them from here too
 
@@ -90,12 +90,7 @@ class Rig:
 
     def counter(self, key):
         """The latest value of a counter in the controller's diagnostics (None before the first)."""
-        for msg in reversed(self.diagnostics):
-            for status in msg.status:
-                for kv in status.values:
-                    if kv.key == key:
-                        return int(kv.value) if kv.value.isdigit() else kv.value
-        return None
+        return diagnostic_value(self.diagnostics, key)
 
 
 def set_atomically(probe: Any, node: str, **values: Any) -> Any:

@@ -62,3 +62,13 @@ def record_msg(layout: Layout, values: Mapping[str, float]) -> Any:
     msg.layout.dim = [MultiArrayDimension(label=layout.label, size=n, stride=n)]
     msg.data = layout.pack({name: values.get(name, 0.0) for name in layout.fields})
     return msg
+
+
+def diagnostic_value(messages: Sequence[Any], key: str) -> Any:
+    """The latest value of ``key`` in DiagnosticArray ``messages`` (an int when it is digits; None before one)."""
+    for msg in reversed(messages):
+        for status in msg.status:
+            for kv in status.values:
+                if kv.key == key:
+                    return int(kv.value) if kv.value.isdigit() else kv.value
+    return None

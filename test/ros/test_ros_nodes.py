@@ -14,11 +14,12 @@ import signal
 import numpy as np
 import pytest
 from harness.launch import PREFIX, logged_summary
-from harness.messages import record_stamp_ns, stamp_ns, state_msg
+from harness.messages import diagnostic_value, record_stamp_ns, stamp_ns, state_msg
 from harness.messages import unpack_record as record
 
 from fjr_control.wire import (
     CONTROLLER_STATE,
+    DIAGNOSTICS,
     GROUND_TRUTH,
     JOINT_COMMANDS,
     JOINT_STATES,
@@ -179,12 +180,14 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
 
 
 def test_controller_parameters_arming_and_bad_input(launcher, probe):
+    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import SetBool
 
     commands = probe.record(JOINT_COMMANDS, JointState)
     ros2_control = probe.record("effort_controller/commands", Float64MultiArray)
+    diagnostics = probe.record(DIAGNOSTICS, DiagnosticArray)
     controller = launcher.start(
         "fjr_controller",
         "--ros-args",
@@ -247,6 +250,11 @@ def test_controller_parameters_arming_and_bad_input(launcher, probe):
     rig.publish(state_msg(seconds_ns((k[0] - 2) * 1e-4)))
     assert exchange() != 0.0  # the next good state is answered ...
     assert len(commands) == n + 1  # ... and nothing else was
+    probe.spin_until(
+        lambda: (diagnostic_value(diagnostics, "bad_state"), diagnostic_value(diagnostics, "stale_stamp")) == (2, 1),
+        timeout=10.0,
+        what="bad_state 2 and stale_stamp 1 in the controller's diagnostics",
+    )
 
     # Disarmed: zero effort, still one command per state.
     reply = probe.call(SetBool, "/fjr_controller/enable", SetBool.Request(data=False))
@@ -260,7 +268,6 @@ def test_controller_parameters_arming_and_bad_input(launcher, probe):
     assert controller.stop(signal.SIGTERM) == 0, controller.output
     probe.spin_until(lambda: commands[-1].effort[0] == 0.0, timeout=10.0, what="the zero-effort last command")
     assert stamp_ns(commands[-1]) == last_stamp
-    assert "bad_state 2, stale_stamp 1" in controller.output
 
 
 def test_controller_refuses_a_bad_parameter_file_value(launcher):

@@ -37,6 +37,7 @@ def test_each_executable_is_in_lib_fjr_control(name):
     assert path.is_file() and os.access(path, os.X_OK), path
 
 
+@pytest.mark.slow  # a new interpreter running a simulation, as ros2 run starts it
 def test_an_executable_runs_from_lib_fjr_control():
     config = PREFIX / "share" / "fjr_control" / "config" / "paper.yaml"
     out = subprocess.run(

@@ -40,6 +40,7 @@ def rig_members():
     ]
 
 
+@pytest.mark.slow
 def test_each_member_of_a_batch_is_its_own_offline_run():
     members = rig_members()
     assert len({group_key(m) for m in members}) == 1
@@ -72,6 +73,7 @@ def test_the_batched_rig_is_the_single_rig():
         np.testing.assert_allclose(batch.x, np.stack([r.x for r in rigs], axis=1), rtol=1e-13, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_members_are_grouped_and_the_rest_run_alone_with_the_same_figures():
     unstable = BASE.controller.with_values(eta=3000.0)  # eta T = 3 at 1 ms: past the eta T = 2 limit
     members = [
@@ -111,6 +113,7 @@ def kalman_members():
     ]
 
 
+@pytest.mark.slow
 def test_each_kalman_member_of_a_batch_is_its_own_offline_run():
     members = kalman_members()
     assert len({group_key(m) for m in members}) == 1
@@ -124,6 +127,7 @@ def test_each_kalman_member_of_a_batch_is_its_own_offline_run():
     assert len({round(r.rms_error, 12) for r in results}) == len(results)
 
 
+@pytest.mark.slow
 def test_the_estimator_settings_split_the_batches_and_each_is_its_own_run():
     other = NOISY.controller.with_values(state_estimator_torque_noise=0.1)
     members = [Member(NOISY.controller, NOISY.rig), Member(other, NOISY.rig), Member(BASE.controller, NOISY.rig)]
