@@ -70,17 +70,20 @@ def test_rig_1khz_with_noisy_angles_meets_the_target_over_dds(launcher, ros_cont
     offline_rms = offline.rms("e", duration - 2.0, duration)
     periods = np.round(offline.series["t"] / scenario.rig.period).astype(int).tolist()
     e_offline = dict(zip(periods, offline.series["e"].tolist(), strict=True))
-    diff = [
-        abs(e - e_offline[round(tk / scenario.rig.period)]) for tk, e in zip(t[window], e_true[window], strict=True)
-    ]
+    same = np.array([e_offline[round(tk / scenario.rig.period)] for tk in t[window]])
+    diff = np.abs(e_true[window] - same).tolist()
+    # The offline RMS over the periods the probe recorded: a loaded machine may leave a few out, and
+    # the RMS over another set of samples differs by more than the loop's round-off.
+    offline_rms_same = float(np.sqrt(np.mean(same**2)))
     print(
         f"rig_1khz_noisy over DDS: RMS true error {rms:.6g} rad over [6, 8] s (offline, started as the sim: "
-        f"{offline_rms:.6g}, {abs(rms / offline_rms - 1.0):.2e} apart; max |e difference| {max(diff):.3g} rad), "
+        f"{offline_rms:.6g}, over the recorded periods {offline_rms_same:.6g}, {abs(rms / offline_rms_same - 1.0):.2e} "
+        f"apart; max |e difference| {max(diff):.3g} rad), "
         f"peak |u| {np.max(np.abs(efforts)):.3g} N m"
     )
     # Measured 2.829e-3 rad (seed 0; seeds 0-7 offline 2.46-3.36e-3, doc/tuning.md): a 6 % margin.
     assert rms < 3e-3, f"RMS true error {rms:.3g} rad over the last 2 s"
     # The same closed loop, up to the stamps' round-off carried through the loop (the controller's t from
     # integer ns, the offline one from the rig's float time): measured 4.8e-9 apart, 1.3e-9 rad at most.
-    assert abs(rms - offline_rms) < 1e-6 * offline_rms, (rms, offline_rms)
+    assert abs(rms - offline_rms_same) < 1e-6 * offline_rms_same, (rms, offline_rms_same, offline_rms)
     assert max(diff) < 1e-7, max(diff)
