@@ -200,8 +200,15 @@ def test_realtime_sim_goes_on_at_zero_effort_when_the_controller_dies(launcher, 
     controller.wait(10.0)
     FED["controller killed (realtime)"] += 1
     killed = len(driver.states)
-    driver.spin_until(lambda: len(driver.states) > killed + 30, "30 more states")
-    zero = next(i for i in range(killed, len(driver.states)) if driver.states[i].effort[1] == 0.0)
+
+    def first_zero():
+        return next((i for i in range(killed, len(driver.states)) if driver.states[i].effort[1] == 0.0), None)
+
+    # States sent before the kill may still be arriving (this process lags under load): wait for the
+    # first zero-effort state, then for 30 more.
+    driver.spin_until(lambda: first_zero() is not None, "a zero-effort state after the kill", 30.0)
+    zero = first_zero()
+    driver.spin_until(lambda: len(driver.states) > zero + 30, "30 more states")
     assert all(m.effort[1] == 0.0 for m in driver.states[zero:])  # and it stays zero
     assert sim.running()
     # From the stamp of the state the last command answered (the command came after it: an upper
