@@ -88,22 +88,31 @@ class Driver:
 
     def time_to_zero(self, *, by_stamp=True):
         """Answer with 1 N m until it is applied, stop, return the time from the last command sent to
-        the first state reporting zero effort (s), checking the hold before it. ``by_stamp``: the
-        state's header stamp (the sim's system time when it applied zero); else, for a sim on a
-        paused clock, its DDS source timestamp (the sim's system time when it wrote that state).
-        Either is the sim's clock, not this process's arrival time, so this process lagging under
-        load does not lengthen the figure."""
+        the state that starts the final run of zero effort (s).
+
+        Times are the sim's clock, not this process's arrival time: ``by_stamp``, the state's header
+        stamp (the sim's system time when it applied the effort); else, for a sim on a paused clock,
+        its DDS source timestamp (the sim's system time when it wrote that state). States are taken
+        in the order the sim wrote them, once every state written within the bound has arrived: a
+        zero this process read late (a late answer timed out under load) is not the timeout's.
+        """
         self.u, self.on = 1.0, True
         start = len(self.states)
         self.spin_until(lambda: len(self.states) > start + 5 and self.applied() == 1.0, "1 N m applied")
         self.on = False
         last_ns = self.last_sent_ns
-        first = len(self.states)
-        self.spin_until(lambda: self.applied() == 0.0, "zero effort after the timeout")
-        zero = len(self.states) - 1
-        assert all(m.effort[1] == 1.0 for m in self.states[first:zero]), "zero effort before the timeout"
-        written = stamp_ns(self.states[zero]) if by_stamp else self.state_sources[zero]
-        return (written - last_ns) * 1e-9
+
+        def written(i):
+            return stamp_ns(self.states[i]) if by_stamp else self.state_sources[i]
+
+        # Every state written up to 4 bounds after the last command has arrived (they come in order).
+        horizon = last_ns + round(4 * (TIMEOUT + PERIOD + SLACK) * 1e9)
+        self.spin_until(lambda: written(-1) > horizon, "the states after the timeout", 30.0)
+        efforts = [m.effort[1] for m in self.states]
+        zero = max(i for i in range(start, len(efforts)) if efforts[i] == 1.0) + 1
+        assert zero < len(efforts) and written(zero) <= horizon, "still 1 N m long after the last command"
+        assert all(u == 0.0 for u in efforts[zero:]), "not zero effort after the timeout"
+        return (written(zero) - last_ns) * 1e-9
 
 
 @pytest.mark.timing
