@@ -1,4 +1,4 @@
-"""Issue 7, sim (what any rig driver must do): bad commands ignored and counted, over-limit commands
+"""The sim (what any rig driver must do): bad commands ignored and counted, over-limit commands
 clipped, zero effort once no fresh command came within command_timeout (steady clock, also with a
 paused sim clock), a controller killed mid-run (realtime: zero effort; lockstep: a waiting message,
 then a clear stop), a sim killed mid-run and restarted (the controller re-arms and repeats the run).
@@ -10,14 +10,16 @@ import math
 import signal
 import time
 
+import pytest
 from harness.faults import FED, MEASURED, check_command, stamp_ns
+from harness.launch import logged_summary
 
 from fjr_control.wire import CLOCK, JOINT_COMMANDS, JOINT_STATES
 
 PERIOD = 0.005  # s, realtime period of these tests
 TIMEOUT = 0.05  # s, command_timeout
 LIMIT = 3.0  # N m, the rig's effort_limit
-SLACK = 0.05  # s of scheduling noise allowed on a shared 2-core machine
+SLACK = 0.05  # s of the sim's own scheduling noise allowed on a shared 2-core machine
 
 
 def realtime_sim(launcher, *extra):
@@ -46,12 +48,11 @@ class Driver:
 
         self.probe = probe
         self.states = probe.record(JOINT_STATES, JointState)
-        self.state_times = probe.arrivals[JOINT_STATES]  # monotonic arrival of each state
+        self.state_sources = probe.sources[JOINT_STATES]  # the sim's system time as it wrote each state
         self.pub = probe.node.create_publisher(JointState, JOINT_COMMANDS, 10)
         self.on = False
         self.u = 1.0
-        self.last_sent = math.nan  # monotonic time of the last command sent
-        self.last_sent_ns = 0  # and its system time (the clock of the realtime sim's stamps)
+        self.last_sent_ns = 0  # system time of the last command sent (the clock of the sim's stamps)
         self.extra: list = []  # (kind, msg) bad commands to send with the next answer
         probe.node.create_subscription(JointState, JOINT_STATES, self._answer, 10)
 
@@ -71,7 +72,7 @@ class Driver:
         command = self.command(self.u)
         # Taken before publish: the sim may hold the command before publish() returns here, and a
         # time taken after it (this process descheduled) would make the timeout look short.
-        self.last_sent, self.last_sent_ns = time.monotonic(), time.time_ns()
+        self.last_sent_ns = time.time_ns()
         self.pub.publish(command)
 
     def wait_ready(self):
@@ -87,23 +88,34 @@ class Driver:
 
     def time_to_zero(self, *, by_stamp=True):
         """Answer with 1 N m until it is applied, stop, return the time from the last command sent to
-        the first state reporting zero effort (s), checking the hold before it. ``by_stamp``: the
-        state's stamp (the sim's system time when it applied zero: exact); else its arrival here
-        (an upper bound, late by however far this process lags)."""
+        the state that starts the final run of zero effort (s).
+
+        Times are the sim's clock, not this process's arrival time: ``by_stamp``, the state's header
+        stamp (the sim's system time when it applied the effort); else, for a sim on a paused clock,
+        its DDS source timestamp (the sim's system time when it wrote that state). States are taken
+        in the order the sim wrote them, once every state written within the bound has arrived: a
+        zero this process read late (a late answer timed out under load) is not the timeout's.
+        """
         self.u, self.on = 1.0, True
         start = len(self.states)
         self.spin_until(lambda: len(self.states) > start + 5 and self.applied() == 1.0, "1 N m applied")
         self.on = False
-        last, last_ns = self.last_sent, self.last_sent_ns
-        first = len(self.states)
-        self.spin_until(lambda: self.applied() == 0.0, "zero effort after the timeout")
-        zero = len(self.states) - 1
-        assert all(m.effort[1] == 1.0 for m in self.states[first:zero]), "zero effort before the timeout"
-        if by_stamp:
-            return (stamp_ns(self.states[zero]) - last_ns) * 1e-9
-        return self.state_times[zero] - last
+        last_ns = self.last_sent_ns
+
+        def written(i):
+            return stamp_ns(self.states[i]) if by_stamp else self.state_sources[i]
+
+        # Every state written up to 4 bounds after the last command has arrived (they come in order).
+        horizon = last_ns + round(4 * (TIMEOUT + PERIOD + SLACK) * 1e9)
+        self.spin_until(lambda: written(-1) > horizon, "the states after the timeout", 30.0)
+        efforts = [m.effort[1] for m in self.states]
+        zero = max(i for i in range(start, len(efforts)) if efforts[i] == 1.0) + 1
+        assert zero < len(efforts) and written(zero) <= horizon, "still 1 N m long after the last command"
+        assert all(u == 0.0 for u in efforts[zero:]), "not zero effort after the timeout"
+        return (written(zero) - last_ns) * 1e-9
 
 
+@pytest.mark.timing
 def test_realtime_sim_ignores_bad_commands_clips_and_times_out(launcher, probe):
     sim = realtime_sim(launcher)
     driver = Driver(probe)
@@ -149,9 +161,10 @@ def test_realtime_sim_ignores_bad_commands_clips_and_times_out(launcher, probe):
     )
     assert all(TIMEOUT <= t <= TIMEOUT + PERIOD + SLACK for t in times), times
     assert sim.stop(signal.SIGINT) == 0
-    assert f'"ignored": {fed},' in sim.output, sim.output[-2000:]
+    assert logged_summary(sim.output)["ignored"] == fed, sim.output[-2000:]
 
 
+@pytest.mark.timing
 def test_a_paused_sim_clock_does_not_defeat_the_command_timeout(launcher, probe):
     from rosgraph_msgs.msg import Clock
 
@@ -174,6 +187,7 @@ def test_a_paused_sim_clock_does_not_defeat_the_command_timeout(launcher, probe)
     assert sim.stop(signal.SIGINT) == 0
 
 
+@pytest.mark.timing
 def test_realtime_sim_goes_on_at_zero_effort_when_the_controller_dies(launcher, probe):
     from sensor_msgs.msg import JointState
 
@@ -195,8 +209,15 @@ def test_realtime_sim_goes_on_at_zero_effort_when_the_controller_dies(launcher, 
     controller.wait(10.0)
     FED["controller killed (realtime)"] += 1
     killed = len(driver.states)
-    driver.spin_until(lambda: len(driver.states) > killed + 30, "30 more states")
-    zero = next(i for i in range(killed, len(driver.states)) if driver.states[i].effort[1] == 0.0)
+
+    def first_zero():
+        return next((i for i in range(killed, len(driver.states)) if driver.states[i].effort[1] == 0.0), None)
+
+    # States sent before the kill may still be arriving (this process lags under load): wait for the
+    # first zero-effort state, then for 30 more.
+    driver.spin_until(lambda: first_zero() is not None, "a zero-effort state after the kill", 30.0)
+    zero = first_zero()
+    driver.spin_until(lambda: len(driver.states) > zero + 30, "30 more states")
     assert all(m.effort[1] == 0.0 for m in driver.states[zero:])  # and it stays zero
     assert sim.running()
     # From the stamp of the state the last command answered (the command came after it: an upper

@@ -13,44 +13,24 @@ import signal
 
 import numpy as np
 import pytest
-from harness.launch import PREFIX
+from harness.launch import PREFIX, logged_summary
+from harness.messages import diagnostic_value, record_stamp_ns, stamp_ns, state_msg
+from harness.messages import unpack_record as record
 
 from fjr_control.wire import (
     CONTROLLER_STATE,
+    DIAGNOSTICS,
     GROUND_TRUTH,
     JOINT_COMMANDS,
     JOINT_STATES,
-    Layout,
     seconds_ns,
 )
-from fjr_control.wire import stamp_ns as wire_stamp_ns
 
 PAPER = str(PREFIX / "share" / "fjr_control" / "config" / "paper.yaml")
 
 
-def stamp_ns(msg) -> int:
-    from fjr_control.ros.wire import time_ns
-
-    return time_ns(msg.header.stamp)
-
-
 def truth_ns(msg) -> int:
-    r = record(msg)
-    return wire_stamp_ns(int(r["stamp_sec"]), int(r["stamp_nanosec"]))
-
-
-def record(msg) -> dict[str, float]:
-    return Layout.unpack(msg.layout.dim[0].label, msg.data)
-
-
-def state_msg(stamp_s: float, x=(0.0, 0.0, 0.0, 0.0), *, names=("link_joint", "motor_joint"), effort=(0.0, 0.0)):
-    from sensor_msgs.msg import JointState
-
-    from fjr_control.ros.wire import ns_time
-
-    msg = JointState(name=list(names), position=[x[0], x[2]], velocity=[x[1], x[3]], effort=list(effort))
-    msg.header.stamp = ns_time(seconds_ns(stamp_s))
-    return msg
+    return record_stamp_ns(record(msg))
 
 
 def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
@@ -200,12 +180,14 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
 
 
 def test_controller_parameters_arming_and_bad_input(launcher, probe):
+    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import SetBool
 
     commands = probe.record(JOINT_COMMANDS, JointState)
     ros2_control = probe.record("effort_controller/commands", Float64MultiArray)
+    diagnostics = probe.record(DIAGNOSTICS, DiagnosticArray)
     controller = launcher.start(
         "fjr_controller",
         "--ros-args",
@@ -223,7 +205,7 @@ def test_controller_parameters_arming_and_bad_input(launcher, probe):
         stamp = k[0] * 1e-4
         k[0] += 1
         n = len(commands)
-        rig.publish(state_msg(stamp, **kwargs))
+        rig.publish(state_msg(seconds_ns(stamp), **kwargs))
         probe.spin_until(lambda: len(commands) > n, timeout=10.0, what=f"the command for t = {stamp}")
         assert stamp_ns(commands[-1]) == round(stamp * 1e9)
         return commands[-1].effort[0]
@@ -263,11 +245,16 @@ def test_controller_parameters_arming_and_bad_input(launcher, probe):
 
     # Bad states get no command: NaN, a missing joint, a stamp that does not advance.
     n = len(commands)
-    rig.publish(state_msg(k[0] * 1e-4, (math.nan, 0.0, 0.0, 0.0)))
-    rig.publish(state_msg(k[0] * 1e-4, names=("link_joint", "elbow")))
-    rig.publish(state_msg((k[0] - 2) * 1e-4))
+    rig.publish(state_msg(seconds_ns(k[0] * 1e-4), (math.nan, 0.0, 0.0, 0.0)))
+    rig.publish(state_msg(seconds_ns(k[0] * 1e-4), names=("link_joint", "elbow")))
+    rig.publish(state_msg(seconds_ns((k[0] - 2) * 1e-4)))
     assert exchange() != 0.0  # the next good state is answered ...
     assert len(commands) == n + 1  # ... and nothing else was
+    probe.spin_until(
+        lambda: (diagnostic_value(diagnostics, "bad_state"), diagnostic_value(diagnostics, "stale_stamp")) == (2, 1),
+        timeout=10.0,
+        what="bad_state 2 and stale_stamp 1 in the controller's diagnostics",
+    )
 
     # Disarmed: zero effort, still one command per state.
     reply = probe.call(SetBool, "/fjr_controller/enable", SetBool.Request(data=False))
@@ -281,7 +268,6 @@ def test_controller_parameters_arming_and_bad_input(launcher, probe):
     assert controller.stop(signal.SIGTERM) == 0, controller.output
     probe.spin_until(lambda: commands[-1].effort[0] == 0.0, timeout=10.0, what="the zero-effort last command")
     assert stamp_ns(commands[-1]) == last_stamp
-    assert "bad_state 2, stale_stamp 1" in controller.output
 
 
 def test_controller_refuses_a_bad_parameter_file_value(launcher):
@@ -334,7 +320,8 @@ def test_realtime_sim_ignores_bad_commands_and_times_out(launcher, probe):
     seen = {m.effort[1] for m in states[first:]}
     assert seen <= {2.0, 0.0}, seen
     assert sim.stop(signal.SIGINT) == 0
-    assert '"ignored": 10' in sim.output and '"timed_out": ' in sim.output
+    counts = logged_summary(sim.output)
+    assert counts["ignored"] == 10 and counts["timed_out"] > 0, counts
 
 
 def test_lockstep_sim_stops_with_an_error_without_a_controller(launcher):
@@ -373,7 +360,8 @@ def test_lockstep_sim_waits_for_the_command_with_the_pending_stamp(launcher, pro
     assert states[2].effort[1] == 20.0
     send(0.0, stamp_ns_=2_000_000)  # answers the state at duration: the run ends
     assert sim.wait(30.0) == 0
-    assert '"stale": 1' in sim.output and '"ignored": 2' in sim.output and '"commands": 3' in sim.output
+    counts = logged_summary(sim.output)
+    assert (counts["stale"], counts["ignored"], counts["commands"]) == (1, 2, 3), counts
 
 
 def test_lockstep_with_a_rigs_clock_wire_and_friction_is_the_offline_loop(launcher, probe):
@@ -407,7 +395,7 @@ def test_lockstep_with_a_rigs_clock_wire_and_friction_is_the_offline_loop(launch
     launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER)
     probe.spin_until(lambda: not sim.running(), timeout=60.0, what="a short lockstep run")
     assert sim.wait(5.0) == 0, sim.output
-    counts = json.loads(re.findall(r"\{.*\}", sim.output)[-1])
+    counts = logged_summary(sim.output)
     scenario = load_scenario(PAPER)
     rig = replace(scenario.rig, **faults)
     offline = run_closed_loop(scenario.controller, rig, duration=0.05)
