@@ -21,6 +21,7 @@ from fjr_control.core.config import ControllerConfig
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.estimator import EstimatorSettings
 from fjr_control.core.excitation import ExcitationSettings
+from fjr_control.core.friction import NominalFriction
 from fjr_control.core.plant import PlantParameters
 from fjr_control.core.spec import ParamSpec, check_fields, from_values, param, specs
 from fjr_plant_sim.rig import RigConfig
@@ -189,6 +190,7 @@ CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
     + specs(EstimatorSettings)
     + specs(ExcitationSettings)
     + PLANT_SPECS
+    + specs(NominalFriction)
     + specs(ControllerNodeSettings)
     + specs(ProcessSettings)
 )
@@ -220,7 +222,16 @@ def controller_settings(values: Mapping[str, Any]) -> tuple[ControllerConfig, Co
     nominal = _built(from_values, PlantParameters, values)
     excitation = _built(from_values, ExcitationSettings, values)
     estimator = _built(from_values, EstimatorSettings, values)
-    config = _built(from_values, ControllerConfig, values, nominal=nominal, excitation=excitation, estimator=estimator)
+    friction = _built(from_values, NominalFriction, values)
+    config = _built(
+        from_values,
+        ControllerConfig,
+        values,
+        nominal=nominal,
+        excitation=excitation,
+        estimator=estimator,
+        friction=friction,
+    )
     return config, _built(from_values, ControllerNodeSettings, values)
 
 

@@ -93,6 +93,7 @@ def group_key(member: Member) -> tuple[Any, ...]:
         c.surface,
         c.model_feedforward,
         c.nominal,
+        c.friction,
         c.reference_offset,
         c.reference_amplitude,
         c.reference_frequency,
@@ -145,6 +146,7 @@ class _BatchController:
         c0 = configs[0]
         self.n = len(configs)
         self.nominal = c0.nominal
+        self.friction = c0.friction if c0.friction.any else None
         self.basis = make_basis(c0.basis_type, count=c0.basis_count, period=c0.basis_period)
         self.fourier = isinstance(self.basis, FourierBasis)
         bounds = [config_input_gain_bounds(c) for c in configs]
@@ -186,7 +188,9 @@ class _BatchController:
         self.last_t = 0.0
         # The state estimator: its covariance depends on the stamps only, so one StateEstimator
         # keeps it for the batch; the estimates are (4, N), stepped by its estimate_kernel.
-        self.kalman = StateEstimator(c0.estimator, c0.nominal) if c0.state_estimator != "none" else None
+        self.kalman = (
+            StateEstimator(c0.estimator, c0.nominal, friction=c0.friction) if c0.state_estimator != "none" else None
+        )
         self.x_hat: Array | None = None
         self.torques = np.zeros((c0.estimator.delay_periods + 1, self.n))
 
@@ -212,6 +216,8 @@ class _BatchController:
                 correction=correction,
                 y1=x[0],
                 y3=x[2],
+                link_coulomb=self.kalman.link_coulomb,
+                motor_coulomb=self.kalman.motor_coulomb,
             )
             self.kalman.covariance, self.kalman.steady = covariance, steady
         self.x_hat, self.torques = x_hat, torques
@@ -250,9 +256,9 @@ class _BatchController:
         yd = self.reference(t)
         if self.kalman is not None:
             x = self.estimate(x, t, dt, u_applied)
-        z = coordinates_of(x, self.nominal)
+        z = coordinates_of(x, self.nominal, self.friction)
         e = z - yd[:4]
-        f_offset: Any = drift_of(x, self.nominal) if self.feedforward else 0.0
+        f_offset: Any = drift_of(x, self.nominal, self.friction) if self.feedforward else 0.0
         bias_on = None
         if self.fourier:
             b, d1, d2 = fourier_derivatives(self.basis, t)  # type: ignore[arg-type]

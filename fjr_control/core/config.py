@@ -16,6 +16,7 @@ from fjr_control.core.basis import BASIS_TYPES
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.estimator import STATE_ESTIMATORS, EstimatorSettings, StateEstimator
 from fjr_control.core.excitation import ExcitationSettings
+from fjr_control.core.friction import NominalFriction
 from fjr_control.core.plant import PlantParameters
 from fjr_control.core.spec import check_fields, field_specs, param
 from fjr_control.core.surface import SURFACES
@@ -118,6 +119,8 @@ class ControllerConfig:
     )
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
     nominal: PlantParameters = field(default_factory=PlantParameters)
+    # The nominal model's friction (core/friction.py): in z, f of (7)-(8) and in the estimator's model.
+    friction: NominalFriction = field(default_factory=NominalFriction)
     # control_mode excitation: the identification run of the bring-up (core/excitation.py, issue 14).
     excitation: ExcitationSettings = field(default_factory=ExcitationSettings)
 
@@ -131,12 +134,15 @@ class ControllerConfig:
             raise InvalidArgumentError("accel_bias_gain > 0 needs basis_type fourier (it uses b' and b'')")
         if not isinstance(self.nominal, PlantParameters):
             raise InvalidArgumentError("nominal must be a PlantParameters")
+        if not isinstance(self.friction, NominalFriction):
+            raise InvalidArgumentError("friction must be a NominalFriction")
         if not isinstance(self.excitation, ExcitationSettings):
             raise InvalidArgumentError("excitation must be an ExcitationSettings")
         if not isinstance(self.estimator, EstimatorSettings):
             raise InvalidArgumentError("estimator must be an EstimatorSettings")
         if self.state_estimator != "none":
-            StateEstimator(self.estimator, self.nominal)  # refuses settings without a steady filter
+            # refuses settings without a steady filter
+            StateEstimator(self.estimator, self.nominal, friction=self.friction)
 
     def with_values(self, **values: Any) -> ControllerConfig:
         """A validated copy with some settings changed, by field name or by ROS name (unknown names refused).
@@ -152,7 +158,7 @@ class ControllerConfig:
             if name in own:
                 top[name] = value
                 continue
-            for attribute in ("estimator", "excitation", "nominal"):
+            for attribute in ("estimator", "excitation", "nominal", "friction"):
                 field_name = _ros_field(type(getattr(self, attribute)), name)
                 if field_name is not None:
                     nested.setdefault(attribute, {})[field_name] = value

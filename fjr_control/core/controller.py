@@ -83,7 +83,11 @@ class FlexibleJointController:
     @staticmethod
     def _build_estimator(config: ControllerConfig) -> StateEstimator | None:
         """The state estimator of issue 16 (core/estimator.py), or None for ``state_estimator: none``."""
-        return StateEstimator(config.estimator, config.nominal) if config.state_estimator != "none" else None
+        return (
+            StateEstimator(config.estimator, config.nominal, friction=config.friction)
+            if config.state_estimator != "none"
+            else None
+        )
 
     @staticmethod
     def _build_law(config: ControllerConfig) -> tuple[AdaptiveSlidingLaw, AccelerationBiasEstimator | None]:
@@ -138,10 +142,11 @@ class FlexibleJointController:
             law, bias = self._build_law(config) if rebuild else (None, None)
             input_gain = config_input_gain_bounds(config)  # the law's own check, for what apply() sets
             ExcitationRun(config.excitation, config.nominal, effort_limit=config.effort_limit)
-            estimator_changed = (config.state_estimator, config.estimator, config.nominal) != (
+            estimator_changed = (config.state_estimator, config.estimator, config.nominal, config.friction) != (
                 old.state_estimator,
                 old.estimator,
                 old.nominal,
+                old.friction,
             )
             # A new estimator restarts from the next measurement.
             estimator = self._build_estimator(config) if estimator_changed else self.estimator
@@ -225,8 +230,16 @@ class FlexibleJointController:
                 nominal.link_stiffness,
                 nominal.motor_stiffness,
             )
+        friction = self.config.friction
         z_values, f = coordinates_and_drift(
-            x1, x2, x3, x4, gravity_term=terms[1], link_stiffness=terms[2], motor_stiffness=terms[3]
+            x1,
+            x2,
+            x3,
+            x4,
+            gravity_term=terms[1],
+            link_stiffness=terms[2],
+            motor_stiffness=terms[3],
+            friction=(friction, nominal) if friction.any else None,
         )
         # z1, z2 are x1, x2 (finite): z3, z4 and f are what can overflow.
         if not (math.isfinite(z_values[2]) and math.isfinite(z_values[3]) and math.isfinite(f)):
@@ -277,7 +290,7 @@ class FlexibleJointController:
             d3 = float(self.bias.w @ self.law.basis.evaluate(t)) if self.bias is not None else 0.0
             estimate = self.estimator.propose(x, dt, u_applied=u_applied, link_accel_correction=d3)
             x = finite_vector("x_hat", estimate.x_hat, 4)
-            z = linearising_coordinates(x, c.nominal)
+            z = linearising_coordinates(x, c.nominal, c.friction)
             z_values = z.tolist()
         else:
             z = z_measured
@@ -305,7 +318,7 @@ class FlexibleJointController:
         if not c.model_feedforward:
             f_offset = 0.0
         else:
-            f_offset = f_measured if estimate is None else drift_term(x, c.nominal)
+            f_offset = f_measured if estimate is None else drift_term(x, c.nominal, c.friction)
         adapt = t >= self.hold_estimates_until
         bias_step = None
         # count_nonzero: the test of w.any() (NaN counts) without the ufunc reduction, 0.5 against 1.5 us.

@@ -79,7 +79,8 @@ from numpy.typing import NDArray
 
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.expm import expm
-from fjr_control.core.plant import PlantParameters, Vector
+from fjr_control.core.friction import NominalFriction
+from fjr_control.core.plant import PlantParameters, Vector, coulomb_friction
 from fjr_control.core.spec import check_fields, param
 from fjr_control.core.validation import finite_scalar, finite_vector, non_negative
 
@@ -89,10 +90,17 @@ STATE_ESTIMATORS = ("none", "kalman")
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
 
 
-def plant_matrices(params: PlantParameters) -> tuple[Matrix, Matrix]:
-    """(A, [B, e2]) of the nominal linear part of eq. (5): x' = A x + B u + e2 g(x1)."""
+def plant_matrices(params: PlantParameters, friction: NominalFriction | None = None) -> tuple[Matrix, Matrix]:
+    """(A, [B, e2]) of the nominal linear part of eq. (5): x' = A x + B u + e2 g(x1).
+
+    The viscous frictions are linear: A[1, 1] = -b1 / I, A[3, 3] = -b3 / J (left at 0 without).
+    """
     k, c = params.link_stiffness, params.motor_stiffness
     a = np.array([[0.0, 1.0, 0.0, 0.0], [-k, 0.0, k, 0.0], [0.0, 0.0, 0.0, 1.0], [c, 0.0, -c, 0.0]])
+    if friction is not None and friction.link_friction:
+        a[1, 1] = -friction.link_friction / params.link_inertia
+    if friction is not None and friction.motor_friction:
+        a[3, 3] = -friction.motor_friction / params.rotor_inertia
     inputs = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 0.0], [1.0 / params.rotor_inertia, 0.0]])
     return a, inputs
 
@@ -177,12 +185,18 @@ def estimate_kernel(
     correction: Any,
     y1: Any,
     y3: Any,
+    link_coulomb: float = 0.0,
+    motor_coulomb: float = 0.0,
 ) -> Any:
     """The estimate's step (module docstring): the prior by Phi and Gamma, then the update by the gain.
 
     x^-_k = Phi x_{k-1} + Gamma (u, g(x1_{k-1}) - delta3), x_k = x^-_k + K (y - H x^-_k). One estimator:
     x_hat (4,) and floats; N estimators sharing Phi, Gamma and K: x_hat (4, N) and (N,) arrays (the
     batched loop). No argument checks: ``StateEstimator.propose`` makes them.
+
+    The Coulomb frictions are held inputs like gravity, at the last estimate's velocities:
+    ``link_coulomb`` c1 / I (rad/s^2) is taken off the link acceleration, ``motor_coulomb``
+    c3 (N m) off the torque (0: nothing is computed).
     """
     # Every sum written out in one order: one estimator and a batch member get the same bits
     # (a matrix product's order depends on the shape: BLAS matvec for one, matmul for N).
@@ -190,6 +204,10 @@ def estimate_kernel(
     x1, x2, x3, x4 = x_hat[0], x_hat[1], x_hat[2], x_hat[3]
     # The held inputs: the torque, and gravity less the learnt z3 error.
     held = -gravity_term * np.sin(x1) - correction
+    if link_coulomb:
+        held = held - coulomb_friction(x2, link_coulomb)
+    if motor_coulomb:
+        torque = torque - coulomb_friction(x4, motor_coulomb)
     prior = [
         p[i][0] * x1 + p[i][1] * x2 + p[i][2] * x3 + p[i][3] * x4 + g[i][0] * torque + g[i][1] * held for i in range(4)
     ]
@@ -257,10 +275,16 @@ class EstimatorProposal:
 class StateEstimator:
     """x_hat from the measured angles and the applied torques; transactional (propose, then commit)."""
 
-    def __init__(self, settings: EstimatorSettings, nominal: PlantParameters) -> None:
+    def __init__(
+        self, settings: EstimatorSettings, nominal: PlantParameters, *, friction: NominalFriction | None = None
+    ) -> None:
         self.settings = settings
         self.nominal = nominal
-        self._a, self._inputs = plant_matrices(nominal)
+        self.friction = NominalFriction() if friction is None else friction
+        # The Coulomb terms of ``estimate_kernel``: c1 / I on the link acceleration, c3 on the torque.
+        self.link_coulomb = self.friction.link_coulomb / nominal.link_inertia
+        self.motor_coulomb = self.friction.motor_coulomb
+        self._a, self._inputs = plant_matrices(nominal, self.friction)
         r = measurement_variance(settings.encoder_counts, settings.angle_noise)
         self.r = r * np.eye(2)
         # The model at the nominal period and its steady filter; a setting without
@@ -363,6 +387,8 @@ class StateEstimator:
             correction=correction,
             y1=x_measured[0],
             y3=x_measured[2],
+            link_coulomb=self.link_coulomb,
+            motor_coulomb=self.motor_coulomb,
         )
         if not (np.all(np.isfinite(x_hat)) and np.all(np.isfinite(covariance))):
             raise InvalidArgumentError(f"state estimate must be finite, got {x_hat.tolist()}")

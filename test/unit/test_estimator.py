@@ -22,6 +22,7 @@ from fjr_control.core.estimator import (
     plant_matrices,
     riccati_step,
 )
+from fjr_control.core.friction import NominalFriction
 from fjr_control.scenario import load_scenario
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 
@@ -299,3 +300,55 @@ def test_reconfigure_builds_or_drops_the_estimator_from_the_next_step():
     assert out.z[1] == measured[1]
     controller.reconfigure(config)
     assert controller.estimator is None
+
+
+def _rk4_with_friction(x, u, params, friction, period, *, substeps=20):
+    """Eq. (5) with the nominal friction of core/friction.py, classical RK4 (the test's own reference)."""
+
+    def rhs(v):
+        spring = v[0] - v[2]
+        return np.array(
+            [
+                v[1],
+                -params.gravity_term * math.sin(v[0])
+                - params.link_stiffness * spring
+                - friction.link_torque(v[1]) / params.link_inertia,
+                v[3],
+                params.motor_stiffness * spring + (u - friction.motor_torque(v[3])) / params.rotor_inertia,
+            ]
+        )
+
+    h = period / substeps
+    for _ in range(substeps):
+        k1 = rhs(x)
+        k2 = rhs(x + 0.5 * h * k1)
+        k3 = rhs(x + 0.5 * h * k2)
+        k4 = rhs(x + h * k3)
+        x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def test_the_nominal_friction_is_in_the_estimators_model():
+    """On exact angles of a plant with viscous and Coulomb friction, the model with them tracks the velocities."""
+    params = PlantParameters()
+    friction = NominalFriction(link_friction=2e-4, motor_friction=5e-3, link_coulomb=0.002, motor_coulomb=0.05)
+    settings = EstimatorSettings(encoder_counts=4096, angle_noise=0.0, delay_periods=0)
+
+    def late_error(model_friction):
+        estimator = StateEstimator(settings, params, friction=model_friction)
+        x = np.array([0.3, 0.0, 0.3005, 0.0])
+        errors = []
+        u_last = 0.0
+        for k in range(600):
+            u = 0.3 * math.sin(20.0 * k * T)
+            proposal = estimator.propose(x, T if k else 0.0, u_applied=u_last)
+            estimator.commit(proposal, u_command=u)
+            errors.append(np.abs(proposal.x_hat - x))
+            x = _rk4_with_friction(x, u, params, friction, T)
+            u_last = u
+        return np.max(errors[-300:], axis=0)
+
+    # What is left with the friction modelled is its Coulomb part held over the period near v = 0.
+    with_friction, without = late_error(friction), late_error(None)
+    assert without[1] > 4.0 * with_friction[1] and without[3] > 8.0 * with_friction[3], (with_friction, without)
+    assert with_friction[1] < 0.05 and with_friction[3] < 0.05, with_friction
