@@ -205,11 +205,9 @@ class _BatchController:
         else:
             # As the controller: the learnt z3 error (committed w_3) is a known input of the link acceleration.
             correction: Any = self.w_3 @ self.basis.evaluate(t) if self.fourier else 0.0
-            phi, gamma, gain, covariance, steady = self.kalman.filter_gain(dt)
+            coefficients, covariance, steady = self.kalman.filter_gain(dt)
             x_hat = estimate_kernel(
-                phi,
-                gamma,
-                gain,
+                coefficients,
                 x_hat=self.x_hat,
                 torque=torques[0],
                 gravity_term=self.nominal.gravity_term,

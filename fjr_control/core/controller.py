@@ -18,7 +18,7 @@ import numpy as np
 from fjr_control.core.basis import FourierBasis, make_basis
 from fjr_control.core.bias import AccelerationBiasEstimator
 from fjr_control.core.config import BASIS_FIELDS, ControllerConfig
-from fjr_control.core.coordinates import coordinates_and_drift, drift_term, linearising_coordinates
+from fjr_control.core.coordinates import coordinates_and_drift
 from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
 from fjr_control.core.estimator import EstimatorProposal, StateEstimator
 from fjr_control.core.excitation import ExcitationRun
@@ -211,16 +211,8 @@ class FlexibleJointController:
             return math.nan
         return float(self.reference.derivatives(finite_scalar("stamp", stamp) - self.start_stamp)[0])
 
-    def check_state(self, x: Vector) -> Vector:
-        """``x`` as a float64 (4,) if a step may use it; raise InvalidArgumentError otherwise.
-
-        Refused: non-finite values, a state outside the envelope of
-        core/safety.py (ImplausibleStateError), and a state whose z of (7) or
-        f of (8) under the nominal model is not finite. Changes nothing.
-        """
-        x = finite_vector("x", x, 4)
-        x1, x2, x3, x4 = x.tolist()
-        self.envelope.check_values(x1, x2, x3, x4)
+    def _coordinates(self, x1: float, x2: float, x3: float, x4: float) -> tuple[list[float], float]:
+        """(z of (7), f of (8)) under the nominal model (and its friction), on floats."""
         nominal = self.config.nominal
         terms = self._nominal_terms
         if terms[0] is not nominal:  # the ratios of (7)-(8), once per set of nominal parameters
@@ -231,7 +223,7 @@ class FlexibleJointController:
                 nominal.motor_stiffness,
             )
         friction = self.config.friction
-        z_values, f = coordinates_and_drift(
+        return coordinates_and_drift(
             x1,
             x2,
             x3,
@@ -241,6 +233,18 @@ class FlexibleJointController:
             motor_stiffness=terms[3],
             friction=(friction, nominal) if friction.any else None,
         )
+
+    def check_state(self, x: Vector) -> Vector:
+        """``x`` as a float64 (4,) if a step may use it; raise InvalidArgumentError otherwise.
+
+        Refused: non-finite values, a state outside the envelope of
+        core/safety.py (ImplausibleStateError), and a state whose z of (7) or
+        f of (8) under the nominal model is not finite. Changes nothing.
+        """
+        x = finite_vector("x", x, 4)
+        x1, x2, x3, x4 = x.tolist()
+        self.envelope.check_values(x1, x2, x3, x4)
+        z_values, f = self._coordinates(x1, x2, x3, x4)
         # z1, z2 are x1, x2 (finite): z3, z4 and f are what can overflow.
         if not (math.isfinite(z_values[2]) and math.isfinite(z_values[3]) and math.isfinite(f)):
             raise InvalidArgumentError(f"x = {x.tolist()} gives a non-finite z = {z_values} or f = {f}")
@@ -289,9 +293,10 @@ class FlexibleJointController:
             # The learnt z3 model error (core/bias.py) is a known input of the link acceleration.
             d3 = float(self.bias.w @ self.law.basis.evaluate(t)) if self.bias is not None else 0.0
             estimate = self.estimator.propose(x, dt, u_applied=u_applied, link_accel_correction=d3)
-            x = finite_vector("x_hat", estimate.x_hat, 4)
-            z = linearising_coordinates(x, c.nominal, c.friction)
-            z_values = z.tolist()
+            x = estimate.x_hat  # finite: the estimator refuses any other
+            x1, x2, x3, x4 = x.tolist()
+            z_values, f_estimated = self._coordinates(x1, x2, x3, x4)
+            z = np.array(z_values)
         else:
             z = z_measured
         e_values = [z_values[0] - yd_values[0], z_values[1] - yd_values[1], z_values[2] - yd_values[2]]
@@ -318,7 +323,7 @@ class FlexibleJointController:
         if not c.model_feedforward:
             f_offset = 0.0
         else:
-            f_offset = f_measured if estimate is None else drift_term(x, c.nominal, c.friction)
+            f_offset = f_measured if estimate is None else f_estimated
         adapt = t >= self.hold_estimates_until
         bias_step = None
         # count_nonzero: the test of w.any() (NaN counts) without the ufunc reduction, 0.5 against 1.5 us.

@@ -32,7 +32,7 @@ model error (core/bias.py, when it is on) are known inputs, held over the
 period like the torque (zero-order hold); Phi, Gamma_u, Gamma_g come from the
 exponential of the augmented matrix [[A, B, e2], [0, 0, 0]] T. Once P has
 reached the fixed point of the Riccati equation for the period, the filter
-uses that steady gain (a step is then a 4x4 product and no covariance update).
+uses that steady gain (a step is then one affine map and no covariance update).
 
 A model-free alternative (each angle a double integrator filtered on its own,
 a tracking differentiator) was measured against it and dropped: it cannot
@@ -51,9 +51,14 @@ Tuning, from quantities a user knows (no free filter gains):
   spring's error). The same torque moves the link J/I = 16 times more than
   the rotor, so the motor velocity is filtered harder;
 - the period T (``period``, s), for which Phi, Q and the steady gain are
-  computed when the estimator is built; a stamp interval dt that differs by
-  more than 1e-6 relative gets Phi and Q of its own dt, and the covariance
-  runs on (time-varying) until it is steady again at the nominal period.
+  computed when the estimator is built. A stamp interval within +-20 % of T
+  (a rig's clock jitter) costs no matrix exponential and, once the filter is
+  steady, no covariance cycle: the steady step is a series in dt - T, second
+  order in the model, first order in the gain (``StateEstimator.filter_gain``;
+  doc/estimator.md gives what it costs against the exact per-interval filter).
+  An interval near n T (n >= 2: lost states) takes the series around its own
+  n T (one exponential per n, cached) and a covariance cycle, and the
+  covariance runs on (time-varying) until it is steady again.
 
 The filter estimates the state at the *measurement* time, which is what the
 law is keyed on. With a measurement delay of d periods the torque that moved
@@ -72,7 +77,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -88,6 +93,11 @@ Matrix = NDArray[np.float64]
 
 STATE_ESTIMATORS = ("none", "kalman")
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+
+# A stamp interval within this fraction of n periods takes the series around n T (no exponential).
+JITTER_TOLERANCE = 0.2
+# Lost states up to this many periods in a row get a cached model of their own n T.
+MAX_MULTIPLE = 16
 
 
 def plant_matrices(params: PlantParameters, friction: NominalFriction | None = None) -> tuple[Matrix, Matrix]:
@@ -174,10 +184,32 @@ def steady_state(phi: Matrix, q: Matrix, r: Matrix, *, max_iter: int = 100) -> M
     return s
 
 
+class StepCoefficients(NamedTuple):
+    r"""One step of the filter as an affine map of v = (x1, x2, x3, x4, torque, held, y1, y3).
+
+    .. math::
+
+        \hat x_k = (C_0 + \delta C_1 + \delta^2 C_2)\, v,\qquad
+        C = \big((I - K H) \Phi \;\big|\; (I - K H) \Gamma \;\big|\; K\big)
+
+    ``rows`` C_0 as four lists of eight floats; ``rows_1``, ``rows_2`` (or None) the series in
+    delta = dt - n T of ``StateEstimator`` (s) around a cached model, None when C_0 is the step.
+    """
+
+    rows: list[list[float]]
+    rows_1: list[list[float]] | None
+    rows_2: list[list[float]] | None
+    delta: float
+
+
+def fused_rows(phi: Matrix, gamma: Matrix, gain: Matrix) -> Matrix:
+    """C = ((I - K H) Phi | (I - K H) Gamma | K), (4, 8): prior and update in one product."""
+    keep = np.eye(4) - gain @ _H
+    return np.hstack([keep @ phi, keep @ gamma, gain])
+
+
 def estimate_kernel(
-    phi: Matrix,
-    gamma: Matrix,
-    gain: Matrix,
+    step: StepCoefficients,
     *,
     x_hat: Any,
     torque: Any,
@@ -188,11 +220,13 @@ def estimate_kernel(
     link_coulomb: float = 0.0,
     motor_coulomb: float = 0.0,
 ) -> Any:
-    """The estimate's step (module docstring): the prior by Phi and Gamma, then the update by the gain.
+    """The estimate's step (module docstring) by the coefficients of ``StateEstimator.filter_gain``.
 
-    x^-_k = Phi x_{k-1} + Gamma (u, g(x1_{k-1}) - delta3), x_k = x^-_k + K (y - H x^-_k). One estimator:
-    x_hat (4,) and floats; N estimators sharing Phi, Gamma and K: x_hat (4, N) and (N,) arrays (the
-    batched loop). No argument checks: ``StateEstimator.propose`` makes them.
+    x^-_k = Phi x_{k-1} + Gamma (u, g(x1_{k-1}) - delta3), x_k = x^-_k + K (y - H x^-_k), written as
+    one affine map (``StepCoefficients``). One estimator: x_hat (4,) and floats; N estimators sharing
+    the coefficients: x_hat (4, N) and (N,) arrays (the batched loop). No argument checks:
+    ``StateEstimator.propose`` makes them. Four floats in (a list): a list of four floats out;
+    arrays in: a (4, N) array out.
 
     The Coulomb frictions are held inputs like gravity, at the last estimate's velocities:
     ``link_coulomb`` c1 / I (rad/s^2) is taken off the link acceleration, ``motor_coulomb``
@@ -200,19 +234,26 @@ def estimate_kernel(
     """
     # Every sum written out in one order: one estimator and a batch member get the same bits
     # (a matrix product's order depends on the shape: BLAS matvec for one, matmul for N).
-    p, g, k = phi.tolist(), gamma.tolist(), gain.tolist()
     x1, x2, x3, x4 = x_hat[0], x_hat[1], x_hat[2], x_hat[3]
-    # The held inputs: the torque, and gravity less the learnt z3 error.
-    held = -gravity_term * np.sin(x1) - correction
+    # The held inputs: the torque, and gravity less the learnt z3 error (math.sin on a float: 10x faster).
+    held = -gravity_term * (math.sin(x1) if isinstance(x1, float) else np.sin(x1)) - correction
     if link_coulomb:
         held = held - coulomb_friction(x2, link_coulomb)
     if motor_coulomb:
         torque = torque - coulomb_friction(x4, motor_coulomb)
-    prior = [
-        p[i][0] * x1 + p[i][1] * x2 + p[i][2] * x3 + p[i][3] * x4 + g[i][0] * torque + g[i][1] * held for i in range(4)
-    ]
-    r1, r3 = y1 - prior[0], y3 - prior[2]
-    return np.array([prior[i] + k[i][0] * r1 + k[i][1] * r3 for i in range(4)])
+
+    def apply(rows: list[list[float]]) -> list[Any]:
+        return [
+            r[0] * x1 + r[1] * x2 + r[2] * x3 + r[3] * x4 + r[4] * torque + r[5] * held + r[6] * y1 + r[7] * y3
+            for r in rows
+        ]
+
+    out = apply(step.rows)
+    if step.rows_1 is not None and step.rows_2 is not None:
+        d = step.delta
+        first, second = apply(step.rows_1), apply(step.rows_2)
+        out = [out[i] + d * (first[i] + d * second[i]) for i in range(4)]
+    return out if isinstance(x1, float) else np.array(out)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -272,8 +313,31 @@ class EstimatorProposal:
     steady: bool  # the covariance is the steady state of the Riccati equation at the nominal period
 
 
+@dataclass(frozen=True)
+class _Expansion:
+    r"""The model over n T and its series in delta = dt - n T (exact to O(delta^3)).
+
+    .. math::
+
+        \Phi(nT + \delta) = e^{A\delta}\Phi_n \approx \Phi_n + \delta A \Phi_n + \tfrac{\delta^2}{2} A^2 \Phi_n,
+        \qquad \Gamma(nT + \delta) \approx \Gamma_n + \delta \Phi_n B + \tfrac{\delta^2}{2} \Phi_n A B
+    """
+
+    phi: tuple[Matrix, Matrix, Matrix]
+    gamma: tuple[Matrix, Matrix, Matrix]
+
+    def at(self, delta: float) -> tuple[Matrix, Matrix]:
+        """(Phi, Gamma) at n T + delta."""
+        p, g = self.phi, self.gamma
+        return p[0] + delta * (p[1] + delta * p[2]), g[0] + delta * (g[1] + delta * g[2])
+
+
 class StateEstimator:
-    """x_hat from the measured angles and the applied torques; transactional (propose, then commit)."""
+    """x_hat from the measured angles and the applied torques; transactional (propose, then commit).
+
+    ``discretisations`` and ``riccati_steps`` count the work done (matrix exponentials, covariance
+    cycles) since it was built: what a stamp interval costs (the fast tier tests them).
+    """
 
     def __init__(
         self, settings: EstimatorSettings, nominal: PlantParameters, *, friction: NominalFriction | None = None
@@ -284,46 +348,98 @@ class StateEstimator:
         # The Coulomb terms of ``estimate_kernel``: c1 / I on the link acceleration, c3 on the torque.
         self.link_coulomb = self.friction.link_coulomb / nominal.link_inertia
         self.motor_coulomb = self.friction.motor_coulomb
+        self._gravity_term = nominal.gravity_term
         self._a, self._inputs = plant_matrices(nominal, self.friction)
         r = measurement_variance(settings.encoder_counts, settings.angle_noise)
         self.r = r * np.eye(2)
+        self.discretisations = 0
+        self.riccati_steps = 0
+        self._expansions: dict[int, _Expansion] = {}
+        self._other: tuple[float, tuple[Matrix, Matrix]] | None = None
         # The model at the nominal period and its steady filter; a setting without
         # one fails here, when the controller is built, never in a control step.
-        self._nominal = self._discrete(settings.period)
-        phi, _, q = self._nominal
-        self.steady_prior = steady_state(phi, q, self.r)
+        period = settings.period
+        self._q_nominal = self.process_noise(period)
+        self.steady_prior = steady_state(self._expansion(1).phi[0], self._q_nominal, self.r)
         innovation = _H @ self.steady_prior @ _H.T + self.r
         self.steady_gain = np.linalg.solve(innovation, _H @ self.steady_prior).T
         keep = np.eye(4) - self.steady_gain @ _H
         posterior = keep @ self.steady_prior @ keep.T + self.steady_gain @ self.r @ self.steady_gain.T
         self.steady_posterior = 0.5 * (posterior + posterior.T)
-        self._other: tuple[float, tuple[Matrix, Matrix, Matrix]] | None = None
+        self._steady_step = self._steady_series()
         self.reset()
 
     def reset(self) -> None:
         """Forget the estimate: the next measurement starts the filter again."""
         self.x_hat: Vector | None = None
+        self._x_values: list[float] = []  # x_hat as floats, for the kernel
         self.covariance = np.zeros((4, 4))
         self.torques: tuple[float, ...] = (0.0,) * (self.settings.delay_periods + 1)
         self._last_command = 0.0
         self.steady = False  # the covariance has reached the steady state of the nominal period
 
-    def _discrete(self, period: float) -> tuple[Matrix, Matrix, Matrix]:
-        phi, gamma = discretise(self._a, self._inputs, period)
+    def process_noise(self, dt: float) -> Matrix:
+        """Q over dt (s) of the torque noise setting (module docstring)."""
         tau = self.settings.torque_noise
-        return phi, gamma, process_noise(tau / self.nominal.link_inertia, tau / self.nominal.rotor_inertia, period)
+        return process_noise(tau / self.nominal.link_inertia, tau / self.nominal.rotor_inertia, dt)
+
+    def _expansion(self, n: int) -> _Expansion:
+        """The cached series around n T (one matrix exponential the first time)."""
+        found = self._expansions.get(n)
+        if found is None:
+            phi, gamma = discretise(self._a, self._inputs, n * self.settings.period)
+            self.discretisations += 1
+            a, b = self._a, self._inputs
+            found = _Expansion((phi, a @ phi, 0.5 * (a @ a @ phi)), (gamma, phi @ b, 0.5 * (phi @ a @ b)))
+            self._expansions[n] = found
+        return found
+
+    def _steady_series(self) -> StepCoefficients:
+        r"""The steady filter's step as a series in delta = dt - T (``StepCoefficients``).
+
+        With the gain K(delta) = K_0 + delta K_1 (K_1 the derivative of one covariance cycle's gain
+        from the steady posterior, by a central difference), C(delta) = (I - K H)(Phi | Gamma) | K
+        to second order: C_1 = (I - K_0 H)(Phi_1 | Gamma_1) - K_1 H (Phi_0 | Gamma_0) | K_1,
+        C_2 = (I - K_0 H)(Phi_2 | Gamma_2) - K_1 H (Phi_1 | Gamma_1) | 0.
+        """
+        period = self.settings.period
+        series = self._expansion(1)
+        h = 1.0e-3 * period
+        gains = []
+        for delta in (h, -h):
+            phi, _ = series.at(delta)
+            gains.append(riccati_step(self.steady_posterior, phi, self.process_noise(period + delta), self.r)[1])
+        k0, k1 = self.steady_gain, (gains[0] - gains[1]) / (2.0 * h)
+        keep = np.eye(4) - k0 @ _H
+        model = [np.hstack([p, g]) for p, g in zip(series.phi, series.gamma, strict=True)]
+        c0 = np.hstack([keep @ model[0], k0])
+        c1 = np.hstack([keep @ model[1] - k1 @ _H @ model[0], k1])
+        c2 = np.hstack([keep @ model[2] - k1 @ _H @ model[1], np.zeros((4, 2))])
+        return StepCoefficients(c0.tolist(), c1.tolist(), c2.tolist(), 0.0)
+
+    def _multiple(self, dt: float) -> tuple[int, float]:
+        """(n, delta): dt = n T + delta with |delta| <= JITTER_TOLERANCE T, or (0, dt) for none."""
+        period = self.settings.period
+        n = round(dt / period)
+        delta = dt - n * period
+        if 1 <= n <= MAX_MULTIPLE and abs(delta) <= JITTER_TOLERANCE * period:
+            return n, delta
+        return 0, dt
 
     def nominal_period(self, dt: float) -> bool:
-        """Whether a stamp interval dt (s) is the nominal period (to 1e-6 relative: stamp jitter)."""
-        return abs(dt - self.settings.period) <= 1e-6 * self.settings.period
+        """Whether a stamp interval dt (s) is the nominal period, within the jitter tolerance (+-20 %)."""
+        return self._multiple(dt)[0] == 1
 
     def model(self, dt: float) -> tuple[Matrix, Matrix, Matrix]:
-        """(Phi, Gamma, Q) over dt (s): the nominal period's, or those of the last other dt (cached)."""
-        if self.nominal_period(dt):
-            return self._nominal
+        """(Phi, Gamma, Q) over dt (s): the series around the nearest n T, or exact (the last one cached)."""
+        n, delta = self._multiple(dt)
+        if n:
+            phi, gamma = self._expansion(n).at(delta)
+            return phi, gamma, self.process_noise(dt)
         if self._other is None or self._other[0] != dt:
-            self._other = (dt, self._discrete(dt))
-        return self._other[1]
+            self._other = (dt, discretise(self._a, self._inputs, dt))
+            self.discretisations += 1
+        return self._other[1][0], self._other[1][1], self.process_noise(dt)
 
     def start_covariance(self, dt: float) -> Matrix:
         """P at the start (the angles as measured): the sensor's for them, a differenced sensor's for the velocities."""
@@ -331,23 +447,34 @@ class StateEstimator:
         velocity_variance = 2.0 * r / (dt * dt) if dt > 0.0 else 1.0
         return np.diag([r, velocity_variance, r, velocity_variance])
 
-    def filter_gain(self, dt: float) -> tuple[Matrix, Matrix, Matrix, Matrix, bool]:
-        """(Phi, Gamma, gain K_k, posterior P_k, steady) of the step dt (s) after the committed one; changes nothing.
+    def filter_gain(self, dt: float) -> tuple[StepCoefficients, Matrix, bool]:
+        """(step coefficients, posterior P_k, steady) of the step dt (s) after the committed one; changes nothing.
 
         The covariance side of the filter: it depends on the stamps only, never on the
         measurements, so N estimators of one model and one noise setting share it
-        (fjr_control/batch/loop.py runs one for a batch).
+        (fjr_control/batch/loop.py runs one for a batch). Within +-20 % of the period, a steady
+        filter costs no matrix exponential and no covariance cycle: the steady step's series
+        in dt - T. Before it is steady, such an interval's covariance cycle runs on the nominal
+        period's model (jitter does not delay the steady state); the estimate uses the series.
+        Another interval (a lost state: about 2 T, 3 T) takes the series around its n T (one
+        exponential per n, cached) or, off every n T, its own exponential, and a covariance cycle.
         """
+        n, delta = self._multiple(dt)
+        if n == 1 and self.steady:
+            step = self._steady_step
+            return StepCoefficients(step.rows, step.rows_1, step.rows_2, delta), self.steady_posterior, True
         phi, gamma, q = self.model(dt)
-        nominal = self.nominal_period(dt)
-        if self.steady and nominal:
-            return phi, gamma, self.steady_gain, self.steady_posterior, True
-        prior, gain, covariance = riccati_step(self.covariance, phi, q, self.r)
+        if n == 1:
+            nominal_phi = self._expansion(1).phi[0]
+            prior, gain, covariance = riccati_step(self.covariance, nominal_phi, self._q_nominal, self.r)
+        else:
+            prior, gain, covariance = riccati_step(self.covariance, phi, q, self.r)
+        self.riccati_steps += 1
         # Within 1e-9 of the fixed point the remaining covariance steps are round-off.
-        steady = nominal and bool(
+        steady = n == 1 and bool(
             np.max(np.abs(prior - self.steady_prior)) <= 1e-9 * float(np.max(np.abs(self.steady_prior)))
         )
-        return phi, gamma, gain, covariance, steady
+        return StepCoefficients(fused_rows(phi, gamma, gain).tolist(), None, None, 0.0), covariance, steady
 
     def propose(
         self,
@@ -375,29 +502,31 @@ class StateEstimator:
         if self.x_hat is None or dt == 0.0:
             return EstimatorProposal(x_measured.copy(), self.start_covariance(dt), torques, False)
         correction = finite_scalar("link_accel_correction", link_accel_correction)
-        phi, gamma, gain, covariance, steady = self.filter_gain(dt)
+        step, covariance, steady = self.filter_gain(dt)
         # The torque that moved the plant between the two measurements: delay_periods steps old.
-        x_hat = estimate_kernel(
-            phi,
-            gamma,
-            gain,
-            x_hat=self.x_hat,
+        values = estimate_kernel(
+            step,
+            x_hat=self._x_values,
             torque=torques[0],
-            gravity_term=self.nominal.gravity_term,
+            gravity_term=self._gravity_term,
             correction=correction,
-            y1=x_measured[0],
-            y3=x_measured[2],
+            y1=float(x_measured[0]),
+            y3=float(x_measured[2]),
             link_coulomb=self.link_coulomb,
             motor_coulomb=self.motor_coulomb,
         )
-        if not (np.all(np.isfinite(x_hat)) and np.all(np.isfinite(covariance))):
-            raise InvalidArgumentError(f"state estimate must be finite, got {x_hat.tolist()}")
-        return EstimatorProposal(x_hat, covariance, torques, steady)
+        # math.isfinite on four floats: the ufunc and its reduction cost more than the kernel.
+        finite = all(map(math.isfinite, values))
+        if not (finite and (steady or np.all(np.isfinite(covariance)))):
+            raise InvalidArgumentError(f"state estimate must be finite, got {values}")
+        return EstimatorProposal(np.array(values), covariance, torques, steady)
 
     def commit(self, proposal: EstimatorProposal, *, u_command: float) -> None:
         """Make ``proposal`` the estimator's state; ``u_command`` (N m) is the command sent for it."""
         self.x_hat = proposal.x_hat.copy()
-        self.covariance = proposal.covariance.copy()
+        self._x_values = self.x_hat.tolist()
+        # The steady posterior is shared, never changed in place: no copy of it.
+        self.covariance = proposal.covariance if proposal.steady else proposal.covariance.copy()
         self.torques = proposal.torques
         self._last_command = finite_scalar("u_command", u_command)
         self.steady = proposal.steady
