@@ -8,7 +8,8 @@ through them with
 - ``jitter``: stamps whose intervals are T + N(0, 50 us), clipped to [0.5, 1.5] T (seeded);
 - ``none``: stamps k T, the same file with ``state_estimator: none`` (files with an estimator).
 
-Timed by the thread's CPU time (``--wall``: the wall clock), each step alone. Prints, per file, the median and p99 of each (us) and the ratios the targets are set on:
+Timed by the thread's CPU time (``--wall``: the wall clock), each step alone. Prints, per file,
+the median and p99 of each (us) and the ratios the targets are set on:
 p99 jitter / p99 fixed (target <= 1.2) and median fixed / median none (the estimator's
 share, target <= 1.5), as the median over the rounds with their min-max spread.
 
