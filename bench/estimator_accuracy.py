@@ -69,12 +69,13 @@ def run(path: Path, *, jitter: float, seed: int, exact: bool, duration: float = 
     delay = rig_config.delay_periods
     for k in range(steps):
         x = rig.measure()
-        stamp = times[max(k - delay, 0)]
+        # The state is that of delay periods ago, stamped with its true sampling time.
+        stamp = times[k - delay] if k >= delay else (k - delay) * period
         out = controller.step(x, stamp, u_applied=rig.applied_effort if k else None)
         measured.append(x)
         torques.append(rig.applied_effort)
         stamps.append(stamp)
-        true_states.append((times[max(k - delay, 0)], rig.x.copy()))
+        true_states.append((times[k], rig.x.copy()))
         if 6.0 <= times[k] <= 8.0:
             errors.append(rig.x[0] - controller.reference_at(times[k]))
         dt = float(intervals[k])

@@ -1,0 +1,89 @@
+"""Every shipped configuration in real time, against a bare echo in the same run.
+
+For each config/*.yaml, fjr_plant_sim runs in realtime mode at the file's own period (a wall-clock
+rig: each state stamped with its real measurement time, so the stamps jitter as a rig's do) with
+fjr_controller of the file, and then with bench/echo_node.py (a bare raw echo on the same topics
+and QoS) in its place; the two alternate, ``--rounds`` times. As bench/realtime_latency.py:
+command_timeout 5 periods and state_queue_depth 1 (answer the newest state only).
+
+Prints per file and round the share of periods without a fresh command and the p50/p99 latency
+from a state's stamp to its command, for both, and the medians over the rounds with the targets'
+figures: unanswered share minus the echo's (target <= 0.25 points for the 1 kHz files) and p99
+latency over the echo's (target <= 1.5).
+
+    .venv/bin/python bench/realtime_configs.py [--duration 5] [--rounds 3] [files...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+from pathlib import Path
+from typing import Any
+
+from node_run import run_controller_and_sim
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
+from harness.launch import private_domain
+
+from fjr_control.scenario import load_scenario
+
+PREFIX = Path(sys.prefix)
+CONFIGS = sorted((PREFIX / "share" / "fjr_control" / "config").glob("*.yaml"))
+ECHO = (sys.executable, str(Path(__file__).with_name("echo_node.py")))
+
+
+def figures(stats: dict[str, Any]) -> tuple[float, float, float]:
+    """(unanswered share %, p50 latency us, p99 latency us) of one run."""
+    missed = 100.0 * stats["missed_periods"] / max(1, stats["periods"])
+    return missed, stats["latency"]["p50"] * 1e6, stats["latency"]["p99"] * 1e6
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("files", nargs="*", type=Path, default=CONFIGS)
+    parser.add_argument("--duration", type=float, default=5.0, help="wall seconds a run")
+    parser.add_argument("--rounds", type=int, default=3)
+    args = parser.parse_args()
+    with private_domain() as domain:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        print(f"{args.duration:g} s a run, {args.rounds} alternating rounds, load average {os.getloadavg()[0]:.2f}")
+        print(f"{'file':28s} {'round':>5s} {'who':>10s} {'unanswered %':>12s} {'p50 us':>8s} {'p99 us':>8s}")
+        summary = []
+        for path in args.files:
+            period = load_scenario(path).rig.period
+            sim_args = ("-p", "mode:=realtime", "-p", f"command_timeout:={5.0 * period!r}")
+            node_args = ("-p", "state_queue_depth:=1")
+            rows: dict[str, list[tuple[float, float, float]]] = {"echo": [], "controller": []}
+            for r in range(args.rounds):
+                for who, command in (("echo", ECHO), ("controller", ())):
+                    stats = run_controller_and_sim(
+                        path,
+                        args.duration,
+                        env,
+                        summary="realtime: done",
+                        timeout=args.duration + 120,
+                        node_args=node_args,
+                        sim_args=sim_args,
+                        controller=command,
+                    )
+                    row = figures(stats)
+                    rows[who].append(row)
+                    print(f"{path.name:28s} {r:5d} {who:>10s} {row[0]:12.2f} {row[1]:8.0f} {row[2]:8.0f}", flush=True)
+            med = {who: [statistics.median(v[i] for v in rows[who]) for i in range(3)] for who in rows}
+            summary.append((path.name, period, med))
+        print("medians over the rounds: unanswered % (controller - echo, points), p99 controller / echo")
+        for name, period, med in summary:
+            echo, ours = med["echo"], med["controller"]
+            print(
+                f"{name:28s} {1.0 / period:6.0f} Hz  unanswered {ours[0]:6.2f} % echo {echo[0]:6.2f} %"
+                f" ({ours[0] - echo[0]:+.2f})  p50 {ours[1]:6.0f} us echo {echo[1]:6.0f}"
+                f"  p99 {ours[2]:6.0f} us echo {echo[2]:6.0f} ({ours[2] / echo[2]:.2f}x)"
+            )
+        print(f"load average at the end {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
