@@ -137,7 +137,7 @@ def profile_controller(periods: int) -> dict[str, float]:
         sec, nanosec = wire.ns_stamp(k * 100_000)
         raw = joint_state_cdr(sec, nanosec, names, position=(y[0], y[2]), velocity=(y[1], y[3]), effort=(0.0, 0.0))
         total += take_and_call(callback, raw, raw_sub=raw_sub, parts=parts)
-        rig.advance(node.last_effort if raw_sub else node._command.effort[0])
+        rig.advance(node.handler.last_effort if raw_sub else node._command.effort[0])
     parts.periods = periods
     result = parts.us()
     result["total"] = total / periods * 1e6

@@ -76,6 +76,28 @@ class ControllerNodeSettings:
         "1",
         low=0,
     )
+    saturation_disarm: float = param(
+        0.5,
+        "this share of the commands over the last saturation_window clipped at effort_limit disarms the "
+        "controller to zero effort, ERROR on diagnostics, until it is armed or activated again; 0 = never",
+        "1",
+        low=0.0,
+        high=1.0,
+    )
+    saturation_window: float = param(
+        0.5,
+        "the window of stamps over which saturation_disarm counts the clipped commands (and diagnostics show "
+        "clipped_share); it counts once the window is full",
+        "s",
+        positive=True,
+    )
+    expected_state_period: float = param(
+        0.0,
+        "the rig's sampling period the stamp intervals are measured against on diagnostics (lost states, "
+        "WARN when the median interval is 20 % off); 0 = learnt from the first 100 intervals after activation",
+        "s",
+        low=0.0,
+    )
     time_jump_restart: float = param(
         1.0,
         "a state stamp this far before or after the previous one restarts the controller (t = 0, estimates "

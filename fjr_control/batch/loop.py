@@ -49,6 +49,7 @@ from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.estimator import StateEstimator, estimate_kernel
 from fjr_control.core.law import LawGains, frozen_by_saturation, law_kernel
 from fjr_control.core.reference import SineReference, smooth_start_blend
+from fjr_control.core.surface import integral_term
 from fjr_control.core.validation import positive
 from fjr_plant_sim.rig import RigConfig
 
@@ -180,7 +181,7 @@ class _BatchController:
         self.integral_bound = np.array([b.integral_term for b in est])
         self.bias_norm = np.array([b.bias_rms for b in est]) * root
         self.xi_bound = np.array([b.observer_velocity for b in est])
-        self.lambda4 = np.array([c.lambda_**4 for c in configs])
+        self.lambdas = np.array([c.lambda_ for c in configs])
         self.start_stamp: float | None = None
         self.start: Array | None = None
         self.last_t = 0.0
@@ -301,7 +302,7 @@ class _BatchController:
         over = (
             (np.sqrt(np.einsum("ij,ij->i", k.w_f, k.w_f)) > self.f_norm)
             | (np.sqrt(np.einsum("ij,ij->i", k.w_m, k.w_m)) > self.m_norm)
-            | (np.abs(self.lambda4 * k.integral_e) > self.integral_bound)
+            | (np.abs(integral_term(self.lambdas, k.integral_e)) > self.integral_bound)
         )
         if self.fourier:
             assert bias_on is not None

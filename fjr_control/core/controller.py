@@ -27,7 +27,7 @@ from fjr_control.core.pi import PIController
 from fjr_control.core.plant import Vector
 from fjr_control.core.reference import SineReference, SmoothStartReference
 from fjr_control.core.safety import EstimateBounds, SafetyEnvelope
-from fjr_control.core.surface import sliding_surface
+from fjr_control.core.surface import integral_term, sliding_surface
 from fjr_control.core.validation import finite_scalar, finite_vector
 
 
@@ -244,6 +244,11 @@ class FlexibleJointController:
         earlier stamp raises InvalidArgumentError and changes nothing; so does
         any state ``check_state`` refuses. EstimateBoundError: the step would
         have left the estimates past their bounds; the controller has restarted.
+
+        The pieces compute without changing anything until the mode's piece commits: the
+        time base (``_time_base``: t, dt, the reference), the estimate of x (``_estimate``),
+        the error e = z - yd of (7), then the mode's step (``_pi_step``, ``_excitation_step``
+        or ``_law_step``).
         """
         checked = self._checked
         if checked is None or x is not checked[0] or checked[3] is not self.config:
@@ -253,59 +258,79 @@ class FlexibleJointController:
         # From here on every number is checked once, where it enters; the law's kernel takes them as they are.
         x, z_measured, f_measured, _, z_values = checked
         stamp = finite_scalar("stamp", stamp)
-        c = self.config
-        if self.start_stamp is None:
-            t = 0.0
-            dt = 0.0
-            reference = self._make_reference(float(x[0]))
-        else:
-            t = stamp - self.start_stamp
-            assert self.last_t is not None and self.reference is not None
-            if not math.isfinite(t):
-                raise InvalidArgumentError(f"t must be finite, got {t}")
-            dt = t - self.last_t
-            if not dt > 0.0:
-                raise InvalidArgumentError(f"stamp {stamp} does not advance past the previous one (dt = {dt})")
-            reference = self.reference
+        t, dt, reference = self._time_base(stamp, x)
         if u_applied is not None:
             u_applied = finite_scalar("u_applied", u_applied)
         yd_values = reference.derivative_values(t)
-        # --- state estimator (issue 16): x_measured -> x_hat; committed once the step is accepted.
-        estimate: EstimatorProposal | None = None
-        if self.estimator is not None:
-            # The learnt z3 model error (core/bias.py) is a known input of the link acceleration.
-            d3 = float(self.bias.w @ self.law.basis.evaluate(t)) if self.bias is not None else 0.0
-            estimate = self.estimator.propose(x, dt, u_applied=u_applied, link_accel_correction=d3)
+        estimate = self._estimate(x, t, dt, u_applied)
+        if estimate is not None:  # x_measured -> x_hat; committed once the step is accepted
             x = finite_vector("x_hat", estimate.x_hat, 4)
-            z = linearising_coordinates(x, c.nominal)
+            z = linearising_coordinates(x, self.config.nominal)
             z_values = z.tolist()
         else:
             z = z_measured
         e_values = [z_values[0] - yd_values[0], z_values[1] - yd_values[1], z_values[2] - yd_values[2]]
         e_values.append(z_values[3] - yd_values[3])
         _check_finite("e", e_values)
-        if c.control_mode == "pi":
-            e = np.array(e_values)
-            s, ebar = sliding_surface(c.surface, e, self.law.integral_e, c.lambda_)
-            pi_step = self.pi.propose(e_values[0], dt)
-            self._commit(stamp, t, reference)
-            u = self.pi.commit(pi_step)
-            self._commit_estimate(estimate, u)
-            yd = np.array(yd_values)
-            return ControlOutput(
-                t, dt, yd, z, e, s, ebar, math.nan, math.nan, u, self.pi.last_raw, 0.0, u != self.pi.last_raw
-            )
-        if c.control_mode == "excitation":  # issue 14: the identification run, no tracking (core/excitation.py)
-            self._commit(stamp, t, reference)  # the state passed every check: the run's step is its commit
-            ex = self.excitation_run.step(x, t)
-            self._commit_estimate(estimate, ex.u)
-            yd = np.array([self.excitation_run.start_angle, 0.0, 0.0, 0.0, 0.0])
-            nan = math.nan
-            return ControlOutput(t, dt, yd, z, z - yd[:4], nan, nan, nan, nan, ex.u, ex.u_raw, 0.0, ex.saturated)
+        step = _Step(stamp, t, dt, reference, yd_values, x, z, z_values, e_values, estimate)
+        mode = self.config.control_mode
+        if mode == "pi":
+            return self._pi_step(step)
+        if mode == "excitation":
+            return self._excitation_step(step)
+        return self._law_step(step, f_measured, u_applied)
+
+    def _time_base(self, stamp: float, x: Vector) -> tuple[float, float, SineReference | SmoothStartReference]:
+        """(t, dt, reference) of a step at ``stamp``: t = 0 and a new reference at the first one."""
+        if self.start_stamp is None:
+            return 0.0, 0.0, self._make_reference(float(x[0]))
+        t = stamp - self.start_stamp
+        assert self.last_t is not None and self.reference is not None
+        if not math.isfinite(t):
+            raise InvalidArgumentError(f"t must be finite, got {t}")
+        dt = t - self.last_t
+        if not dt > 0.0:
+            raise InvalidArgumentError(f"stamp {stamp} does not advance past the previous one (dt = {dt})")
+        return t, dt, self.reference
+
+    def _estimate(self, x: Vector, t: float, dt: float, u_applied: float | None) -> EstimatorProposal | None:
+        """The state estimator's proposal of x_hat for the measured x (core/estimator.py); None without one."""
+        if self.estimator is None:
+            return None
+        # The learnt z3 model error (core/bias.py) is a known input of the link acceleration.
+        d3 = float(self.bias.w @ self.law.basis.evaluate(t)) if self.bias is not None else 0.0
+        return self.estimator.propose(x, dt, u_applied=u_applied, link_accel_correction=d3)
+
+    def _pi_step(self, step: _Step) -> ControlOutput:
+        """The report's PI baseline on e (s and ebar are still the surface of the error)."""
+        c, e_values = self.config, step.e_values
+        e = np.array(e_values)
+        s, ebar = sliding_surface(c.surface, e, self.law.integral_e, c.lambda_)
+        pi_step = self.pi.propose(e_values[0], step.dt)
+        self._commit(step.stamp, step.t, step.reference)
+        u = self.pi.commit(pi_step)
+        self._commit_estimate(step.estimate, u)
+        raw = self.pi.last_raw
+        return ControlOutput(
+            step.t, step.dt, np.array(step.yd_values), step.z, e, s, ebar, math.nan, math.nan, u, raw, 0.0, u != raw
+        )
+
+    def _excitation_step(self, step: _Step) -> ControlOutput:
+        """The identification run, no tracking (core/excitation.py)."""
+        self._commit(step.stamp, step.t, step.reference)  # the state passed every check: the run's step is its commit
+        ex = self.excitation_run.step(step.x, step.t)
+        self._commit_estimate(step.estimate, ex.u)
+        yd = np.array([self.excitation_run.start_angle, 0.0, 0.0, 0.0, 0.0])
+        nan, z = math.nan, step.z
+        return ControlOutput(step.t, step.dt, yd, z, z - yd[:4], nan, nan, nan, nan, ex.u, ex.u_raw, 0.0, ex.saturated)
+
+    def _law_step(self, step: _Step, f_measured: float, u_applied: float | None) -> ControlOutput:
+        """The adaptive sliding law (12)-(25), with the z3 model-error estimate when it is on."""
+        c, t, dt, x, z_values, e_values = self.config, step.t, step.dt, step.x, step.z_values, step.e_values
         if not c.model_feedforward:
             f_offset = 0.0
         else:
-            f_offset = f_measured if estimate is None else drift_term(x, c.nominal)
+            f_offset = f_measured if step.estimate is None else drift_term(x, c.nominal)
         adapt = t >= self.hold_estimates_until
         bias_step = None
         # count_nonzero: the test of w.any() (NaN counts) without the ufunc reduction, 0.5 against 1.5 us.
@@ -316,18 +341,18 @@ class FlexibleJointController:
             e_values[3] -= float(bias_step.delta4)
             f_offset -= float(bias_step.delta5)
             _check_finite("e", e_values)
-        yd4 = yd_values[4]
+        yd4 = step.yd_values[4]
         if not math.isfinite(yd4):
             raise InvalidArgumentError(f"yd4 must be finite, got {yd4}")
         if not math.isfinite(f_offset):
             raise InvalidArgumentError(f"f_offset must be finite, got {f_offset}")
         u_prev = self.law.last_u if u_applied is None else u_applied
-        law_step = self.law.kernel_step(e_values, yd4, t, dt, f_offset=f_offset, u_prev=u_prev, adapt=adapt)
+        k = self.law.kernel_step(e_values, yd4, t, dt, f_offset=f_offset, u_prev=u_prev, adapt=adapt)
         try:
             self.bounds.check(
-                w_f=law_step.w_f,
-                w_m=law_step.w_m,
-                integral_term=c.lambda_**4 * law_step.integral_e,
+                w_f=k.w_f,
+                w_m=k.w_m,
+                integral_term=integral_term(c.lambda_, k.integral_e),
                 period=self.law.basis.period,
                 w_3=None if bias_step is None else bias_step.w,
                 xi=None if bias_step is None else bias_step.xi,
@@ -335,28 +360,15 @@ class FlexibleJointController:
         except EstimateBoundError:
             self.restart()
             raise
-        self._commit(stamp, t, reference)
+        self._commit(step.stamp, t, step.reference)
         if bias_step is not None:
             assert self.bias is not None
             self.bias.commit(bias_step)
-        self.law.commit_kernel(law_step)
-        self._commit_estimate(estimate, law_step.u)
-        k = law_step
-        return ControlOutput(
-            t,
-            dt,
-            np.array(yd_values),
-            z,
-            np.array(e_values),
-            k.s,
-            k.ebar,
-            k.f_hat,
-            k.m_hat,
-            k.u,
-            k.u_raw,
-            k.u_robust,
-            k.saturated,
-        )
+        self.law.commit_kernel(k)
+        self._commit_estimate(step.estimate, k.u)
+        e = np.array(e_values)
+        yd = np.array(step.yd_values)
+        return ControlOutput(t, dt, yd, step.z, e, k.s, k.ebar, k.f_hat, k.m_hat, k.u, k.u_raw, k.u_robust, k.saturated)
 
     def _commit_estimate(self, estimate: EstimatorProposal | None, u: float) -> None:
         """The step is accepted: the estimator takes its proposal, with the command it gave."""
@@ -368,6 +380,21 @@ class FlexibleJointController:
             self.start_stamp = stamp
             self.reference = reference
         self.last_t = t
+
+
+class _Step(NamedTuple):
+    """What the pieces of one step share: its time base, the state it uses and the error of (7)."""
+
+    stamp: float  # s, as given
+    t: float  # s since the reference start
+    dt: float  # s
+    reference: SineReference | SmoothStartReference
+    yd_values: list[float]  # yd and its four derivatives
+    x: Vector  # the measured x, or x_hat with the estimator
+    z: Vector  # linearised coordinates of x (nominal parameters)
+    z_values: list[float]
+    e_values: list[float]  # e and its three derivatives (the law's piece corrects the upper two in place)
+    estimate: EstimatorProposal | None
 
 
 def _check_finite(name: str, values: list[float]) -> None:

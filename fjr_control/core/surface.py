@@ -24,11 +24,21 @@ def proportional_terms(e: Any, lambda_: Any) -> tuple[Any, Any]:
     return s, ebar
 
 
+def integral_term(lambda_: Any, integral_e: Any) -> Any:
+    r"""The integral's part of the integral surface, the learnt quantity core/safety.py bounds.
+
+    .. math:: \lambda^4 \int e \, dt
+
+    On floats or on (N,) rows of a batch.
+    """
+    return lambda_**4 * integral_e
+
+
 def integral_terms(e: Any, integral_e: Any, lambda_: Any) -> tuple[Any, Any]:
     """(s, ebar) of the integral surface on plain numbers (floats or (N,) rows), as ``integral_surface``."""
     e0, e1, e2, e3 = e[0], e[1], e[2], e[3]
     lam = lambda_
-    s = e3 + 4.0 * lam * e2 + 6.0 * lam**2 * e1 + 4.0 * lam**3 * e0 + lam**4 * integral_e
+    s = e3 + 4.0 * lam * e2 + 6.0 * lam**2 * e1 + 4.0 * lam**3 * e0 + integral_term(lam, integral_e)
     ebar = 4.0 * lam * e3 + 6.0 * lam**2 * e2 + 4.0 * lam**3 * e1 + lam**4 * e0
     return s, ebar
 

@@ -45,7 +45,9 @@ import numpy as np
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import FlexibleJointController
 from fjr_control.core.errors import EstimateBoundError, EstimatesFileError
+from fjr_control.core.faults import ERROR, OK, WARN
 from fjr_control.core.plant import Vector
+from fjr_control.core.surface import integral_term
 
 __all__ = ["FORMAT", "VERSION", "LearntState", "capture", "load", "restore", "save"]
 
@@ -165,7 +167,7 @@ def restore(controller: FlexibleJointController, state: LearntState) -> list[str
         controller.bounds.check(
             w_f=state.w_f,
             w_m=state.w_m,
-            integral_term=controller.config.lambda_**4 * state.integral_e,
+            integral_term=integral_term(controller.config.lambda_, state.integral_e),
             period=controller.law.basis.period,
             w_3=state.w_3,
         )
@@ -208,3 +210,36 @@ def load(path: str | os.PathLike[str]) -> LearntState:
         reason = exc.strerror if isinstance(exc, OSError) else "not text"
         raise EstimatesFileError(f"cannot read {target}: {reason}") from exc
     return LearntState.from_json(text, source=str(target))
+
+
+def warm_start(controller: FlexibleJointController, path: str) -> tuple[int, str]:
+    """Load a compatible learnt state from ``path`` into the (restarted) controller, else a cold start.
+
+    Returns (level, line for the log): OK with what happened, WARN when the file was refused.
+    """
+    if not os.path.exists(path):
+        return OK, f"no learnt state in {path} yet: cold start"
+    try:
+        differ = restore(controller, load(path))
+    except EstimatesFileError as exc:
+        return WARN, f"learnt state refused, cold start: {exc}"
+    return OK, (
+        f"warm start from {path}"
+        + (f" (learnt with other {', '.join(differ)})" if differ else "")
+        + f"; estimates held until t = {controller.hold_estimates_until:g} s"
+    )
+
+
+def save_learnt(controller: FlexibleJointController, path: str) -> tuple[int, str] | None:
+    """Write the learnt state if the controller stepped since its last restart (else keep the file).
+
+    Returns None when there was nothing to write, else (level, line for the log): OK, or ERROR
+    when it could not be written.
+    """
+    if not controller.started:
+        return None
+    try:
+        save(path, capture(controller))
+    except EstimatesFileError as exc:
+        return ERROR, f"learnt state not saved: {exc}"
+    return OK, f"learnt state saved to {path}"

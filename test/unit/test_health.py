@@ -1,11 +1,11 @@
-"""The health summary of fjr_control/health.py: the figures of one period and the WARN thresholds."""
+"""The health summary of fjr_control/core/health.py: the figures of one period and the WARN thresholds."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from fjr_control.health import (
+from fjr_control.core.health import (
     DEFLECTION_WARN,
     ESTIMATE_WARN,
     OK,
