@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import FlexibleJointController
 from fjr_control.core.errors import DivergenceError
+from fjr_control.core.handler import SaturationWatch
 from fjr_control.core.validation import positive
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 
@@ -50,6 +51,7 @@ def run_closed_loop(
     raise_on_divergence: bool = False,
     controller: FlexibleJointController | None = None,
     rig: SimulatedRig | None = None,
+    saturation: SaturationWatch | None = None,
 ) -> RunResult:
     """Run ``duration`` s; stop early (``diverged``) if the state leaves the finite numbers.
 
@@ -57,6 +59,8 @@ def run_closed_loop(
     from ``controller_config``; it is restarted by its first step only if it was never started.
     ``rig``: run on this one instead of a fresh one built from ``rig_config`` (e.g. started as the
     lockstep sim starts it, after fjr_plant_sim/sequencing.preroll).
+    ``saturation``: the node's saturation watchdog (core/handler.py, ``saturation_disarm``): once it
+    trips the rig gets zero effort, as from the node, and ``u`` is recorded as zero.
     """
     duration = positive("duration", duration)
     steps = round(duration / rig_config.period)
@@ -71,6 +75,8 @@ def run_closed_loop(
         # Stamped with its sampling time, as a rig would: with a delay the
         # controller's t lags the rig's, and the true error is taken at rig time.
         out = controller.step(x_meas, rig.measurement_time, u_applied=rig.applied_effort if k else None)
+        if saturation is not None and (saturation.tripped or saturation.stepped(rig.measurement_time, out.saturated)):
+            out = out._replace(u=0.0)  # disarmed: zero effort from the step that trips on
         f_true, m_true = rig.true_f_m()
         yd_now = out.yd[0] if rig.measurement_time == rig.time else controller.reference_at(rig.time)
         row = {

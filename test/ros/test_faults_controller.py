@@ -36,7 +36,7 @@ def test_bad_states_get_no_command_and_leave_the_estimates_alone(launcher, rig):
     u_prev = None
     good = bad = 0
     kinds = bad_states(0)
-    for k in range(24):
+    for k in range(4):  # 20 bad states: every kind once (each is a unit test of core/handler.py too)
         stamp = k * PERIOD_NS
         # Five bad states (cycling through every kind), stamped like the good one that follows:
         # below the queue depth, and the good one's command proves them all handled.
@@ -95,39 +95,21 @@ def test_stamps_that_repeat_or_go_back(launcher, rig):
     good(5 * PERIOD_NS, core)
     rig.sync_records(n_records + 1)
     assert len(rig.records) == n_records + 1  # the repeat and the stray took no step
-    # A new timeline a little behind (a restarted lockstep sim, a bag in a loop): two skipped,
-    # the third restarts the controller at that state: t = 0, estimates re-initialised.
-    n = len(rig.commands)
-    rig.pub.publish(state_msg(1 * PERIOD_NS, x))
-    rig.pub.publish(state_msg(2 * PERIOD_NS, x))
-    FED["stamp back, new timeline"] += 3
-    fresh = reference(time_jump_restart=0.002)
-    fresh.step(x, 3 * PERIOD_NS * 1e-9)  # what the node does at the third
-    u = rig.exchange(state_msg(3 * PERIOD_NS, x))
-    assert len(rig.commands) == n + 1
-    assert u == fresh.law.last_u
-    good(4 * PERIOD_NS, fresh)
-    # A jump back of more than time_jump_restart restarts at once.
-    for k in range(5, 40):
-        good(k * PERIOD_NS, fresh)
-    restarted = reference()
-    u = good(10 * PERIOD_NS, restarted)
-    FED["stamp back, big jump"] += 1
-    good(11 * PERIOD_NS, restarted)
+    # (The third stale stamp in a row and a jump back restart too: test/unit/test_handler.py.)
     # A gap forward of more than time_jump_restart (a stalled or restarted rig) restarts too:
     # no update law integrates across it.
     gap = reference()
-    good(11 * PERIOD_NS + 3_000_000, gap)
+    good(5 * PERIOD_NS + 3_000_000, gap)
     FED["stamp gap forward"] += 1
-    good(12 * PERIOD_NS + 3_000_000, gap)
+    good(6 * PERIOD_NS + 3_000_000, gap)
     # Never a step with dt <= 0 (dt = 0 only at a (re)start, t = 0), never a NaN.
     rig.sync_records(len(rig.commands) - 1)
     rows = [record(m) for m in rig.records]
     assert all(math.isfinite(v) for r in rows for v in r.values())
     assert all(r["dt"] > 0.0 or (r["dt"] == 0.0 and r["t"] == 0.0) for r in rows)
-    assert sum(r["t"] == 0.0 for r in rows) == 4  # the start and three restarts
-    rig.probe.spin_until(lambda: rig.counter("restarts") == 3, timeout=5.0, what="restarts 3 on diagnostics")
-    assert rig.counter("stale_stamp") == 3 and rig.counter("repeated_stamp") == 1
+    assert sum(r["t"] == 0.0 for r in rows) == 2  # the start and the restart
+    rig.probe.spin_until(lambda: rig.counter("restarts") == 1, timeout=5.0, what="restarts 1 on diagnostics")
+    assert rig.counter("stale_stamp") == 1 and rig.counter("repeated_stamp") == 1
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -168,7 +150,7 @@ def test_random_good_and_bad_states_over_dds_give_only_safe_commands(launcher, r
     stamp = 0
     good = 0
     kinds = bad_states(0)
-    for _ in range(4):
+    for _ in range(2):  # the longer fuzz without DDS: test/unit/test_handler.py
         limit = float(10 ** rng.uniform(-3, 6))
         params = {
             "effort_limit": limit,

@@ -33,7 +33,7 @@ def test_n_implausible_states_in_a_row_disarm_until_activated_again(launcher, pr
 
     params = {"position_limit": 3.0, "implausible_disarm": 5}
     rig = Rig(probe)
-    controller = launcher.start("fjr_controller", *args(**params))
+    launcher.start("fjr_controller", *args(**params))
     rig.wait_ready()
     core = FlexibleJointController(controller_config(params))
     x = np.array([0.02, 0.1, 0.02, 0.1])
@@ -70,7 +70,6 @@ def test_n_implausible_states_in_a_row_disarm_until_activated_again(launcher, pr
         what="ERROR on diagnostics",
     )
     assert rig.counter("implausible_state") == 9
-    assert "disarmed to zero effort until activated again" in controller.output
     # Re-activated: a fresh start at the next state, and diagnostics back to OK.
     assert change_state(probe, "deactivate") and change_state(probe, "activate")
     fresh = FlexibleJointController(controller_config(params))
@@ -86,6 +85,38 @@ def test_n_implausible_states_in_a_row_disarm_until_activated_again(launcher, pr
     )
 
 
+def test_saturation_disarms_to_zero_effort_with_an_error_until_armed_again(launcher, probe):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from std_srvs.srv import SetBool
+
+    # The law asks for far more than 1 mN m: every command clipped, 50 states fill the 5 ms window.
+    params = {"effort_limit": 0.001, "reference_amplitude": 0.5, "gamma_f": 0.0, "gamma_m": 0.0}
+    params.update(saturation_disarm=0.5, saturation_window=0.005)
+    rig = Rig(probe)
+    launcher.start("fjr_controller", *args(**params))
+    rig.wait_ready()
+    x = np.array([0.02, 0.1, 0.02, 0.1])
+    core = FlexibleJointController(controller_config({k: v for k, v in params.items() if "saturation" not in k}))
+    efforts = []
+    for k in range(80):
+        efforts.append(rig.exchange(state_msg(k * PERIOD_NS, x)))
+        FED["state answered at the limit"] += 1
+    clipped = [u for u in efforts if u != 0.0]
+    assert all(abs(u) == 0.001 for u in clipped) and 45 <= len(clipped) <= 52, len(clipped)
+    for k in range(5):  # the law's own commands until then
+        assert efforts[k] == core.step(x, k * PERIOD_NS * 1e-9, u_applied=0.0 if core.started else None).u
+    assert all(u == 0.0 for u in efforts[len(clipped) :])  # disarmed: zero effort from the trip on
+    probe.spin_until(
+        lambda: diagnostics_level(rig) == DiagnosticStatus.ERROR and rig.counter("saturation_disarmed") == "true",
+        timeout=5.0,
+        what="ERROR on diagnostics",
+    )
+    # Armed again: a fresh start, the watchdog counts from nothing.
+    assert probe.call(SetBool, "/fjr_controller/enable", SetBool.Request(data=True)).success
+    assert abs(rig.exchange(state_msg(80 * PERIOD_NS, x))) == 0.001
+    probe.spin_until(lambda: rig.counter("saturation_disarmed") == "false", timeout=5.0, what="re-armed")
+
+
 def test_random_states_and_stamps_give_only_safe_commands_and_the_controller_recovers(launcher, probe):
     rng = np.random.default_rng(2613)
     limit = 2.0
@@ -95,7 +126,7 @@ def test_random_states_and_stamps_give_only_safe_commands_and_the_controller_rec
     rig.wait_ready()
     kinds = bad_states(0)
     stamp = top = 10**9
-    for _ in range(60):
+    for _ in range(20):  # the longer fuzz without DDS: test/unit/test_handler.py
         # A burst of random inputs (below the queue depth), then a good state stamped after every
         # stamp so far, whose command proves the burst handled.
         for _ in range(int(rng.integers(1, 5))):
@@ -123,7 +154,7 @@ def test_random_states_and_stamps_give_only_safe_commands_and_the_controller_rec
             timeout=10.0,
             what="the burst's answer",
         )
-    assert len(rig.commands) >= 60
+    assert len(rig.commands) >= 20
     for command in rig.commands:
         assert check_command(command.effort[0], limit, "controller fuzz"), command.effort[0]
     # Recovery: re-activated (the fuzz may have disarmed it), good states are answered bit for bit

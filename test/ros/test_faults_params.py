@@ -23,6 +23,8 @@ CONTROLLER_BAD = {
     "model_feedforward": [("yes", "wrong type"), (1, "wrong type")],
     "m_hat_floor": [(20.0, "out of range")],  # above m_hat_ceiling (10)
     "ros2_control_topic": [("other", "read-only")],
+    "saturation_disarm": [(1.5, "out of range"), (-0.1, "out of range")],
+    "saturation_window": [(0.0, "out of range")],
 }
 
 

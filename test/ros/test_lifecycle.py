@@ -227,6 +227,8 @@ def test_health_on_diagnostics(launcher, probe):
         assert 0.0 <= float(values["saturated_share"]) <= 1.0
         assert float(values["max_deflection"]) <= max(deflections) * (1 + 1e-5)
         assert float(values["state_period_ms"]) == pytest.approx(0.1)  # the stamps' 0.1 ms
+        assert float(values["state_period_p99_ms"]) == pytest.approx(0.1)
+        assert values["lost_share"] in ("nan", "0")  # nan until the period is learnt from 100 intervals
         assert float(values["m_hat_rms"]) > 0.0 and values["lifecycle_state"] == "active"
     assert max(float(v["max_deflection"]) for v in seen) == pytest.approx(max(deflections), rel=1e-5)
     level, values = health(rig)

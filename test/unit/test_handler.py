@@ -384,3 +384,74 @@ def test_rules_change_with_the_parameters():
     h.reconfigure(settings)
     h.on_state(state(100 * PERIOD_NS))
     assert h.saturation.tripped
+
+
+# --- what the DDS tests keep one case of --------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("index", "value"),
+    [(0, 1e6), (0, 1e200), (3, 1e200), (1, 1e308), (1, -1e308)],
+    ids=["x1=1e6", "x1=1e200", "x4=1e200", "x2=1e308", "x2=-1e308"],
+)
+def test_one_absurd_state_gets_no_command_and_leaves_no_trace(index, value):
+    h, core = handler(effort_limit=2.0), reference(effort_limit=2.0)
+    rng = np.random.default_rng(index)
+    u_prev = None
+    for k in range(200):
+        x = rng.normal(0.0, 1e-6, size=4)
+        effort = (0.0, 0.0 if u_prev is None else u_prev)
+        if k == 100:
+            bad = x.copy()
+            bad[index] = value
+            assert h.on_state(state(k * PERIOD_NS, tuple(bad), effort=effort)).command is None
+            continue
+        u = h.on_state(state(k * PERIOD_NS, tuple(x), effort=effort)).command
+        assert u == core.step(x, k * 1e-3, u_applied=u_prev).u
+        u_prev = u
+    assert h.faults["implausible_state"] + h.faults["bad_state"] == 1
+
+
+def test_random_states_and_stamps_give_only_safe_commands_and_the_handler_recovers():
+    """The fuzz of the DDS test, longer: every command finite and within the limit."""
+    rng = np.random.default_rng(2613)
+    limit = 2.0
+    params = dict(effort_limit=limit, position_limit=20.0, velocity_limit=200.0, implausible_disarm=4)
+    h = handler(**params)
+    ns = 10**9
+    bad = list(BAD.values())
+    for _ in range(1000):
+        ns = max(ns + int(rng.choice([0, 1, -1, 10, -10_000, 30_000])) * 100_000, 0)
+        roll = rng.random()
+        if roll < 0.25:
+            msg = state(ns, **bad[int(rng.integers(len(bad)))])
+        elif roll < 0.5:
+            msg = state(ns, tuple(rng.normal(0.0, 1.0, size=4) * 10 ** rng.uniform(2, 12)))
+        else:
+            x = tuple(rng.normal(0.0, 10 ** rng.uniform(-3, 0.5), size=4))
+            msg = state(ns, x, effort=(0.0, float(rng.normal(0.0, 3.0))))
+        answer = h.on_state(msg)
+        if answer.command is not None:
+            assert math.isfinite(answer.command) and abs(answer.command) <= limit
+    h.activate()
+    fresh = reference(**params)
+    epoch, u_prev = ns + PERIOD_NS, None
+    for k in range(30):
+        x = rng.normal(0.0, 0.02, size=4)
+        u = h.on_state(state(epoch + k * PERIOD_NS, tuple(x), effort=(0.0, u_prev or 0.0))).command
+        assert u == fresh.step(x, k * 1e-3, u_applied=u_prev).u
+        u_prev = u
+
+
+def test_the_offline_loop_disarms_on_saturation_as_the_node():
+    from fjr_control.closed_loop import run_closed_loop
+    from fjr_plant_sim.rig import RigConfig
+
+    config, settings = controller_settings(dict(effort_limit=1e-3, reference_amplitude=0.5, gamma_f=0.0, gamma_m=0.0))
+    rig = RigConfig(period=1e-3, effort_limit=1e-3)
+    watch = SaturationWatch(limit=0.5, window=0.02)
+    result = run_closed_loop(config, rig, duration=0.1, saturation=watch)
+    u = result.series["u"]
+    assert watch.tripped and np.all(np.abs(u[:20]) == 1e-3) and np.all(u[21:] == 0.0)
+    free = run_closed_loop(config, rig, duration=0.1)  # no watchdog: the law stays at the limit
+    assert np.all(np.abs(free.series["u"]) == 1e-3)
