@@ -67,8 +67,8 @@ def run(path: str, loss: float, *, duration: float, watchdog: bool, seed: int = 
             if answer.command is not None:
                 u = answer.command
                 share = handler.saturation.share
-                peak = max(peak, share) if share == share else peak
-                if handler.saturation.tripped and tripped_at != tripped_at:
+                peak = peak if math.isnan(share) else max(peak, share)
+                if handler.saturation.tripped and math.isnan(tripped_at):
                     tripped_at = rig.time
                 if rig.time >= duration - LAST:
                     last[0] += 1

@@ -369,7 +369,7 @@ class StateHandler:
     def _learn_period(self, t: float) -> None:
         """Collect the first stamp intervals while the expected period is not set (LEARN_QUANTILE of them)."""
         last, self._last_t = self._last_t, t
-        if self._learnt_period == self._learnt_period or not t > last:  # learnt already, or the first stamp
+        if not math.isnan(self._learnt_period) or not t > last:  # learnt already, or the first stamp
             return
         self._intervals.append(t - last)
         if len(self._intervals) >= LEARN_INTERVALS:
