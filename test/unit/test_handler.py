@@ -447,7 +447,7 @@ def test_the_offline_loop_disarms_on_saturation_as_the_node():
     from fjr_control.closed_loop import run_closed_loop
     from fjr_plant_sim.rig import RigConfig
 
-    config, settings = controller_settings(dict(effort_limit=1e-3, reference_amplitude=0.5, gamma_f=0.0, gamma_m=0.0))
+    config, _ = controller_settings(dict(effort_limit=1e-3, reference_amplitude=0.5, gamma_f=0.0, gamma_m=0.0))
     rig = RigConfig(period=1e-3, effort_limit=1e-3)
     watch = SaturationWatch(limit=0.5, window=0.02)
     result = run_closed_loop(config, rig, duration=0.1, saturation=watch)
