@@ -82,7 +82,7 @@ class FlexibleJointController:
 
     @staticmethod
     def _build_estimator(config: ControllerConfig) -> StateEstimator | None:
-        """The state estimator of issue 16 (core/estimator.py), or None for ``state_estimator: none``."""
+        """The state estimator (core/estimator.py), or None for ``state_estimator: none``."""
         return StateEstimator(config.estimator, config.nominal) if config.state_estimator != "none" else None
 
     @staticmethod
