@@ -102,7 +102,7 @@ def test_pareto_front_keeps_the_undominated_points():
 @pytest.mark.slow
 def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with_its_own(tmp_path, capsys):
     from fjr_control.batch.engine import evaluate
-    from fjr_control.tuning import parse_basis, trial_members
+    from fjr_control.tuning import STAMP_JITTER, STATE_LOSS, parse_basis, trial_members
 
     report, output = tmp_path / "report", tmp_path / "tuned.yaml"
     candidates = ["15@2pi/5", "13@2pi/1.3"]
@@ -122,7 +122,9 @@ def test_the_basis_is_searched_over_its_candidates_and_each_trial_is_scored_with
     for row in rows:
         values = {k.field: float(row[k.field]) for k in SEARCH_SPACE}
         values |= {"basis_count": int(row["basis_count"]), "basis_period": float(row["basis_period"])}
-        members = trial_members(values, [scenario], perturbations=2, model_error=0.3)
+        members = trial_members(
+            values, [scenario], perturbations=2, model_error=0.3, stamp_jitter=STAMP_JITTER, state_loss=STATE_LOSS
+        )
         s = score(evaluate(members, duration=0.3, window=0.1), scenarios=1)
         assert float(row["worst_rms_error"]) == s.worst_rms
     tuned = yaml.safe_load(output.read_text())["fjr_controller"]["ros__parameters"]
