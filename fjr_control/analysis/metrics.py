@@ -26,6 +26,7 @@ if TYPE_CHECKING:  # the offline commands use this module without reading bags (
 from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, ns_seconds, seconds_ns
 
 DEFAULT_BAND = 1e-2  # rad, settling band of the link-angle error
+CONVERGED_FROM = 1.0  # s: the converged window is t >= this, to the end of the run
 Array = NDArray[np.float64]
 NonFinite = Literal["skip", "nan", "inf"]
 
@@ -44,6 +45,10 @@ class Series:
     f: Array | None
     m_hat: Array | None
     m: Array | None
+    # The controller's command at each step of ``t``: published (after the limit), before it, clipped (1/0).
+    u_state: Array | None = None
+    u_raw: Array | None = None
+    saturated: Array | None = None
 
     @property
     def e(self) -> Array | None:
@@ -87,7 +92,10 @@ def series(run: RunData) -> Series:
         est_t = _seconds(run.state.stamp_ns[i_state], reference)
         f_hat, m_hat = _column(run.state, "f_hat", i_state), _column(run.state, "m_hat", i_state)
         f, m = _column(run.truth, "f", i_truth), _column(run.truth, "m", i_truth)
-    return Series(t, y, yd, u_t, u, est_t, f_hat, f, m_hat, m)
+    u_state = u_raw = saturated = None
+    if t is not None and run.state is not None:
+        u_state, u_raw, saturated = run.state.get("u"), run.state.get("u_raw"), run.state.get("saturated")
+    return Series(t, y, yd, u_t, u, est_t, f_hat, f, m_hat, m, u_state, u_raw, saturated)
 
 
 def _in_window(t: Array, window: tuple[float, float] | None) -> NDArray[np.bool_]:
@@ -189,10 +197,31 @@ def tracking_metrics(
     return out
 
 
+def _estimate_errors(s: Series, window: tuple[float, float] | None) -> dict[str, float | None]:
+    out: dict[str, float | None] = dict.fromkeys(("f_error_rms", "f_error_max", "m_error_rms", "m_error_max"))
+    if s.est_t is not None:
+        keep = _in_window(s.est_t, window)
+        if s.f_hat is not None and s.f is not None:
+            out["f_error_rms"], out["f_error_max"] = _rms((s.f_hat - s.f)[keep]), _max_abs((s.f_hat - s.f)[keep])
+        if s.m_hat is not None and s.m is not None:
+            out["m_error_rms"], out["m_error_max"] = _rms((s.m_hat - s.m)[keep]), _max_abs((s.m_hat - s.m)[keep])
+    return out
+
+
 def compute_metrics(
-    run: RunData, *, window: tuple[float, float] | None = None, band: float = DEFAULT_BAND
+    run: RunData,
+    *,
+    window: tuple[float, float] | None = None,
+    band: float = DEFAULT_BAND,
+    converged_from: float = CONVERGED_FROM,
 ) -> dict[str, Any]:
-    """All metrics the bag allows; a missing one is None, with its topic in ``missing_topics``."""
+    """All metrics the bag allows; a missing one is None, with its topic in ``missing_topics``.
+
+    ``converged`` holds the error and estimate figures over the converged window, t >=
+    ``converged_from`` (s) to the end of the run (within ``window`` when one is given): a start
+    transient (f_hat of 1e13 rad/s^4 in the first millisecond) would rule the whole run's RMS.
+    It is None when the run ends before ``converged_from``.
+    """
     s = series(run)
     out: dict[str, Any] = {
         "bag": str(run.path),
@@ -213,6 +242,8 @@ def compute_metrics(
         "m_error_max": None,
         "u_total_variation_rate": None,
         "clipped_share": None,
+        "converged_from": converged_from,
+        "converged": None,
     }
     e = s.e
     if run.state is not None and len(run.state) and s.t is not None:
@@ -226,12 +257,18 @@ def compute_metrics(
         out["duration"] = float(s.t[-1] - s.t[0])
     if out["duration"] is None and s.u_t is not None and s.u is not None and s.u_t.size:
         out["duration"] = float(s.u_t[-1] - s.u_t[0])
-    if s.est_t is not None:
-        keep = _in_window(s.est_t, window)
-        if s.f_hat is not None and s.f is not None:
-            out["f_error_rms"], out["f_error_max"] = _rms((s.f_hat - s.f)[keep]), _max_abs((s.f_hat - s.f)[keep])
-        if s.m_hat is not None and s.m is not None:
-            out["m_error_rms"], out["m_error_max"] = _rms((s.m_hat - s.m)[keep]), _max_abs((s.m_hat - s.m)[keep])
+    out.update(_estimate_errors(s, window))
+    times = [x for x in (s.t, s.est_t) if x is not None and x.size]
+    end = max((float(x[-1]) for x in times), default=-math.inf)
+    if end > converged_from:
+        lo, hi = (converged_from, end) if window is None else (max(converged_from, window[0]), window[1])
+        converged = tracking_metrics(s.t if e is not None else None, e, window=(lo, hi), band=band)
+        out["converged"] = {
+            "window": [lo, hi],
+            "samples": converged["samples"],
+            "rms_error": converged["rms_error"],
+            "max_abs_error": converged["max_abs_error"],
+        } | _estimate_errors(s, (lo, hi))
     return out
 
 
@@ -263,6 +300,20 @@ _ROWS = (
 )
 
 
+_CONVERGED_ROWS = (
+    ("rms_error", "RMS link-angle error", "rad"),
+    ("max_abs_error", "max |link-angle error|", "rad"),
+    ("f_error_rms", "RMS f_hat - f", "rad/s^4"),
+    ("f_error_max", "max |f_hat - f|", "rad/s^4"),
+    ("m_error_rms", "RMS m_hat - m", "rad/(N m s^4)"),
+    ("m_error_max", "max |m_hat - m|", "rad/(N m s^4)"),
+)
+
+
+def _cell(value: float, unit: str) -> str:
+    return f"{value:.4g} {unit}" if math.isfinite(value) else str(value)
+
+
 def format_table(metrics: dict[str, Any]) -> str:
     """The metrics as an aligned text table; a missing metric says which topic it needs."""
     window = metrics["window"]
@@ -277,8 +328,17 @@ def format_table(metrics: dict[str, Any]) -> str:
                 reason = "not settled"
             text = f"n/a ({reason})"
         else:
-            text = f"{value:.4g} {unit}" if math.isfinite(value) else str(value)
+            text = _cell(value, unit)
         lines.append(f"  {label:30s} {text}")
+    converged = metrics.get("converged")
+    if converged is not None:
+        lo, hi = converged["window"]
+        lines.append(f"  converged window [{lo:g}, {hi:g}] s ({converged['samples']} control steps):")
+        for key, label, unit in _CONVERGED_ROWS:
+            if converged[key] is not None:
+                lines.append(f"    {label:28s} {_cell(converged[key], unit)}")
+    elif metrics.get("converged_from") is not None:
+        lines.append(f"  converged window: the run ends before t = {metrics['converged_from']:g} s")
     if metrics["missing_topics"]:
         lines.append(f"  missing topics: {', '.join(metrics['missing_topics'])}")
     return "\n".join(lines)

@@ -13,15 +13,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from fjr_control.analysis.bagdata import read_run
-from fjr_control.analysis.metrics import Series, compute_metrics, series
-from fjr_control.commands.analyze import json_safe
+from fjr_control.analysis.estimate import EstimateSeries, estimate_series
+from fjr_control.analysis.metrics import CONVERGED_FROM, Series, compute_metrics, series
+from fjr_control.analysis.run_report import json_safe
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.demo.runs import DemoOptions, RunRecord, run_demo
 from fjr_control.scenario import load_scenario
 from fjr_control.supervisor import find_executable
-
-CONVERGED_FROM = 1.0  # s: the window [1, T] over which "converged" is judged, as in the tests
 
 
 def default_scenario() -> Path:
@@ -40,8 +41,10 @@ def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, 
         "# fjr demo: the report's experiment over ROS 2",
         "",
         f"Lockstep over DDS, control period {period * 1e3:g} ms, {duration:g} s of simulated time per run; "
-        "recorded by fjr_recorder and analysed by `fjr analyze`. Window for the converged figures: "
-        f"[{CONVERGED_FROM:g}, {duration:g}] s.",
+        "recorded by fjr_recorder and analysed by `fjr analyze`. The converged window is the run after its "
+        f'first {CONVERGED_FROM:g} s, [{CONVERGED_FROM:g}, {duration:g}] s: the "converged" figures are taken '
+        "over it, the others over the whole run. `fjr analyze BAG --report DIR` writes the same figures and "
+        "a report of any recorded run.",
         "",
         "| | adaptive sliding (FAT) | PI baseline |",
         "|---|---|---|",
@@ -52,8 +55,11 @@ def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, 
         ("settling time into 0.01 rad", "whole.settling_time", "s"),
         ("error range, whole run", "range", "rad"),
         ("peak effort", "whole.peak_effort", "N m"),
-        ("RMS f_hat - f", "whole.f_error_rms", "rad/s^4"),
-        ("RMS m_hat - m", "whole.m_error_rms", "rad/(N m s^4)"),
+        ("share of clipped steps", "whole.clipped_share", ""),
+        ("RMS f_hat - f, converged window", "converged.f_error_rms", "rad/s^4"),
+        ("RMS f, converged window", "converged.f_rms", "rad/s^4"),
+        ("RMS m_hat - m, converged window", "converged.m_error_rms", "rad/(N m s^4)"),
+        ("RMS f_hat - f, whole run", "whole.f_error_rms", "rad/s^4"),
     ]
     for label, key, unit in rows:
         cells = []
@@ -64,7 +70,7 @@ def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, 
                 cells.append(f"{run['error_min']:.3g} .. {run['error_max']:.3g} {unit}")
             else:
                 part, name = key.split(".")
-                cells.append(_fmt(run[part][name], unit))
+                cells.append(_fmt(run[part].get(name), unit).strip())
         lines.append(f"| {label} | {cells[0]} | {cells[1]} |")
     lines += ["", "## Against the report", ""]
     if adaptive is not None and "f_hat_peak" in adaptive:
@@ -76,13 +82,17 @@ def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, 
         )
         lines.append(
             f"- Figures 4 and 5 (f_hat, m_hat bounded): f_hat peaks at {adaptive['f_hat_peak']:.3g} rad/s^4 "
-            f"(the report's scale is about 1e9) and m_hat stays within {adaptive['m_hat_min']:.3g} .. "
-            f"{adaptive['m_hat_max']:.3g} (true m = {adaptive['m_true']:.3g})."
+            f"in the start transient (the report's scale is about 1e9; the figures' upper panels, on a "
+            f"symmetric-log axis), then follows f: over the converged window its RMS error is "
+            f"{_fmt(adaptive['converged']['f_error_rms'], 'rad/s^4')} against an RMS f of "
+            f"{_fmt(adaptive['converged'].get('f_rms'), 'rad/s^4')} (the lower panels, linear). m_hat stays "
+            f"within {adaptive['m_hat_min']:.3g} .. {adaptive['m_hat_max']:.3g} (true m = {adaptive['m_true']:.3g})."
         )
         lines.append(
             f"- Effort: {_fmt(adaptive['whole']['peak_effort'], 'N m')} at the peak. The report's gains with an "
             "initial error of -2 pi ask for about 1.7e5 N m at t = 0; its loop had no torque limit and a 0.1 ms "
-            "period, and so does this run. No real motor gives that: see config/rig_1khz.yaml for a rig."
+            "period, and so does this run. No real motor gives that: see config/rig_1khz.yaml for a rig. "
+            "Figure 7 shows the command before and after the limit and the share of clipped steps."
         )
     if pi is not None:
         lines.append(
@@ -101,18 +111,21 @@ def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, 
     ]
     for record in records:
         lines.append(
-            f"- {record.mode}: {record.wall_time:.1f} s wall, {record.states_seen} states and "
+            f"- {record.mode}: {record.wall_time:.1f} s wall, {record.clocks_seen} clock ticks and "
             f"{record.commands_seen} commands seen live; bag `{record.bag}`"
         )
     return "\n".join(lines) + "\n"
 
 
-def _analyse(record: RunRecord, duration: float) -> tuple[dict[str, Any], Series]:
+def _analyse(record: RunRecord, duration: float) -> tuple[dict[str, Any], Series, EstimateSeries | None]:
     """The run's metrics for metrics.json and its series for the figures, from one read of the bag."""
     run = read_run(record.bag)
     whole = compute_metrics(run)
     converged = compute_metrics(run, window=(CONVERGED_FROM, duration))
     s = series(run)
+    if s.est_t is not None and s.f is not None:
+        after = s.f[(s.est_t >= CONVERGED_FROM) & (s.est_t <= duration)]
+        converged["f_rms"] = float(np.sqrt(np.mean(after * after))) if after.size else None
     e: list[float] = [] if s.e is None else [float(v) for v in s.e]
     out: dict[str, Any] = {
         "bag": str(record.bag),
@@ -128,7 +141,7 @@ def _analyse(record: RunRecord, duration: float) -> tuple[dict[str, Any], Series
         out["f_hat_peak"] = max(abs(v) for v in f_hat)
         out["m_hat_min"], out["m_hat_max"] = min(m_hat), max(m_hat)
         out["m_true"] = float(s.m[0])
-    return out, s
+    return out, s, estimate_series(run)
 
 
 def write_demo(
@@ -166,12 +179,18 @@ def write_demo(
     records = run_demo(options)
     print("analysing the bags ...", flush=True)
     analysed = {record.mode: _analyse(record, duration) for record in records}
-    metrics = {mode: m for mode, (m, _) in analysed.items()}
-    runs = {mode: s for mode, (_, s) in analysed.items()}
-    from fjr_control.analysis.plots import write_comparison, write_figures  # noqa: PLC0415 - matplotlib is slow
+    metrics = {mode: m for mode, (m, _, _) in analysed.items()}
+    runs = {mode: s for mode, (_, s, _) in analysed.items()}
+    estimates = {mode: est for mode, (_, _, est) in analysed.items()}
+    from fjr_control.analysis.plots import write_command, write_comparison, write_figures  # noqa: PLC0415 - slow
 
-    figures, _ = write_figures(runs["asmc"], output, label="adaptive sliding (FAT)")
+    limit = scenario.controller.effort_limit
+    figures, _ = write_figures(
+        runs["asmc"], output, label="adaptive sliding (FAT)", effort_limit=limit, estimate=estimates["asmc"]
+    )
     figures.append(write_comparison([("PI baseline", runs["pi"]), ("adaptive sliding (FAT)", runs["asmc"])], output))
+    pi_command = write_command(runs["pi"], output / "fig7_command_pi.png", label="PI baseline", effort_limit=limit)
+    figures += [pi_command] if pi_command is not None else []
     (output / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n")
     (output / "report.md").write_text(_report(metrics, records, duration, scenario.rig.period))
     print()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import random
 import signal
+import struct
 import sys
 import threading
 import time
@@ -29,8 +30,10 @@ from sensor_msgs.msg import JointState
 
 from fjr_control import wire
 from fjr_control.core.errors import FjrError
-from fjr_control.ros.wire import qos_profile, time_ns
+from fjr_control.ros.wire import qos_profile
 from fjr_control.supervisor import ManagedProcess, find_executable
+
+_CLOCK = {True: struct.Struct("<iI"), False: struct.Struct(">iI")}
 
 
 class DemoError(FjrError):
@@ -42,13 +45,19 @@ class RunRecord:
     mode: str
     bag: Path
     wall_time: float
-    states_seen: int
+    clocks_seen: int  # clock messages (one per simulated step) the watcher received
     commands_seen: int
     logs: dict[str, Path] = field(default_factory=dict)
 
 
 class Watcher:
-    """An rclpy node of the demo: follows clock, states and commands; answers graph questions."""
+    """An rclpy node of the demo: follows the clock and the commands; answers graph questions.
+
+    Both subscriptions take raw CDR bytes and read only the stamps (wire.py's codec): a message
+    object per step would make this process, which shares the cores with six nodes, the slowest
+    reader of the run. It does not read joint_states: the sim waits for the recorder and the
+    controller only.
+    """
 
     def __init__(self, context: Context) -> None:
         self.node = Node("fjr_demo", context=context)
@@ -56,22 +65,23 @@ class Watcher:
         self.executor.add_node(self.node)
         reliable = qos_profile(wire.PUBLISH_QOS)  # as deep as the writers: the watcher must see every command
         self.sim_time = 0.0
-        self.states = 0
+        self.clocks = 0
         self.commands = 0
         self.last_command_ns = -1
-        self.node.create_subscription(Clock, wire.CLOCK, self._on_clock, qos_profile(wire.CLOCK_QOS))
-        self.node.create_subscription(JointState, wire.JOINT_STATES, self._on_state, reliable)
-        self.node.create_subscription(JointState, wire.JOINT_COMMANDS, self._on_command, reliable)
+        self._commands_read = wire.JointStateReader()
+        self.node.create_subscription(Clock, wire.CLOCK, self._on_clock, qos_profile(wire.CLOCK_QOS), raw=True)
+        self.node.create_subscription(JointState, wire.JOINT_COMMANDS, self._on_command, reliable, raw=True)
 
-    def _on_clock(self, msg: Clock) -> None:
-        self.sim_time = wire.ns_seconds(time_ns(msg.clock))
+    def _on_clock(self, raw: bytes) -> None:
+        # rosgraph_msgs/Clock is one builtin_interfaces/Time: int32 sec, uint32 nanosec after the CDR header.
+        self.clocks += 1
+        sec, nanosec = _CLOCK[raw[1] == 1].unpack_from(raw, 4)
+        self.sim_time = wire.ns_seconds(wire.stamp_ns(sec, nanosec))
 
-    def _on_state(self, msg: JointState) -> None:
-        self.states += 1
-
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, raw: bytes) -> None:
         self.commands += 1
-        self.last_command_ns = max(self.last_command_ns, time_ns(msg.header.stamp))
+        msg = self._commands_read.read(raw)
+        self.last_command_ns = max(self.last_command_ns, wire.stamp_ns(msg.sec, msg.nanosec))
 
     def spin_until(
         self,
@@ -200,9 +210,9 @@ def run_mode(
         start("fjr_controller", "--params-file", scenario, "-p", f"control_mode:={mode}", "-p", "use_sim_time:=true")
         sim = start(
             "fjr_plant_sim", "--params-file", scenario, "-p", f"duration:={options.duration}", "-p", "mode:=lockstep",
-            # Recorder, controller and this watcher: the first state goes out once all three read it
+            # Recorder and controller: the first state goes out once both read it
             # (no resend of it for a reader that matched late).
-            "-p", "start_subscribers:=3",
+            "-p", "start_subscribers:=2",
         )  # fmt: skip
         watcher.spin_until(
             lambda: not sim.running(),
@@ -229,7 +239,7 @@ def run_mode(
         mode,
         bag,
         time.monotonic() - started,
-        watcher.states,
+        watcher.clocks,
         watcher.commands,
         {name: p.log_path for name, p in processes.items()},
     )
