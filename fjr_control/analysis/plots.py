@@ -30,6 +30,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, NullLocator
 
 from fjr_control.analysis.metrics import CONVERGED_FROM, Array, Series
 from fjr_control.core.errors import FjrError
@@ -51,9 +52,20 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _figure(rows: int, cols: int = 1, *, height: float = 3.0) -> tuple[Figure, list[Axes]]:
-    # The constrained layout measures the text once per draw; tight_layout draws the figure twice.
-    fig, axes = plt.subplots(rows, cols, figsize=(7.5 if cols == 1 else 10.0, height * rows), layout="constrained")
+def _figure(rows: int, cols: int = 1, *, height: float = 3.0, suptitle: bool = True) -> tuple[Figure, list[Axes]]:
+    # Fixed margins: a layout engine (tight or constrained) lays out every text of the figure again
+    # at each draw, and that text layout, not the lines, is most of the time a figure takes.
+    width = 7.5 if cols == 1 else 11.0
+    fig, axes = plt.subplots(rows, cols, figsize=(width, height * rows))
+    top_margin, bottom_margin = (0.75 if suptitle else 0.35) / (height * rows), 0.5 / (height * rows)
+    fig.subplots_adjust(
+        left=0.9 / width if cols == 1 else 0.08,
+        right=0.97,
+        top=1.0 - top_margin,
+        bottom=bottom_margin,
+        hspace=1.25 / height,
+        wspace=0.25,
+    )
     return fig, list(np.atleast_1d(axes).ravel())
 
 
@@ -84,6 +96,9 @@ def _symlog(ax: Axes, linthresh: float, peak: float) -> None:
     step = max(1, math.ceil((high - low + 1) / 5))
     decades = [10.0**k for k in range(low, high + 1, step)]
     ax.set_yticks([-d for d in reversed(decades)] + [0.0] + decades)
+    # Plain labels and no minor ticks: symlog's default mathtext labels and minor ticks cost more than the lines.
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda value, _: "0" if value == 0 else f"{value:.0e}"))
+    ax.yaxis.set_minor_locator(NullLocator())
 
 
 def _start_and_converged(
@@ -128,7 +143,7 @@ def _tracking(s: Series, path: Path, title: str, converged_from: float) -> Path:
     assert s.t is not None and s.y is not None and s.yd is not None
     e = s.y - s.yd
     after = s.t >= converged_from
-    fig, axes = _figure(2 if np.any(after) else 1)
+    fig, axes = _figure(2 if np.any(after) else 1, suptitle=False)
     top = axes[0]
     top.plot(s.t, s.yd, "--", label="reference $y_d$", linewidth=1.2)
     top.plot(s.t, s.y, label="link angle $y$", linewidth=1.2)
@@ -244,7 +259,7 @@ def _state_estimate(est: EstimateSeries, path: Path, title: str, converged_from:
 
     Against the true state where the bag has the ground truth, else the estimate against the measurement.
     """
-    fig, axes = _figure(2, 2, height=3.2)
+    fig, axes = _figure(2, 2, height=3.2, suptitle=False)
     t = est.t
     zoom = t >= t[max(0, t.size - 100)]  # the last 100 steps: encoder steps and lag show at this scale
     after = t >= converged_from if t[-1] > converged_from else np.ones(t.shape, dtype=bool)
@@ -279,7 +294,7 @@ def _state_estimate(est: EstimateSeries, path: Path, title: str, converged_from:
 def write_comparison(runs: Sequence[tuple[str, Series]], directory: Path) -> Path:
     """fig6: the tracking errors of the runs overlaid, linear and |e| on a log scale."""
     directory.mkdir(parents=True, exist_ok=True)
-    fig, (lin, log) = _figure(2)
+    fig, (lin, log) = _figure(2, suptitle=False)
     for label, s in runs:
         e = s.e
         if s.t is None or e is None:

@@ -22,10 +22,11 @@ STEPS = 1500  # 1.5 s at 1 ms
 OLD_STATE_LAYOUT = Layout("fjr_controller_state", tuple(f for f in CONTROLLER_STATE_LAYOUT.fields if f != "u_raw"))
 
 
-def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False):
+def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False, state_overrides=None):
     """A bag like ``ros2 bag record`` makes of a run: one connection per topic, receive-time stamps.
 
     ``mixed``: every third state record in an older layout (without u_raw), steps in reverse order.
+    ``state_overrides(k)``: fields of step k's controller state to set instead of run_values(k)'s.
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
@@ -69,7 +70,9 @@ def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False):
                 ),
                 "/fjr_controller/state": record(
                     state_layout := OLD_STATE_LAYOUT if mixed and k % 3 == 0 else CONTROLLER_STATE_LAYOUT,
-                    {n: v.get(n, 0.0) for n in state_layout.fields} | stamp,
+                    {n: v.get(n, 0.0) for n in state_layout.fields}
+                    | stamp
+                    | (state_overrides(k) if state_overrides else {}),
                 ),
                 "/fjr_plant_sim/ground_truth": record(
                     GROUND_TRUTH_LAYOUT,

@@ -108,7 +108,9 @@ def test_figures_are_written(tmp_path):
         fjr("analyze", adaptive, "--compare", baseline, "--labels", "adaptive", "PI", "--plots", plots, "--json").stdout
     )
     names = sorted(p.name for p in plots.iterdir())
-    assert names == ["fig3_tracking.png", "fig4_f_estimate.png", "fig5_m_estimate.png", "fig6_error_compare.png"]
+    assert names == [
+        "fig3_tracking.png", "fig4_f_estimate.png", "fig5_m_estimate.png", "fig6_error_compare.png", "fig7_command.png",
+    ]  # fmt: skip
     assert sorted(got["plots"]) == sorted(str(plots / n) for n in names)
     assert got["compare"]["samples"] == 300
     import matplotlib.image
@@ -144,3 +146,101 @@ def test_analyze_reports_the_command_chatter(tmp_path):
     assert got["clipped_share"] == 0.0
     text = fjr("analyze", bag).stdout
     assert "command total variation rate" in text and "share of clipped steps" in text
+
+
+def test_estimate_errors_over_the_converged_window(tmp_path):
+    bag = write_bag(tmp_path / "run")
+    got = json.loads(fjr("analyze", bag, "--json", "--converged-from", "0.8").stdout)
+    converged = got["converged"]
+    assert got["converged_from"] == 0.8 and converged["window"] == [0.8, pytest.approx((STEPS - 1) * 1e-3)]
+    expected = independent_metrics(bag, window=tuple(converged["window"]))
+    for key in ("rms_error", "max_abs_error", "f_error_rms", "f_error_max", "m_error_rms", "m_error_max"):
+        assert converged[key] == pytest.approx(expected[key], rel=1e-9), key
+    # f_hat - f = 10 exp(-5 t): 10 over the whole run, 10 exp(-4) = 0.18 from 0.8 s on.
+    assert got["f_error_max"] == pytest.approx(10.0, rel=1e-9)
+    assert converged["f_error_max"] == pytest.approx(10.0 * math.exp(-4.0), rel=1e-6)
+    assert "converged window [0.8, 1.499] s" in fjr("analyze", bag, "--converged-from", "0.8").stdout
+    short = json.loads(fjr("analyze", write_bag(tmp_path / "short", steps=300), "--json").stdout)
+    assert short["converged"] is None  # 0.3 s: the run ends before the converged window starts
+    bad = fjr("analyze", bag, "--converged-from", "-1", check=False)
+    assert bad.returncode == 2 and "--converged-from must be >= 0" in bad.stderr
+
+
+def _estimated(k):
+    """A law that used an estimate: its link angle 1e-4 rad off the measured one, its velocity 0.5 rad/s."""
+    v = run_values(k)
+    return {"e": v["e"] + 1e-4 * math.sin(50.0 * v["t"]), "e1": 0.5, "yd1": 0.0}
+
+
+def test_estimated_state_is_read_against_the_measured_one(tmp_path):
+    from fjr_control.analysis.bagdata import read_run
+    from fjr_control.analysis.estimate import estimate_series
+
+    assert estimate_series(read_run(write_bag(tmp_path / "measured", steps=200))) is None
+    est = estimate_series(read_run(write_bag(tmp_path / "estimated", steps=200, state_overrides=_estimated)))
+    assert est is not None
+    values = [run_values(k) for k in range(200)]
+    np.testing.assert_allclose(est.measured_angle, [v["y"] for v in values], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        est.estimated_angle - est.measured_angle, [1e-4 * math.sin(50.0 * v["t"]) for v in values], atol=1e-12
+    )
+    np.testing.assert_allclose(est.estimated_velocity, 0.5, atol=1e-12)
+    # The measured velocity is joint_states' link entry, the true one the ground truth's x2: cos t in both.
+    np.testing.assert_allclose(est.measured_velocity, [v["x2"] for v in values], atol=1e-12)
+    np.testing.assert_allclose(est.true_velocity, [v["x2"] for v in values], atol=1e-12)
+    np.testing.assert_allclose(est.true_angle, [v["y"] for v in values], atol=1e-12)
+
+
+def test_report_of_any_run(tmp_path):
+    bag = write_bag(tmp_path / "run", state_overrides=_estimated)
+    report = tmp_path / "report"
+    got = json.loads(fjr("analyze", bag, "--report", report, "--labels", "rig", "--json").stdout)
+    names = sorted(p.name for p in report.iterdir())
+    assert names == [
+        "fig3_tracking.png", "fig4_f_estimate.png", "fig5_m_estimate.png", "fig7_command.png",
+        "fig8_state_estimate.png", "metrics.json", "report.md",
+    ]  # fmt: skip
+    assert sorted(got["plots"]) == sorted(str(report / n) for n in names)
+    text = (report / "report.md").read_text()
+    assert "# Run rig" in text and "Converged window: from t = 1 s" in text and "[1, 1.499] s" in text
+    assert "fig8_state_estimate.png" in text
+    saved = json.loads((report / "metrics.json").read_text())["run"]
+    assert saved["converged"]["f_error_rms"] == pytest.approx(got["converged"]["f_error_rms"], rel=1e-12)
+    measured = tmp_path / "measured_report"
+    fjr("analyze", write_bag(tmp_path / "measured", steps=400), "--report", measured)
+    assert not (measured / "fig8_state_estimate.png").exists()
+    assert "no figure 8" in (measured / "report.md").read_text()
+
+
+def test_a_start_transient_does_not_flatten_the_converged_window():
+    """f_hat of 1e13 at t = 0, then f of 1e6: the start on a symmetric-log axis, the window on its own scale."""
+    import matplotlib.pyplot as plt
+
+    from fjr_control.analysis.plots import _start_and_converged
+
+    t = np.linspace(0.0, 4.0, 4001)
+    f = 1e6 * np.sin(5.0 * t)
+    f_hat = f + 1e13 * np.exp(-t / 1e-3) + 1e4 * np.sin(200.0 * t)
+    fig = _start_and_converged(
+        [(t, f, "--", "f"), (t, f_hat, "-", "f_hat")], converged_from=1.0, ylabel="f", title="f", limit=None
+    )
+    start, converged = fig.axes
+    assert start.get_yscale() == "symlog" and start.get_ylim()[1] >= 1e13
+    low, high = converged.get_ylim()
+    assert converged.get_yscale() == "linear" and -1.2e6 < low < -0.9e6 and 0.9e6 < high < 1.2e6
+    plt.close(fig)
+
+
+def test_command_figure_reads_the_limit_from_the_clipped_steps(tmp_path):
+    from fjr_control.analysis.metrics import Series
+    from fjr_control.analysis.plots import write_command
+
+    t = np.linspace(0.0, 2.0, 2001)
+    u_raw = 3.0 * np.sin(4.0 * t)
+    u = np.clip(u_raw, -2.0, 2.0)
+    s = Series(t, t, t, None, None, None, None, None, None, None, u, u_raw, (np.abs(u_raw) > 2.0).astype(float))
+    path = write_command(s, tmp_path / "fig7.png", label="rig")
+    assert path is not None and path.stat().st_size > 10_000
+    import matplotlib.image
+
+    assert matplotlib.image.imread(path).std() > 0.05
