@@ -119,8 +119,11 @@ def _start_and_converged(
     peak = _scale(curves, -np.inf)
     if limit is not None:
         peak = max(peak, limit)
-    _symlog(start, scale, peak)
-    scale_note = f"symmetric-log axis, linear within ±{scale:.3g}"
+    if peak > 10.0 * scale:
+        _symlog(start, scale, peak)
+        scale_note = f"symmetric-log axis, linear within ±{scale:.3g}"
+    else:  # no transient beyond the window's own scale
+        scale_note = "linear axis"
     with_limit = [start]
     if len(axes) == 1:
         _finish(start, ylabel=ylabel, title=f"whole run ({scale_note})")
@@ -261,7 +264,6 @@ def _state_estimate(est: EstimateSeries, path: Path, title: str, converged_from:
     """
     fig, axes = _figure(2, 2, height=3.2, suptitle=False)
     t = est.t
-    zoom = t >= t[max(0, t.size - 100)]  # the last 100 steps: encoder steps and lag show at this scale
     after = t >= converged_from if t[-1] > converged_from else np.ones(t.shape, dtype=bool)
     truth = est.true_angle is not None and np.any(np.isfinite(est.true_angle))
     for row, (what, unit, measured, estimated, true) in enumerate(
@@ -271,6 +273,8 @@ def _state_estimate(est: EstimateSeries, path: Path, title: str, converged_from:
         )
     ):
         overlay, error = axes[2 * row], axes[2 * row + 1]
+        # The last steps, where encoder steps, noise and lag show: fewer for the angle, which moves more.
+        zoom = t >= t[max(0, t.size - (25 if row == 0 else 100))]
         if measured is not None:
             overlay.step(t[zoom], measured[zoom], where="post", label="measured", linewidth=1.0)
         overlay.plot(t[zoom], estimated[zoom], label="estimated", linewidth=1.2)

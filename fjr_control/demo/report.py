@@ -111,8 +111,7 @@ def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, 
     ]
     for record in records:
         lines.append(
-            f"- {record.mode}: {record.wall_time:.1f} s wall, {record.clocks_seen} clock ticks and "
-            f"{record.commands_seen} commands seen live; bag `{record.bag}`"
+            f"- {record.mode}: {record.wall_time:.1f} s wall; bag `{record.bag}`"
         )
     return "\n".join(lines) + "\n"
 

@@ -53,24 +53,27 @@ class RunRecord:
 class Watcher:
     """An rclpy node of the demo: follows the clock and the commands; answers graph questions.
 
-    Both subscriptions take raw CDR bytes and read only the stamps (wire.py's codec): a message
-    object per step would make this process, which shares the cores with six nodes, the slowest
-    reader of the run. It does not read joint_states: the sim waits for the recorder and the
-    controller only.
+    Both subscriptions take raw CDR bytes, keep only the latest message and read only its stamp
+    (wire.py's codec): a message object per step, or a queue of every step, would make this
+    process, which shares the cores with six nodes, the slowest reader of the run. It does not
+    read joint_states: the sim waits for the recorder and the controller only. ``clocks`` and
+    ``commands`` count what it took, not every step.
     """
 
     def __init__(self, context: Context) -> None:
         self.node = Node("fjr_demo", context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
-        reliable = qos_profile(wire.PUBLISH_QOS)  # as deep as the writers: the watcher must see every command
+        # Reliable, but only the latest command: the watcher needs the last stamp, not every step, and a
+        # deep queue that this process drains one callback at a time kept it far behind the run.
+        latest = qos_profile(wire.Qos(depth=1))
         self.sim_time = 0.0
         self.clocks = 0
         self.commands = 0
         self.last_command_ns = -1
         self._commands_read = wire.JointStateReader()
         self.node.create_subscription(Clock, wire.CLOCK, self._on_clock, qos_profile(wire.CLOCK_QOS), raw=True)
-        self.node.create_subscription(JointState, wire.JOINT_COMMANDS, self._on_command, reliable, raw=True)
+        self.node.create_subscription(JointState, wire.JOINT_COMMANDS, self._on_command, latest, raw=True)
 
     def _on_clock(self, raw: bytes) -> None:
         # rosgraph_msgs/Clock is one builtin_interfaces/Time: int32 sec, uint32 nanosec after the CDR header.
