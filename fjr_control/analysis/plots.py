@@ -69,11 +69,11 @@ def _figure(rows: int, cols: int = 1, *, height: float = 3.0, suptitle: bool = T
     return fig, list(np.atleast_1d(axes).ravel())
 
 
-def _finish(ax: Axes, *, ylabel: str, title: str, xlabel: str = "time t [s]") -> None:
+def _finish(ax: Axes, *, ylabel: str, title: str, xlabel: str = "time t [s]", loc: str = "upper right") -> None:
     ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
     ax.grid(True, alpha=0.3)
     # An explicit place: "best" tests every point of every line against the legend box.
-    ax.legend(loc="upper right", fontsize="small")
+    ax.legend(loc=loc, fontsize="small")
 
 
 def _scale(curves: Sequence[Curve], keep: float) -> float:
@@ -308,5 +308,5 @@ def write_comparison(runs: Sequence[tuple[str, Series]], directory: Path) -> Pat
         log.semilogy(s.t, np.maximum(np.abs(e), 1e-12), label=label, linewidth=1.0)
     lin.sharex(log)
     _finish(lin, ylabel="error $e = y - y_d$ [rad]", title="Tracking error")
-    _finish(log, ylabel="$|e|$ [rad]", title="|e| on a log scale")
+    _finish(log, ylabel="$|e|$ [rad]", title="|e| on a log scale", loc="center right")
     return _save(fig, directory / "fig6_error_compare.png")

@@ -110,9 +110,7 @@ def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, 
         "",
     ]
     for record in records:
-        lines.append(
-            f"- {record.mode}: {record.wall_time:.1f} s wall; bag `{record.bag}`"
-        )
+        lines.append(f"- {record.mode}: {record.wall_time:.1f} s wall; bag `{record.bag}`")
     return "\n".join(lines) + "\n"
 
 
