@@ -56,6 +56,7 @@ def _figure(rows: int, cols: int = 1, *, height: float = 3.0, suptitle: bool = T
     # Fixed margins: a layout engine (tight or constrained) lays out every text of the figure again
     # at each draw, and that text layout, not the lines, is most of the time a figure takes.
     width = 7.5 if cols == 1 else 11.0
+    height = height if rows > 1 else max(height, 4.0)  # one panel alone (a short run) as tall as before
     fig, axes = plt.subplots(rows, cols, figsize=(width, height * rows))
     top_margin, bottom_margin = (0.75 if suptitle else 0.35) / (height * rows), 0.5 / (height * rows)
     fig.subplots_adjust(
