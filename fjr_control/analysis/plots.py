@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import matplotlib
 
@@ -40,6 +40,7 @@ if TYPE_CHECKING:  # estimate.py reads bags (rosbags is slow to import)
 
 DPI = 120
 Curve = tuple[Array, Array, str, str]  # t, values, matplotlib format, label
+Corner = Literal["upper right", "center right"]  # where a legend goes
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -70,7 +71,7 @@ def _figure(rows: int, cols: int = 1, *, height: float = 3.0, suptitle: bool = T
     return fig, list(np.atleast_1d(axes).ravel())
 
 
-def _finish(ax: Axes, *, ylabel: str, title: str, xlabel: str = "time t [s]", loc: str = "upper right") -> None:
+def _finish(ax: Axes, *, ylabel: str, title: str, xlabel: str = "time t [s]", loc: Corner = "upper right") -> None:
     ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
     ax.grid(True, alpha=0.3)
     # An explicit place: "best" tests every point of every line against the legend box.
