@@ -51,7 +51,7 @@ def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, 
     ]
     rows = [
         ("RMS error, converged window", "converged.rms_error", "rad"),
-        ("max |error|, converged window", "converged.max_abs_error", "rad"),
+        ("max \\|error\\|, converged window", "converged.max_abs_error", "rad"),
         ("settling time into 0.01 rad", "whole.settling_time", "s"),
         ("error range, whole run", "range", "rad"),
         ("peak effort", "whole.peak_effort", "N m"),
