@@ -23,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "test"))  # the harness package
 
-from harness.bags import write_bag
+from harness.bags import run_bag
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
@@ -36,7 +36,7 @@ REPEAT = 2
 
 def make_bag(path: Path, steps: int, storage: str) -> None:
     started = time.perf_counter()
-    write_bag(path, storage=storage, steps=steps)
+    run_bag(path, storage=storage, steps=steps)
     print(f"wrote {path} ({4 * steps} messages, {storage}) in {time.perf_counter() - started:.1f} s")
 
 

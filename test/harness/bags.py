@@ -74,11 +74,12 @@ def write_bag(path, messages, *, storage="sqlite3"):
     return path
 
 
-def run_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False):
+def run_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False, state_overrides=None):
     """The run of ``run_values`` as a recorded bag; receive times 50 us after the stamps.
 
     ``mixed``: every third state record in an older layout (without u_raw), steps in reverse order
-    (received in reverse stamp order).
+    (received in reverse stamp order). ``state_overrides(k)``: fields of step k's controller state
+    to set instead of run_values(k)'s.
     """
 
     def messages():
@@ -96,7 +97,9 @@ def run_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False):
                     effort=[0.0, v["u"]],
                 ),
                 "/joint_commands": bag_joint_state(v["stamp_ns"], names=["motor_joint"], effort=[v["u"]]),
-                "/fjr_controller/state": bag_record(state_layout, v | stamp),
+                "/fjr_controller/state": bag_record(
+                    state_layout, v | stamp | (state_overrides(k) if state_overrides else {})
+                ),
                 "/fjr_plant_sim/ground_truth": bag_record(GROUND_TRUTH_LAYOUT, v | stamp | {"x1": v["y"]}),
             }
             msgs["/other/joint_chatter"] = msgs["/joint_states"]  # a topic the analysis does not know

@@ -5,7 +5,7 @@ import csv
 import json
 
 import pytest
-from harness.bags import ALL, write_bag
+from harness.bags import ALL, run_bag
 
 from fjr_control.cli import main
 from fjr_control.wire import CONTROLLER_STATE_LAYOUT, GROUND_TRUTH_LAYOUT
@@ -40,7 +40,7 @@ def bag_messages(bag):
 @pytest.fixture(scope="module", params=["sqlite3", "mcap"])
 def bag(request, tmp_path_factory):
     topics = (*ALL, "/other/joint_chatter")  # and a topic the package does not know
-    return write_bag(tmp_path_factory.mktemp("export") / "run", storage=request.param, steps=STEPS, topics=topics)
+    return run_bag(tmp_path_factory.mktemp("export") / "run", storage=request.param, steps=STEPS, topics=topics)
 
 
 def test_csv_is_joined_on_the_stamp_with_named_fields_and_units(bag, tmp_path):
