@@ -1,24 +1,27 @@
 r"""Identification of the nominal model of eq. (5) from one recorded run (numpy only, no ROS).
 
-The model, eq. (5) with viscous friction b1 on the link and b3 on the motor,
-written in torques:
+The model, eq. (5) with viscous friction b1, b3 and smoothed Coulomb friction
+c1, c3 (``core.plant.coulomb_friction``, :math:`\tau_c(v) = c \tanh(v / v_s)`)
+on the link and the motor, written in torques:
 
 .. math::
 
-    I \ddot x_1 + M g L \sin x_1 + K (x_1 - x_3) + b_1 \dot x_1 = 0, \qquad
-    J \ddot x_3 - K (x_1 - x_3) + b_3 \dot x_3 = u
+    I \ddot x_1 + M g L \sin x_1 + K (x_1 - x_3) + b_1 \dot x_1 + c_1 \tanh(\dot x_1 / v_s) = 0,
 
-The data are the sampled angles y1 ~ x1, y3 ~ x3 (quantised, noisy) and the
-command u_k, held over one period and applied ``delay`` periods after the
-stamp of the state it answers. Velocities are never used: they are
+    J \ddot x_3 - K (x_1 - x_3) + b_3 \dot x_3 + c_3 \tanh(\dot x_3 / v_s) = u
+
+The data are the sampled angles y1 ~ x1, y3 ~ x3 (quantised, noisy) at their
+own stamps t_k (not necessarily one period apart), and the command u_k,
+applied over the interval ``delay`` states after the state it answers and
+held until the next command. Velocities are never used: they are
 differences of the same angles.
 
 Identifiability: the motor equation has the known torque u on its right, so
-J, K and b3 are fixed in absolute units (N m) by it; the link equation is
-homogeneous and alone gives only the ratios K/I, M g L/I, b1/I, but with K
-known from the motor equation it gives I, M g L and b1. So all four physical
-parameters follow from torque and angles, provided u excites both the
-spring mode (K, J, I) and the slow pendulum mode (M g L, I + J).
+J, K, b3 and c3 are fixed in absolute units (N m) by it; the link equation is
+homogeneous and alone gives only ratios to I, but with K known from the motor
+equation it gives I, M g L, b1 and c1. So all follow from torque and angles,
+provided u excites both the spring mode (K, J, I) and the slow pendulum mode
+(M g L, I + J), and the motion reverses (Coulomb against viscous friction).
 
 Two stages:
 
@@ -26,17 +29,18 @@ Two stages:
    sides of the two equations go through the same filter
    :math:`F(s) = \omega_f^4/(s + \omega_f)^4`, whose states give the
    filtered angle and its first two derivatives without differencing a
-   quantised signal. Angles and sin(y1) are filtered as piecewise linear,
-   u as piecewise constant (as it is applied), each discretised exactly. The
-   regression is linear in [I, K, J, M g L, b1, b3]; it is repeated for
-   delays 0 .. ``MAX_DELAY`` periods and the delay with the smallest residual
-   is kept.
+   quantised signal. Angles, sin(y1) and the Coulomb regressors
+   tanh(v/v_s) (v a centred difference over a few states) are filtered as
+   piecewise linear, u as piecewise constant, each discretised exactly over
+   each interval. The regression is linear in the eight parameters; it is
+   repeated for delays 0 .. ``MAX_DELAY`` states and the delay with the
+   smallest residual is kept.
 2. Output-error refinement: the record is cut into segments of
    ``segment_time``; each is simulated from its own (estimated) initial
-   state with the same ZOH torque, and Gauss-Newton fits the six parameters
-   and the initial states to the measured angles. Short segments keep the
-   cost smooth (no cycle slips of an undamped mode), and the simulation has
-   none of the first stage's filter discretisation error.
+   state with the held torque, over each true interval between stamps, and
+   Gauss-Newton fits the eight parameters and the initial states to the
+   measured angles (a lost state is a gap in the residual). Short segments
+   keep the cost smooth (no cycle slips of an undamped mode).
 
 The uncertainty of each value is the standard deviation from the
 Gauss-Newton covariance :math:`\hat\sigma^2 (J^T J)^{-1}` (the Schur
@@ -59,12 +63,21 @@ from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import FlexibleJointController
 from fjr_control.core.errors import FjrError
 from fjr_control.core.expm import expm
-from fjr_control.core.plant import DEFAULT_MAX_STEP, lawson_substeps, step_coefficients, substep_count
+from fjr_control.core.plant import DEFAULT_MAX_STEP, coulomb_friction, linear_part, substep_count, transition
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 
 Array = NDArray[np.float64]
 
-PARAMETERS = ("link_inertia", "stiffness", "rotor_inertia", "mgl", "link_friction", "motor_friction")
+PARAMETERS = (
+    "link_inertia",
+    "stiffness",
+    "rotor_inertia",
+    "mgl",
+    "link_friction",
+    "motor_friction",
+    "link_coulomb",
+    "motor_coulomb",
+)
 UNITS = {
     "link_inertia": "kg m^2",
     "stiffness": "N m/rad",
@@ -72,15 +85,22 @@ UNITS = {
     "mgl": "N m",
     "link_friction": "N m s/rad",
     "motor_friction": "N m s/rad",
+    "link_coulomb": "N m",
+    "motor_coulomb": "N m",
 }
-MAX_DELAY = 4  # periods tried by the first stage
+N_PARAMETERS = len(PARAMETERS)
+MAX_DELAY = 4  # states tried by the first stage
 MIN_DURATION = 3.0  # s of data at least
 MIN_SAMPLES = 1000
-MAX_MISSING = 0.01  # fraction of the grid without a state or a command
+MAX_MISSING = 0.2  # fraction of the states without a state or a command (lost states are gaps of the fit)
 MAX_SATURATED = 0.01  # fraction of the steps the controller reports clipped
 MAX_RELATIVE_STD = 0.05  # of I, K, J, M g L: beyond it the run does not identify
 SEGMENT_TIMES = (0.1, 0.4)  # s, output-error passes from short (robust) to long (accurate)
-MAX_SUBSTEP = DEFAULT_MAX_STEP  # s, sub-step of the output-error simulation: the sim's default
+MAX_SUBSTEP = DEFAULT_MAX_STEP  # s, largest sub-step of the output-error simulation: the sim's default
+LOST_GAP = 1.5  # an interval longer than this many periods has lost states in it
+MAX_HELD = 4  # states a command is held over (lost states in a row) within a fitted segment
+VELOCITY_HALF_WIDTH = 3  # states each side of the centred difference of the first stage's Coulomb regressor
+CHEBYSHEV_NODES = 9  # the transitions of the interval range, interpolated exactly to round-off
 
 
 class IdentificationError(FjrError):
@@ -89,17 +109,24 @@ class IdentificationError(FjrError):
 
 @dataclass(frozen=True)
 class RunSamples:
-    """One run on a uniform grid of stamps: measured angles and the command stamped with each state.
+    """One run: measured angles at their stamps and the command answering each state.
 
-    NaN marks a stamp without a state (angles) or without a command (u).
+    ``t`` are the states' own stamps (s since the first state), in order but not necessarily one
+    ``period`` apart; a lost state is a row at an interpolated stamp with NaN angles. NaN u marks a
+    state without a command (the rig then holds the last one).
     """
 
-    period: float  # s
+    period: float  # s, nominal interval (the median)
     t: Array  # s since the first state
     y1: Array  # rad, link angle
     y3: Array  # rad, motor angle
     u: Array  # N m, command answering the state at t
     saturated_fraction: float = 0.0  # of the controller's steps (0 if unknown)
+
+    @property
+    def intervals(self) -> Array:
+        """t_k+1 - t_k, s."""
+        return np.diff(self.t)
 
 
 @dataclass
@@ -130,24 +157,26 @@ class Identification:
 
 
 # --- helpers --------------------------------------------------------------------------------
-def _svf_matrices(omega: float, period: float) -> tuple[Array, Array, Array, Array]:
-    """Phi, Gamma_zoh, Gamma_a, Gamma_b of F(s) = omega^4/(s + omega)^4 as states [w, w', w'', w''']."""
+def _svf_matrices(omega: float, intervals: Array) -> tuple[Array, Array, Array]:
+    """Phi, Gamma_zoh (= Gamma_a), Gamma_b of F(s) = omega^4/(s + omega)^4 over each interval (n, 4, .)."""
     a = np.zeros((4, 4))
     a[0, 1] = a[1, 2] = a[2, 3] = 1.0
     a[3] = [-(omega**4), -4.0 * omega**3, -6.0 * omega**2, -4.0 * omega]
     b = np.array([0.0, 0.0, 0.0, omega**4])
-    m = np.zeros((6, 6))
-    m[:4, :4] = a * period
-    m[:4, 4] = b * period
-    m[4, 5] = 1.0
-    e = expm(m)
-    # v(t_k + tau) = v_k + (v_k+1 - v_k) tau / T: z_k+1 = Phi z_k + Gamma_a v_k + Gamma_b (v_k+1 - v_k).
-    return e[:4, :4], e[:4, 4], e[:4, 4], e[:4, 5]
+    # A stamp record of jitter-free intervals needs one exponential: the distinct ones only.
+    distinct, inverse = np.unique(intervals, return_inverse=True)
+    m = np.zeros((len(distinct), 6, 6))
+    m[:, :4, :4] = a[None] * distinct[:, None, None]
+    m[:, :4, 4] = b[None] * distinct[:, None]
+    m[:, 4, 5] = 1.0  # the ramp state goes 0 -> 1 over the interval, whatever its length
+    e = expm(m)[inverse.ravel()]
+    # v(t_k + tau) = v_k + (v_k+1 - v_k) tau / dt_k: z_k+1 = Phi z_k + Gamma_a v_k + Gamma_b (v_k+1 - v_k).
+    return e[:, :4, :4], e[:, :4, 4], e[:, :4, 5]
 
 
-def _filter(signals: Array, inputs_zoh: Array, omega: float, period: float) -> tuple[Array, Array]:
+def _filter(signals: Array, inputs_zoh: Array, omega: float, intervals: Array) -> tuple[Array, Array]:
     """Filter piecewise-linear ``signals`` (n, p) and piecewise-constant ``inputs_zoh`` (n, q): states (n, 4, .)."""
-    phi, g_zoh, g_a, g_b = _svf_matrices(omega, period)
+    phi, g_zoh, g_b = _svf_matrices(omega, intervals)
     n = len(signals)
     zs = np.zeros((n, 4, signals.shape[1]))
     zu = np.zeros((n, 4, inputs_zoh.shape[1]))
@@ -155,53 +184,88 @@ def _filter(signals: Array, inputs_zoh: Array, omega: float, period: float) -> t
     w = np.zeros((4, inputs_zoh.shape[1]))
     # Start from the first sample held since long ago (no filter start transient for the angles).
     z[0] = signals[0]
-    ga_col, gb_col, gz_col = g_a[:, None], g_b[:, None], g_zoh[:, None]
     for k in range(n - 1):
         zs[k], zu[k] = z, w
-        z = phi @ z + ga_col * signals[k] + gb_col * (signals[k + 1] - signals[k])
-        w = phi @ w + gz_col * inputs_zoh[k]
+        ga, gb = g_zoh[k][:, None], g_b[k][:, None]
+        z = phi[k] @ z + ga * signals[k] + gb * (signals[k + 1] - signals[k])
+        w = phi[k] @ w + ga * inputs_zoh[k]
     zs[-1], zu[-1] = z, w
     return zs, zu
 
 
+def held(u: Array, *, limit: int | None = None) -> Array:
+    """``u`` with each NaN replaced by the last value before it (at most ``limit`` in a row); NaN before any."""
+    index = np.where(np.isfinite(u), np.arange(len(u)), -1)
+    last = np.maximum.accumulate(index)
+    out = np.where(last >= 0, u[np.maximum(last, 0)], np.nan)
+    if limit is not None:
+        out[np.arange(len(u)) - last > limit] = np.nan
+    return out
+
+
 def _applied(u: Array, delay: int) -> Array:
-    """Torque over each interval [t_k, t_k+1]: the command of the state ``delay`` periods before; 0 before."""
-    if delay == 0:
-        return u.copy()
-    return np.concatenate([np.zeros(delay), u[:-delay]])
+    """Torque over each interval [t_k, t_k+1]: the command of the state ``delay`` states before, held; 0 before."""
+    shifted = u.copy() if delay == 0 else np.concatenate([np.zeros(delay), u[:-delay]])
+    return held(shifted, limit=MAX_HELD)
 
 
-def _longest_complete(mask: NDArray[np.bool_]) -> tuple[int, int]:
-    best, start, best_range = 0, None, (0, 0)
-    for i, ok in enumerate(np.append(mask, False)):
-        if ok and start is None:
-            start = i
-        elif not ok and start is not None:
-            if i - start > best:
-                best, best_range = i - start, (start, i)
-            start = None
-    return best_range
+def _centred_velocity(t: Array, y: Array) -> Array:
+    """(y_k+m - y_k-m) / (t_k+m - t_k-m), one-sided at the ends: the Coulomb regressor's velocity."""
+    m = VELOCITY_HALF_WIDTH
+    n = len(y)
+    hi = np.minimum(np.arange(n) + m, n - 1)
+    lo = np.maximum(np.arange(n) - m, 0)
+    return (y[hi] - y[lo]) / (t[hi] - t[lo])
+
+
+def _complete_range(samples: RunSamples) -> tuple[int, int]:
+    """From the first to the last state that has both angles and a command."""
+    ok = np.flatnonzero(np.isfinite(samples.y1) & np.isfinite(samples.y3) & np.isfinite(samples.u))
+    if len(ok) < 2:
+        raise IdentificationError("no state of the run has both angles and a command")
+    return int(ok[0]), int(ok[-1]) + 1
 
 
 # --- stage 1: least squares on filtered derivatives ------------------------------------------
-def least_squares_stage(samples: RunSamples, *, delay: int, omega: float) -> tuple[Array, float]:
-    """[I, K, J, M g L, b1, b3] and the relative residual from the filtered eq. (5) at one delay."""
-    ok = np.isfinite(samples.y1) & np.isfinite(samples.y3) & np.isfinite(samples.u)
-    lo, hi = _longest_complete(ok)
-    y1, y3 = samples.y1[lo:hi], samples.y3[lo:hi]
-    u = _applied(samples.u[lo:hi], delay)
-    signals = np.stack([y1, y3, np.sin(y1)], axis=1)
-    zs, zu = _filter(signals, u[:, None], omega, samples.period)
+@dataclass(frozen=True)
+class _Filtered:
+    """The filtered signals of a run: x1, x3, sin x1, tanh(v1/v_s), tanh(v3/v_s); u at each delay tried."""
+
+    signals: Array  # (n, 4, 5): the filter's four states of each signal
+    torques: Array  # (n, 4, delays)
+
+
+def _filtered_run(samples: RunSamples, *, delays: range, omega: float) -> _Filtered:
+    """Both sides of eq. (5) through the state-variable filter, from the first to the last complete state."""
+    lo, hi = _complete_range(samples)
+    t = samples.t[lo:hi]
+    present = np.isfinite(samples.y1[lo:hi]) & np.isfinite(samples.y3[lo:hi])
+    # A lost state's angles, as the filter sees its signals: linear between its neighbours.
+    y1 = np.interp(t, t[present], samples.y1[lo:hi][present])
+    y3 = np.interp(t, t[present], samples.y3[lo:hi][present])
+    torques = np.stack([held(_applied(samples.u[lo:hi], delay)) for delay in delays], axis=1)
+    torques[~np.isfinite(torques)] = 0.0
+    c1 = coulomb_friction(_centred_velocity(t, y1), 1.0)
+    c3 = coulomb_friction(_centred_velocity(t, y3), 1.0)
+    signals = np.stack([y1, y3, np.sin(y1), c1, c3], axis=1)
+    zs, zu = _filter(signals, torques, omega, np.diff(t))
     skip = min(len(y1) // 4, math.ceil(20.0 / omega / samples.period))  # the filter's start transient
-    x1f, x3f, sf = zs[skip:, :, 0], zs[skip:, :, 1], zs[skip:, :, 2]
-    uf = zu[skip:, 0, 0]
+    return _Filtered(zs[skip:], zu[skip:])
+
+
+def _regression(filtered: _Filtered, column: int) -> tuple[Array, Array]:
+    """Rows A theta = b of the filtered eq. (5): the motor equation (= u_f) then the link equation (= 0)."""
+    x1f, x3f, sf, c1f, c3f = (filtered.signals[:, :, i] for i in range(5))
+    uf = filtered.torques[:, 0, column]
     deflection = x1f[:, 0] - x3f[:, 0]
     zero = np.zeros_like(deflection)
-    # Columns I, K, J, MgL, b1, b3; rows: motor equation (= u_f) then link equation (= 0).
-    motor = np.stack([zero, -deflection, x3f[:, 2], zero, zero, x3f[:, 1]], axis=1)
-    link = np.stack([x1f[:, 2], deflection, zero, sf[:, 0], x1f[:, 1], zero], axis=1)
-    a = np.concatenate([motor, link])
-    b = np.concatenate([uf, np.zeros_like(uf)])
+    # Columns I, K, J, MgL, b1, b3, c1, c3.
+    motor = np.stack([zero, -deflection, x3f[:, 2], zero, zero, x3f[:, 1], zero, c3f[:, 0]], axis=1)
+    link = np.stack([x1f[:, 2], deflection, zero, sf[:, 0], x1f[:, 1], zero, c1f[:, 0], zero], axis=1)
+    return np.concatenate([motor, link]), np.concatenate([uf, np.zeros_like(uf)])
+
+
+def _solve(a: Array, b: Array) -> tuple[Array, float]:
     scale = np.linalg.norm(a, axis=0)
     scale[scale == 0.0] = 1.0
     theta, *_ = np.linalg.lstsq(a / scale, b, rcond=None)
@@ -210,28 +274,122 @@ def least_squares_stage(samples: RunSamples, *, delay: int, omega: float) -> tup
     return theta, residual
 
 
+def least_squares_stage(samples: RunSamples, *, delay: int, omega: float) -> tuple[Array, float]:
+    """The eight parameters (``PARAMETERS``) and the relative residual from the filtered eq. (5) at one delay."""
+    return _solve(*_regression(_filtered_run(samples, delays=range(delay, delay + 1), omega=omega), 0))
+
+
 # --- stage 2: segmented output error ------------------------------------------------------------
-def simulate_segments(theta: Array, x0: Array, u: Array, period: float, substeps: int) -> tuple[Array, Array]:
+@dataclass(frozen=True)
+class _Transitions:
+    r"""E = e^{\tilde A h/2} and F = e^{\tilde A h} (rows 0-3 of ``core.plant.linear_part``) over a range of h.
+
+    A polynomial in s = (2 h - h_lo - h_hi) / (h_hi - h_lo) per entry, coefficients (degree+1, 2, 4, 5,
+    columns), from the interpolant on Chebyshev nodes: each entry is an entire function of h,
+    nearly a polynomial over the narrow range of a record's sub-steps, so ``CHEBYSHEV_NODES`` nodes
+    give it to round-off (terms below it are dropped). One term when every interval is the same.
+    """
+
+    coefficients: Array
+    h_lo: float
+    h_hi: float
+
+    def at(self, h: Array) -> Array:
+        """E and F at the sub-steps ``h`` (columns,): (2, 4, 5, columns), by Horner."""
+        c = self.coefficients
+        if len(c) == 1:
+            return c[0]
+        s = (2.0 * h - (self.h_lo + self.h_hi)) / (self.h_hi - self.h_lo)
+        result: Array = c[-1]
+        for j in range(len(c) - 2, -1, -1):
+            result = result * s + c[j]
+        return result
+
+
+def _transitions(linear: Array, columns: NDArray[np.intp], h_lo: float, h_hi: float) -> _Transitions:
+    """``_Transitions`` of the columns ``columns`` of ``linear`` (5, distinct) = [K/I, K/J, J, b1/I, b3/J]."""
+    a = linear_part(*linear)
+    nodes = 1 if h_hi - h_lo <= 1e-9 * h_hi else CHEBYSHEV_NODES
+    s = np.cos(math.pi * (np.arange(nodes) + 0.5) / nodes)
+    h_nodes = 0.5 * (h_lo + h_hi) + 0.5 * (h_hi - h_lo) * s
+    values = np.stack(
+        [
+            np.stack([transition(a, 0.5 * h, rotor_inertia=linear[2]), transition(a, h, rotor_inertia=linear[2])])
+            for h in h_nodes
+        ]
+    )[:, :, :, :4, :]  # (nodes, 2, columns, 4, 5)
+    values = np.moveaxis(values, 2, -1)  # (nodes, 2, 4, 5, columns)
+    # The interpolating polynomial, in powers of s (well conditioned at this degree on [-1, 1]).
+    monomial = np.linalg.solve(np.vander(s, nodes, increasing=True), values.reshape(nodes, -1))
+    monomial = monomial.reshape(values.shape)
+    size = np.max(np.abs(monomial), axis=(1, 2, 3, 4))
+    degree = int(np.flatnonzero(size > 1e-17 * size[0])[-1]) if nodes > 1 else 0
+    return _Transitions(monomial[: degree + 1][..., columns], h_lo, h_hi)
+
+
+def _lawson_coulomb_step(z: Array, ef: Array, h: Array, forces: tuple[Array, Array, Array]) -> Array:
+    r"""One integrating-factor RK4 sub-step of eq. (5) with gravity and Coulomb friction in the nonlinear part.
+
+    ``z`` (5, batch) = [x1, x2, x3, x4, u]. As ``core.plant.lawson_substeps`` (gravity only), with
+    :math:`g = e_2 (-a \sin x_1 - \tau_{c1}(x_2) / I) + e_4 (-\tau_{c3}(x_4) / J)`:
+
+    .. math::
+
+        z_{n+1} = F z_n + \tfrac{h}{6}\left(F g_1 + 2 E (g_2 + g_3) + g_4\right)
+    """
+    minus_a, c1_per_i, c3_per_j = forces
+    e, f = ef[0], ef[1]  # (4, 5, batch)
+    e_s, e_r, f_s, f_r = e[:, 1], e[:, 3], f[:, 1], f[:, 3]  # the columns g acts through
+
+    def g(x: Array) -> tuple[Array, Array]:
+        return minus_a * np.sin(x[0]) - coulomb_friction(x[1], c1_per_i), -coulomb_friction(x[3], c3_per_j)
+
+    ex = np.einsum("ijb,jb->ib", e, z)
+    fx = np.einsum("ijb,jb->ib", f, z)
+    s1, r1 = g(z)
+    half = 0.5 * h
+    s2, r2 = g(ex + half * (e_s * s1 + e_r * r1))
+    z3 = ex.copy()
+    z3[1] += half * s2
+    z3[3] += half * r2
+    s3, r3 = g(z3)
+    s4, r4 = g(fx + h * (e_s * s3 + e_r * r3))
+    sixth = h / 6.0
+    out = fx + sixth * (f_s * s1 + f_r * r1 + 2.0 * (e_s * (s2 + s3) + e_r * (r2 + r3)))
+    out[1] += sixth * s4
+    out[3] += sixth * r4
+    return np.concatenate([out, z[4:]])
+
+
+def simulate_segments(
+    theta: Array, x0: Array, u: Array, intervals: Array | float, substeps: int
+) -> tuple[Array, Array]:
     """Angles x1, x3 (batch, steps+1) of eq. (5) with friction, for a batch of parameter sets and starts.
 
-    ``theta`` (6, batch) = [I, K, J, M g L, b1, b3], ``x0`` (4, batch), ``u`` (steps, batch) held over
-    each period; the sim's own integrator (``core.plant.lawson_substeps``, ``substeps`` sub-steps a
-    period), so the fitted model is the simulated rig's arithmetic, not another approximation of (5).
+    ``theta`` (8, batch) = ``PARAMETERS``, ``x0`` (4, batch), ``u`` (steps, batch) held over each
+    interval, ``intervals`` (steps, batch) or one period (s), each split into ``substeps`` equal
+    integrating-factor RK4 sub-steps (``core.plant.lawson_substeps`` with Coulomb friction added to
+    its nonlinear part): the simulated rig's arithmetic, not another approximation of (5).
     """
-    inertia, k, j, mgl, b1, b3 = theta
-    inv_i, inv_j = 1.0 / inertia, 1.0 / j
-    coefficients = list(step_coefficients(k * inv_i, k * inv_j, j, b1 * inv_i, b3 * inv_j, h=period / substeps))
-    minus_a = -(mgl * inv_i)
-    x1, x2, x3, x4 = (x0[i].copy() for i in range(4))
-    steps = u.shape[0]
-    out1 = np.empty((steps + 1, x0.shape[1]))
+    theta = np.asarray(theta, dtype=np.float64)
+    steps, batch = u.shape
+    h = np.broadcast_to(np.asarray(intervals, dtype=np.float64), (steps, batch)) / substeps
+    h_lo, h_hi = (float(h.min()), float(h.max())) if steps else (1.0, 1.0)
+    inertia, k, j, _, b1, b3 = theta[:6]
+    # The transitions of each distinct linear part once (the Jacobian's columns share most).
+    linear, columns = np.unique(np.stack([k / inertia, k / j, j, b1 / inertia, b3 / j]), axis=1, return_inverse=True)
+    transitions = _transitions(linear, columns.ravel(), h_lo, h_hi)
+    forces = (-theta[3] / inertia, theta[6] / inertia, theta[7] / j)
+    z = np.concatenate([np.asarray(x0, dtype=np.float64), np.zeros((1, batch))])
+    out1 = np.empty((steps + 1, batch))
     out3 = np.empty_like(out1)
-    out1[0], out3[0] = x1, x3
+    out1[0], out3[0] = z[0], z[2]
     for n in range(steps):
-        x1, x2, x3, x4 = lawson_substeps(
-            x1, x2, x3, x4, torque=u[n], minus_a=minus_a, coefficients=coefficients, substeps=substeps, sin=np.sin
-        )
-        out1[n + 1], out3[n + 1] = x1, x3
+        ef = transitions.at(h[n])
+        z[4] = u[n]
+        for _ in range(substeps):
+            z = _lawson_coulomb_step(z, ef, h[n], forces)
+        out1[n + 1], out3[n + 1] = z[0], z[2]
     return out1, out3
 
 
@@ -239,9 +397,12 @@ def simulate_segments(theta: Array, x0: Array, u: Array, period: float, substeps
 class _Segments:
     starts: NDArray[np.int64]  # sample index of each segment's first state
     length: int  # intervals per segment
-    y1: Array  # (length+1, nseg)
+    y1: Array  # (length+1, nseg), 0 where a state was lost
     y3: Array
+    weight: Array  # (length+1, nseg): 1 for a measured state, 0 for a lost one
     u: Array  # (length, nseg) applied torque
+    dt: Array  # (length, nseg) interval lengths, s
+    t: Array  # (length+1, nseg) stamps, s
 
 
 def _segments(samples: RunSamples, delay: int, segment_time: float) -> _Segments:
@@ -249,102 +410,133 @@ def _segments(samples: RunSamples, delay: int, segment_time: float) -> _Segments
     u = _applied(samples.u, delay)
     ok_state = np.isfinite(samples.y1) & np.isfinite(samples.y3)
     ok_u = np.isfinite(u)
-    starts = []
-    n = len(samples.t)
-    for s in range(0, n - length, length):
-        if ok_state[s : s + length + 1].all() and ok_u[s : s + length].all():
-            starts.append(s)
+    starts = [
+        s
+        for s in range(0, len(samples.t) - length, length)
+        # The first states give the initial velocities; a lost state elsewhere is a gap in the fit.
+        if ok_state[s : s + 5].all() and ok_u[s : s + length].all() and ok_state[s : s + length + 1].mean() > 0.5
+    ]
     idx = np.array(starts, dtype=np.int64)
     if not len(idx):
         raise IdentificationError("no stretch of the run is complete (states and commands) for a segment")
     rows = idx[None, :] + np.arange(length + 1)[:, None]
-    return _Segments(idx, length, samples.y1[rows], samples.y3[rows], u[rows[:-1]])
+    weight = ok_state[rows].astype(np.float64)
+    t = samples.t[rows]
+    return _Segments(
+        idx,
+        length,
+        np.where(weight > 0, samples.y1[rows], 0.0),
+        np.where(weight > 0, samples.y3[rows], 0.0),
+        weight,
+        u[rows[:-1]],
+        np.diff(t, axis=0),
+        t,
+    )
 
 
-def _initial_states(seg: _Segments, period: float) -> Array:
-    """x0 (4, nseg) from the measured angles: velocities from a line through the first 5 samples."""
-    tau = np.arange(5) * period
-    tau_c = tau - tau.mean()
-    v1 = (tau_c @ (seg.y1[:5] - seg.y1[:5].mean(axis=0))) / (tau_c @ tau_c)
-    v3 = (tau_c @ (seg.y3[:5] - seg.y3[:5].mean(axis=0))) / (tau_c @ tau_c)
+def _initial_states(seg: _Segments) -> Array:
+    """x0 (4, nseg) from the measured angles: velocities from a line through the first 5 states."""
+    tau = seg.t[:5] - seg.t[:5].mean(axis=0)
+    v1 = np.sum(tau * (seg.y1[:5] - seg.y1[:5].mean(axis=0)), axis=0) / np.sum(tau * tau, axis=0)
+    v3 = np.sum(tau * (seg.y3[:5] - seg.y3[:5].mean(axis=0)), axis=0) / np.sum(tau * tau, axis=0)
     return np.stack([seg.y1[0], v1, seg.y3[0], v3])
+
+
+@dataclass
+class _Fit:
+    """The output-error problem of one pass: segments, scaling and the sub-step count."""
+
+    seg: _Segments
+    scale: Array  # theta = scale * p
+    substeps: int
+    x_scale: Array = field(default_factory=lambda: np.array([1e-3, 1e-1, 1e-3, 1e-1]))  # rad, rad/s
+
+    def simulate(self, thetas: list[Array], starts: list[Array]) -> tuple[Array, Array]:
+        """Residuals (batch, 2(L+1), nseg) of each (theta, x0) pair, weighted (0 at a lost state)."""
+        seg, nseg, batch = self.seg, self.seg.starts.size, len(thetas)
+        theta_b = np.concatenate([np.repeat(th[:, None], nseg, axis=1) for th in thetas], axis=1)
+        s1, s3 = simulate_segments(
+            theta_b,
+            np.concatenate(starts, axis=1),
+            np.tile(seg.u, (1, batch)),
+            np.tile(seg.dt, (1, batch)),
+            self.substeps,
+        )
+        s1 = s1.reshape(seg.length + 1, batch, nseg).transpose(1, 0, 2)
+        s3 = s3.reshape(seg.length + 1, batch, nseg).transpose(1, 0, 2)
+        r = np.concatenate([(s1 - seg.y1) * seg.weight, (s3 - seg.y3) * seg.weight], axis=1)
+        return r, np.concatenate([s1, s3], axis=1)
+
+    def cost(self, p: Array, x0: Array) -> float:
+        r, _ = self.simulate([p * self.scale], [x0])
+        return float(np.sum(r**2))
+
+    def linearise(self, p: Array, x0: Array, eps: float = 1e-6) -> tuple[Array, Array, Array]:
+        """Residual (rows, nseg) and forward-difference Jacobians (rows, ., nseg) over p and x0 / x_scale."""
+        thetas, starts = [p * self.scale], [x0]
+        for i in range(N_PARAMETERS):
+            q = p.copy()
+            q[i] += eps
+            thetas.append(q * self.scale)
+            starts.append(x0)
+        for i in range(4):
+            x = x0.copy()
+            x[i] += eps * self.x_scale[i]
+            thetas.append(p * self.scale)
+            starts.append(x)
+        r, _ = self.simulate(thetas, starts)
+        jac = (r[1:] - r[0][None]) / eps  # (batch - 1, rows, nseg)
+        jac = jac.transpose(1, 0, 2)
+        return r[0], jac[:, :N_PARAMETERS], jac[:, N_PARAMETERS:]
+
+
+def _fit_scale(theta0: Array, u: Array) -> Array:
+    """Units of the scaled unknowns p = theta / scale: each Jacobian column of a similar size."""
+    torque = max(float(np.sqrt(np.nanmean(u**2))), 1e-6)
+    scale = np.abs(theta0[:4]).tolist()
+    scale += [max(abs(theta0[0]), 1e-12), max(abs(theta0[2]), 1e-12)]  # b ~ inertia * 1/s
+    scale += [max(abs(theta0[6]), 0.01 * torque), max(abs(theta0[7]), 0.01 * torque)]  # c ~ a share of u
+    return np.array(scale)
+
+
+def _normal_equations(r: Array, jg: Array, jl: Array) -> tuple[Array, Array, Array, Array, Array]:
+    """The Schur complement over each segment's initial state: (schur, rhs, hll_inv, hlg, gl)."""
+    hll = np.einsum("rin,rjn->nij", jl, jl)
+    hlg = np.einsum("rin,rjn->nij", jl, jg)
+    hgg = np.einsum("rin,rjn->ij", jg, jg)
+    gl = np.einsum("rin,rn->ni", jl, r)
+    gg = np.einsum("rin,rn->i", jg, r)
+    hll_inv = np.linalg.inv(hll + 1e-12 * np.eye(4) * np.trace(hll, axis1=1, axis2=2)[:, None, None])
+    schur = hgg - np.einsum("nki,nkl,nlj->ij", hlg, hll_inv, hlg)
+    rhs = gg - np.einsum("nki,nkl,nl->i", hlg, hll_inv, gl)
+    return schur, rhs, hll_inv, hlg, gl
 
 
 def output_error_stage(
     samples: RunSamples, theta0: Array, *, delay: int, segment_time: float, iterations: int = 12
 ) -> tuple[Array, Array, float, _Segments, Array]:
-    """Gauss-Newton on the segmented output error from ``theta0``: (theta, covariance, sigma, segments, x0)."""
+    """Levenberg-damped Gauss-Newton on the segmented output error from ``theta0``.
+
+    Returns (theta, covariance, sigma, segments, x0).
+    """
     seg = _segments(samples, delay, segment_time)
-    period = samples.period
-    substeps = substep_count(period, MAX_SUBSTEP)
-    nseg = len(seg.starts)
-    x0 = _initial_states(seg, period)
-    # Scaled unknowns: theta = scale * p, so every column of the Jacobian has a similar size.
-    scale = np.abs(theta0[:4]).tolist()
-    scale += [max(abs(theta0[0]), 1e-12) * 1.0, max(abs(theta0[2]), 1e-12) * 1.0]  # b ~ inertia * 1/s
-    scale_arr = np.array(scale)
-    p = theta0 / scale_arr
-    x_scale = np.array([1e-3, 1e-1, 1e-3, 1e-1])  # rad, rad/s: steps of the initial-state differences
-    n_global = 6
-    mu = 1e-6
-    sigma = math.nan
-
-    def residuals(p_vec: Array, x0_mat: Array) -> tuple[Array, Array]:
-        theta = (p_vec * scale_arr)[:, None] * np.ones(nseg)
-        s1, s3 = simulate_segments(theta, x0_mat, seg.u, period, substeps)
-        return s1 - seg.y1, s3 - seg.y3
-
-    r1, r3 = residuals(p, x0)
-    cost = float(np.sum(r1**2) + np.sum(r3**2))
-    covariance = np.full((6, 6), math.nan)
+    fit = _Fit(seg, _fit_scale(theta0, seg.u), substep_count(float(np.max(seg.dt)), MAX_SUBSTEP))
+    x0 = _initial_states(seg)
+    p = theta0 / fit.scale
+    cost = fit.cost(p, x0)
+    mu, sigma = 1e-6, math.nan
+    covariance = np.full((N_PARAMETERS, N_PARAMETERS), math.nan)
+    dof = max(1, 2 * int(seg.weight.sum()) - N_PARAMETERS - 4 * seg.starts.size)
     for _ in range(iterations):
-        # Forward differences in one batch: base, 6 parameters, 4 initial states, for every segment.
-        eps_p, eps_x = 1e-6, 1e-6
-        thetas = [p * scale_arr]
-        starts = [x0]
-        for i in range(n_global):
-            q = p.copy()
-            q[i] += eps_p
-            thetas.append(q * scale_arr)
-            starts.append(x0)
-        for i in range(4):
-            x = x0.copy()
-            x[i] += eps_x * x_scale[i]
-            thetas.append(p * scale_arr)
-            starts.append(x)
-        batch = len(thetas)
-        theta_b = np.concatenate([np.repeat(th[:, None], nseg, axis=1) for th in thetas], axis=1)
-        x0_b = np.concatenate(starts, axis=1)
-        u_b = np.tile(seg.u, (1, batch))
-        s1, s3 = simulate_segments(theta_b, x0_b, u_b, period, substeps)
-        s1 = s1.reshape(seg.length + 1, batch, nseg)
-        s3 = s3.reshape(seg.length + 1, batch, nseg)
-        base = np.concatenate([s1[:, 0], s3[:, 0]])  # (2(L+1), nseg)
-        r = base - np.concatenate([seg.y1, seg.y3])
-        jac = (np.concatenate([s1[:, 1:], s3[:, 1:]]) - base[:, None, :]) / np.concatenate(
-            [np.full(n_global, eps_p), eps_x * np.ones(4)]
-        )[None, :, None]
-        jg = jac[:, :n_global, :]  # (rows, 6, nseg)
-        jl = jac[:, n_global:, :]  # (rows, 4, nseg), per unit of x_scale
-        hll = np.einsum("rin,rjn->nij", jl, jl)
-        hlg = np.einsum("rin,rjn->nij", jl, jg)
-        hgg = np.einsum("rin,rjn->ij", jg, jg)
-        gl = np.einsum("rin,rn->ni", jl, r)
-        gg = np.einsum("rin,rn->i", jg, r)
-        hll_inv = np.linalg.inv(hll + 1e-12 * np.eye(4) * np.trace(hll, axis1=1, axis2=2)[:, None, None])
-        schur = hgg - np.einsum("nki,nkl,nlj->ij", hlg, hll_inv, hlg)
-        rhs = gg - np.einsum("nki,nkl,nl->i", hlg, hll_inv, gl)
-        rows = r.size
-        dof = max(1, rows - n_global - 4 * nseg)
+        r, jg, jl = fit.linearise(p, x0)
+        schur, rhs, hll_inv, hlg, gl = _normal_equations(r, jg, jl)
         improved = False
         for _ in range(8):
             dp = -np.linalg.solve(schur + mu * np.diag(np.diag(schur)), rhs)
             dx = -np.einsum("nij,nj->ni", hll_inv, gl + np.einsum("nij,j->ni", hlg, dp))
-            p_new = p + dp
-            x0_new = x0 + (dx * x_scale).T
+            p_new, x0_new = p + dp, x0 + (dx * fit.x_scale).T
             if np.all(p_new[:4] > 0):
-                n1, n3 = residuals(p_new, x0_new)
-                new_cost = float(np.sum(n1**2) + np.sum(n3**2))
+                new_cost = fit.cost(p_new, x0_new)
                 if np.isfinite(new_cost) and new_cost <= cost:
                     p, x0, cost = p_new, x0_new, new_cost
                     mu = max(mu / 10.0, 1e-9)
@@ -352,24 +544,29 @@ def output_error_stage(
                     break
             mu *= 10.0
         sigma = math.sqrt(cost / dof)
-        covariance = sigma**2 * np.linalg.inv(schur) * np.outer(scale_arr, scale_arr)
+        covariance = sigma**2 * np.linalg.inv(schur) * np.outer(fit.scale, fit.scale)
         if not improved or np.max(np.abs(dp)) < 1e-7:
             break
-    return p * scale_arr, covariance, sigma, seg, x0
+    return p * fit.scale, covariance, sigma, seg, x0
 
 
 # --- the whole identification ---------------------------------------------------------------------
 def check_samples(samples: RunSamples) -> None:
     """Refuse (IdentificationError, one line) a run that cannot identify eq. (5)."""
     n = len(samples.t)
-    duration = n * samples.period
+    duration = float(samples.t[-1] - samples.t[0]) + samples.period if n else 0.0
     if n < MIN_SAMPLES or duration < MIN_DURATION:
         raise IdentificationError(
             f"too short: {n} states over {duration:.3g} s (at least {MIN_SAMPLES} states and {MIN_DURATION:g} s)"
         )
+    if not np.all(samples.intervals > 0.0):
+        raise IdentificationError("the joint_states stamps do not increase: the intervals of the model are unknown")
     missing = float(np.mean(~(np.isfinite(samples.y1) & np.isfinite(samples.y3) & np.isfinite(samples.u))))
     if missing > MAX_MISSING:
-        raise IdentificationError(f"{100 * missing:.3g} % of the periods lack a state or a command")
+        raise IdentificationError(
+            f"{100 * missing:.3g} % of the states are lost or lack a command "
+            f"(at most {100 * MAX_MISSING:g} %: the torque held over them is an assumption)"
+        )
     if samples.saturated_fraction > MAX_SATURATED:
         raise IdentificationError(
             f"saturated: the command was clipped in {100 * samples.saturated_fraction:.3g} % of the steps "
@@ -386,20 +583,28 @@ def check_samples(samples: RunSamples) -> None:
             raise IdentificationError(f"no excitation: the {name} angle moved {moved:.3g} rad in all")
 
 
+def _first_stage(samples: RunSamples, omega: float) -> tuple[Array, int]:
+    """The least-squares values at the delay of the smallest residual; refuses non-positive I, K, J, M g L."""
+    delays = range(MAX_DELAY + 1)
+    filtered = _filtered_run(samples, delays=delays, omega=omega)
+    trials = []
+    for column, delay in enumerate(delays):
+        theta, residual = _solve(*_regression(filtered, column))
+        trials.append((residual, delay, theta))
+    _, delay, theta = min(trials, key=lambda item: item[0])
+    if not np.all(theta[:4] > 0.0):
+        bad = [name for name, v in zip(PARAMETERS[:4], theta[:4], strict=True) if not v > 0]
+        raise IdentificationError(f"no usable excitation: the least-squares fit gives non-positive {', '.join(bad)}")
+    return theta, delay
+
+
 def identify(samples: RunSamples, *, filter_bandwidth: float | None = None) -> Identification:
     """Both stages on one run; raises IdentificationError when the run cannot identify."""
     check_samples(samples)
     omega = filter_bandwidth if filter_bandwidth is not None else min(2.0 * math.pi * 100.0, 0.5 / samples.period)
-    trials = []
-    for delay in range(MAX_DELAY + 1):
-        theta, residual = least_squares_stage(samples, delay=delay, omega=omega)
-        trials.append((residual, delay, theta))
-    residual, delay, theta = min(trials, key=lambda item: item[0])
+    theta, delay = _first_stage(samples, omega)
     first = dict(zip(PARAMETERS, (float(v) for v in theta), strict=True))
-    if not np.all(theta[:4] > 0.0):
-        bad = [name for name, v in zip(PARAMETERS[:4], theta[:4], strict=True) if not v > 0]
-        raise IdentificationError(f"no usable excitation: the least-squares fit gives non-positive {', '.join(bad)}")
-    covariance = np.full((6, 6), math.nan)
+    covariance = np.full((N_PARAMETERS, N_PARAMETERS), math.nan)
     seg: _Segments | None = None
     x0 = np.zeros((4, 0))
     for segment_time in SEGMENT_TIMES:
@@ -416,43 +621,59 @@ def identify(samples: RunSamples, *, filter_bandwidth: float | None = None) -> I
         )
     nseg = len(seg.starts)
     s1, s3 = simulate_segments(
-        np.repeat(theta[:, None], nseg, axis=1),
-        x0,
-        seg.u,
-        samples.period,
-        substep_count(samples.period, MAX_SUBSTEP),
+        np.repeat(theta[:, None], nseg, axis=1), x0, seg.u, seg.dt, substep_count(float(np.max(seg.dt)), MAX_SUBSTEP)
     )
-    motion = np.concatenate([seg.y1 - seg.y1.mean(axis=0), seg.y3 - seg.y3.mean(axis=0)])
-    residuals = np.concatenate([s1 - seg.y1, s3 - seg.y3])
-    rms = float(np.sqrt(np.mean(residuals**2)))
-    index = seg.starts[None, :] + np.arange(seg.length + 1)[:, None]
+    measured = seg.weight.T.ravel() > 0
+    motion = np.concatenate([(seg.y1 - seg.y1.mean(axis=0)).T.ravel(), (seg.y3 - seg.y3.mean(axis=0)).T.ravel()])
+    residuals = np.concatenate([(s1 - seg.y1).T.ravel(), (s3 - seg.y3).T.ravel()])
+    both = np.concatenate([measured, measured])
+    rms = float(np.sqrt(np.mean(residuals[both] ** 2)))
     series = {
-        "t": samples.t[index].T.ravel(),
-        "y1": seg.y1.T.ravel(),
-        "y3": seg.y3.T.ravel(),
-        "y1_sim": s1.T.ravel(),
-        "y3_sim": s3.T.ravel(),
+        "t": seg.t.T.ravel()[measured],
+        "y1": seg.y1.T.ravel()[measured],
+        "y3": seg.y3.T.ravel()[measured],
+        "y1_sim": s1.T.ravel()[measured],
+        "y3_sim": s3.T.ravel()[measured],
     }
     return Identification(
         estimates=estimates,
         delay_periods=delay,
         residual_rms=rms,
-        fit_ratio=rms / float(np.sqrt(np.mean(motion**2))),
+        fit_ratio=rms / float(np.sqrt(np.mean(motion[both] ** 2))),
         first_stage=first,
-        samples=len(samples.t),
-        duration=len(samples.t) * samples.period,
+        samples=int(np.sum(np.isfinite(samples.y1))),
+        duration=float(samples.t[-1] - samples.t[0]) + samples.period,
         series=series,
     )
 
 
 # --- from a bag -------------------------------------------------------------------------------------
+def stamp_sequence(stamp_ns: NDArray[np.int64]) -> tuple[float, Array, NDArray[np.int64]]:
+    """The states' stamps with a row for each lost state: (period s, t s since the first, row of each state).
+
+    The period is the median interval; an interval of more than ``LOST_GAP`` periods has
+    round(interval / period) - 1 lost states in it, placed evenly (their stamps are unknown).
+    """
+    steps = np.diff(stamp_ns)
+    period_ns = float(np.median(steps))
+    if not period_ns > 0:
+        raise IdentificationError("the joint_states stamps do not advance: no period")
+    lost = np.where(steps > LOST_GAP * period_ns, np.rint(steps / period_ns) - 1, 0).astype(np.int64)
+    rows = np.concatenate([[0], np.cumsum(lost + 1)])
+    n = int(rows[-1]) + 1
+    offsets = (stamp_ns - stamp_ns[0]).astype(np.float64)
+    t_ns = np.interp(np.arange(n), rows, offsets)  # lost rows: evenly between their neighbours
+    return period_ns * 1e-9, t_ns * 1e-9, rows
+
+
 def samples_from_bag(
     states: JointStates | None, run: RunData | None, *, window: tuple[float, float] | None = None
 ) -> RunSamples:
-    """The run on its grid of state stamps: angles from ``joint_states``, u from ``joint_commands``.
+    """The run at its state stamps: angles from ``joint_states``, u from ``joint_commands`` of the same stamp.
 
-    Times are seconds since the first state. A repeated stamp (a lockstep resend, the controller's
-    final zero command) keeps its first message. ``window`` (s) keeps [T0, T1].
+    Times are seconds since the first state; the stamps are used as they are (a rig's jitter
+    included), a gap of about two periods or more is lost states. A repeated stamp (a lockstep
+    resend, the controller's final zero command) keeps its first message. ``window`` (s) keeps [T0, T1].
     """
     if states is None or not len(states.stamp_ns):
         raise IdentificationError("the bag has no joint_states: cannot identify")
@@ -461,25 +682,21 @@ def samples_from_bag(
     stamp, first = np.unique(states.stamp_ns, return_index=True)
     if len(stamp) < 3:
         raise IdentificationError(f"too short: {len(stamp)} states")
-    steps = np.diff(stamp)
-    period_ns = int(np.median(steps))
-    offsets = stamp - stamp[0]
-    index = np.rint(offsets / period_ns).astype(np.int64)
-    if period_ns <= 0 or np.max(np.abs(offsets - index * period_ns)) > 0.01 * period_ns:
-        raise IdentificationError("the joint_states stamps are not on a uniform period (identification needs one)")
-    n = int(index[-1]) + 1
+    period, t, rows = stamp_sequence(stamp)
+    n = len(t)
     y1 = np.full(n, np.nan)
     y3 = np.full(n, np.nan)
-    y1[index] = states.link_position[first]
-    y3[index] = states.motor_position[first]
+    y1[rows] = states.link_position[first]
+    y3[rows] = states.motor_position[first]
     u = np.full(n, np.nan)
     c_stamp, c_first = np.unique(run.command_stamp_ns, return_index=True)
-    c_offsets = c_stamp - stamp[0]
-    c_index = np.rint(c_offsets / period_ns).astype(np.int64)
-    on_grid = (np.abs(c_offsets - c_index * period_ns) <= 0.01 * period_ns) & (c_index >= 0) & (c_index < n)
-    u[c_index[on_grid]] = run.command_effort[c_first][on_grid]
-    period = period_ns * 1e-9
-    t = np.arange(n) * period
+    # Each command carries the stamp of the state it answers: the nearest state's, within 1 % of a period.
+    nearest = np.clip(np.searchsorted(stamp, c_stamp), 1, len(stamp) - 1)
+    nearest = np.where(np.abs(stamp[nearest - 1] - c_stamp) < np.abs(stamp[nearest] - c_stamp), nearest - 1, nearest)
+    matched = np.abs(stamp[nearest] - c_stamp) <= 0.01 * period * 1e9
+    if not matched.any():
+        raise IdentificationError("no joint_commands stamp is a joint_states stamp: no command can be matched")
+    u[rows[nearest[matched]]] = run.command_effort[c_first][matched]
     keep = np.ones(n, dtype=bool) if window is None else (t >= window[0]) & (t <= window[1])
     saturated = 0.0
     if run.state is not None and len(run.state) and run.state.get("saturated") is not None:
@@ -515,18 +732,62 @@ def offline_excitation_run(
         sim.advance(0.0)
     law = FlexibleJointController(controller)
     steps = round(duration / rig.period) + 1
-    y1, y3, u, clipped = np.empty(steps), np.empty(steps), np.empty(steps), 0
+    t, y1, y3, u, clipped = np.empty(steps), np.empty(steps), np.empty(steps), np.empty(steps), 0
     for k in range(steps):
         x = sim.measure()
-        out = law.step(x, k * rig.period, u_applied=sim.applied_effort if k else None)
+        t[k] = sim.measurement_time
+        out = law.step(x, t[k], u_applied=sim.applied_effort if k else None)
         y1[k], y3[k], u[k] = x[0], x[2], out.u
         clipped += bool(out.saturated)
         sim.advance(out.u)
     return RunSamples(
-        period=rig.period,
-        t=np.arange(steps, dtype=np.float64) * rig.period,
-        y1=y1,
-        y3=y3,
-        u=u,
-        saturated_fraction=clipped / steps,
+        period=rig.period, t=t - t[0], y1=y1, y3=y3, u=u, saturated_fraction=clipped / steps
+    )
+
+
+@dataclass(frozen=True)
+class RigMeasurements:
+    """What a run's record says about the rig beside its model: its clock, wire and sensors."""
+
+    period: float  # s, median interval
+    stamp_jitter: float  # s, std of the intervals between consecutive received states
+    state_loss: float  # share of the states lost
+    encoder_counts: int  # a turn, 0 = the angles are not quantised (or not on one quantum)
+    noise_std: float  # rad, measurement noise of the angles beside quantisation
+    angle_noise_counts: float  # the same in counts (0 without an encoder)
+
+
+def encoder_quantum(angles: Array) -> float:
+    """The quantum q (rad) the angles are whole multiples of, 2 pi / counts; 0 if there is none."""
+    values = angles[np.isfinite(angles)]
+    levels = np.unique(values)
+    steps = np.diff(levels)
+    steps = steps[steps > 1e-12]
+    if not len(steps):
+        return 0.0
+    counts = round(2.0 * math.pi / float(np.min(steps)))
+    if counts <= 0:
+        return 0.0
+    q = 2.0 * math.pi / counts
+    multiples = values / q
+    return q if float(np.max(np.abs(multiples - np.rint(multiples)))) < 1e-6 else 0.0
+
+
+def rig_measurements(samples: RunSamples, result: Identification) -> RigMeasurements:
+    """The period, jitter and loss of the stamps, the encoder's counts and the noise the fit leaves."""
+    measured = np.isfinite(samples.y1) & np.isfinite(samples.y3)
+    between = measured[:-1] & measured[1:]
+    intervals = samples.intervals[between]
+    jitter = float(np.std(intervals)) if len(intervals) > 1 else 0.0
+    q = min(encoder_quantum(samples.y1), encoder_quantum(samples.y3))
+    counts = round(2.0 * math.pi / q) if q > 0.0 else 0
+    # residual^2 = q^2/12 + sigma^2: the noise is what the fit leaves beside the quantisation.
+    sigma = math.sqrt(max(0.0, result.residual_rms**2 - q**2 / 12.0))
+    return RigMeasurements(
+        period=samples.period,
+        stamp_jitter=jitter,
+        state_loss=float(1.0 - np.mean(measured)),
+        encoder_counts=counts,
+        noise_std=sigma,
+        angle_noise_counts=sigma / q if q > 0.0 else 0.0,
     )

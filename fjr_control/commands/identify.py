@@ -1,12 +1,17 @@
 """``fjr identify``: the nominal model of a rig from one recorded excitation run.
 
-    fjr identify BAG [--json] [--output FILE.yaml] [--window T0 T1] [--plot FILE.png]
+    fjr identify BAG [--json] [--output FILE.yaml] [--scenario TWIN.yaml] [--window T0 T1] [--plot FILE.png]
 
 reads ``joint_states`` (both angles) and ``joint_commands`` from BAG, fits
-I, K, J, M g L and the viscous frictions of eq. (5) (analysis/identify.py)
-and prints each with its standard deviation, the delay found and the fit
-residual. ``--output`` writes the controller's nominal model as a ROS
-parameter file (``fjr_controller: ros__parameters:``) for ``--params-file``.
+I, K, J, M g L and the viscous and Coulomb frictions of eq. (5)
+(analysis/identify.py) and prints each with its standard deviation, the
+delay found and the fit residual. ``--output`` writes the controller's
+nominal model, frictions included, as a ROS parameter file
+(``fjr_controller: ros__parameters:``) for ``--params-file``.
+``--scenario`` writes a complete scenario, a digital twin: that nominal
+model for the controller, and the same model as the sim's plant with the
+period, delay, encoder resolution, noise, stamp jitter and state loss the
+bag shows.
 M g L maps to ``mass`` with ``com_length`` and ``gravity`` at their defaults
 (0.02 m, 9.81 m/s^2): the law and its coordinates (7)-(8) use only the
 product M g L. A bag that cannot identify ends with one line and exit 2.
@@ -18,17 +23,30 @@ import argparse
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from fjr_control.analysis.bagdata import read_joint_states, read_run
-from fjr_control.analysis.identify import PARAMETERS, UNITS, Identification, identify, samples_from_bag
+from fjr_control.analysis.identify import (
+    PARAMETERS,
+    UNITS,
+    Identification,
+    RigMeasurements,
+    identify,
+    rig_measurements,
+    samples_from_bag,
+)
 from fjr_control.commands.analyze import json_safe
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.plant import PlantParameters
+from fjr_control.core.spec import ParamSpec
+from fjr_control.parameters import CONTROLLER_SPECS, SIM_SPECS
 from fjr_control.wire import CONTROLLER_STATE, JOINT_COMMANDS, JOINT_STATES
 
 _DEFAULT = PlantParameters()
+FRICTIONS = ("link_friction", "motor_friction", "link_coulomb", "motor_coulomb")
+TWIN_DURATION = 8.0  # s, the sim's duration in a written twin: the shipped rig scenarios' run
 
 
 def nominal_parameters(result: Identification) -> dict[str, float]:
@@ -40,23 +58,89 @@ def nominal_parameters(result: Identification) -> dict[str, float]:
     return values
 
 
-def parameter_file(result: Identification, bag: Path) -> str:
-    """The text of a ``--params-file`` with the identified nominal model."""
+def friction_parameters(result: Identification) -> dict[str, float]:
+    """The four frictions, at least 0 (an estimate of a friction the rig lacks may come out just below)."""
+    return {name: max(0.0, result.estimates[name].value) for name in FRICTIONS}
+
+
+def _declared(names: dict[str, float], node_specs: tuple[ParamSpec, ...]) -> tuple[dict[str, float], list[str]]:
+    """The values whose names the node declares, and comment lines for the others (it would refuse them)."""
+    known = {spec.name for spec in node_specs}
+    declared = {name: value for name, value in names.items() if name in known}
+    comments = [f"    # {name}: {value!r}  (not a parameter of this version)" for name, value in names.items()]
+    return declared, [line for line, name in zip(comments, names, strict=True) if name not in known]
+
+
+def _header(result: Identification, bag: Path, what: str) -> list[str]:
     e = result.estimates
-    lines = [
-        f"# Nominal model identified by `fjr identify` from {bag}",
+    friction = ", ".join(f"{name} {e[name].value:.4g} +- {e[name].std:.2g} {UNITS[name]}" for name in FRICTIONS)
+    return [
+        f"# {what} identified by `fjr identify` from {bag}",
         f"# ({result.samples} states, {result.duration:.3g} s, delay {result.delay_periods} periods,"
         f" residual {result.residual_rms:.3g} rad).",
         f"# M g L = {result.mgl:.6g} N m is written as mass with com_length and gravity at their defaults:",
-        "# the law uses only the product. Friction (not in the controller's model):",
-        f"#   link_friction {e['link_friction'].value:.4g} +- {e['link_friction'].std:.2g} N m s/rad,"
-        f" motor_friction {e['motor_friction'].value:.4g} +- {e['motor_friction'].std:.2g} N m s/rad",
-        "# Use after the scenario's file: --params-file SCENARIO.yaml --params-file THIS.yaml",
-        "fjr_controller:",
-        "  ros__parameters:",
+        "# the law uses only the product. Frictions as identified (a negative one is written as 0):",
+        f"#   {friction}",
     ]
-    lines += [f"    {name}: {value!r}" for name, value in nominal_parameters(result).items()]
+
+
+def _controller_lines(result: Identification) -> list[str]:
+    declared, comments = _declared(nominal_parameters(result) | friction_parameters(result), CONTROLLER_SPECS)
+    lines = ["fjr_controller:", "  ros__parameters:"]
+    return lines + [f"    {name}: {value!r}" for name, value in declared.items()] + comments
+
+
+def parameter_file(result: Identification, bag: Path) -> str:
+    """The text of a ``--params-file`` with the identified nominal model, frictions included."""
+    lines = _header(result, bag, "Nominal model")
+    lines.append("# Use after the scenario's file: --params-file SCENARIO.yaml --params-file THIS.yaml")
+    return "\n".join(lines + _controller_lines(result)) + "\n"
+
+
+def twin_sim_parameters(result: Identification, rig: RigMeasurements) -> dict[str, Any]:
+    """The sim section of a twin: the identified plant with the bag's period, delay, encoder, noise, jitter, loss."""
+    plant = nominal_parameters(result)
+    values: dict[str, Any] = {
+        "mode": "lockstep",
+        "period": rig.period,
+        "duration": TWIN_DURATION,
+        "command_timeout": 0.0,
+        "encoder_counts": rig.encoder_counts,
+        "velocity_source": "difference",
+        "delay_periods": result.delay_periods,
+        "seed": 0,
+    }
+    if rig.encoder_counts > 0:
+        values["angle_noise_counts"] = rig.angle_noise_counts
+    else:
+        values["noise_std"] = rig.noise_std
+    values |= {"stamp_jitter": rig.stamp_jitter, "state_loss": rig.state_loss}
+    return values | plant | friction_parameters(result)
+
+
+def scenario_file(result: Identification, rig: RigMeasurements, bag: Path) -> str:
+    """The text of a complete scenario: the identified model as the controller's nominal and as the sim's plant."""
+    lines = _header(result, bag, "Digital twin")
+    lines += [
+        f"# Measured in the bag: period {rig.period:.6g} s (median interval), stamp jitter {rig.stamp_jitter:.3g} s,"
+        f" {100 * rig.state_loss:.3g} % of the states lost, {rig.encoder_counts} counts a turn,",
+        f"# angle noise {rig.angle_noise_counts:.3g} counts ({rig.noise_std:.3g} rad) beside quantisation."
+        " Not in the bag: velocity_source (difference assumed),",
+        "# effort_limit (the sim's default: set your motor's). The controller section is the nominal model",
+        "# only: put your gains before it, e.g. --params-file SCENARIO.yaml --params-file THIS.yaml.",
+    ]
+    lines += _controller_lines(result)
+    declared, comments = _declared(twin_sim_parameters(result, rig), SIM_SPECS)
+    lines += ["", "fjr_plant_sim:", "  ros__parameters:"]
+    lines += [f"    {name}: {value!r}" for name, value in declared.items()] + comments
     return "\n".join(lines) + "\n"
+
+
+def _write(path: Path, text: str) -> None:
+    try:
+        path.write_text(text)
+    except OSError as exc:
+        raise FjrError(f"cannot write {path}: {exc.strerror or exc}") from exc
 
 
 def format_result(result: Identification) -> str:
@@ -122,12 +206,12 @@ def _identify(args: argparse.Namespace) -> int:
         raise InvalidArgumentError(f"--window needs finite T0 < T1, got {window[0]:g} {window[1]:g}")
     states = read_joint_states(args.bag)
     run = read_run(args.bag, topics=(JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE)) if states is not None else None
-    result = identify(samples_from_bag(states, run, window=window))
+    samples = samples_from_bag(states, run, window=window)
+    result = identify(samples)
     if args.output:
-        try:
-            args.output.write_text(parameter_file(result, args.bag))
-        except OSError as exc:
-            raise FjrError(f"cannot write {args.output}: {exc.strerror or exc}") from exc
+        _write(args.output, parameter_file(result, args.bag))
+    if args.scenario:
+        _write(args.scenario, scenario_file(result, rig_measurements(samples, result), args.bag))
     if args.plot:
         write_figure(result, args.plot)
     if args.json:
@@ -142,7 +226,7 @@ def _identify(args: argparse.Namespace) -> int:
         print(json.dumps(json_safe(out), allow_nan=False))
     else:
         print(format_result(result))
-        for path in (args.output, args.plot):
+        for path in (args.output, args.scenario, args.plot):
             if path:
                 print(f"wrote {path}")
     return 0
@@ -152,7 +236,16 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     cmd = subparsers.add_parser("identify", help="the nominal model (I, K, J, M g L) from a recorded excitation run")
     cmd.add_argument("bag", type=Path, help="rosbag2 folder with joint_states and joint_commands")
     cmd.add_argument("--json", action="store_true", help="print one JSON object: {name: {value, std}} in SI units")
-    cmd.add_argument("--output", type=Path, metavar="FILE.yaml", help="write the nominal model as a --params-file")
+    cmd.add_argument(
+        "--output", type=Path, metavar="FILE.yaml", help="write the nominal model (frictions too) as a --params-file"
+    )
+    cmd.add_argument(
+        "--scenario",
+        type=Path,
+        metavar="FILE.yaml",
+        help="write a digital twin: the model as the controller's nominal and as the sim's plant, with the bag's "
+        "period, delay, encoder, noise, jitter and loss",
+    )
     cmd.add_argument(
         "--window", type=float, nargs=2, metavar=("T0", "T1"), help="use [T0, T1], s since the first state"
     )
