@@ -8,21 +8,26 @@ import numpy as np
 import pytest
 import yaml
 from harness.bags import fjr
-from harness.identification import TRUE, TRUE_B1, TRUE_B3, truth
+from harness.identification import RIG, TRUE, TRUE_B1, TRUE_B3, jittered_excitation_run, truth
 
 from fjr_control.analysis.identify import (
     PARAMETERS,
     IdentificationError,
     RunSamples,
+    encoder_quantum,
+    held,
     identify,
     least_squares_stage,
     offline_excitation_run,
+    rig_measurements,
     simulate_segments,
+    stamp_sequence,
 )
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.excitation import ExcitationSettings
 from fjr_control.core.plant import PlantIntegrator, PlantParameters
 from fjr_control.parameters import controller_config
+from fjr_control.scenario import from_params, load_scenario
 from fjr_control.wire import CONTROLLER_STATE_LAYOUT
 from fjr_plant_sim.rig import RigConfig
 
@@ -52,7 +57,7 @@ def identified(excitation_run):
     return identify(excitation_run)
 
 
-def write_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joint_commands")):
+def write_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joint_commands"), command_offset_ns=0):
     """joint_states (both angles) and joint_commands as a recorded run, plus fjr_controller/state if asked."""
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
@@ -73,7 +78,9 @@ def write_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joint
         }
         n_fields = len(CONTROLLER_STATE_LAYOUT.fields)
         for k in range(len(samples.t)):
-            ns = T0_NS + k * round(samples.period * 1e9)
+            if not np.isfinite(samples.y1[k]):
+                continue  # a lost state: no message
+            ns = T0_NS + round(samples.t[k] * 1e9)
             sec, nsec = divmod(ns, 10**9)
             header = Header(stamp=Time(sec=sec, nanosec=nsec), frame_id="")
             msgs = {
@@ -100,6 +107,11 @@ def write_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joint
                     layout=Lay(dim=dims, data_offset=0), data=np.array(CONTROLLER_STATE_LAYOUT.pack(values))
                 )
             for topic in topics:
+                if topic == "/joint_commands" and not np.isfinite(samples.u[k]):
+                    continue
+                if topic == "/joint_commands" and command_offset_ns:
+                    late = ns + command_offset_ns
+                    msgs[topic].header = Header(stamp=Time(sec=late // 10**9, nanosec=late % 10**9), frame_id="")
                 writer.write(conns[topic], ns + 50_000, store.serialize_cdr(msgs[topic], conns[topic].msgtype))
     return path
 
@@ -114,7 +126,7 @@ def test_the_fit_simulation_is_the_rigs_integration_with_friction():
     for uk in u:
         x = integrator.advance(x, float(uk))
         expected.append(x)
-    theta = np.array([[1.1e-4], [9.0], [1.9e-3], [0.25 * 9.81 * 0.02], [3e-5], [1e-3]])
+    theta = np.array([[1.1e-4], [9.0], [1.9e-3], [0.25 * 9.81 * 0.02], [3e-5], [1e-3], [0.0], [0.0]])
     s1, s3 = simulate_segments(theta, np.array([[0.3], [-1.0], [0.25], [2.0]]), u[:, None], 1e-3, 4)
     assert np.max(np.abs(s1[:, 0] - np.array(expected)[:, 0])) < 1e-12
     assert np.max(np.abs(s3[:, 0] - np.array(expected)[:, 2])) < 1e-12
@@ -221,3 +233,113 @@ def test_a_sweep_that_misses_the_spring_mode_is_refused():
     assert np.ptp(samples.y1) > 0.1  # it moved, but not the spring
     with pytest.raises(IdentificationError, match=r"excitation|does not identify"):
         identify(samples)
+
+
+# --- a rig's clock and friction ------------------------------------------------------------------
+MOTOR_COULOMB = 0.02  # N m, 1 % of the motor's limit
+
+
+@pytest.fixture(scope="module")
+def jittered_run():
+    """The outside rig: I x1.22, K x0.83, J x1.1, M x1.4, 50 us of stamp jitter, 0.5 count of angle noise,
+    one state of delay, 4096 counts and 0.02 N m of Coulomb friction on the motor."""
+    return jittered_excitation_run(RIG, jitter=50e-6, motor_coulomb=MOTOR_COULOMB, seed=1)
+
+
+@pytest.fixture(scope="module")
+def jittered_identified(jittered_run):
+    return identify(jittered_run)
+
+
+def test_jittered_stamps_and_coulomb_friction_identify_within_1_percent(jittered_run, jittered_identified):
+    assert np.std(np.diff(jittered_run.t)) > 40e-6  # the stamps are a rig's, not a grid
+    for name, value in truth(RIG).items():
+        estimate = jittered_identified.estimates[name]
+        assert abs(estimate.value / value - 1.0) < 0.01, (name, estimate, value)
+    motor = jittered_identified.estimates["motor_coulomb"]
+    assert abs(motor.value / MOTOR_COULOMB - 1.0) < 0.1, motor
+    assert abs(jittered_identified.estimates["link_coulomb"].value) < 0.1 * MOTOR_COULOMB
+    assert jittered_identified.delay_periods == 1
+
+
+def test_the_fit_simulation_follows_each_interval():
+    # Intervals of 0.5 to 1.5 periods: each integrated over its own length, as a fine RK4 of (5) does.
+    params = PlantParameters(link_inertia=1.1e-4, stiffness=9.0, rotor_inertia=1.9e-3, mass=0.25)
+    rng = np.random.default_rng(5)
+    u = rng.uniform(-1.0, 1.0, 300)
+    dt = rng.uniform(0.5e-3, 1.5e-3, 300)
+    integrator = PlantIntegrator(params, period=1e-3, substeps=4, link_friction=3e-5, motor_friction=1e-3)
+    theta = np.array([[1.1e-4], [9.0], [1.9e-3], [0.25 * 9.81 * 0.02], [3e-5], [1e-3], [0.0], [0.0]])
+    x0 = np.array([0.3, -1.0, 0.25, 2.0])
+    s1, _ = simulate_segments(theta, x0[:, None], u[:, None], dt[:, None], 16)
+    x = x0
+    for uk, dtk in zip(u, dt, strict=True):
+        x = PlantIntegrator(
+            params, period=float(dtk), substeps=64, link_friction=3e-5, motor_friction=1e-3
+        ).advance(x, float(uk))
+    assert abs(s1[-1, 0] - x[0]) < 1e-9
+    # and the same intervals, uniform, are the rig's integration at its own period
+    uniform, _ = simulate_segments(theta, x0[:, None], u[:, None], 1e-3, 4)
+    y = x0
+    for uk in u:
+        y = integrator.advance(y, float(uk))
+    assert abs(uniform[-1, 0] - y[0]) < 1e-12 and abs(uniform[-1, 0] - s1[-1, 0]) > 1e-3
+
+
+def test_lost_states_are_rows_between_their_neighbours():
+    stamps = np.array([0, 1000, 2010, 4000, 4990, 8000], dtype=np.int64) * 1000  # ns: gaps of ~2 and ~3 periods
+    period, t, rows = stamp_sequence(stamps)
+    assert period == pytest.approx(1e-3, rel=0.02)
+    assert rows.tolist() == [0, 1, 2, 4, 5, 8]
+    assert t[3] == pytest.approx((2.010e-3 + 4.0e-3) / 2) and np.all(np.diff(t) > 0)
+
+
+def test_a_missing_command_is_held_for_a_few_states():
+    u = np.array([np.nan, 1.0, np.nan, np.nan, 2.0, np.nan, np.nan, np.nan])
+    assert np.array_equal(held(u, limit=2), [np.nan, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0, np.nan], equal_nan=True)
+
+
+def test_the_encoder_resolution_is_read_from_the_angles():
+    q = 2 * np.pi / 4096
+    angles = q * np.array([3, 4, 4, 7, -2, 0, 5], dtype=np.float64)
+    assert encoder_quantum(angles) == pytest.approx(q, rel=1e-12)
+    assert encoder_quantum(angles + 1e-4) == 0.0
+
+
+def test_a_jittered_bag_identifies_and_writes_a_twin_that_loads(tmp_path, jittered_run, jittered_identified):
+    bag = write_bag(tmp_path / "rig", jittered_run)
+    twin, nominal = tmp_path / "twin.yaml", tmp_path / "nominal.yaml"
+    out = fjr("identify", bag, "--json", "--scenario", twin, "--output", nominal)
+    result = json.loads(out.stdout)
+    for name in ("link_coulomb", "motor_coulomb"):
+        assert set(result[name]) == {"value", "std"} and result[name]["std"] > 0
+    for name in PARAMETERS[:4]:  # the bag's stamps are the run's to the nanosecond
+        assert result[name]["value"] == pytest.approx(jittered_identified.estimates[name].value, rel=1e-4)
+    scenario = load_scenario(twin)
+    n, f = scenario.controller.nominal, scenario.controller.friction
+    assert n.stiffness == result["stiffness"]["value"] and f.motor_coulomb == result["motor_coulomb"]["value"]
+    assert n.mass * n.gravity * n.com_length == pytest.approx(result["mgl"]["value"], rel=1e-12)
+    rig = scenario.rig
+    assert rig.plant == n and rig.motor_coulomb == f.motor_coulomb and rig.motor_friction == f.motor_friction
+    assert rig.delay_periods == 1 and rig.encoder_counts == 4096 and rig.period == pytest.approx(1e-3, rel=1e-3)
+    assert rig.stamp_jitter == pytest.approx(50e-6, rel=0.1) and rig.state_loss == 0.0
+    assert rig.angle_noise_counts == pytest.approx(0.5, abs=0.15)
+    # Round trip: the parameters as read give the same configs again.
+    again = from_params(scenario.controller_params, scenario.sim_params)
+    assert again.controller == scenario.controller and again.rig == scenario.rig
+    # --output is the same nominal model and frictions as a --params-file overlay.
+    overlay = controller_config(yaml.safe_load(nominal.read_text())["fjr_controller"]["ros__parameters"])
+    assert overlay.nominal == n and overlay.friction == f
+
+
+def test_commands_stamped_apart_from_the_states_are_refused(tmp_path, excitation_run):
+    # A command must carry the stamp of the state it answers: half a period off, none can be matched.
+    assert "no joint_commands stamp" in refusal(tmp_path, excitation_run, command_offset_ns=500_000)
+
+
+def test_a_run_that_lost_a_third_of_its_states_is_refused(tmp_path, excitation_run):
+    lossy = np.random.default_rng(2).random(len(excitation_run.t)) < 0.3
+    lossy[[0, -1]] = False
+    y1 = np.where(lossy, np.nan, excitation_run.y1)
+    samples = RunSamples(period=1e-3, t=excitation_run.t, y1=y1, y3=excitation_run.y3, u=excitation_run.u)
+    assert "lost or lack a command" in refusal(tmp_path, samples)
