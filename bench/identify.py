@@ -6,7 +6,9 @@ controller's defaults at a 2 N m limit (core/excitation.py) against the
 simulated rig with 4096-count encoders, differenced velocities, one period
 of delay and Gaussian measurement noise; then the identification
 (analysis/identify.py). Prints each parameter's error against the truth
-and its reported std.
+and its reported std. The last set is a rig's clock and friction: 50 us of
+stamp jitter, 0.5 count of angle noise before quantisation and 0.02 N m of
+Coulomb friction on the motor.
 
 Then the rig_1khz scenario (config/rig_1khz.yaml) against the true rig with
 three nominal models: the exact one, the identified ones (one per seed) and
@@ -40,23 +42,33 @@ from fjr_plant_sim.rig import RigConfig
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 DEFAULT = PlantParameters()
 NOISE_STD = 5e-4  # rad: a third of an encoder count (2 pi / 4096 = 1.53e-3 rad)
-# name -> (plant factors on the defaults, link friction, motor friction)
-TRUTHS: dict[str, tuple[dict[str, float], float, float]] = {
-    "I+30 K-30 J+20 M*1.5": ({"link_inertia": 1.3, "stiffness": 0.7, "rotor_inertia": 1.2, "mass": 1.5}, 0.0, 0.0),
-    "I-30 K+30 J-20 M*1.5": ({"link_inertia": 0.7, "stiffness": 1.3, "rotor_inertia": 0.8, "mass": 1.5}, 0.0, 0.0),
-    "I+30 K+30 J-20 M*0.7": ({"link_inertia": 1.3, "stiffness": 1.3, "rotor_inertia": 0.8, "mass": 0.7}, 0.0, 0.0),
+# name -> (plant factors on the defaults, link friction, motor friction, other rig settings)
+RIG_CLOCK = {"stamp_jitter": 50e-6, "angle_noise_counts": 0.5, "noise_std": 0.0, "motor_coulomb": 0.02}
+TRUTHS: dict[str, tuple[dict[str, float], float, float, dict[str, float]]] = {
+    "I+30 K-30 J+20 M*1.5": ({"link_inertia": 1.3, "stiffness": 0.7, "rotor_inertia": 1.2, "mass": 1.5}, 0, 0, {}),
+    "I-30 K+30 J-20 M*1.5": ({"link_inertia": 0.7, "stiffness": 1.3, "rotor_inertia": 0.8, "mass": 1.5}, 0, 0, {}),
+    "I+30 K+30 J-20 M*0.7": ({"link_inertia": 1.3, "stiffness": 1.3, "rotor_inertia": 0.8, "mass": 0.7}, 0, 0, {}),
     "I-30 K-30 J+20 M*1.5 +friction": (
         {"link_inertia": 0.7, "stiffness": 0.7, "rotor_inertia": 1.2, "mass": 1.5},
         2e-5,
         2e-3,
+        {},
+    ),
+    "I*1.22 K*0.83 J*1.1 M*1.4 +jitter +Coulomb": (
+        {"link_inertia": 1.22, "stiffness": 0.83, "rotor_inertia": 1.1, "mass": 1.4},
+        0.0,
+        0.0,
+        RIG_CLOCK,
     ),
 }
 EXACT_DRAWS = 5
 SHORT = {"link_inertia": "I", "stiffness": "K", "rotor_inertia": "J", "mgl": "MgL"}
 
 
-def truth_values(plant: PlantParameters, b1: float, b3: float) -> dict[str, float]:
+def truth_values(plant: PlantParameters, b1: float, b3: float, extra: dict[str, float]) -> dict[str, float]:
     return {
+        "link_coulomb": extra.get("link_coulomb", 0.0),
+        "motor_coulomb": extra.get("motor_coulomb", 0.0),
         "link_inertia": plant.link_inertia,
         "stiffness": plant.stiffness,
         "rotor_inertia": plant.rotor_inertia,
@@ -66,7 +78,8 @@ def truth_values(plant: PlantParameters, b1: float, b3: float) -> dict[str, floa
     }
 
 
-def rig_for(plant: PlantParameters, b1: float, b3: float, seed: int) -> RigConfig:
+def rig_for(plant: PlantParameters, b1: float, b3: float, seed: int, extra: dict[str, float]) -> RigConfig:
+    settings: dict[str, float] = {"noise_std": NOISE_STD} | extra
     return RigConfig(
         period=1e-3,
         plant=plant,
@@ -74,10 +87,10 @@ def rig_for(plant: PlantParameters, b1: float, b3: float, seed: int) -> RigConfi
         encoder_counts=4096,
         velocity_source="difference",
         delay_periods=1,
-        noise_std=NOISE_STD,
         seed=seed,
         link_friction=b1,
         motor_friction=b3,
+        **settings,  # type: ignore[arg-type]
     )
 
 
@@ -93,7 +106,14 @@ def nominal_from(values: dict[str, float]) -> PlantParameters:
 def rig_rms(nominal: PlantParameters, rig: RigConfig) -> float:
     """RMS true link-angle error over [6, 8] s of rig_1khz with this nominal model against this rig."""
     scenario = load_scenario(CONFIG / "rig_1khz.yaml")
-    sim = replace(scenario.rig, plant=rig.plant, link_friction=rig.link_friction, motor_friction=rig.motor_friction)
+    sim = replace(
+        scenario.rig,
+        plant=rig.plant,
+        link_friction=rig.link_friction,
+        motor_friction=rig.motor_friction,
+        link_coulomb=rig.link_coulomb,
+        motor_coulomb=rig.motor_coulomb,
+    )
     result = run_closed_loop(replace(scenario.controller, nominal=nominal), sim, duration=8.0)
     return math.inf if result.diverged else result.rms("e", 6.0, 8.0)
 
@@ -106,20 +126,26 @@ def main() -> None:
     args = parser.parse_args()
     controller = ControllerConfig(control_mode="excitation", effort_limit=2.0)  # nominal = the defaults
     worst = 0.0
+    coulomb: list[float] = []
     print(f"noise_std {NOISE_STD:g} rad, 4096 counts, differenced velocities, 1 period delay, 2 N m limit")
     header = "".join(f"{SHORT[n]:>17}" for n in PARAMETERS[:4])
-    print(f"{'true set':<32}{'seed':>5}{header}{'b1 (std)':>20}{'b3 (std)':>20}{'delay':>6}{'time':>7}")
+    print(
+        f"{'true set':<32}{'seed':>5}{header}{'b1 (std)':>20}{'b3 (std)':>20}{'c1 (std)':>20}{'c3 (std)':>20}"
+        f"{'delay':>6}{'time':>7}"
+    )
     rms_rows = []
     for name in args.sets:
-        factors, b1, b3 = TRUTHS[name]
+        factors, b1, b3, extra = TRUTHS[name]
         plant = DEFAULT.scaled(**factors)
-        truth = truth_values(plant, b1, b3)
+        truth = truth_values(plant, b1, b3, extra)
         for seed in range(args.seeds):
-            rig = rig_for(plant, b1, b3, seed)
+            rig = rig_for(plant, b1, b3, seed, extra)
             started = time.perf_counter()
             samples = offline_excitation_run(controller, rig)
             result = identify(samples)
             elapsed = time.perf_counter() - started
+            if truth["motor_coulomb"] > 0.0:
+                coulomb.append(abs(result.estimates["motor_coulomb"].value / truth["motor_coulomb"] - 1.0))
             cells = []
             for n in PARAMETERS[:4]:
                 e = result.estimates[n]
@@ -128,7 +154,7 @@ def main() -> None:
                 cells.append(f"{100 * error:+7.3f}% ({100 * e.std / truth[n]:.3f})")
             fric = [
                 f"{result.estimates[n].value:+.2e} ({result.estimates[n].std:.0e})"
-                for n in ("link_friction", "motor_friction")
+                for n in ("link_friction", "motor_friction", "link_coulomb", "motor_coulomb")
             ]
             print(
                 f"{name:<32}{seed:>5}"
@@ -141,6 +167,8 @@ def main() -> None:
                 identified = {n: result.estimates[n].value for n in PARAMETERS}
                 rms_rows.append((name, rig, nominal_from(identified), nominal_from(truth)))
     print(f"worst |error| of I, K, J, MgL: {100 * worst:.3f} % (bound 3 %, goal 1 %)")
+    if coulomb:
+        print(f"worst |error| of the motor's Coulomb friction: {100 * max(coulomb):.2f} % (goal 10 %)")
     if rms_rows:
         print("\nrig_1khz.yaml against the true rig, RMS true error over [6, 8] s (mrad), mean [min, max]:")
         print(f"{'true set':<32}{'exact model':>24}{'identified':>24}{'defaults':>10}{'ident/exact':>13}")

@@ -63,8 +63,16 @@ from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import FlexibleJointController
 from fjr_control.core.errors import FjrError
 from fjr_control.core.expm import expm
-from fjr_control.core.plant import DEFAULT_MAX_STEP, coulomb_friction, linear_part, substep_count, transition
+from fjr_control.core.plant import (
+    DEFAULT_MAX_STEP,
+    PlantParameters,
+    coulomb_friction,
+    coulomb_max_step,
+    lawson_substeps,
+    step_coefficients,
+)
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
+from fjr_plant_sim.sequencing import lost_state
 
 Array = NDArray[np.float64]
 
@@ -245,8 +253,8 @@ def _filtered_run(samples: RunSamples, *, delays: range, omega: float) -> _Filte
     y3 = np.interp(t, t[present], samples.y3[lo:hi][present])
     torques = np.stack([held(_applied(samples.u[lo:hi], delay)) for delay in delays], axis=1)
     torques[~np.isfinite(torques)] = 0.0
-    c1 = coulomb_friction(_centred_velocity(t, y1), 1.0)
-    c3 = coulomb_friction(_centred_velocity(t, y3), 1.0)
+    v1, v3 = _centred_velocity(t, y1), _centred_velocity(t, y3)
+    c1, c3 = coulomb_friction(v1, np.ones_like(v1)), coulomb_friction(v3, np.ones_like(v3))
     signals = np.stack([y1, y3, np.sin(y1), c1, c3], axis=1)
     zs, zu = _filter(signals, torques, omega, np.diff(t))
     skip = min(len(y1) // 4, math.ceil(20.0 / omega / samples.period))  # the filter's start transient
@@ -281,13 +289,13 @@ def least_squares_stage(samples: RunSamples, *, delay: int, omega: float) -> tup
 
 # --- stage 2: segmented output error ------------------------------------------------------------
 @dataclass(frozen=True)
-class _Transitions:
-    r"""E = e^{\tilde A h/2} and F = e^{\tilde A h} (rows 0-3 of ``core.plant.linear_part``) over a range of h.
+class _Coefficients:
+    """``core.plant.step_coefficients`` over a range of sub-steps h, as polynomials in h.
 
-    A polynomial in s = (2 h - h_lo - h_hi) / (h_hi - h_lo) per entry, coefficients (degree+1, 2, 4, 5,
-    columns), from the interpolant on Chebyshev nodes: each entry is an entire function of h,
-    nearly a polynomial over the narrow range of a record's sub-steps, so ``CHEBYSHEV_NODES`` nodes
-    give it to round-off (terms below it are dropped). One term when every interval is the same.
+    In s = (2 h - h_lo - h_hi) / (h_hi - h_lo), coefficients (degree+1, rows, columns), from the
+    interpolant on Chebyshev nodes: each row is an entire function of h, nearly a polynomial over
+    the narrow range of a record's sub-steps, so ``CHEBYSHEV_NODES`` nodes give it to round-off
+    (terms below that are dropped). One term when every sub-step is the same.
     """
 
     coefficients: Array
@@ -295,10 +303,11 @@ class _Transitions:
     h_hi: float
 
     def at(self, h: Array) -> Array:
-        """E and F at the sub-steps ``h`` (columns,): (2, 4, 5, columns), by Horner."""
+        """The rows at the sub-steps ``h`` (columns,): (rows, columns), by Horner."""
         c = self.coefficients
         if len(c) == 1:
-            return c[0]
+            first: Array = c[0]
+            return first
         s = (2.0 * h - (self.h_lo + self.h_hi)) / (self.h_hi - self.h_lo)
         result: Array = c[-1]
         for j in range(len(c) - 2, -1, -1):
@@ -306,90 +315,63 @@ class _Transitions:
         return result
 
 
-def _transitions(linear: Array, columns: NDArray[np.intp], h_lo: float, h_hi: float) -> _Transitions:
-    """``_Transitions`` of the columns ``columns`` of ``linear`` (5, distinct) = [K/I, K/J, J, b1/I, b3/J]."""
-    a = linear_part(*linear)
+def _coefficients(linear: Array, columns: NDArray[np.intp], h_lo: float, h_hi: float) -> _Coefficients:
+    """``_Coefficients`` of the columns ``columns`` of ``linear`` (5, distinct) = [K/I, K/J, J, b1/I, b3/J]."""
     nodes = 1 if h_hi - h_lo <= 1e-9 * h_hi else CHEBYSHEV_NODES
-    s = np.cos(math.pi * (np.arange(nodes) + 0.5) / nodes)
+    s = np.cos(math.pi * (np.arange(nodes) + 0.5) / nodes) if nodes > 1 else np.zeros(1)
     h_nodes = 0.5 * (h_lo + h_hi) + 0.5 * (h_hi - h_lo) * s
-    values = np.stack(
-        [
-            np.stack([transition(a, 0.5 * h, rotor_inertia=linear[2]), transition(a, h, rotor_inertia=linear[2])])
-            for h in h_nodes
-        ]
-    )[:, :, :, :4, :]  # (nodes, 2, columns, 4, 5)
-    values = np.moveaxis(values, 2, -1)  # (nodes, 2, 4, 5, columns)
-    # The interpolating polynomial, in powers of s (well conditioned at this degree on [-1, 1]).
+    values = np.stack([step_coefficients(*linear, h=float(h)) for h in h_nodes])  # (nodes, rows, distinct)
+    # The interpolating polynomial in powers of s (well conditioned at this degree on [-1, 1]).
     monomial = np.linalg.solve(np.vander(s, nodes, increasing=True), values.reshape(nodes, -1))
     monomial = monomial.reshape(values.shape)
-    size = np.max(np.abs(monomial), axis=(1, 2, 3, 4))
+    size = np.max(np.abs(monomial), axis=(1, 2))
     degree = int(np.flatnonzero(size > 1e-17 * size[0])[-1]) if nodes > 1 else 0
-    return _Transitions(monomial[: degree + 1][..., columns], h_lo, h_hi)
-
-
-def _lawson_coulomb_step(z: Array, ef: Array, h: Array, forces: tuple[Array, Array, Array]) -> Array:
-    r"""One integrating-factor RK4 sub-step of eq. (5) with gravity and Coulomb friction in the nonlinear part.
-
-    ``z`` (5, batch) = [x1, x2, x3, x4, u]. As ``core.plant.lawson_substeps`` (gravity only), with
-    :math:`g = e_2 (-a \sin x_1 - \tau_{c1}(x_2) / I) + e_4 (-\tau_{c3}(x_4) / J)`:
-
-    .. math::
-
-        z_{n+1} = F z_n + \tfrac{h}{6}\left(F g_1 + 2 E (g_2 + g_3) + g_4\right)
-    """
-    minus_a, c1_per_i, c3_per_j = forces
-    e, f = ef[0], ef[1]  # (4, 5, batch)
-    e_s, e_r, f_s, f_r = e[:, 1], e[:, 3], f[:, 1], f[:, 3]  # the columns g acts through
-
-    def g(x: Array) -> tuple[Array, Array]:
-        return minus_a * np.sin(x[0]) - coulomb_friction(x[1], c1_per_i), -coulomb_friction(x[3], c3_per_j)
-
-    ex = np.einsum("ijb,jb->ib", e, z)
-    fx = np.einsum("ijb,jb->ib", f, z)
-    s1, r1 = g(z)
-    half = 0.5 * h
-    s2, r2 = g(ex + half * (e_s * s1 + e_r * r1))
-    z3 = ex.copy()
-    z3[1] += half * s2
-    z3[3] += half * r2
-    s3, r3 = g(z3)
-    s4, r4 = g(fx + h * (e_s * s3 + e_r * r3))
-    sixth = h / 6.0
-    out = fx + sixth * (f_s * s1 + f_r * r1 + 2.0 * (e_s * (s2 + s3) + e_r * (r2 + r3)))
-    out[1] += sixth * s4
-    out[3] += sixth * r4
-    return np.concatenate([out, z[4:]])
+    return _Coefficients(monomial[: degree + 1][..., columns], h_lo, h_hi)
 
 
 def simulate_segments(
-    theta: Array, x0: Array, u: Array, intervals: Array | float, substeps: int
+    theta: Array, x0: Array, u: Array, intervals: Array | float, max_step: float = MAX_SUBSTEP
 ) -> tuple[Array, Array]:
     """Angles x1, x3 (batch, steps+1) of eq. (5) with friction, for a batch of parameter sets and starts.
 
     ``theta`` (8, batch) = ``PARAMETERS``, ``x0`` (4, batch), ``u`` (steps, batch) held over each
-    interval, ``intervals`` (steps, batch) or one period (s), each split into ``substeps`` equal
-    integrating-factor RK4 sub-steps (``core.plant.lawson_substeps`` with Coulomb friction added to
-    its nonlinear part): the simulated rig's arithmetic, not another approximation of (5).
+    interval, ``intervals`` (steps, batch) or one period (s). Each interval is split as the rig
+    splits it (``core.plant.PlantIntegrator.advance``): ceil(interval / max_step) equal sub-steps of
+    the sim's integrating-factor RK4 with gravity and Coulomb friction (``core.plant.lawson_substeps``),
+    so the fitted model is the simulated rig's arithmetic, not another approximation of (5).
     """
     theta = np.asarray(theta, dtype=np.float64)
     steps, batch = u.shape
-    h = np.broadcast_to(np.asarray(intervals, dtype=np.float64), (steps, batch)) / substeps
+    dt = np.broadcast_to(np.asarray(intervals, dtype=np.float64), (steps, batch))
+    counts = np.maximum(1, np.ceil(dt / max_step - 1e-9)).astype(np.int64)
+    h = dt / counts
     h_lo, h_hi = (float(h.min()), float(h.max())) if steps else (1.0, 1.0)
-    inertia, k, j, _, b1, b3 = theta[:6]
-    # The transitions of each distinct linear part once (the Jacobian's columns share most).
+    inertia, k, j, mgl, b1, b3, c1, c3 = theta
+    # The coefficients of each distinct linear part once (the Jacobian's columns share most).
     linear, columns = np.unique(np.stack([k / inertia, k / j, j, b1 / inertia, b3 / j]), axis=1, return_inverse=True)
-    transitions = _transitions(linear, columns.ravel(), h_lo, h_hi)
-    forces = (-theta[3] / inertia, theta[6] / inertia, theta[7] / j)
-    z = np.concatenate([np.asarray(x0, dtype=np.float64), np.zeros((1, batch))])
+    table = _coefficients(linear, columns.ravel(), h_lo, h_hi)
+    minus_a, c1_per_i, c3_per_j = -mgl / inertia, c1 / inertia, c3 / j
+    x = (x0[0].copy(), x0[1].copy(), x0[2].copy(), x0[3].copy())
     out1 = np.empty((steps + 1, batch))
     out3 = np.empty_like(out1)
-    out1[0], out3[0] = z[0], z[2]
+    out1[0], out3[0] = x[0], x[2]
     for n in range(steps):
-        ef = transitions.at(h[n])
-        z[4] = u[n]
-        for _ in range(substeps):
-            z = _lawson_coulomb_step(z, ef, h[n], forces)
-        out1[n + 1], out3[n + 1] = z[0], z[2]
+        rows = table.at(h[n])
+        most, least = int(counts[n].max()), int(counts[n].min())
+        for i in range(most):
+            new = lawson_substeps(
+                *x,
+                torque=u[n],
+                minus_a=minus_a,
+                coefficients=rows,  # type: ignore[arg-type]
+                substeps=1,
+                sin=np.sin,
+                link_coulomb=c1_per_i,
+                motor_coulomb=c3_per_j,
+            )
+            # An interval of fewer sub-steps than the longest of this step is done: it keeps its state.
+            x = new if i < least else tuple(np.where(i < counts[n], a, b) for a, b in zip(new, x, strict=True))
+        out1[n + 1], out3[n + 1] = x[0], x[2]
     return out1, out3
 
 
@@ -448,7 +430,7 @@ class _Fit:
 
     seg: _Segments
     scale: Array  # theta = scale * p
-    substeps: int
+    max_step: float  # s, largest sub-step of the simulation (fixed over a pass: the cost stays smooth)
     x_scale: Array = field(default_factory=lambda: np.array([1e-3, 1e-1, 1e-3, 1e-1]))  # rad, rad/s
 
     def simulate(self, thetas: list[Array], starts: list[Array]) -> tuple[Array, Array]:
@@ -460,7 +442,7 @@ class _Fit:
             np.concatenate(starts, axis=1),
             np.tile(seg.u, (1, batch)),
             np.tile(seg.dt, (1, batch)),
-            self.substeps,
+            self.max_step,
         )
         s1 = s1.reshape(seg.length + 1, batch, nseg).transpose(1, 0, 2)
         s3 = s3.reshape(seg.length + 1, batch, nseg).transpose(1, 0, 2)
@@ -488,6 +470,18 @@ class _Fit:
         jac = (r[1:] - r[0][None]) / eps  # (batch - 1, rows, nseg)
         jac = jac.transpose(1, 0, 2)
         return r[0], jac[:, :N_PARAMETERS], jac[:, N_PARAMETERS:]
+
+
+def fit_max_step(theta: Array) -> float:
+    """The sim's largest sub-step for these parameters: ``MAX_SUBSTEP``, less with stiff Coulomb friction."""
+    plant = PlantParameters(
+        link_inertia=float(theta[0]),
+        stiffness=float(theta[1]),
+        rotor_inertia=float(theta[2]),
+        mass=float(theta[3]) / (PlantParameters().gravity * PlantParameters().com_length),
+    )
+    coulomb = coulomb_max_step(plant, link_coulomb=max(0.0, float(theta[6])), motor_coulomb=max(0.0, float(theta[7])))
+    return min(MAX_SUBSTEP, coulomb)
 
 
 def _fit_scale(theta0: Array, u: Array) -> Array:
@@ -520,7 +514,7 @@ def output_error_stage(
     Returns (theta, covariance, sigma, segments, x0).
     """
     seg = _segments(samples, delay, segment_time)
-    fit = _Fit(seg, _fit_scale(theta0, seg.u), substep_count(float(np.max(seg.dt)), MAX_SUBSTEP))
+    fit = _Fit(seg, _fit_scale(theta0, seg.u), fit_max_step(theta0))
     x0 = _initial_states(seg)
     p = theta0 / fit.scale
     cost = fit.cost(p, x0)
@@ -620,9 +614,7 @@ def identify(samples: RunSamples, *, filter_bandwidth: float | None = None) -> I
             f"(at most {100 * MAX_RELATIVE_STD:g} %); excite longer or harder"
         )
     nseg = len(seg.starts)
-    s1, s3 = simulate_segments(
-        np.repeat(theta[:, None], nseg, axis=1), x0, seg.u, seg.dt, substep_count(float(np.max(seg.dt)), MAX_SUBSTEP)
-    )
+    s1, s3 = simulate_segments(np.repeat(theta[:, None], nseg, axis=1), x0, seg.u, seg.dt, fit_max_step(theta))
     measured = seg.weight.T.ravel() > 0
     motion = np.concatenate([(seg.y1 - seg.y1.mean(axis=0)).T.ravel(), (seg.y3 - seg.y3.mean(axis=0)).T.ravel()])
     residuals = np.concatenate([(s1 - seg.y1).T.ravel(), (s3 - seg.y3).T.ravel()])
@@ -721,8 +713,10 @@ def offline_excitation_run(
     """The samples a recorded lockstep run of ``controller`` against the simulated ``rig`` would give.
 
     As fjr_plant_sim does in lockstep: the rig first rests ``delay_periods`` at zero effort, so the
-    first state is the one measured at t = 0; each state is stamped with its measurement time and
-    answered by a command with that stamp. ``duration`` defaults to the excitation's plus 1 s.
+    first state is the one measured at t = 0; each state is stamped with its measurement time (the
+    rig's clock: jittered with ``stamp_jitter``) and answered by a command with that stamp. A state
+    lost on the wire (``state_loss``) is a row of NaN: no answer, the rig holds its last command.
+    ``duration`` defaults to the excitation's plus 1 s.
     """
     if duration is None:
         duration = controller.excitation.duration + 1.0
@@ -732,17 +726,18 @@ def offline_excitation_run(
         sim.advance(0.0)
     law = FlexibleJointController(controller)
     steps = round(duration / rig.period) + 1
-    t, y1, y3, u, clipped = np.empty(steps), np.empty(steps), np.empty(steps), np.empty(steps), 0
+    t, y1, y3, u = (np.full(steps, np.nan) for _ in range(4))
+    clipped, command = 0, 0.0
+    last_step = sim.step_index + steps - 1
     for k in range(steps):
         x = sim.measure()
         t[k] = sim.measurement_time
-        out = law.step(x, t[k], u_applied=sim.applied_effort if k else None)
-        y1[k], y3[k], u[k] = x[0], x[2], out.u
-        clipped += bool(out.saturated)
-        sim.advance(out.u)
-    return RunSamples(
-        period=rig.period, t=t - t[0], y1=y1, y3=y3, u=u, saturated_fraction=clipped / steps
-    )
+        if k == 0 or not lost_state(sim, last_step=last_step):
+            out = law.step(x, t[k], u_applied=sim.applied_effort if k else None)
+            y1[k], y3[k], u[k], command = x[0], x[2], out.u, out.u
+            clipped += bool(out.saturated)
+        sim.advance(command)
+    return RunSamples(period=rig.period, t=t - t[0], y1=y1, y3=y3, u=u, saturated_fraction=clipped / steps)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 from harness.bags import fjr
-from harness.identification import RIG, TRUE, TRUE_B1, TRUE_B3, jittered_excitation_run, truth
+from harness.identification import MOTOR_COULOMB, RIG, STAMP_JITTER, TRUE, TRUE_B1, TRUE_B3, real_rig, truth
 
 from fjr_control.analysis.identify import (
     PARAMETERS,
@@ -19,7 +19,6 @@ from fjr_control.analysis.identify import (
     identify,
     least_squares_stage,
     offline_excitation_run,
-    rig_measurements,
     simulate_segments,
     stamp_sequence,
 )
@@ -127,7 +126,7 @@ def test_the_fit_simulation_is_the_rigs_integration_with_friction():
         x = integrator.advance(x, float(uk))
         expected.append(x)
     theta = np.array([[1.1e-4], [9.0], [1.9e-3], [0.25 * 9.81 * 0.02], [3e-5], [1e-3], [0.0], [0.0]])
-    s1, s3 = simulate_segments(theta, np.array([[0.3], [-1.0], [0.25], [2.0]]), u[:, None], 1e-3, 4)
+    s1, s3 = simulate_segments(theta, np.array([[0.3], [-1.0], [0.25], [2.0]]), u[:, None], 1e-3, 2.5e-4)
     assert np.max(np.abs(s1[:, 0] - np.array(expected)[:, 0])) < 1e-12
     assert np.max(np.abs(s3[:, 0] - np.array(expected)[:, 2])) < 1e-12
 
@@ -236,14 +235,11 @@ def test_a_sweep_that_misses_the_spring_mode_is_refused():
 
 
 # --- a rig's clock and friction ------------------------------------------------------------------
-MOTOR_COULOMB = 0.02  # N m, 1 % of the motor's limit
-
-
 @pytest.fixture(scope="module")
 def jittered_run():
-    """The outside rig: I x1.22, K x0.83, J x1.1, M x1.4, 50 us of stamp jitter, 0.5 count of angle noise,
-    one state of delay, 4096 counts and 0.02 N m of Coulomb friction on the motor."""
-    return jittered_excitation_run(RIG, jitter=50e-6, motor_coulomb=MOTOR_COULOMB, seed=1)
+    """The sim as an outside rig: I x1.22, K x0.83, J x1.1, M x1.4, 50 us of stamp jitter, 0.5 count of
+    angle noise, one period of delay, 4096 counts and 0.02 N m of Coulomb friction on the motor."""
+    return offline_excitation_run(ControllerConfig(control_mode="excitation", effort_limit=2.0), real_rig(seed=1))
 
 
 @pytest.fixture(scope="module")
@@ -262,28 +258,27 @@ def test_jittered_stamps_and_coulomb_friction_identify_within_1_percent(jittered
     assert jittered_identified.delay_periods == 1
 
 
-def test_the_fit_simulation_follows_each_interval():
-    # Intervals of 0.5 to 1.5 periods: each integrated over its own length, as a fine RK4 of (5) does.
+def test_the_fit_simulation_is_the_rigs_integration_over_jittered_intervals_with_coulomb_friction():
+    # Intervals of 0.5 to 1.5 periods (in whole ns, as the rig's clock has them), Coulomb on both joints.
     params = PlantParameters(link_inertia=1.1e-4, stiffness=9.0, rotor_inertia=1.9e-3, mass=0.25)
     rng = np.random.default_rng(5)
     u = rng.uniform(-1.0, 1.0, 300)
-    dt = rng.uniform(0.5e-3, 1.5e-3, 300)
-    integrator = PlantIntegrator(params, period=1e-3, substeps=4, link_friction=3e-5, motor_friction=1e-3)
-    theta = np.array([[1.1e-4], [9.0], [1.9e-3], [0.25 * 9.81 * 0.02], [3e-5], [1e-3], [0.0], [0.0]])
+    dt = np.rint(rng.uniform(0.5e-3, 1.5e-3, 300) * 1e9) * 1e-9
+    frictions = {"link_friction": 3e-5, "motor_friction": 1e-3, "link_coulomb": 0.004, "motor_coulomb": 0.02}
+    integrator = PlantIntegrator(params, period=1e-3, **frictions)
+    theta = np.array([[1.1e-4], [9.0], [1.9e-3], [0.25 * 9.81 * 0.02], *([v] for v in frictions.values())])
     x0 = np.array([0.3, -1.0, 0.25, 2.0])
-    s1, _ = simulate_segments(theta, x0[:, None], u[:, None], dt[:, None], 16)
-    x = x0
+    s1, s3 = simulate_segments(theta, x0[:, None], u[:, None], dt[:, None], integrator.max_step)
+    x, expected = x0, [x0]
     for uk, dtk in zip(u, dt, strict=True):
-        x = PlantIntegrator(
-            params, period=float(dtk), substeps=64, link_friction=3e-5, motor_friction=1e-3
-        ).advance(x, float(uk))
-    assert abs(s1[-1, 0] - x[0]) < 1e-9
-    # and the same intervals, uniform, are the rig's integration at its own period
-    uniform, _ = simulate_segments(theta, x0[:, None], u[:, None], 1e-3, 4)
-    y = x0
-    for uk in u:
-        y = integrator.advance(y, float(uk))
-    assert abs(uniform[-1, 0] - y[0]) < 1e-12 and abs(uniform[-1, 0] - s1[-1, 0]) > 1e-3
+        x = integrator.advance(x, float(uk), interval=float(dtk))
+        expected.append(x)
+    expected = np.array(expected)
+    assert np.max(np.abs(s1[:, 0] - expected[:, 0])) < 1e-11
+    assert np.max(np.abs(s3[:, 0] - expected[:, 2])) < 1e-11
+    # The intervals matter: the same torques one period each end elsewhere.
+    uniform, _ = simulate_segments(theta, x0[:, None], u[:, None], 1e-3, integrator.max_step)
+    assert abs(uniform[-1, 0] - s1[-1, 0]) > 1e-3
 
 
 def test_lost_states_are_rows_between_their_neighbours():
@@ -322,7 +317,7 @@ def test_a_jittered_bag_identifies_and_writes_a_twin_that_loads(tmp_path, jitter
     rig = scenario.rig
     assert rig.plant == n and rig.motor_coulomb == f.motor_coulomb and rig.motor_friction == f.motor_friction
     assert rig.delay_periods == 1 and rig.encoder_counts == 4096 and rig.period == pytest.approx(1e-3, rel=1e-3)
-    assert rig.stamp_jitter == pytest.approx(50e-6, rel=0.1) and rig.state_loss == 0.0
+    assert rig.stamp_jitter == pytest.approx(STAMP_JITTER, rel=0.1) and rig.state_loss == 0.0
     assert rig.angle_noise_counts == pytest.approx(0.5, abs=0.15)
     # Round trip: the parameters as read give the same configs again.
     again = from_params(scenario.controller_params, scenario.sim_params)
