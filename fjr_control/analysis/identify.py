@@ -539,7 +539,7 @@ def output_error_stage(
             mu *= 10.0
         sigma = math.sqrt(cost / dof)
         covariance = sigma**2 * np.linalg.inv(schur) * np.outer(fit.scale, fit.scale)
-        if not improved or np.max(np.abs(dp)) < 1e-7:
+        if not improved or np.max(np.abs(dp)) < 1e-6:  # 1e-6 of a value: far below its std
             break
     return p * fit.scale, covariance, sigma, seg, x0
 

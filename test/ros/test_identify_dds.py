@@ -1,13 +1,14 @@
 """The bring-up over DDS: fjr_controller in excitation mode, fjr_plant_sim (lockstep, a rig 30 % off the
-nominal model, 4096-count encoders, differenced velocities, one period of delay, noise) and fjr_recorder as
-separate processes; then ``fjr identify`` on the recorded bag meets the 3 % bound."""
+nominal model, 4096-count encoders, differenced velocities, one period of delay, noise, 50 us of stamp
+jitter and Coulomb friction on the motor) and fjr_recorder as separate processes; then ``fjr identify`` on
+the recorded bag meets the 3 % bound, and its digital twin loads as a scenario."""
 
 import json
 import signal
 
 import pytest
 from harness.bags import fjr
-from harness.identification import TRUE, TRUE_B1, TRUE_B3, truth
+from harness.identification import MOTOR_COULOMB, STAMP_JITTER, TRUE, TRUE_B1, TRUE_B3, truth
 from harness.launch import PREFIX
 from harness.probe import Probe
 
@@ -32,6 +33,7 @@ def test_an_excitation_run_recorded_over_dds_identifies_the_rig(launcher, ros_co
         "encoder_counts": 4096, "velocity_source": "difference", "delay_periods": 1, "noise_std": 5e-4, "seed": 3,
         "link_inertia": TRUE.link_inertia, "stiffness": TRUE.stiffness, "rotor_inertia": TRUE.rotor_inertia,
         "mass": TRUE.mass, "link_friction": TRUE_B1, "motor_friction": TRUE_B3, "start_subscribers": 2,
+        "stamp_jitter": STAMP_JITTER, "motor_coulomb": MOTOR_COULOMB,
     }  # fmt: skip
     probe = Probe(ros_context)
     try:
@@ -65,7 +67,7 @@ def test_an_excitation_run_recorded_over_dds_identifies_the_rig(launcher, ros_co
     finally:
         probe.close()
     assert max(abs(c.effort[0]) for c in commands) <= 2.0
-    out = fjr("identify", bag, "--json", "--output", tmp_path / "nominal.yaml")
+    out = fjr("identify", bag, "--json", "--output", tmp_path / "nominal.yaml", "--scenario", tmp_path / "twin.yaml")
     result = json.loads(out.stdout)
     errors = {name: result[name]["value"] / value - 1.0 for name, value in truth().items()}
     print(
@@ -73,7 +75,11 @@ def test_an_excitation_run_recorded_over_dds_identifies_the_rig(launcher, ros_co
         + ", ".join(f"{k} {100 * v:+.3f} %" for k, v in errors.items())
     )
     assert all(abs(v) < 0.03 for v in errors.values()), errors
+    assert result["motor_coulomb"]["value"] == pytest.approx(MOTOR_COULOMB, rel=0.1)
     assert result["fit"]["delay_periods"] == 1
+    twin = load_scenario(tmp_path / "twin.yaml")
+    assert twin.rig.stamp_jitter == pytest.approx(STAMP_JITTER, rel=0.2) and twin.rig.delay_periods == 1
+    assert twin.controller.friction.motor_coulomb == result["motor_coulomb"]["value"]
     # The bring-up's last step: the scenario's gains with the identified model, as --params-file takes it.
     names = ("link_inertia", "stiffness", "rotor_inertia", "mass", "lambda", "effort_limit")
     launcher.start(
