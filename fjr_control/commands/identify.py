@@ -63,12 +63,21 @@ def friction_parameters(result: Identification) -> dict[str, float]:
     return {name: max(0.0, result.estimates[name].value) for name in FRICTIONS}
 
 
+def yaml_value(value: object) -> str:
+    """A parameter value as ROS 2's YAML reads it: a float always with a mantissa dot (2e-05 is a string)."""
+    if isinstance(value, float):
+        text = repr(value)
+        mantissa, e, exponent = text.partition("e")
+        return f"{mantissa}.0e{exponent}" if e and "." not in mantissa else text
+    return str(value)
+
+
 def _declared(names: dict[str, float], node_specs: tuple[ParamSpec, ...]) -> tuple[dict[str, float], list[str]]:
     """The values whose names the node declares, and comment lines for the others (it would refuse them)."""
     known = {spec.name for spec in node_specs}
     declared = {name: value for name, value in names.items() if name in known}
-    comments = [f"    # {name}: {value!r}  (not a parameter of this version)" for name, value in names.items()]
-    return declared, [line for line, name in zip(comments, names, strict=True) if name not in known]
+    others = [f"    # {name}: {yaml_value(value)}  (not a parameter here)" for name, value in names.items() if name not in known]
+    return declared, others
 
 
 def _header(result: Identification, bag: Path, what: str) -> list[str]:
@@ -87,7 +96,7 @@ def _header(result: Identification, bag: Path, what: str) -> list[str]:
 def _controller_lines(result: Identification) -> list[str]:
     declared, comments = _declared(nominal_parameters(result) | friction_parameters(result), CONTROLLER_SPECS)
     lines = ["fjr_controller:", "  ros__parameters:"]
-    return lines + [f"    {name}: {value!r}" for name, value in declared.items()] + comments
+    return lines + [f"    {name}: {yaml_value(value)}" for name, value in declared.items()] + comments
 
 
 def parameter_file(result: Identification, bag: Path) -> str:
@@ -132,7 +141,7 @@ def scenario_file(result: Identification, rig: RigMeasurements, bag: Path) -> st
     lines += _controller_lines(result)
     declared, comments = _declared(twin_sim_parameters(result, rig), SIM_SPECS)
     lines += ["", "fjr_plant_sim:", "  ros__parameters:"]
-    lines += [f"    {name}: {value!r}" for name, value in declared.items()] + comments
+    lines += [f"    {name}: {yaml_value(value)}" for name, value in declared.items()] + comments
     return "\n".join(lines) + "\n"
 
 
