@@ -76,7 +76,11 @@ def _declared(names: dict[str, float], node_specs: tuple[ParamSpec, ...]) -> tup
     """The values whose names the node declares, and comment lines for the others (it would refuse them)."""
     known = {spec.name for spec in node_specs}
     declared = {name: value for name, value in names.items() if name in known}
-    others = [f"    # {name}: {yaml_value(value)}  (not a parameter here)" for name, value in names.items() if name not in known]
+    others = [
+        f"    # {name}: {yaml_value(value)}  (not a parameter here)"
+        for name, value in names.items()
+        if name not in known
+    ]
     return declared, others
 
 
