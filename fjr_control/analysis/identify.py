@@ -295,7 +295,7 @@ class _Coefficients:
     In s = (2 h - h_lo - h_hi) / (h_hi - h_lo), coefficients (degree+1, rows, columns), from the
     interpolant on Chebyshev nodes: each row is an entire function of h, nearly a polynomial over
     the narrow range of a record's sub-steps, so ``CHEBYSHEV_NODES`` nodes give it to round-off
-    (terms below that are dropped). One term when every sub-step is the same.
+    (terms below 1e-16 of the first are dropped). One term when every sub-step is the same.
     """
 
     coefficients: Array
@@ -309,9 +309,11 @@ class _Coefficients:
             first: Array = c[0]
             return first
         s = (2.0 * h - (self.h_lo + self.h_hi)) / (self.h_hi - self.h_lo)
-        result: Array = c[-1]
-        for j in range(len(c) - 2, -1, -1):
-            result = result * s + c[j]
+        result: Array = c[-1] * s
+        for j in range(len(c) - 2, 0, -1):
+            result += c[j]
+            result *= s
+        result += c[0]
         return result
 
 
@@ -325,7 +327,7 @@ def _coefficients(linear: Array, columns: NDArray[np.intp], h_lo: float, h_hi: f
     monomial = np.linalg.solve(np.vander(s, nodes, increasing=True), values.reshape(nodes, -1))
     monomial = monomial.reshape(values.shape)
     size = np.max(np.abs(monomial), axis=(1, 2))
-    degree = int(np.flatnonzero(size > 1e-17 * size[0])[-1]) if nodes > 1 else 0
+    degree = int(np.flatnonzero(size > 1e-16 * size[0])[-1]) if nodes > 1 else 0
     return _Coefficients(monomial[: degree + 1][..., columns], h_lo, h_hi)
 
 
