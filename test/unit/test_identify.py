@@ -3,6 +3,8 @@ identities it rests on, its outputs and its refusals."""
 
 import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -31,6 +33,14 @@ from fjr_control.wire import CONTROLLER_STATE_LAYOUT
 from fjr_plant_sim.rig import RigConfig
 
 T0_NS = 1_700_000_000 * 10**9
+
+
+def fjr_identify(*args):
+    """``fjr identify`` as harness.bags.fjr runs it, with room for a whole fit on a loaded machine."""
+    command = [sys.executable, "-m", "fjr_control.cli", "identify", *map(str, args)]
+    out = subprocess.run(command, capture_output=True, text=True, timeout=1800, cwd="/", check=False)
+    assert out.returncode == 0, out.stderr
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +169,7 @@ def test_identified_parameters_are_within_1_percent_of_the_truth(identified):
 
 def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, excitation_run, identified):
     bag = write_bag(tmp_path / "run", excitation_run)
-    out = fjr("identify", bag, "--json", "--output", tmp_path / "nominal.yaml", "--plot", tmp_path / "fit.png")
+    out = fjr_identify(bag, "--json", "--output", tmp_path / "nominal.yaml", "--plot", tmp_path / "fit.png")
     result = json.loads(out.stdout)
     assert set(result) == {*PARAMETERS, "fit"} and result["fit"]["delay_periods"] == 1
     for name in PARAMETERS:  # the bag holds the same samples: the same numbers
@@ -173,7 +183,7 @@ def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, excitat
     import matplotlib.image
 
     assert matplotlib.image.imread(tmp_path / "fit.png").shape[0] > 100
-    text = fjr("identify", bag).stdout
+    text = fjr_identify(bag).stdout
     assert "stiffness" in text and "delay 1 periods" in text
 
 
@@ -304,7 +314,7 @@ def test_the_encoder_resolution_is_read_from_the_angles():
 def test_a_jittered_bag_identifies_and_writes_a_twin_that_loads(tmp_path, jittered_run, jittered_identified):
     bag = write_bag(tmp_path / "rig", jittered_run)
     twin, nominal = tmp_path / "twin.yaml", tmp_path / "nominal.yaml"
-    out = fjr("identify", bag, "--json", "--scenario", twin, "--output", nominal)
+    out = fjr_identify(bag, "--json", "--scenario", twin, "--output", nominal)
     result = json.loads(out.stdout)
     for name in ("link_coulomb", "motor_coulomb"):
         assert set(result[name]) == {"value", "std"} and result[name]["std"] > 0
