@@ -104,6 +104,7 @@ MAX_MISSING = 0.2  # fraction of the states without a state or a command (lost s
 MAX_SATURATED = 0.01  # fraction of the steps the controller reports clipped
 MAX_RELATIVE_STD = 0.05  # of I, K, J, M g L: beyond it the run does not identify
 SEGMENT_TIMES = (0.1, 0.4)  # s, output-error passes from short (robust) to long (accurate)
+PASS_TOLERANCE = 1.05  # a longer pass is kept if its residual is at most this times the shorter one's
 MAX_SUBSTEP = DEFAULT_MAX_STEP  # s, largest sub-step of the output-error simulation: the sim's default
 LOST_GAP = 1.5  # an interval longer than this many periods has lost states in it
 MAX_HELD = 4  # states a command is held over (lost states in a row) within a fitted segment
@@ -603,8 +604,14 @@ def identify(samples: RunSamples, *, filter_bandwidth: float | None = None) -> I
     covariance = np.full((N_PARAMETERS, N_PARAMETERS), math.nan)
     seg: _Segments | None = None
     x0 = np.zeros((4, 0))
+    sigma = math.inf
     for segment_time in SEGMENT_TIMES:
-        theta, covariance, _, seg, x0 = output_error_stage(samples, theta, delay=delay, segment_time=segment_time)
+        trial = output_error_stage(samples, theta, delay=delay, segment_time=segment_time)
+        # A longer pass starts its segments from 5 measured states: where one slips a cycle it ends
+        # in a worse minimum (residual above the shorter pass's), and the shorter pass stands.
+        if seg is not None and not trial[2] <= PASS_TOLERANCE * sigma:
+            break
+        theta, covariance, sigma, seg, x0 = trial
     assert seg is not None
     std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
     estimates = {name: Estimate(float(v), float(s)) for name, v, s in zip(PARAMETERS, theta, std, strict=True)}
