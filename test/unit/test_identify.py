@@ -172,9 +172,11 @@ def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, excitat
     out = fjr_identify(bag, "--json", "--output", tmp_path / "nominal.yaml", "--plot", tmp_path / "fit.png")
     result = json.loads(out.stdout)
     assert set(result) == {*PARAMETERS, "fit"} and result["fit"]["delay_periods"] == 1
-    for name in PARAMETERS:  # the bag holds the same samples: the same numbers
+    for name in PARAMETERS:  # the bag holds the same samples: the same numbers, far within their std
+        # (its stamps in ns make a few intervals differ from k T in the last bit: 8e-9 relative in I seen)
         assert set(result[name]) == {"value", "std"}
-        assert result[name]["value"] == pytest.approx(identified.estimates[name].value, rel=1e-9, abs=1e-15)
+        expected = identified.estimates[name]
+        assert result[name]["value"] == pytest.approx(expected.value, rel=1e-6, abs=1e-3 * expected.std)
     document = yaml.safe_load((tmp_path / "nominal.yaml").read_text())
     config = controller_config(document["fjr_controller"]["ros__parameters"])
     n = config.nominal
