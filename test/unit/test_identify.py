@@ -241,6 +241,7 @@ def jittered_identified(jittered_run):
     return identify(jittered_run)
 
 
+@pytest.mark.slow
 def test_jittered_stamps_and_coulomb_friction_identify_within_1_percent(jittered_run, jittered_identified):
     assert np.std(np.diff(jittered_run.t)) > 40e-6  # the stamps are a rig's, not a grid
     for name, value in truth(RIG).items():
@@ -295,6 +296,7 @@ def test_the_encoder_resolution_is_read_from_the_angles():
     assert encoder_quantum(angles + 1e-4) == 0.0
 
 
+@pytest.mark.slow
 def test_a_jittered_bag_identifies_and_writes_a_twin_that_loads(tmp_path, jittered_run, jittered_identified):
     bag = samples_bag(tmp_path / "rig", jittered_run)
     twin, nominal = tmp_path / "twin.yaml", tmp_path / "nominal.yaml"
@@ -321,11 +323,13 @@ def test_a_jittered_bag_identifies_and_writes_a_twin_that_loads(tmp_path, jitter
     assert overlay.nominal == n and overlay.friction == f
 
 
+@pytest.mark.slow
 def test_commands_stamped_apart_from_the_states_are_refused(tmp_path, excitation_run):
     # A command must carry the stamp of the state it answers: half a period off, none can be matched.
     assert "no joint_commands stamp" in refusal(tmp_path, excitation_run, command_offset_ns=500_000)
 
 
+@pytest.mark.slow
 def test_a_run_that_lost_a_third_of_its_states_is_refused(tmp_path, excitation_run):
     lossy = np.random.default_rng(2).random(len(excitation_run.t)) < 0.3
     lossy[[0, -1]] = False
