@@ -57,7 +57,7 @@ import numpy as np
 from fjr_control.core.coordinates import drift_term
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.plant import DEFAULT_MAX_STEP, PlantIntegrator, PlantParameters, Vector
-from fjr_control.core.spec import check_fields, param
+from fjr_control.core.spec import POSITIVE, check_fields, needs, param
 from fjr_control.core.validation import finite_scalar
 
 VELOCITY_SOURCES = ("true", "difference")
@@ -99,9 +99,10 @@ class RigConfig:
     )
     angle_noise_counts: float = param(
         0.0,
-        "standard deviation of Gaussian noise added to both angles before quantisation (needs encoder_counts > 0)",
+        "standard deviation of Gaussian noise added to both angles before quantisation (it is in counts)",
         "counts",
         low=0.0,
+        rules=(needs("encoder_counts", POSITIVE),),
     )
     load_step_time: float = param(0.0, "time at which the link mass steps", "s", low=0.0)
     load_step_factor: float = param(1.0, "link mass multiplier from load_step_time on; 1 = none", "1", positive=True)
@@ -139,8 +140,6 @@ class RigConfig:
 
     def __post_init__(self) -> None:
         check_fields(self)
-        if self.angle_noise_counts > 0.0 and self.encoder_counts == 0:
-            raise InvalidArgumentError("angle_noise_counts > 0 needs encoder_counts > 0 (it is in counts)")
         if not isinstance(self.plant, PlantParameters):
             raise InvalidArgumentError("plant must be a PlantParameters")
 

@@ -32,7 +32,7 @@ import numpy as np
 from fjr_control.core.basis import FourierBasis
 from fjr_control.core.law import _any, _column, row_dot
 from fjr_control.core.plant import Vector
-from fjr_control.core.validation import finite_scalar, non_negative, positive
+from fjr_control.core.validation import finite_scalar
 
 
 def fourier_derivatives(basis: FourierBasis, t: float) -> tuple[Vector, Vector, Vector]:
@@ -95,12 +95,16 @@ def bias_kernel(
 
 
 class AccelerationBiasEstimator:
-    """State (w_3, xi) and one step of the observer above."""
+    """State (w_3, xi) and one step of the observer above.
+
+    Built by the controller from its checked ControllerConfig (``accel_bias_gain`` >= 0,
+    ``accel_bias_observer_gain`` > 0): the gains are not checked again here.
+    """
 
     def __init__(self, basis: FourierBasis, *, gain: float, observer_gain: float) -> None:
         self.basis = basis
-        self.gain = non_negative("accel_bias_gain", gain)
-        self.observer_gain = positive("accel_bias_observer_gain", observer_gain)
+        self.gain = gain
+        self.observer_gain = observer_gain
         self.reset()
 
     def reset(self) -> None:

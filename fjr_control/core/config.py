@@ -18,7 +18,7 @@ from fjr_control.core.estimator import STATE_ESTIMATORS, EstimatorSettings, Stat
 from fjr_control.core.excitation import ExcitationSettings
 from fjr_control.core.friction import NominalFriction
 from fjr_control.core.plant import PlantParameters
-from fjr_control.core.spec import check_fields, field_specs, param
+from fjr_control.core.spec import above, check_fields, field_specs, needs, param
 from fjr_control.core.surface import SURFACES
 
 CONTROL_MODES = ("asmc", "pi", "excitation")
@@ -58,7 +58,13 @@ class ControllerConfig:
     surface: str = param("proportional", "sliding surface: eq. (9) or its integral variant", choices=SURFACES)
     effort_limit: float = param(1.0e6, "the command is clipped to +-effort_limit", "N m", positive=True)
     m_hat_floor: float = param(0.1, "lower bound of m_hat as a fraction of the nominal K/(I J)", "1", positive=True)
-    m_hat_ceiling: float = param(10.0, "upper bound of m_hat as a fraction of the nominal K/(I J)", "1", positive=True)
+    m_hat_ceiling: float = param(
+        10.0,
+        "upper bound of m_hat as a fraction of the nominal K/(I J)",
+        "1",
+        positive=True,
+        rules=(above("m_hat_floor"),),
+    )
     model_feedforward: bool = param(False, "add the nominal model's f(x) to f_hat (FAT then learns the residual)")
     adaptation_dead_zone: float = param(
         0.0,
@@ -85,9 +91,11 @@ class ControllerConfig:
     )
     accel_bias_gain: float = param(
         0.0,
-        "FAT gain of the estimate of the nominal model's error in the link acceleration z3; 0 = off",
+        "FAT gain of the estimate of the nominal model's error in the link acceleration z3 (it uses b' and b'' "
+        "of the Fourier basis); 0 = off",
         "rad^-1 s^2",
         low=0.0,
+        rules=(needs("basis_type", "fourier"),),
     )
     accel_bias_observer_gain: float = param(
         50.0, "gain L of the link-velocity observer that drives that estimate", "1/s", positive=True
@@ -125,13 +133,7 @@ class ControllerConfig:
     excitation: ExcitationSettings = field(default_factory=ExcitationSettings)
 
     def __post_init__(self) -> None:
-        check_fields(self)
-        if self.m_hat_ceiling <= self.m_hat_floor:
-            raise InvalidArgumentError(
-                f"m_hat_ceiling must be > m_hat_floor ({self.m_hat_floor}), got {self.m_hat_ceiling}"
-            )
-        if self.accel_bias_gain > 0.0 and self.basis_type != "fourier":
-            raise InvalidArgumentError("accel_bias_gain > 0 needs basis_type fourier (it uses b' and b'')")
+        check_fields(self)  # each field's range and the rules across fields
         if not isinstance(self.nominal, PlantParameters):
             raise InvalidArgumentError("nominal must be a PlantParameters")
         if not isinstance(self.friction, NominalFriction):

@@ -44,10 +44,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.plant import PlantParameters, Vector
-from fjr_control.core.spec import check_fields, param
-from fjr_control.core.validation import finite_scalar, positive
+from fjr_control.core.spec import above, check_fields, param
+from fjr_control.core.validation import finite_scalar
 
 TAPER_FRACTION = 0.05  # of the duration, at each end: no step of torque at the start or the end
 EXCITATION_STATES = ("running", "done", "stopped")
@@ -65,10 +64,11 @@ class ExcitationSettings:
     )
     band_high: float = param(
         80.0,
-        "excitation: end frequency of the sweep (> band_low)",
+        "excitation: end frequency of the sweep",
         "Hz",
         name="excitation_band_high",
         positive=True,
+        rules=(above("band_low"),),
     )
     duration: float = param(
         20.0,
@@ -115,10 +115,6 @@ class ExcitationSettings:
 
     def __post_init__(self) -> None:
         check_fields(self)
-        if not self.band_high > self.band_low:
-            raise InvalidArgumentError(
-                f"excitation band_high must be > band_low ({self.band_low} Hz), got {self.band_high} Hz"
-            )
 
 
 @dataclass(frozen=True)
@@ -154,12 +150,16 @@ def chirp(t: float, settings: ExcitationSettings, inertia: float) -> tuple[float
 
 
 class ExcitationRun:
-    """The torque of one excitation run, started at the first state it sees (t = 0 there)."""
+    """The torque of one excitation run, started at the first state it sees (t = 0 there).
+
+    Built by the controller from its checked ControllerConfig (``config.excitation``,
+    ``config.nominal``, ``config.effort_limit``): the values are not checked again here.
+    """
 
     def __init__(self, settings: ExcitationSettings, nominal: PlantParameters, *, effort_limit: float) -> None:
         self.settings = settings
         self.nominal = nominal
-        self.effort_limit = positive("effort_limit", effort_limit)
+        self.effort_limit = effort_limit
         self.restart()
 
     def restart(self) -> None:

@@ -4,16 +4,24 @@ from __future__ import annotations
 
 import math
 
-from fjr_control.core.validation import finite_scalar, non_negative, positive
+from fjr_control.core.config import ControllerConfig
+from fjr_control.core.spec import check_value
+from fjr_control.core.validation import finite_scalar, non_negative
 
 
 class PIController:
-    """u = -(kp e + ki int(e) dt), e = y - yd (rad), clipped to +-effort_limit (N m)."""
+    """u = -(kp e + ki int(e) dt), e = y - yd (rad), clipped to +-effort_limit (N m).
+
+    A public class that is also built outside a ControllerConfig, so its three
+    values are checked here, against the ranges ControllerConfig declares for
+    ``pi_kp``, ``pi_ki`` and ``effort_limit`` (a negative or NaN limit would
+    command a constant or NaN torque).
+    """
 
     def __init__(self, *, kp: float = 2.0, ki: float = 0.001, effort_limit: float = 1.0e6) -> None:
-        self.kp = non_negative("pi_kp", kp)
-        self.ki = non_negative("pi_ki", ki)
-        self.effort_limit = positive("effort_limit", effort_limit)
+        self.kp = float(check_value(ControllerConfig, "pi_kp", kp))
+        self.ki = float(check_value(ControllerConfig, "pi_ki", ki))
+        self.effort_limit = float(check_value(ControllerConfig, "effort_limit", effort_limit))
         self.reset()
 
     def reset(self) -> None:

@@ -115,7 +115,7 @@ def test_the_controller_runs_the_excitation_and_the_parameters_reach_it():
 @pytest.mark.parametrize(
     ("values", "message"),
     [
-        ({"excitation_band_low": 10.0, "excitation_band_high": 5.0}, "band_high must be > band_low"),
+        ({"excitation_band_low": 10.0, "excitation_band_high": 5.0}, "band_high must be > excitation_band_low"),
         ({"excitation_amplitude": 0.0}, "excitation_amplitude must be > 0"),
         ({"excitation_deflection_limit": math.nan}, "excitation_deflection_limit must be finite"),
     ],
