@@ -44,6 +44,25 @@ def _section(document: dict[str, Any], node: str, path: Path) -> dict[str, Any]:
     raise ScenarioError(f"{path}: no '{node}: ros__parameters:' section")
 
 
+def read_document(path: Path) -> dict[str, Any]:
+    """The mapping of node names of a parameter YAML; raises ScenarioError with a one-line reason."""
+    try:
+        document = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario {path}: {exc.strerror}") from exc
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{path} is not valid YAML: {str(exc).splitlines()[0]}") from exc
+    if not isinstance(document, dict):
+        raise ScenarioError(f"{path}: expected a mapping of node names")
+    return document
+
+
+def node_params(path: str | Path, node: str = CONTROLLER_NODE) -> dict[str, Any]:
+    """The ``ros__parameters`` of ``node`` in a parameter YAML (``node``, ``/node`` or ``/**``, in that order)."""
+    path = Path(path)
+    return _section(read_document(path), node, path)
+
+
 def from_params(controller_params: dict[str, Any], sim_params: dict[str, Any], path: Path | None = None) -> Scenario:
     try:
         rig, sim = sim_settings(sim_params)
@@ -56,12 +75,5 @@ def from_params(controller_params: dict[str, Any], sim_params: dict[str, Any], p
 def load_scenario(path: str | Path) -> Scenario:
     """Read a parameter YAML; raises ScenarioError with a one-line reason."""
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ScenarioError(f"cannot read scenario {path}: {exc.strerror}") from exc
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path} is not valid YAML: {str(exc).splitlines()[0]}") from exc
-    if not isinstance(document, dict):
-        raise ScenarioError(f"{path}: expected a mapping of node names")
+    document = read_document(path)
     return from_params(_section(document, CONTROLLER_NODE, path), _section(document, SIM_NODE, path), path)

@@ -45,9 +45,9 @@ import yaml
 
 from fjr_control.batch.engine import evaluate
 from fjr_control.commands.scheduler import add_scheduler_options, cluster_from_args
-from fjr_control.core.errors import InvalidArgumentError, ScenarioError
+from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.validation import positive
-from fjr_control.scenario import Scenario, from_params, load_scenario
+from fjr_control.scenario import CONTROLLER_NODE, Scenario, from_params, load_scenario, node_params
 from fjr_control.tuning import (
     BASIS,
     SEARCH_SPACE,
@@ -270,14 +270,11 @@ def _plot(path: Path, trials: list[Any], front: list[Any], best: Any, own: Any) 
 
 
 def overlay(scenario: Scenario, path: Path) -> Scenario:
-    """``scenario`` with the ``fjr_controller`` values of the parameter file at ``path`` on top."""
-    try:
-        document = yaml.safe_load(path.read_text())
-        values = document["fjr_controller"]["ros__parameters"]
-    except OSError as exc:
-        raise ScenarioError(f"cannot read {path}: {exc.strerror}") from exc
-    except (yaml.YAMLError, KeyError, TypeError) as exc:
-        raise ScenarioError(f"{path}: no 'fjr_controller: ros__parameters:' section") from exc
+    """``scenario`` with the ``fjr_controller`` values of the parameter file at ``path`` on top.
+
+    The file is read by the scenario reader's rules (``fjr_controller``, ``/fjr_controller`` or ``/**``).
+    """
+    values = node_params(path, CONTROLLER_NODE)
     return from_params({**scenario.controller_params, **values}, scenario.sim_params, scenario.path)
 
 

@@ -67,3 +67,57 @@ def test_bad_scenario_files_give_one_line(tmp_path, text, message):
 def test_missing_scenario_file(tmp_path):
     with pytest.raises(ScenarioError, match="cannot read scenario"):
         load_scenario(tmp_path / "absent.yaml")
+
+
+@pytest.mark.parametrize("key", ["fjr_controller", "/fjr_controller", "/**"])
+def test_a_params_file_on_top_is_read_by_the_scenario_reader_s_rules(tmp_path, key):
+    # fjr tune --params-file reads its file as a scenario's controller section is read: the same keys.
+    from fjr_control.commands.tune import overlay
+
+    extra = tmp_path / "extra.yaml"
+    extra.write_text(f"'{key}':\n  ros__parameters:\n    eta: 321.0\n")
+    top = overlay(load_scenario(PAPER), extra)
+    assert top.controller.eta == 321.0 and top.controller.lambda_ == 700.0
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [("a: [1, 2", "not valid YAML"), ("- 1\n", "expected a mapping"), ("other: {}\n", "no 'fjr_controller")],
+)
+def test_a_bad_params_file_on_top_gives_the_scenario_reader_s_one_line(tmp_path, text, message):
+    from fjr_control.commands.tune import overlay
+
+    extra = tmp_path / "extra.yaml"
+    extra.write_text(text)
+    with pytest.raises(ScenarioError, match=message) as info:
+        overlay(load_scenario(PAPER), extra)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"m_hat_floor": 2.0, "m_hat_ceiling": 2.0}, "m_hat_ceiling must be > m_hat_floor"),
+        ({"accel_bias_gain": 1.0, "basis_type": "legendre"}, "accel_bias_gain > 0 needs basis_type fourier"),
+        ({"excitation_band_low": 5.0, "excitation_band_high": 5.0}, "band_high must be > excitation_band_low"),
+    ],
+)
+def test_rules_across_parameters_are_checked_by_the_one_check(values, message):
+    with pytest.raises(InvalidArgumentError, match=message) as info:
+        controller_config(values)
+    assert "\n" not in str(info.value)
+
+
+def test_rules_across_parameters_pass_where_they_hold():
+    c = controller_config({"m_hat_floor": 0.5, "m_hat_ceiling": 0.6, "accel_bias_gain": 0.0, "basis_type": "legendre"})
+    assert (c.m_hat_floor, c.m_hat_ceiling, c.basis_type) == (0.5, 0.6, "legendre")
+
+
+def test_the_specs_name_their_rules_across_parameters_by_ros_name():
+    rules = {spec.name: [str(rule) for rule in spec.rules] for spec in CONTROLLER_SPECS + SIM_SPECS if spec.rules}
+    assert rules == {
+        "m_hat_ceiling": ["> m_hat_floor"],
+        "accel_bias_gain": ["> 0 needs basis_type fourier"],
+        "excitation_band_high": ["> excitation_band_low"],
+        "angle_noise_counts": ["> 0 needs encoder_counts > 0"],
+    }
