@@ -8,6 +8,11 @@ Rule for t outside [0, T]: both sets are extended periodically, t -> t mod T.
 For the Fourier set that is its own periodicity; for the Legendre set it
 restarts the polynomials each window (the estimate jumps at the boundary
 unless the learnt function is periodic in T).
+
+The sets are public and built outside a ControllerConfig too, so their
+constructors keep the checks the definitions need (an integer count >= 1, a
+finite T > 0: b_0 = 1/sqrt(T)); the tuning ceiling of ``basis_count`` is the
+config's alone.
 """
 
 from __future__ import annotations

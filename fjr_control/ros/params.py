@@ -29,8 +29,9 @@ _INT64_MAX = 2**63 - 1
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     """The descriptor of one spec; an open lower bound (> 0) is left to the spec's own check."""
     desc = ParameterDescriptor(description=spec.full_description, read_only=spec.read_only)
-    if spec.choices:
-        desc.additional_constraints = f"one of: {', '.join(spec.choices)}"
+    constraints = ([f"one of: {', '.join(spec.choices)}"] if spec.choices else []) + [str(r) for r in spec.rules]
+    if constraints:  # the rules across parameters too: ros2 param describe shows them
+        desc.additional_constraints = "; ".join(constraints)
     if spec.low is not None and type(spec.default) is float:
         high = math.inf if spec.high is None else float(spec.high)
         desc.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=high, step=0.0)]
