@@ -129,6 +129,33 @@ class _Stop:
         self.requested = True
 
 
+def _executor_for(node: Node) -> Executor:
+    """The executor the node's process settings name, after applying them to the process; else a single one."""
+    settings = getattr(node, "process", None)
+    if not isinstance(settings, ProcessSettings):
+        return SingleThreadedExecutor()
+    not_applied = process.apply(settings)
+    report = process.describe(settings, not_applied)
+    node.process_report = report  # type: ignore[attr-defined]  # the controller's health shows it
+    (logger(node).warn if not_applied else logger(node).info)(f"process: {report}")
+    return process.executor(settings.executor)
+
+
+def _serve(executor: Executor, node: Node, runnable: RunnableNode, stop: _Stop) -> None:
+    """Spin until a stop is asked for; a callback that raises is logged and counted, and serving goes on."""
+    errors = 0
+    while not stop.requested and runnable.exit_code is None and ok():
+        try:
+            executor.spin_once(timeout_sec=POLL)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            raise
+        except Exception as exc:  # a node driving a motor keeps serving
+            # rclpy's own services raise here too (a parameter of an unknown type code).
+            errors += 1
+            logger(node).error(f"a callback raised ({errors} so far), still serving: {format_exception(exc)}")
+            runnable.callback_failed(exc)
+
+
 def run(
     name: str,
     make_node: Callable[[], Node],
@@ -158,28 +185,10 @@ def run(
     runnable: RunnableNode = node  # type: ignore[assignment]
     draining = node if isinstance(node, DrainingNode) else None
     status: int | None = None
-    settings = getattr(node, "process", None)
-    if isinstance(settings, ProcessSettings):
-        not_applied = process.apply(settings)
-        report = process.describe(settings, not_applied)
-        node.process_report = report  # type: ignore[attr-defined]  # the controller's health shows it
-        (logger(node).warn if not_applied else logger(node).info)(f"process: {report}")
-        executor = process.executor(settings.executor)
-    else:
-        executor = SingleThreadedExecutor()
+    executor = _executor_for(node)
     executor.add_node(node)
-    errors = 0
     try:
-        while not stop.requested and runnable.exit_code is None and ok():
-            try:
-                executor.spin_once(timeout_sec=POLL)
-            except (KeyboardInterrupt, ExternalShutdownException):
-                raise
-            except Exception as exc:  # a node driving a motor keeps serving
-                # rclpy's own services raise here too (a parameter of an unknown type code).
-                errors += 1
-                logger(node).error(f"a callback raised ({errors} so far), still serving: {format_exception(exc)}")
-                runnable.callback_failed(exc)
+        _serve(executor, node, runnable, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
