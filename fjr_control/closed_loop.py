@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.core.config import ControllerConfig
-from fjr_control.core.controller import FlexibleJointController
+from fjr_control.core.controller import ControlOutput, FlexibleJointController
 from fjr_control.core.errors import DivergenceError
 from fjr_control.core.handler import SaturationWatch
 from fjr_control.core.validation import positive
@@ -44,6 +44,63 @@ class RunResult:
     def rms(self, name: str, t0: float, t1: float) -> float:
         values = self.window(name, t0, t1)
         return float(np.sqrt(np.mean(values**2))) if values.size else math.nan
+
+
+def _command(
+    controller: FlexibleJointController,
+    rig: SimulatedRig,
+    x_meas: NDArray[np.float64],
+    *,
+    first: bool,
+    saturation: SaturationWatch | None,
+) -> ControlOutput:
+    """The controller's answer to the measured state; zero effort once the saturation watchdog trips."""
+    # Stamped with its sampling time, as a rig would: with a delay the
+    # controller's t lags the rig's, and the true error is taken at rig time.
+    out = controller.step(x_meas, rig.measurement_time, u_applied=None if first else rig.applied_effort)
+    tripped = saturation is not None and (saturation.tripped or saturation.stepped(rig.measurement_time, out.saturated))
+    return out._replace(u=0.0) if tripped else out  # disarmed: zero effort from the step that trips on
+
+
+def _row(
+    controller: FlexibleJointController, rig: SimulatedRig, out: ControlOutput, *, fresh: bool
+) -> dict[str, float]:
+    """One sample of the series at rig time; ``fresh``: ``out`` answers this step's state."""
+    f_true, m_true = rig.true_f_m()
+    yd_now = out.yd[0] if fresh and rig.measurement_time == rig.time else controller.reference_at(rig.time)
+    x1, x2, x3, x4 = rig.x
+    return {
+        "t": rig.time,
+        "yd": yd_now,
+        "y": x1,
+        "e": x1 - yd_now,
+        "s": out.s,
+        "f_hat": out.f_hat,
+        "m_hat": out.m_hat,
+        "f": f_true,
+        "m": m_true,
+        "u": out.u,
+        "u_raw": out.u_raw,
+        "x1": x1,
+        "x2": x2,
+        "x3": x3,
+        "x4": x4,
+    }
+
+
+def _advance_diverged(rig: SimulatedRig, u: float, *, raise_on_divergence: bool) -> bool:
+    """Advance the rig one period under ``u``; True (or DivergenceError) once its state leaves the finite numbers."""
+    try:
+        rig.advance(u)
+    except FloatingPointError as exc:
+        if raise_on_divergence:
+            raise DivergenceError(f"diverged at t = {rig.time:.6g} s") from exc
+        return True
+    if np.max(np.abs(rig.x)) > 1.0e6:
+        if raise_on_divergence:
+            raise DivergenceError(f"diverged at t = {rig.time:.6g} s: |x| > 1e6")
+        return True
+    return False
 
 
 def run_closed_loop(
@@ -78,53 +135,15 @@ def run_closed_loop(
     for k in range(steps + 1):
         x_meas = rig.measure()
         lost = k > 0 and lost_state(rig, last_step=last_step)
-        if not lost:
-            # Stamped with its sampling time, as a rig would: with a delay the
-            # controller's t lags the rig's, and the true error is taken at rig time.
-            out = controller.step(x_meas, rig.measurement_time, u_applied=rig.applied_effort if k else None)
-            tripped = saturation is not None and (
-                saturation.tripped or saturation.stepped(rig.measurement_time, out.saturated)
-            )
-            if tripped:
-                out = out._replace(u=0.0)  # disarmed: zero effort from the step that trips on
-        f_true, m_true = rig.true_f_m()
-        if not lost and rig.measurement_time == rig.time:
-            yd_now = out.yd[0]
-        else:
-            yd_now = controller.reference_at(rig.time)
-        row = {
-            "t": rig.time,
-            "yd": yd_now,
-            "y": rig.x[0],
-            "e": rig.x[0] - yd_now,
-            "s": out.s,
-            "f_hat": out.f_hat,
-            "m_hat": out.m_hat,
-            "f": f_true,
-            "m": m_true,
-            "u": out.u,
-            "u_raw": out.u_raw,
-            "x1": rig.x[0],
-            "x2": rig.x[1],
-            "x3": rig.x[2],
-            "x4": rig.x[3],
-        }
-        for name, value in row.items():
+        if not lost:  # a lost state gets no new command: the rig holds the last one
+            out = _command(controller, rig, x_meas, first=k == 0, saturation=saturation)
+        for name, value in _row(controller, rig, out, fresh=not lost).items():
             data[name][k] = value
         if on_step is not None:
             on_step(k, steps)
         if k == steps:
             break
-        try:
-            rig.advance(out.u)
-        except FloatingPointError as exc:
-            if raise_on_divergence:
-                raise DivergenceError(f"diverged at t = {rig.time:.6g} s") from exc
-            diverged = True
-            break
-        if np.max(np.abs(rig.x)) > 1.0e6:
-            if raise_on_divergence:
-                raise DivergenceError(f"diverged at t = {rig.time:.6g} s: |x| > 1e6")
-            diverged = True
+        diverged = _advance_diverged(rig, out.u, raise_on_divergence=raise_on_divergence)
+        if diverged:
             break
     return RunResult(series=data, diverged=diverged)

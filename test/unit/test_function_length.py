@@ -7,11 +7,10 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("fjr_control", "fjr_plant_sim")
 MAX_LINES = 80
 
-# Being split on other branches right now (step, output_error_stage), or in files edited there now
+# Being split on another branch right now (output_error_stage), or in files edited on other branches
 # (run_batch, lawson_substeps): remove each entry once its function is split; the test below fails until then.
 KNOWN_LONG = frozenset(
     {
-        "fjr_control/core/controller.py:FlexibleJointController.step",
         "fjr_control/analysis/identify.py:output_error_stage",
         "fjr_control/batch/loop.py:run_batch",
         "fjr_control/core/plant.py:lawson_substeps",
