@@ -387,8 +387,21 @@ def run_batch(
             live &= ~gone
             if not live.any():
                 break
+    return _results(stats, live, diverged, failure, series, diverge_error=diverge_error)
+
+
+def _results(
+    stats: _Window,
+    live: NDArray[np.bool_],
+    diverged: NDArray[np.bool_],
+    failure: list[str],
+    series: dict[str, Array],
+    *,
+    diverge_error: float,
+) -> list[MemberResult]:
+    """Each member's figures over the window: infinite for a member stopped before the end."""
     results = []
-    for i in range(n):
+    for i in range(len(live)):
         stopped = not live[i]
         rms = math.sqrt(stats.sum_e2[i] / stats.count) if stats.count and not stopped else math.inf
         worst = float(stats.max_e[i]) if stats.count and not stopped else math.inf
@@ -403,7 +416,7 @@ def run_batch(
                 clipped_share=float(stats.clipped[i]) / stats.count if stats.count else math.nan,
                 diverged=bool(diverged[i] or stopped or not math.isfinite(worst) or worst > diverge_error),
                 failure=failure[i],
-                series={name: values[:, i] for name, values in series.items()} if record else None,
+                series={name: values[:, i] for name, values in series.items()} if series else None,
             )
         )
     return results

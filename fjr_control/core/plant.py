@@ -323,31 +323,69 @@ def lawson_substeps(
     ``math.sin``, ``batch.rig.BatchRig`` on (N,) arrays with ``np.sin``;
     a batch member is its own rig to round-off.
     """
+    if link_coulomb is None and motor_coulomb is None:
+        return _gravity_substeps(x1, x2, x3, x4, torque, minus_a, coefficients, substeps, sin)
+    c1 = 0.0 * torque if link_coulomb is None else link_coulomb
+    c3 = 0.0 * torque if motor_coulomb is None else motor_coulomb
+    return _coulomb_substeps(x1, x2, x3, x4, torque, minus_a, coefficients, substeps, sin, c1, c3)
+
+
+def _gravity_substeps(  # noqa: PLR0917  the unrolled loop's inputs, as lawson_substeps takes them
+    x1: Num,
+    x2: Num,
+    x3: Num,
+    x4: Num,
+    torque: Num,
+    minus_a: Num,
+    coefficients: Sequence[Num],
+    substeps: int,
+    sin: Callable[[Num], Num],
+) -> tuple[Num, Num, Num, Num]:
+    """lawson_substeps with gravity the only sampled term: g = e_2 s."""
     (e00, e01, e02, e03, e04) = coefficients[0:5]
     (f00, f01, f02, f03, f04, f10, f11, f12, f13, f14) = coefficients[5:15]
     (f20, f21, f22, f23, f24, f30, f31, f32, f33, f34) = coefficients[15:25]
     (p0, p1, p2, p3, q0, q1, q2, q3, half_h_e01, h_e01, sixth_h) = coefficients[25:36]
     eu = e04 * torque
     fu0, fu1, fu2, fu3 = f04 * torque, f14 * torque, f24 * torque, f34 * torque
-    if link_coulomb is None and motor_coulomb is None:
-        for _ in range(substeps):
-            ez = e00 * x1 + e01 * x2 + e02 * x3 + e03 * x4 + eu
-            s1 = minus_a * sin(x1)
-            s2 = minus_a * sin(ez + half_h_e01 * s1)
-            s3 = minus_a * sin(ez)
-            y1 = f00 * x1 + f01 * x2 + f02 * x3 + f03 * x4 + fu0
-            s4 = minus_a * sin(y1 + h_e01 * s3)
-            m = s2 + s3
-            y2 = f10 * x1 + f11 * x2 + f12 * x3 + f13 * x4 + fu1
-            y3 = f20 * x1 + f21 * x2 + f22 * x3 + f23 * x4 + fu2
-            y4 = f30 * x1 + f31 * x2 + f32 * x3 + f33 * x4 + fu3
-            x1 = y1 + p0 * s1 + q0 * m
-            x2 = y2 + p1 * s1 + q1 * m + sixth_h * s4
-            x3 = y3 + p2 * s1 + q2 * m
-            x4 = y4 + p3 * s1 + q3 * m
-        return x1, x2, x3, x4
-    c1 = 0.0 * torque if link_coulomb is None else link_coulomb
-    c3 = 0.0 * torque if motor_coulomb is None else motor_coulomb
+    for _ in range(substeps):
+        ez = e00 * x1 + e01 * x2 + e02 * x3 + e03 * x4 + eu
+        s1 = minus_a * sin(x1)
+        s2 = minus_a * sin(ez + half_h_e01 * s1)
+        s3 = minus_a * sin(ez)
+        y1 = f00 * x1 + f01 * x2 + f02 * x3 + f03 * x4 + fu0
+        s4 = minus_a * sin(y1 + h_e01 * s3)
+        m = s2 + s3
+        y2 = f10 * x1 + f11 * x2 + f12 * x3 + f13 * x4 + fu1
+        y3 = f20 * x1 + f21 * x2 + f22 * x3 + f23 * x4 + fu2
+        y4 = f30 * x1 + f31 * x2 + f32 * x3 + f33 * x4 + fu3
+        x1 = y1 + p0 * s1 + q0 * m
+        x2 = y2 + p1 * s1 + q1 * m + sixth_h * s4
+        x3 = y3 + p2 * s1 + q2 * m
+        x4 = y4 + p3 * s1 + q3 * m
+    return x1, x2, x3, x4
+
+
+def _coulomb_substeps(  # noqa: PLR0917  the unrolled loop's inputs, as lawson_substeps takes them
+    x1: Num,
+    x2: Num,
+    x3: Num,
+    x4: Num,
+    torque: Num,
+    minus_a: Num,
+    coefficients: Sequence[Num],
+    substeps: int,
+    sin: Callable[[Num], Num],
+    c1: Num,
+    c3: Num,
+) -> tuple[Num, Num, Num, Num]:
+    """lawson_substeps with gravity and Coulomb friction sampled: g = e_2 s + e_4 r."""
+    (e00, e01, e02, e03, e04) = coefficients[0:5]
+    (f00, f01, f02, f03, f04, f10, f11, f12, f13, f14) = coefficients[5:15]
+    (f20, f21, f22, f23, f24, f30, f31, f32, f33, f34) = coefficients[15:25]
+    (p0, p1, p2, p3, q0, q1, q2, q3, half_h_e01, h_e01, sixth_h) = coefficients[25:36]
+    eu = e04 * torque
+    fu0, fu1, fu2, fu3 = f04 * torque, f14 * torque, f24 * torque, f34 * torque
     (e10, e11, e12, e13, e14, e30, e31, e32, e33, e34) = coefficients[36:46]
     (half_h_e03, half_h_e11, half_h_e13, half_h_e31, half_h_e33, half_h) = coefficients[46:52]
     (h_e03, h_e11, h_e13, h_e31, h_e33) = coefficients[52:57]

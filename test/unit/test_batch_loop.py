@@ -154,6 +154,7 @@ def faulty(members, *, seed=9):
     ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("members", [rig_members, kalman_members], ids=["law", "kalman"])
 def test_each_member_of_a_jittered_lossy_batch_with_coulomb_friction_is_its_own_offline_run(members):
     batch_members = faulty(members())

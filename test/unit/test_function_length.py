@@ -7,16 +7,6 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("fjr_control", "fjr_plant_sim")
 MAX_LINES = 80
 
-# Being split on another branch right now (output_error_stage), or in files edited on other branches
-# (run_batch, lawson_substeps): remove each entry once its function is split; the test below fails until then.
-KNOWN_LONG = frozenset(
-    {
-        "fjr_control/analysis/identify.py:output_error_stage",
-        "fjr_control/batch/loop.py:run_batch",
-        "fjr_control/core/plant.py:lawson_substeps",
-    }
-)
-
 
 def function_lengths(path: Path) -> dict[str, int]:
     """Qualified name -> lines from the ``def`` (or its first decorator) to the last line of its body."""
@@ -49,13 +39,8 @@ def long_functions() -> dict[str, int]:
 
 
 def test_no_product_function_is_over_80_lines():
-    new = {name: length for name, length in long_functions().items() if name not in KNOWN_LONG}
+    new = long_functions()
     assert not new, f"functions over {MAX_LINES} lines (split them into named steps): {new}"
-
-
-def test_every_known_long_function_is_still_long():
-    # The list stays exact: once a function is split (or renamed), its entry must go, so it hides nothing new.
-    assert {name for name in long_functions() if name in KNOWN_LONG} == KNOWN_LONG
 
 
 def test_the_length_counts_a_function_s_decorators_and_body(tmp_path):
