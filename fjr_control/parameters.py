@@ -23,6 +23,7 @@ from fjr_control.core.estimator import EstimatorSettings
 from fjr_control.core.excitation import ExcitationSettings
 from fjr_control.core.plant import PlantParameters
 from fjr_control.core.spec import ParamSpec, check_fields, from_values, param, specs
+from fjr_control.wire import LINK_JOINT, MOTOR_JOINT, JointMap
 from fjr_plant_sim.rig import RigConfig
 
 __all__ = [
@@ -31,11 +32,13 @@ __all__ = [
     "RECORDER_SPECS",
     "SIM_SPECS",
     "ControllerNodeSettings",
+    "JointNames",
     "ParamSpec",
     "ProcessSettings",
     "SimNodeSettings",
     "controller_config",
     "controller_settings",
+    "joint_map",
     "process_settings",
     "rig_config",
     "sim_settings",
@@ -128,6 +131,38 @@ class SimNodeSettings:
         check_fields(self)
 
 
+@dataclass(frozen=True, kw_only=True)
+class JointNames:
+    """The names of the link and motor joints on joint_states and joint_commands (a URDF's, as published)."""
+
+    link_joint_name: str = param(
+        LINK_JOINT,
+        "the joint whose position and velocity on joint_states are the link's angle x1 and velocity x2; "
+        "other joints in the message are ignored",
+        read_only=True,
+    )
+    motor_joint_name: str = param(
+        MOTOR_JOINT,
+        "the joint whose position and velocity on joint_states are the motor's x3 and x4, and the one "
+        "joint_commands names",
+        read_only=True,
+    )
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+    @property
+    def joint_map(self) -> JointMap:
+        """The mapping of the plant state and the torque on JointState for these names."""
+        return JointMap(link_joint=self.link_joint_name, motor_joint=self.motor_joint_name)
+
+
+def joint_map(values: Mapping[str, Any]) -> JointMap:
+    """The JointMap of a node's ROS-named values (link_joint_name, motor_joint_name; others ignored)."""
+    names: JointNames = _built(from_values, JointNames, values)
+    return names.joint_map
+
+
 EXECUTORS = ("events", "single")
 
 
@@ -190,10 +225,16 @@ CONTROLLER_SPECS: tuple[ParamSpec, ...] = (
     + specs(ExcitationSettings)
     + PLANT_SPECS
     + specs(ControllerNodeSettings)
+    + specs(JointNames)
     + specs(ProcessSettings)
 )
 _SIM_ALL = (
-    specs(SimNodeSettings)[:1] + specs(RigConfig) + PLANT_SPECS + specs(SimNodeSettings)[1:] + specs(ProcessSettings)
+    specs(SimNodeSettings)[:1]
+    + specs(RigConfig)
+    + PLANT_SPECS
+    + specs(SimNodeSettings)[1:]
+    + specs(JointNames)
+    + specs(ProcessSettings)
 )
 SIM_SPECS: tuple[ParamSpec, ...] = tuple(
     ParamSpec(**{**vars(spec), "read_only": spec.name not in SIM_RECONFIGURABLE}) for spec in _SIM_ALL
@@ -278,6 +319,17 @@ RECORDER_SPECS: tuple[ParamSpec, ...] = (
         "s",
         low=0.0,
         read_only=True,
+    ),
+    # The recorder cannot know the controller's names: '' (the default) stores none and the readers infer them.
+    *(
+        ParamSpec(
+            f"{joint}_joint_name",
+            "",
+            f"the {joint} joint's name, stored in the bag's metadata (custom_data) where fjr analyze and fjr "
+            "identify look first; '' = not stored (they infer it from joint_states)",
+            read_only=True,
+        )
+        for joint in ("link", "motor")
     ),
     # Its process as the other nodes': with the SingleThreadedExecutor, taking a message cost the recorder
     # ~145 us, most of a core at 1 kHz with four topics (doc/benchmarks.md, "The recorder's executor").

@@ -17,7 +17,7 @@ realtime the timer's period follows the drawn intervals), and a lost state is
 not published (clock and ground truth are): the rig holds the last command,
 and in lockstep goes on without waiting for an answer. ``lost`` counts them.
 
-In both modes ``joint_states`` carries [link_joint, motor_joint] positions
+In both modes ``joint_states`` carries [link_joint_name, motor_joint_name] positions
 [x1, x3], velocities [x2, x4] and effort [0, applied torque over the step that
 ended at the stamp]; ``fjr_plant_sim/ground_truth`` the true f, m and x.
 The hot topics go as raw CDR (wire.py's codec): commands are taken as bytes
@@ -45,7 +45,7 @@ from std_msgs.msg import Float64MultiArray
 
 from fjr_control import wire
 from fjr_control.core.errors import FjrError, InvalidArgumentError
-from fjr_control.parameters import SIM_SPECS, SimNodeSettings, process_settings, sim_settings
+from fjr_control.parameters import SIM_SPECS, SimNodeSettings, joint_map, process_settings, sim_settings
 from fjr_control.ros.params import accepted, declare_specs, foreign_parameter_error, merged, refused
 from fjr_control.ros.runtime import logger, run
 from fjr_control.ros.wire import RecordGate, qos_profile
@@ -106,7 +106,7 @@ class PlantSimNode(Node):
             ("states", "lost", "commands", "stale", "ignored", "resends", "timed_out", "callback_errors"), 0
         )
 
-        self._joints = wire.JointMap()
+        self._joints = joint_map(self._values)  # link_joint_name, motor_joint_name
         self._state_writer = self._joints.state_writer()
         self._state = self._state_writer.pack(0, 0, (0.0,) * 6)  # the last state published, for a resend
         self._commands_read = wire.JointStateReader()

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
 
@@ -194,17 +195,82 @@ def open_bag(path: Path) -> Iterator[Any]:
         reader.close()
 
 
+def _custom_data(path: Path) -> dict[str, str]:
+    """The ``custom_data`` map of the bag's metadata.yaml ({} where there is none)."""
+    try:
+        info = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf8"))["rosbag2_bagfile_information"]
+        custom = info.get("custom_data") or {}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        return {}
+    return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}
+
+
+def _first_names(reader: Any, topic: str) -> list[str]:
+    """The joint names of the first message of each connection of ``topic``, in order of first sight."""
+    names: list[str] = []
+    for connection in reader.connections:
+        if _match(connection.topic) != topic or connection.msgtype != TYPES[topic]:
+            continue
+        for _, _, raw in reader.messages(connections=[connection]):
+            names += [n for n in _decoded(JointStateReader(), raw, connection.topic).name if n not in names]
+            break
+    return names
+
+
+def bag_joints(reader: Any, path: Path, *, link_joint: str | None = None, motor_joint: str | None = None) -> JointMap:
+    """The link and motor joints of a bag: as given, else its metadata's, else inferred from joint_states.
+
+    The metadata's are the ``link_joint_name`` and ``motor_joint_name`` of ``custom_data`` (fjr_recorder
+    writes them where it was given them). Inferred: the default names where joint_states has both;
+    else, with exactly two joints on joint_states, the one joint_commands names is the motor's. A name
+    joint_states lacks, or names that cannot be inferred, are a BagReadError naming the joints there.
+    """
+    custom = _custom_data(path) if path.is_dir() else {}
+    link = link_joint or custom.get("link_joint_name")
+    motor = motor_joint or custom.get("motor_joint_name")
+    seen = _first_names(reader, JOINT_STATES)
+    if not seen:  # nothing to check the names against, nor to infer them from
+        return JointMap(link_joint=link or LINK_JOINT, motor_joint=motor or MOTOR_JOINT)
+    if link is None and motor is None and LINK_JOINT in seen and MOTOR_JOINT in seen:
+        link, motor = LINK_JOINT, MOTOR_JOINT
+    if len(seen) == 2 and (link is None or motor is None):
+        commanded = [n for n in _first_names(reader, JOINT_COMMANDS) if n in seen]
+        if motor is None and link in (None, *seen) and len(commanded) == 1 and commanded[0] != link:
+            motor = commanded[0]
+        if motor in seen and link is None:
+            link = next(n for n in seen if n != motor)
+        elif link in seen and motor is None:
+            motor = next(n for n in seen if n != link)
+    there = ", ".join(seen)
+    if link is None or motor is None:
+        raise BagReadError(
+            f"bag {path}: cannot tell the link and motor joints among joint_states' {there}; "
+            "give --link-joint and --motor-joint"
+        )
+    for what, name in (("link", link), ("motor", motor)):
+        if name not in seen:
+            raise BagReadError(f"bag {path}: no {what} joint {name!r} on joint_states, which has {there}")
+    try:
+        return JointMap(link_joint=link, motor_joint=motor)
+    except FjrError as exc:
+        raise BagReadError(f"bag {path}: {exc}") from exc
+
+
 def read_run(
     path: Path | str,
     *,
     topics: Iterable[str] = RUN_TOPICS,
-    link_joint: str = LINK_JOINT,
-    motor_joint: str = MOTOR_JOINT,
+    link_joint: str | None = None,
+    motor_joint: str | None = None,
 ) -> RunData:
-    """Load the run's topics from the bag at ``path``; raise BagReadError for a bad bag."""
+    """Load the run's topics from the bag at ``path``; raise BagReadError for a bad bag.
+
+    The joints are :func:`bag_joints`'s: ``link_joint`` and ``motor_joint`` where given, else the bag's.
+    """
     path = Path(path)
     with open_bag(path) as reader:
-        return _read(reader, path, set(topics), link_joint, motor_joint)
+        joints = bag_joints(reader, path, link_joint=link_joint, motor_joint=motor_joint)
+        return _read(reader, path, set(topics), joints)
 
 
 def _decoded(decoder: Any, raw: bytes, topic: str) -> Any:
@@ -215,7 +281,7 @@ def _decoded(decoder: Any, raw: bytes, topic: str) -> Any:
         raise BagReadError(f"a message on {topic} is not the CDR of its type: {exc}") from exc
 
 
-def _read(reader: Any, path: Path, wanted: set[str], link_joint: str, motor_joint: str) -> RunData:
+def _read(reader: Any, path: Path, wanted: set[str], joints: JointMap) -> RunData:
     run = RunData(path=path, total_messages=int(reader.message_count))
     by_topic: dict[str, list[Any]] = defaultdict(list)
     for connection in reader.connections:
@@ -238,7 +304,6 @@ def _read(reader: Any, path: Path, wanted: set[str], link_joint: str, motor_join
     # Growing buffers, not arrays sized from the metadata counts: a bag's counts may be wrong.
     cmd_stamp, cmd_u = array("q"), array("d")
     js_stamp, js_y = array("q"), array("d")
-    joints = JointMap(link_joint=link_joint, motor_joint=motor_joint)
     readers: dict[int, Any] = {}  # one per connection: a topic's messages share their shape
     for connection, _, raw in reader.messages(connections=connections):
         topic = topic_of[connection.id]
@@ -286,15 +351,16 @@ class JointStates:
 
 
 def read_joint_states(
-    path: Path | str, *, link_joint: str = LINK_JOINT, motor_joint: str = MOTOR_JOINT
+    path: Path | str, *, link_joint: str | None = None, motor_joint: str | None = None
 ) -> JointStates | None:
     """The link and motor angles of every ``joint_states`` message, in stamp order; None without the topic.
 
     For the identification (analysis/identify.py), which needs the motor angle that ``read_run`` skips.
+    The joints are :func:`bag_joints`'s, as in :func:`read_run`.
     """
     path = Path(path)
-    joints = JointMap(link_joint=link_joint, motor_joint=motor_joint)
     with open_bag(path) as reader:
+        joints = bag_joints(reader, path, link_joint=link_joint, motor_joint=motor_joint)
         connections = [c for c in reader.connections if _match(c.topic) == JOINT_STATES]
         for connection in connections:
             if connection.msgtype != TYPES[JOINT_STATES]:

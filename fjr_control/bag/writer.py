@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import os
 import sqlite3
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -206,8 +206,17 @@ class BagWriter:
     lost, the synced part and its metadata.yaml stay a valid bag, and the writer is closed.
     """
 
-    def __init__(self, path: Path | str, *, storage: str = "sqlite3", typestore: Typestore | None = None) -> None:
+    def __init__(
+        self,
+        path: Path | str,
+        *,
+        storage: str = "sqlite3",
+        typestore: Typestore | None = None,
+        custom_data: Mapping[str, str] | None = None,
+    ) -> None:
         """A writer of the bag folder ``path`` (not created before :meth:`open`).
+
+        ``custom_data``: rosbag2's string map of metadata.yaml (the recorder's joint names).
 
         Raises:
             BagWriteError: ``storage`` is neither ``sqlite3`` nor ``mcap``.
@@ -217,6 +226,7 @@ class BagWriter:
             raise BagWriteError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
         self.path = Path(path)
         self.storage_id = storage
+        self.custom_data = dict(custom_data) if custom_data else None
         self.typestore = typestore or jazzy_typestore()
         self.connections: list[Connection] = []
         self._qos_text: dict[int, str] = {}
@@ -516,7 +526,7 @@ class BagWriter:
                 }
                 for f in files
             ],
-            "custom_data": None,
+            "custom_data": self.custom_data,
             "ros_distro": "jazzy",
         }
 

@@ -18,6 +18,7 @@ from typing import Any
 
 from fjr_control.analysis.bagdata import read_run
 from fjr_control.analysis.metrics import DEFAULT_BAND, compute_metrics, format_table, series
+from fjr_control.commands.joints import add_joint_options, joint_options
 from fjr_control.core.errors import InvalidArgumentError
 
 
@@ -42,7 +43,7 @@ def _analyze(args: argparse.Namespace) -> int:
     labels = args.labels or [p.name for p in paths]
     if len(labels) != len(paths):
         raise InvalidArgumentError(f"--labels needs {len(paths)} names, one per bag")
-    runs = [read_run(path) for path in paths]
+    runs = [read_run(path, **joint_options(args)) for path in paths]
     results = [compute_metrics(run, window=window, band=args.band) for run in runs]
     plots: list[str] = []
     notes: list[str] = []
@@ -87,6 +88,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--band", type=float, default=DEFAULT_BAND, help=f"settling band of the error, rad (default {DEFAULT_BAND:g})"
     )
     cmd.add_argument("--json", action="store_true", help="print one JSON object")
+    add_joint_options(cmd)
     cmd.add_argument("--plots", type=Path, metavar="DIR", help="write the report's figures (PNG) into DIR")
     cmd.add_argument("--labels", nargs="+", metavar="NAME", help="legend names of BAG (and BAG2); default folder names")
     cmd.set_defaults(handler=_analyze)

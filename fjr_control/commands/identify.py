@@ -24,6 +24,7 @@ import numpy as np
 from fjr_control.analysis.bagdata import read_joint_states, read_run
 from fjr_control.analysis.identify import PARAMETERS, UNITS, Identification, identify, samples_from_bag
 from fjr_control.commands.analyze import json_safe
+from fjr_control.commands.joints import add_joint_options, joint_options
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.plant import PlantParameters
 from fjr_control.wire import CONTROLLER_STATE, JOINT_COMMANDS, JOINT_STATES
@@ -120,8 +121,10 @@ def _identify(args: argparse.Namespace) -> int:
     window = tuple(args.window) if args.window else None
     if window is not None and not (math.isfinite(window[0]) and math.isfinite(window[1]) and window[0] < window[1]):
         raise InvalidArgumentError(f"--window needs finite T0 < T1, got {window[0]:g} {window[1]:g}")
-    states = read_joint_states(args.bag)
-    run = read_run(args.bag, topics=(JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE)) if states is not None else None
+    joints = joint_options(args)
+    states = read_joint_states(args.bag, **joints)
+    topics = (JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE)
+    run = read_run(args.bag, topics=topics, **joints) if states is not None else None
     result = identify(samples_from_bag(states, run, window=window))
     if args.output:
         try:
@@ -157,4 +160,5 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--window", type=float, nargs=2, metavar=("T0", "T1"), help="use [T0, T1], s since the first state"
     )
     cmd.add_argument("--plot", type=Path, metavar="FILE.png", help="figure of measured against simulated angles")
+    add_joint_options(cmd)
     cmd.set_defaults(handler=_identify)

@@ -110,7 +110,9 @@ class ControllerNode(LifecycleNode):
         self._reported = dict(self.faults)  # as of the last diagnostics message
         self.stamps = StampPolicy()
         self.steps = 0
-        self._joints = wire.JointMap()
+        self._joints = wire.JointMap(
+            link_joint=self._values["link_joint_name"], motor_joint=self._values["motor_joint_name"]
+        )
         self._last_stamp: wire.Stamp | None = None  # of the last state stepped on
         # What the last accepted parameter change built, for the post-set callback to apply.
         self._pending: tuple[dict[str, Any], ControllerNodeSettings, Reconfiguration | None] | None = None

@@ -104,7 +104,8 @@ class RecorderNode(Node):
             except Exception as exc:  # rclpy raises RCLError as well as InvalidTopicNameException
                 raise RecorderError(f"topics: {topic!r} is not a valid topic name ({type(exc).__name__})") from exc
         output = values["output"] or time.strftime("fjr_run_%Y%m%d-%H%M%S")
-        self.writer = BagWriter(Path(output), storage=values["storage"])
+        joints = {name: values[name] for name in ("link_joint_name", "motor_joint_name") if values[name]}
+        self.writer = BagWriter(Path(output), storage=values["storage"], custom_data=joints)
         self.writer.open()
         self._pending = pending
         names = ", ".join(sorted(self._pending))

@@ -22,10 +22,11 @@ STEPS = 1500  # 1.5 s at 1 ms
 OLD_STATE_LAYOUT = Layout("fjr_controller_state", tuple(f for f in CONTROLLER_STATE_LAYOUT.fields if f != "u_raw"))
 
 
-def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False):
+def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False, joints=None):
     """A bag like ``ros2 bag record`` makes of a run: one connection per topic, receive-time stamps.
 
     ``mixed``: every third state record in an older layout (without u_raw), steps in reverse order.
+    ``joints``: (link, motor) names, published after a third joint ``elbow`` in reverse order (a URDF's).
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
@@ -59,10 +60,18 @@ def write_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False):
                     position=np.array([v["y"], v["x3"]]),
                     velocity=np.array([v["x2"], v["x4"]]),
                     effort=np.array([0.0, v["u"]]),
+                )
+                if joints is None
+                else JS(
+                    header=header,
+                    name=["elbow", joints[1], joints[0]],
+                    position=np.array([9.0, v["x3"], v["y"]]),
+                    velocity=np.array([9.0, v["x4"], v["x2"]]),
+                    effort=np.array([9.0, v["u"], 0.0]),
                 ),
                 "/joint_commands": JS(
                     header=header,
-                    name=["motor_joint"],
+                    name=[joints[1] if joints else "motor_joint"],
                     position=np.array([]),
                     velocity=np.array([]),
                     effort=np.array([v["u"]]),

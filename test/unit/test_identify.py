@@ -52,8 +52,17 @@ def identified(excitation_run):
     return identify(excitation_run)
 
 
-def write_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joint_commands")):
-    """joint_states (both angles) and joint_commands as a recorded run, plus fjr_controller/state if asked."""
+def write_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joint_commands"), joints=None):
+    """joint_states (both angles) and joint_commands as a recorded run, plus fjr_controller/state if asked.
+
+    ``joints``: (link, motor) names, after a third joint ``elbow`` in reverse order (a URDF's).
+    """
+    link, motor = joints or ("link_joint", "motor_joint")
+    names = ["link_joint", "motor_joint"] if joints is None else ["elbow", motor, link]
+
+    def positions(k):
+        return [samples.y1[k], samples.y3[k]] if joints is None else [9.0, samples.y3[k], samples.y1[k]]
+
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -79,14 +88,14 @@ def write_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joint
             msgs = {
                 "/joint_states": JS(
                     header=header,
-                    name=["link_joint", "motor_joint"],
-                    position=np.array([samples.y1[k], samples.y3[k]]),
-                    velocity=np.zeros(2),
-                    effort=np.zeros(2),
+                    name=names,
+                    position=np.array(positions(k)),
+                    velocity=np.zeros(len(names)),
+                    effort=np.zeros(len(names)),
                 ),
                 "/joint_commands": JS(
                     header=header,
-                    name=["motor_joint"],
+                    name=[motor],
                     position=np.array([]),
                     velocity=np.array([]),
                     effort=np.array([samples.u[k]]),
@@ -164,6 +173,16 @@ def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, excitat
     assert matplotlib.image.imread(tmp_path / "fit.png").shape[0] > 100
     text = fjr("identify", bag).stdout
     assert "stiffness" in text and "delay 1 periods" in text
+
+
+def test_a_bag_with_a_urdfs_joint_names_is_identified_with_the_options(tmp_path, excitation_run, identified):
+    bag = write_bag(tmp_path / "run", excitation_run, joints=("arm_joint", "motor1"))
+    out = fjr("identify", bag, check=False)
+    assert out.returncode != 0 and "elbow, motor1, arm_joint" in out.stderr and "--link-joint" in out.stderr
+    out = fjr("identify", bag, "--json", "--link-joint", "arm_joint", "--motor-joint", "motor1")
+    result = json.loads(out.stdout)
+    for name in PARAMETERS:  # the same samples under other names: the same numbers
+        assert result[name]["value"] == pytest.approx(identified.estimates[name].value, rel=1e-9, abs=1e-15)
 
 
 def refusal(tmp_path, samples, **kwargs):
