@@ -92,3 +92,23 @@ def test_the_controller_tracks_a_rig_with_a_urdfs_names_and_a_third_joint_as_wit
     print(
         f"joint names over DDS: RMS error {rms(urdf):.6g} rad (URDF names, third joint), {rms(default):.6g} (defaults)"
     )
+
+
+def test_the_recorder_stores_the_names_it_is_given_in_the_bags_metadata(launcher, tmp_path):
+    import yaml
+    from harness.bags import fjr
+    from harness.launch import wait_for
+    from harness.recording import start_publisher, start_recorder
+
+    count = 50
+    bag = tmp_path / "run"
+    recorder = start_recorder(launcher, bag, *URDF)
+    publisher = start_publisher(launcher, count)  # publishes the default names
+    wait_for(lambda: f"published {count}" in publisher.output, timeout=60.0, what="all messages acknowledged")
+    assert recorder.stop() == 0, recorder.log_path.read_text()
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["custom_data"] == {"link_joint_name": "arm_joint", "motor_joint_name": "motor1"}
+    # The readers look there first: these names are not on this bag's joint_states, and the error says so.
+    out = fjr("analyze", bag, "--json", check=False)
+    assert out.returncode == 2 and "no link joint 'arm_joint' on joint_states, which has link_joint" in out.stderr
+    assert fjr("analyze", bag, "--link-joint", "link_joint", "--motor-joint", "motor_joint").returncode == 0
