@@ -112,3 +112,15 @@ def test_the_recorder_stores_the_names_it_is_given_in_the_bags_metadata(launcher
     out = fjr("analyze", bag, "--json", check=False)
     assert out.returncode == 2 and "no link joint 'arm_joint' on joint_states, which has link_joint" in out.stderr
     assert fjr("analyze", bag, "--link-joint", "link_joint", "--motor-joint", "motor_joint").returncode == 0
+
+
+def test_one_name_for_both_joints_exits_with_one_line(launcher):
+    same = ("-p", "link_joint_name:=motor1", "-p", "motor_joint_name:=motor1")
+    for process in (
+        launcher.start("fjr_controller", "--ros-args", *same),
+        launcher.start("fjr_plant_sim", "--ros-args", *same),
+    ):
+        assert process.wait(60.0) == 2, process.output
+        errors = [line for line in process.output.splitlines() if "error" in line]
+        assert len(errors) == 1 and "two distinct names" in errors[0], process.output
+        assert "Traceback" not in process.output
