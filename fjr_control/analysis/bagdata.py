@@ -222,15 +222,22 @@ def bag_joints(reader: Any, path: Path, *, link_joint: str | None = None, motor_
 
     The metadata's are the ``link_joint_name`` and ``motor_joint_name`` of ``custom_data`` (fjr_recorder
     writes them where it was given them). Inferred: the default names where joint_states has both;
-    else, with exactly two joints on joint_states, the one joint_commands names is the motor's. A name
-    joint_states lacks, or names that cannot be inferred, are a BagReadError naming the joints there.
+    else, with exactly two joints on joint_states, the one joint_commands names is the motor's (without
+    joint_states, the one it names). A name joint_states lacks, or names that cannot be inferred, are a
+    BagReadError naming the joints there.
     """
     custom = _custom_data(path) if path.is_dir() else {}
     link = link_joint or custom.get("link_joint_name")
     motor = motor_joint or custom.get("motor_joint_name")
     seen = _first_names(reader, JOINT_STATES)
-    if not seen:  # nothing to check the names against, nor to infer them from
-        return JointMap(link_joint=link or LINK_JOINT, motor_joint=motor or MOTOR_JOINT)
+    if not seen:  # nothing to check the names against: the one joint the commands name is the motor's
+        commanded = _first_names(reader, JOINT_COMMANDS)
+        if motor is None and len(commanded) == 1 and commanded[0] != (link or LINK_JOINT):
+            motor = commanded[0]
+        try:
+            return JointMap(link_joint=link or LINK_JOINT, motor_joint=motor or MOTOR_JOINT)
+        except FjrError as exc:
+            raise BagReadError(f"bag {path}: {exc}") from exc
     if link is None and motor is None and LINK_JOINT in seen and MOTOR_JOINT in seen:
         link, motor = LINK_JOINT, MOTOR_JOINT
     if len(seen) == 2 and (link is None or motor is None):

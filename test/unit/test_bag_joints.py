@@ -20,18 +20,19 @@ URDF = {"link_joint_name": "arm_joint", "motor_joint_name": "motor1"}
 STEPS = 20
 
 
-def small_bag(path, names, *, command="motor1", custom_data=None):
+def small_bag(path, names, *, command="motor1", custom_data=None, topics=(JOINT_STATES, JOINT_COMMANDS)):
     """joint_states with ``names`` (x1 = 0.01 k at "arm_joint", x3 = -0.01 k at "motor1", 5 elsewhere),
     joint_commands naming ``command`` with effort 0.1 k, written by the package's BagWriter."""
     states = JointStateWriter(names, position=len(names), velocity=len(names), effort=len(names))
     commands = JointStateWriter([command], position=0, velocity=0, effort=1)
     value = {"arm_joint": 0.01, "motor1": -0.01}
     with BagWriter(path, custom_data=custom_data) as writer:
-        js = writer.add_topic("/" + JOINT_STATES, JOINT_STATE_TYPE)
+        js = writer.add_topic("/" + JOINT_STATES, JOINT_STATE_TYPE) if JOINT_STATES in topics else None
         jc = writer.add_topic("/" + JOINT_COMMANDS, JOINT_STATE_TYPE)
         for k in range(STEPS):
-            position = [value.get(n, 0.0) * k if n in value else 5.0 for n in names]
-            writer.write(js, k * 10**6, states.pack(0, k * 10**6, [*position, *position, *([0.0] * len(names))]))
+            position = [value[n] * k if n in value else 5.0 for n in names]
+            if js is not None:
+                writer.write(js, k * 10**6, states.pack(0, k * 10**6, [*position, *position, *([0.0] * len(names))]))
             writer.write(jc, k * 10**6 + 1, commands.pack(0, k * 10**6, [0.1 * k]))
     return path
 
@@ -83,6 +84,13 @@ def test_two_joints_are_told_apart_by_the_one_the_commands_name(tmp_path):
     given = read_joint_states(bag, link_joint="arm_joint")  # one name given: the other is the other joint
     assert given is not None
     np.testing.assert_allclose(given.motor_position, -0.01 * np.arange(STEPS), rtol=1e-12, atol=1e-15)
+
+
+def test_without_joint_states_the_one_commanded_joint_is_the_motors(tmp_path):
+    bag = small_bag(tmp_path / "run", [], topics=(JOINT_COMMANDS,))
+    run = read_run(bag)
+    np.testing.assert_allclose(run.command_effort, 0.1 * np.arange(STEPS), rtol=1e-12, atol=1e-15)
+    assert np.isnan(read_run(bag, motor_joint="motor_joint").command_effort).all()  # the option comes first
 
 
 @pytest.mark.parametrize(

@@ -143,6 +143,22 @@ def test_the_joint_map_finds_the_state_by_name_in_any_order_among_other_joints()
         JointMap(link_joint="j", motor_joint="j")
 
 
+def test_a_urdfs_names_among_other_joints_in_any_order_give_the_state_effort_and_command():
+    from fjr_control.wire import JointMap, JointStateData
+
+    joints = JointMap(link_joint="arm_joint", motor_joint="motor1")
+    for names, order in ((["elbow", "motor1", "arm_joint"], (2, 1)), (["arm_joint", "wrist", "motor1"], (0, 2))):
+        link, motor = order
+        position, velocity, effort = [9.0] * 3, [8.0] * 3, [7.0] * 3
+        position[link], velocity[link], position[motor], velocity[motor], effort[motor] = 1.0, 2.0, 3.0, 4.0, 0.5
+        msg = JointStateData(0, 0, "", tuple(names), tuple(position), tuple(velocity), tuple(effort))
+        assert joints.state(msg) == (1.0, 2.0, 3.0, 4.0), names
+        assert joints.reported_effort(msg) == 0.5, names
+    assert joints.command_effort(["elbow", "motor1"], [9.0, -1.25]) == -1.25
+    assert joints.command_effort(["motor_joint"], [1.0]) is None  # the default name is not this rig's motor
+    assert joints.joint_value(["elbow", "motor1"], [9.0, 3.0], "motor1") == 3.0
+
+
 @pytest.mark.parametrize("names", [{}, {"link_joint": "arm_joint", "motor_joint": "motor1"}])
 def test_the_joint_map_writes_what_it_reads(names):
     from fjr_control.wire import JointMap, decode_joint_state
