@@ -23,6 +23,7 @@ from fjr_control.analysis.bagdata import read_run
 from fjr_control.analysis.estimate import estimate_series
 from fjr_control.analysis.metrics import CONVERGED_FROM, DEFAULT_BAND, compute_metrics, format_table, series
 from fjr_control.analysis.run_report import json_safe, write_run_report
+from fjr_control.commands.joints import add_joint_options, joint_options
 from fjr_control.core.errors import InvalidArgumentError
 
 __all__ = ["json_safe", "register"]
@@ -42,7 +43,7 @@ def _analyze(args: argparse.Namespace) -> int:
     labels = args.labels or [p.name for p in paths]
     if len(labels) != len(paths):
         raise InvalidArgumentError(f"--labels needs {len(paths)} names, one per bag")
-    runs = [read_run(path) for path in paths]
+    runs = [read_run(path, **joint_options(args)) for path in paths]
     results = [compute_metrics(run, window=window, band=args.band, converged_from=args.converged_from) for run in runs]
     plots: list[str] = []
     notes: list[str] = []
@@ -120,6 +121,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--effort-limit", type=float, metavar="NM", help="the controller's effort_limit, N m, drawn in fig7"
     )
     cmd.add_argument("--json", action="store_true", help="print one JSON object")
+    add_joint_options(cmd)
     cmd.add_argument("--plots", type=Path, metavar="DIR", help="write the report's figures (PNG) into DIR")
     cmd.add_argument(
         "--report", type=Path, metavar="DIR", help="write the run's figures, metrics.json and report.md into DIR"

@@ -38,6 +38,7 @@ from fjr_control.analysis.identify import (
     samples_from_bag,
 )
 from fjr_control.commands.analyze import json_safe
+from fjr_control.commands.joints import add_joint_options, joint_options
 from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.plant import PlantParameters
 from fjr_control.core.spec import ParamSpec
@@ -217,8 +218,10 @@ def _identify(args: argparse.Namespace) -> int:
     window = tuple(args.window) if args.window else None
     if window is not None and not (math.isfinite(window[0]) and math.isfinite(window[1]) and window[0] < window[1]):
         raise InvalidArgumentError(f"--window needs finite T0 < T1, got {window[0]:g} {window[1]:g}")
-    states = read_joint_states(args.bag)
-    run = read_run(args.bag, topics=(JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE)) if states is not None else None
+    joints = joint_options(args)
+    states = read_joint_states(args.bag, **joints)
+    topics = (JOINT_STATES, JOINT_COMMANDS, CONTROLLER_STATE)
+    run = read_run(args.bag, topics=topics, **joints) if states is not None else None
     samples = samples_from_bag(states, run, window=window)
     result = identify(samples)
     if args.output:
@@ -263,4 +266,5 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--window", type=float, nargs=2, metavar=("T0", "T1"), help="use [T0, T1], s since the first state"
     )
     cmd.add_argument("--plot", type=Path, metavar="FILE.png", help="figure of measured against simulated angles")
+    add_joint_options(cmd)
     cmd.set_defaults(handler=_identify)

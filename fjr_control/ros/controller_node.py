@@ -61,7 +61,9 @@ class ControllerNode(LifecycleNode):
         self.controller: FlexibleJointController | None = None
         self.settings: ControllerNodeSettings | None = None
         self._configure_error: FjrError | None = None
-        self._joints = wire.JointMap()
+        self._joints = wire.JointMap(
+            link_joint=self._values["link_joint_name"], motor_joint=self._values["motor_joint_name"]
+        )
         self.handler = StateHandler(joints=(self._joints.link_joint, self._joints.motor_joint), log=self._log)
         self.handler.enabled = bool(self._values["start_enabled"])
         # What the last accepted parameter change built, for the post-set callback to apply.

@@ -74,12 +74,13 @@ def write_bag(path, messages, *, storage="sqlite3"):
     return path
 
 
-def run_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False, state_overrides=None):
+def run_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False, state_overrides=None, joints=None):
     """The run of ``run_values`` as a recorded bag; receive times 50 us after the stamps.
 
     ``mixed``: every third state record in an older layout (without u_raw), steps in reverse order
     (received in reverse stamp order). ``state_overrides(k)``: fields of step k's controller state
-    to set instead of run_values(k)'s.
+    to set instead of run_values(k)'s. ``joints``: (link, motor) names, published after a third
+    joint ``elbow`` in reverse order (a URDF's).
     """
 
     def messages():
@@ -95,8 +96,18 @@ def run_bag(path, *, storage="sqlite3", topics=ALL, steps=STEPS, mixed=False, st
                     position=[v["y"], v["x3"]],
                     velocity=[v["x2"], v["x4"]],
                     effort=[0.0, v["u"]],
+                )
+                if joints is None
+                else bag_joint_state(
+                    v["stamp_ns"],
+                    names=["elbow", joints[1], joints[0]],
+                    position=[9.0, v["x3"], v["y"]],
+                    velocity=[9.0, v["x4"], v["x2"]],
+                    effort=[9.0, v["u"], 0.0],
                 ),
-                "/joint_commands": bag_joint_state(v["stamp_ns"], names=["motor_joint"], effort=[v["u"]]),
+                "/joint_commands": bag_joint_state(
+                    v["stamp_ns"], names=[joints[1] if joints else "motor_joint"], effort=[v["u"]]
+                ),
                 "/fjr_controller/state": bag_record(
                     state_layout, v | stamp | (state_overrides(k) if state_overrides else {})
                 ),

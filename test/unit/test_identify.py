@@ -66,8 +66,19 @@ def identified(excitation_run):
     return identify(excitation_run)
 
 
-def samples_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joint_commands"), command_offset_ns=0):
-    """joint_states (both angles) and joint_commands as a recorded run, plus fjr_controller/state if asked."""
+def samples_bag(
+    path, samples, *, saturated=None, topics=("/joint_states", "/joint_commands"), command_offset_ns=0, joints=None
+):
+    """joint_states (both angles) and joint_commands as a recorded run, plus fjr_controller/state if asked.
+
+    ``joints``: (link, motor) names, after a third joint ``elbow`` in reverse order (a URDF's).
+    """
+    link, motor = joints or ("link_joint", "motor_joint")
+    names = ["link_joint", "motor_joint"] if joints is None else ["elbow", motor, link]
+
+    def positions(k):
+        return [samples.y1[k], samples.y3[k]] if joints is None else [9.0, samples.y3[k], samples.y1[k]]
+
     if saturated is not None:
         topics = (*topics, "/fjr_controller/state")
 
@@ -79,13 +90,9 @@ def samples_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joi
             sec, nsec = divmod(ns, 10**9)
             msgs = {
                 "/joint_states": bag_joint_state(
-                    ns,
-                    names=["link_joint", "motor_joint"],
-                    position=[samples.y1[k], samples.y3[k]],
-                    velocity=[0, 0],
-                    effort=[0, 0],
+                    ns, names=names, position=positions(k), velocity=[0.0] * len(names), effort=[0.0] * len(names)
                 ),
-                "/joint_commands": bag_joint_state(ns, names=["motor_joint"], effort=[samples.u[k]]),
+                "/joint_commands": bag_joint_state(ns, names=[motor], effort=[samples.u[k]]),
             }
             if saturated is not None:
                 flags = {"stamp_sec": sec, "stamp_nanosec": nsec, "saturated": float(saturated[k])}
@@ -95,7 +102,7 @@ def samples_bag(path, samples, *, saturated=None, topics=("/joint_states", "/joi
                     continue  # a lost command: none recorded
                 msg = msgs[topic]
                 if topic == "/joint_commands" and command_offset_ns:
-                    msg = bag_joint_state(ns + command_offset_ns, names=["motor_joint"], effort=[samples.u[k]])
+                    msg = bag_joint_state(ns + command_offset_ns, names=[motor], effort=[samples.u[k]])
                 yield topic, ns + 50_000, msg
 
     return write_bag(path, messages())
@@ -166,6 +173,18 @@ def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, excitat
     assert matplotlib.image.imread(tmp_path / "fit.png").shape[0] > 100
     text = fjr_identify(bag).stdout
     assert "stiffness" in text and "delay 1 periods" in text
+
+
+@pytest.mark.slow
+def test_a_bag_with_a_urdfs_joint_names_is_identified_with_the_options(tmp_path, excitation_run, identified):
+    bag = samples_bag(tmp_path / "run", excitation_run, joints=("arm_joint", "motor1"))
+    out = fjr("identify", bag, check=False)
+    assert out.returncode != 0 and "elbow, motor1, arm_joint" in out.stderr and "--link-joint" in out.stderr
+    out = fjr_identify(bag, "--json", "--link-joint", "arm_joint", "--motor-joint", "motor1")
+    result = json.loads(out.stdout)
+    for name in PARAMETERS:  # the same samples under other names: the numbers of the default-named bag
+        expected = identified.estimates[name]
+        assert result[name]["value"] == pytest.approx(expected.value, rel=1e-6, abs=1e-3 * expected.std)
 
 
 def refusal(tmp_path, samples, **kwargs):
