@@ -134,7 +134,9 @@ def test_recorder_started_while_a_realtime_run_is_under_way(launcher, ros_contex
     # Raw bytes: the witness must not starve the recorder of CPU on a loaded machine.
     seen = {topic: witness.record(topic, topic_class(topic.lstrip("/")), qos=qos, raw=True) for topic in TOPICS}
     try:
-        launcher.start("fjr_controller", "--ros-args", "--params-file", REALTIME)
+        # The 1 kHz gains at 250 Hz on a loaded machine may clip: the run is about the recorder, so the
+        # saturation watchdog (which would stop the records) is off.
+        launcher.start("fjr_controller", "--ros-args", "--params-file", REALTIME, "-p", "saturation_disarm:=0.0")
         sim = launcher.start(
             "fjr_plant_sim", "--ros-args", "--params-file", REALTIME, "-p", "duration:=0.0", "-p", "period:=0.004"
         )
