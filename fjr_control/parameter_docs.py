@@ -19,7 +19,6 @@ suffix that the other columns already show.
 
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 from collections.abc import Iterable, Sequence
@@ -30,6 +29,7 @@ from typing import Any
 import yaml
 
 from fjr_control.core.errors import FjrError
+from fjr_control.generated_docs import GeneratedSection
 from fjr_control.parameters import CONTROLLER_SPECS, RECORDER_SPECS, SIM_SPECS
 
 BEGIN = "<!-- parameters:begin -->"
@@ -161,50 +161,16 @@ def render(tables: Sequence[NodeTable] | None = None) -> str:
     return "\n\n".join(blocks)
 
 
-def replace_between_markers(text: str, body: str) -> str:
-    """``text`` with everything between BEGIN and END replaced by ``body``; FjrError without both markers."""
-    start = text.find(BEGIN)
-    end = text.find(END)
-    if start < 0 or end < 0 or end < start:
-        raise FjrError(f"the page needs the markers {BEGIN} and {END}, in that order")
-    return text[: start + len(BEGIN)] + "\n" + body + "\n" + text[end:]
-
-
-def tables_in(text: str) -> str:
-    """What stands between the markers now (without the newlines next to them)."""
-    start = text.find(BEGIN)
-    end = text.find(END)
-    if start < 0 or end < 0 or end < start:
-        raise FjrError(f"the page needs the markers {BEGIN} and {END}, in that order")
-    return text[start + len(BEGIN) : end].strip("\n")
-
-
-def update_page(path: Path, *, check: bool = False) -> bool:
-    """Rewrite the tables in ``path`` (unless ``check``); True if they were out of date."""
-    text = path.read_text()
-    stale = tables_in(text) != render()
-    if stale and not check:
-        path.write_text(replace_between_markers(text, render()))
-    return stale
+SECTION = GeneratedSection(
+    begin=BEGIN, end=END, render=render, page=DEFAULT_PAGE, what="parameter tables", make_target=MAKE_TARGET
+)
+tables_in = SECTION.current
+replace_between_markers = SECTION.replace
+update_page = SECTION.update
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m fjr_control.parameter_docs", description="Rewrite the parameter tables of doc/parameters.md."
-    )
-    parser.add_argument("page", type=Path, nargs="?", default=DEFAULT_PAGE)
-    parser.add_argument("--check", action="store_true", help="change nothing; exit 1 if the tables are out of date")
-    args = parser.parse_args(argv)
-    try:
-        stale = update_page(args.page, check=args.check)
-    except (OSError, FjrError) as exc:
-        print(f"parameter_docs: error: {exc}", file=sys.stderr)
-        return 2
-    if args.check and stale:
-        print(f"{args.page}: the parameter tables are out of date; run `{MAKE_TARGET}`", file=sys.stderr)
-        return 1
-    print(f"{args.page}: parameter tables {'rewritten' if stale else 'already up to date'}")
-    return 0
+    return SECTION.main("fjr_control.parameter_docs", argv)
 
 
 if __name__ == "__main__":

@@ -12,12 +12,11 @@ rewrites the page between the marker comments::
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from fjr_control.core.errors import FjrError
+from fjr_control.generated_docs import GeneratedSection
 from fjr_control.wire import RECORD_LAYOUTS, Layout
 
 BEGIN = "<!-- record-layouts:begin -->"
@@ -47,51 +46,21 @@ def render(layouts: Mapping[str, Layout] = RECORD_LAYOUTS) -> str:
     return "\n\n".join(render_layout(topic, layout) for topic, layout in layouts.items())
 
 
-def _span(text: str) -> tuple[int, int]:
-    start, end = text.find(BEGIN), text.find(END)
-    if start < 0 or end < 0 or end < start:
-        raise FjrError(f"the page needs the markers {BEGIN} and {END}, in that order")
-    return start + len(BEGIN), end
-
-
-def tables_in(text: str) -> str:
-    """What stands between the markers now (without the newlines next to them)."""
-    start, end = _span(text)
-    return text[start:end].strip("\n")
-
-
-def replace_tables(text: str, body: str) -> str:
-    """``text`` with everything between the markers replaced by ``body``; FjrError without both markers."""
-    start, end = _span(text)
-    return text[:start] + "\n" + body + "\n" + text[end:]
-
-
-def update_page(path: Path, *, check: bool = False) -> bool:
-    """Rewrite the tables in ``path`` (unless ``check``); True if they were out of date."""
-    text = path.read_text()
-    stale = tables_in(text) != render()
-    if stale and not check:
-        path.write_text(replace_tables(text, render()))
-    return stale
+SECTION = GeneratedSection(
+    begin=BEGIN,
+    end=END,
+    render=render,
+    page=DEFAULT_PAGE,
+    what="record-layout tables",
+    make_target="make interface-docs",
+)
+tables_in = SECTION.current
+replace_tables = SECTION.replace
+update_page = SECTION.update
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m fjr_control.record_docs", description="Rewrite the record-layout tables of the interfaces page."
-    )
-    parser.add_argument("page", type=Path, nargs="?", default=DEFAULT_PAGE)
-    parser.add_argument("--check", action="store_true", help="change nothing; exit 1 if the tables are out of date")
-    args = parser.parse_args(argv)
-    try:
-        stale = update_page(args.page, check=args.check)
-    except (OSError, FjrError) as exc:
-        print(f"record_docs: error: {exc}", file=sys.stderr)
-        return 2
-    if args.check and stale:
-        print(f"{args.page}: the record-layout tables are out of date; run `make interface-docs`", file=sys.stderr)
-        return 1
-    print(f"{args.page}: record-layout tables {'rewritten' if stale else 'already up to date'}")
-    return 0
+    return SECTION.main("fjr_control.record_docs", argv)
 
 
 if __name__ == "__main__":
