@@ -10,7 +10,7 @@ spread (max/min) beside it; the last column is baseline / batch.
     .venv/bin/python bench/batch_loop.py [N ...] [--scenario FILE.yaml]
 
 ``--scenario`` e.g. test/fixtures/handtuned/rig_1khz_model_error.yaml, the file as it was before
-issue 15 gave the rig files the Kalman estimator and 15 functions (the figures of earlier rounds).
+the rig files got fjr tune's Kalman estimator and 15 functions (the figures of earlier rounds).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The baseline is the arithmetic of the filed target: two length-n dot products (f_hat, m_hat) and
 two axpy updates (w_f, w_m), timed in the same run. Two more lines say where the floor lies
-(issue 12, doc/benchmarks.md):
+(doc/benchmarks.md):
 
 - "floor": every numpy call a step of the law makes and cannot avoid, with no Python around it:
   b(t) (np.empty, k theta, cos, sin, the scale: 5 calls), b^T b, the two axpy (2 calls each),
@@ -137,7 +137,7 @@ REPORT_RIG = PlantParameters()
 
 
 def classical_rk4_period(x: np.ndarray, u: float, period: float) -> np.ndarray:
-    """The plant's period before issue 12's third round: classical RK4 of (5) at 25 us on floats."""
+    """The plant's period before the integrating-factor integrator: classical RK4 of (5) at 25 us on floats."""
     p = REPORT_RIG
     minus_a, k, c, b = -p.gravity_term, p.link_stiffness, p.motor_stiffness, u / p.rotor_inertia
     d_1 = d_3 = 0.0  # its friction terms, as it had them

@@ -1,4 +1,4 @@
-"""Noisy angles (issue 16): the tracking error and the command chatter with and without a state estimator.
+"""Noisy angles: the tracking error and the command chatter with and without a state estimator.
 
 config/rig_1khz_noisy.yaml (true I +20 %, K -20 %, M +30 %, load x1.5 at 4 s)
 at several angle-noise levels (the sim's ``angle_noise_counts``, std in
@@ -102,7 +102,7 @@ def main() -> None:
         issue = [by_key[(level, k, "none", False)] / by_key[(level, k, kind, True)] for k in seeds]
         print(
             f"  {level:g} counts: both behind the {kind} filter {min(same):.2f} - {max(same):.2f}; "
-            f"off without a filter (the issue's column) over on with it {min(issue):.1f} - {max(issue):.1f}"
+            f"off without a filter over on with it {min(issue):.1f} - {max(issue):.1f}"
         )
 
 

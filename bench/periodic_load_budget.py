@@ -1,7 +1,7 @@
 """Why rig_1khz_periodic_load.yaml missed 3e-3 rad with its hand-tuned gains: the error taken apart.
 
 The file with its hand-tuned controller (test/fixtures/handtuned/, as it was
-before issue 15 moved fjr tune's gains into config/), one cause removed at a
+before fjr tune's gains moved into config/), one cause removed at a
 time. Each row is the scenario with one thing changed (the controller's gains are
 the file's unless the row says so), RMS and max error over the last 2 s of an
 8 s run, and the split of that window's error e(t) by least squares into

@@ -1,4 +1,4 @@
-"""Cost of publishing a step's fjr_controller/state record with no reader matched (issue 13, item 5).
+"""Cost of publishing a step's fjr_controller/state record with no reader matched (recording from the run's start).
 
 The controller and the sim used to skip the record (and the ground truth) while no reader was
 matched. They now publish it on a transient-local, keep-last-10000 writer in any case, so that a

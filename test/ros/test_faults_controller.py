@@ -1,4 +1,4 @@
-"""Issue 7, controller: bad states, stamps that repeat or go back, arming, shutdown, the node-level
+"""The controller's fault handling: bad states, stamps that repeat or go back, arming, shutdown, the node-level
 safety property. One fjr_controller process per test (as ros2 run starts it), a private domain each;
 the in-test probe is the rig. Commands are compared bit for bit with the core fed only the good states.
 """

@@ -1,4 +1,4 @@
-"""Issue 13, part 3 over DDS: the envelope as parameters, the disarm after N implausible states in a
+"""The rig's envelope over DDS: the envelope as parameters, the disarm after N implausible states in a
 row (ERROR on diagnostics until re-activated), and a random fuzz of states and stamps that checks
 safety (every command finite and within the limit) and recovery (good states answered as by a fresh
 controller afterwards). One fjr_controller process per test; the probe is the rig."""

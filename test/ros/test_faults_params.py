@@ -1,4 +1,4 @@
-"""Issue 7, parameters: NaN, inf, out of range, wrong type, a read-only change and a delete are
+"""Parameter faults: NaN, inf, out of range, wrong type, a read-only change and a delete are
 refused with a reason; a refused change leaves every value as it was; an atomic batch with one bad
 value changes nothing. Over the parameter services of the running nodes, as ros2 param would."""
 

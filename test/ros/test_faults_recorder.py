@@ -1,4 +1,4 @@
-"""Issue 7, recorder: a disk that fills up after part of the run is recorded gives one error line and
+"""The recorder's fault handling: a disk that fills up after part of the run is recorded gives one error line and
 exit 1, and the part already written stays readable (the recording tests cover an unwritable path and a
 disk full from the first file)."""
 

@@ -1,4 +1,4 @@
-"""Issue 10 over DDS: the six defects found by fuzzing, each reproduced against a real
+"""Safety over DDS: the six defects found by fuzzing, each reproduced against a real
 fjr_controller (or fjr_plant_sim) process, as an outside tester found them.
 
 1-2. One absurd but finite state (x1 = 1e6, 1e200, x4 = 1e200, x2 = +-1e308) gets no command, and

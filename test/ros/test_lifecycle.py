@@ -1,4 +1,4 @@
-"""Issue 13, part 1: fjr_controller as a managed node, driven over DDS with the real lifecycle services
+"""fjr_controller as a managed node, driven over DDS with the real lifecycle services
 (lifecycle_msgs/srv/ChangeState and GetState, as ``ros2 lifecycle set`` calls them) and watched on
 its TransitionEvent topic. The in-test probe is the rig; commands are compared bit for bit with the
 core, started at the first state after activation.

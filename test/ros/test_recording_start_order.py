@@ -1,5 +1,5 @@
 """A recorder started before the run holds the run from its first state, whatever order recorder,
-controller and sim start in (issue 13, item 5).
+controller and sim start in.
 
 "Before the run" here: the recorder matches the recorded writers before each has published 10000
 messages (wire.PUBLISH_QOS: the transient-local history it is then sent). The lockstep orders do not

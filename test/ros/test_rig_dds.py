@@ -2,7 +2,7 @@
 
 The same target as the offline test (test_real_rig.py), kept at full length:
 8 s at 1 ms (8,000 round trips), RMS of the true link-angle error below
-3e-3 rad over the last 2 s (issue 15's target with fjr tune's gains; issue 6's was 5e-3), every
+3e-3 rad over the last 2 s (the target of the tuned gains; the hand-tuned ones had 5e-3), every
 command within the 2 N m limit.
 """
 

@@ -1,8 +1,8 @@
 """The 1 kHz rig with one count of angle noise, a wrong model and a load step, over DDS in lockstep.
 
 config/rig_1khz_noisy.yaml at full length (8 s at 1 ms, 8,000 round trips):
-the controller's Kalman filter (core/estimator.py) with fjr tune's gains meets issue 15's target,
-RMS true link-angle error below 3e-3 rad over [6, 8] s (issue 16's was 5e-3), with every command
+the controller's Kalman filter (core/estimator.py) with fjr tune's gains meets the tuned gains' target,
+RMS true link-angle error below 3e-3 rad over [6, 8] s (the hand-tuned ones had 5e-3), with every command
 within the 2 N m limit, and the nodes give what the offline loop gives when it starts as the lockstep
 sim starts: the sim first rests the rig ``delay_periods`` at zero effort (fjr_plant_sim/sequencing.preroll),
 so that its first state is the one measured at t = 0. Without that preroll the offline rig runs a period

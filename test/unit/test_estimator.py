@@ -244,7 +244,7 @@ def rms(scenario, counts, *, seed=0, adaptive=True):
 
 @pytest.mark.slow
 def test_targets_offline_with_model_error_and_load_step():
-    """Issue 16's targets over [6, 8] s of 8 s: 0.5 count < 3e-3, 1 count < 5e-3 and 3x off, none as today."""
+    """The noisy-angle targets over [6, 8] s of 8 s: 0.5 count < 3e-3, 1 count < 5e-3 and 3x off, none as today."""
     scenario = load_scenario(NOISY)
     assert scenario.controller.state_estimator == "kalman" and scenario.rig.angle_noise_counts == 1.0
     without_estimator = scenario.controller.with_values(state_estimator="none")
@@ -255,7 +255,7 @@ def test_targets_offline_with_model_error_and_load_step():
     assert rms(scenario, 0.5, seed=1) < 3e-3
     one = rms(scenario, 1.0, seed=2)
     assert one < 5e-3
-    # Adaptation off as in the issue's table (no estimator: the rig's differenced velocities).
+    # Adaptation off without an estimator (the rig's differenced velocities).
     off = run_closed_loop(
         without_estimator.with_values(gamma_f=0.0, gamma_m=0.0, accel_bias_gain=0.0),
         replace(scenario.rig, seed=2),

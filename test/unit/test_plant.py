@@ -100,7 +100,7 @@ def test_bad_arguments_are_refused(call, message):
         call()
 
 
-# The classical RK4 grid of the integrator before issue 12's third round (25 us): the reference.
+# The grid of the classical RK4 the integrating-factor integrator replaced (25 us): the reference.
 RK4_STEP = 2.5e-5
 
 

@@ -1,4 +1,4 @@
-"""Issue 13, part 3: the rig's envelope as parameters (position_limit, velocity_limit, deflection_limit)
+"""The rig's envelope as parameters (position_limit, velocity_limit, deflection_limit)
 and the rule that disarms a controller fed implausible states (core/safety.py)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Process settings (issue 12): CPU lists are checked once, and what the OS refuses is reported, not fatal."""
+"""Process settings: CPU lists are checked once, and what the OS refuses is reported, not fatal."""
 
 import os
 import subprocess

@@ -1,4 +1,4 @@
-"""Issue 6: the law on a real rig (2 N m, 1 kHz, encoders, delay, wrong model, varying load)."""
+"""The law on a real rig (2 N m, 1 kHz, encoders, delay, wrong model, varying load)."""
 
 import math
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""Issue 10, core: a bad input leaves no trace, runaway estimates restart the controller, and a
+"""Safety in the core: a bad input leaves no trace, runaway estimates restart the controller, and a
 configuration is refused before anything is built from it (core/safety.py, core/controller.py)."""
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
-"""The fast step of issue 12 is the straightforward step, bit for bit, with every option.
+"""The fast step is the straightforward step, bit for bit, with every option.
 
-``straightforward_step`` below is the controller's step as it was written before issue 12: each
+``straightforward_step`` below is the controller's step as it was written before the fast step: each
 layer checks its arguments, z and f by the numpy formulas of (7)-(8), yd as an array, the law by
 its checked ``propose``/``commit``. Two controllers of the same configuration run the same closed
 loop (the simulated rig, the second one's states fed from the first one's commands); every output
@@ -21,7 +21,7 @@ from fjr_plant_sim.rig import RigConfig, SimulatedRig
 
 
 def straightforward_step(ctl, x, stamp, u_applied=None):
-    """The step before issue 12, on the public pieces; returns the 23 numbers of its output."""
+    """The step before the fast step, on the public pieces; returns the 23 numbers of its output."""
     c = ctl.config
     x = finite_vector("x", x, 4)
     ctl.envelope.check(x)
@@ -165,7 +165,7 @@ def test_an_estimate_past_its_bound_restarts_the_controller():
 
 
 def test_clip_on_floats_is_the_builtins_to_the_sign_of_zero():
-    """law.clip writes max(low, min(high, v)) out with comparisons (issue 12): the same result for
+    """law.clip writes max(low, min(high, v)) out with comparisons (the fast step): the same result for
     every triple of special values, NaN and signed zeros in any place."""
     import itertools
 
