@@ -70,6 +70,7 @@ from fjr_control.core.plant import (
     coulomb_max_step,
     lawson_substeps,
     step_coefficients,
+    substep_count,
 )
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 from fjr_plant_sim.sequencing import lost_state
@@ -333,47 +334,71 @@ def _coefficients(linear: Array, columns: NDArray[np.intp], h_lo: float, h_hi: f
 
 
 def simulate_segments(
-    theta: Array, x0: Array, u: Array, intervals: Array | float, max_step: float = MAX_SUBSTEP
+    theta: Array,
+    x0: Array,
+    u: Array,
+    intervals: Array | float,
+    max_step: float = MAX_SUBSTEP,
+    *,
+    period: float | None = None,
 ) -> tuple[Array, Array]:
     """Angles x1, x3 (batch, steps+1) of eq. (5) with friction, for a batch of parameter sets and starts.
 
     ``theta`` (8, batch) = ``PARAMETERS``, ``x0`` (4, batch), ``u`` (steps, batch) held over each
     interval, ``intervals`` (steps, batch) or one period (s). Each interval is split as the rig
-    splits it (``core.plant.PlantIntegrator.advance``): ceil(interval / max_step) equal sub-steps of
-    the sim's integrating-factor RK4 with gravity and Coulomb friction (``core.plant.lawson_substeps``),
-    so the fitted model is the simulated rig's arithmetic, not another approximation of (5).
+    splits it (``core.plant.PlantIntegrator.advance``): whole sub-steps of the period's own
+    h0 = period / ceil(period / max_step), then one sub-step of the rest, of the sim's
+    integrating-factor RK4 with gravity and Coulomb friction (``core.plant.lawson_substeps``), so
+    the fitted model is the simulated rig's arithmetic, not another approximation of (5).
+    ``period`` (s): the rig's; by default the one interval given, or the median of the intervals.
     """
     theta = np.asarray(theta, dtype=np.float64)
     steps, batch = u.shape
     dt = np.broadcast_to(np.asarray(intervals, dtype=np.float64), (steps, batch))
-    counts = np.maximum(1, np.ceil(dt / max_step - 1e-9)).astype(np.int64)
-    h = dt / counts
-    h_lo, h_hi = (float(h.min()), float(h.max())) if steps else (1.0, 1.0)
+    if period is None:
+        period = float(np.median(dt)) if steps else 1.0  # one interval given: that interval
+    h0_ns = max(1, round(period / substep_count(period, max_step) * 1e9))
+    whole, rest_ns = np.divmod(np.rint(dt * 1e9).astype(np.int64), h0_ns)
+    h0, rest = h0_ns * 1e-9, rest_ns * 1e-9
+    rests = rest[rest_ns > 0]
+    h_lo = float(rests.min()) if rests.size else h0
     inertia, k, j, mgl, b1, b3, c1, c3 = theta
     # The coefficients of each distinct linear part once (the Jacobian's columns share most).
     linear, columns = np.unique(np.stack([k / inertia, k / j, j, b1 / inertia, b3 / j]), axis=1, return_inverse=True)
-    table = _coefficients(linear, columns.ravel(), h_lo, h_hi)
+    table = _coefficients(linear, columns.ravel(), h_lo, h0)
+    full_rows = table.at(np.full(batch, h0))
     minus_a, c1_per_i, c3_per_j = -mgl / inertia, c1 / inertia, c3 / j
     x = (x0[0].copy(), x0[1].copy(), x0[2].copy(), x0[3].copy())
     out1 = np.empty((steps + 1, batch))
     out3 = np.empty_like(out1)
     out1[0], out3[0] = x[0], x[2]
+
+    def substep(
+        x: tuple[Array, Array, Array, Array], rows: Array, torque: Array, active: Array | None
+    ) -> tuple[Array, Array, Array, Array]:
+        new = lawson_substeps(
+            *x,
+            torque=torque,
+            minus_a=minus_a,
+            coefficients=rows,  # type: ignore[arg-type]
+            substeps=1,
+            sin=np.sin,
+            link_coulomb=c1_per_i,
+            motor_coulomb=c3_per_j,
+        )
+        # A column whose interval has no such sub-step keeps its state.
+        if active is None:
+            return new
+        a1, a2, a3, a4 = (np.where(active, a, b) for a, b in zip(new, x, strict=True))
+        return a1, a2, a3, a4
+
     for n in range(steps):
-        rows = table.at(h[n])
-        most, least = int(counts[n].max()), int(counts[n].min())
+        most, least = int(whole[n].max()), int(whole[n].min())
         for i in range(most):
-            new = lawson_substeps(
-                *x,
-                torque=u[n],
-                minus_a=minus_a,
-                coefficients=rows,  # type: ignore[arg-type]
-                substeps=1,
-                sin=np.sin,
-                link_coulomb=c1_per_i,
-                motor_coulomb=c3_per_j,
-            )
-            # An interval of fewer sub-steps than the longest of this step is done: it keeps its state.
-            x = new if i < least else tuple(np.where(i < counts[n], a, b) for a, b in zip(new, x, strict=True))
+            x = substep(x, full_rows, u[n], None if i < least else i < whole[n])
+        has_rest = rest_ns[n] > 0
+        if has_rest.any():
+            x = substep(x, table.at(np.where(has_rest, rest[n], h0)), u[n], None if has_rest.all() else has_rest)
         out1[n + 1], out3[n + 1] = x[0], x[2]
     return out1, out3
 

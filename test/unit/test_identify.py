@@ -282,7 +282,7 @@ def test_the_fit_simulation_is_the_rigs_integration_over_jittered_intervals_with
     integrator = PlantIntegrator(params, period=1e-3, **frictions)
     theta = np.array([[1.1e-4], [9.0], [1.9e-3], [0.25 * 9.81 * 0.02], *([v] for v in frictions.values())])
     x0 = np.array([0.3, -1.0, 0.25, 2.0])
-    s1, s3 = simulate_segments(theta, x0[:, None], u[:, None], dt[:, None], integrator.max_step)
+    s1, s3 = simulate_segments(theta, x0[:, None], u[:, None], dt[:, None], integrator.max_step, period=1e-3)
     x, expected = x0, [x0]
     for uk, dtk in zip(u, dt, strict=True):
         x = integrator.advance(x, float(uk), interval=float(dtk))
