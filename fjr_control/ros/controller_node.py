@@ -4,11 +4,10 @@ Event driven: each ``joint_states`` message is one control step and one ``joint_
 message stamped with the state's stamp, plus one ``fjr_controller/state`` record (wire.py).
 The hot topics go as raw CDR both ways (wire.py's codec): no message object is built per step.
 
-Message -> call -> message: the rules live in core/handler.py, ROS-free and
-unit tested (the checks of a state, the stamp rules, arming, the watchdogs, the
-fault counters and the health figures). The node decodes, calls the handler,
-publishes its answer, reports on ``diagnostics`` (diagnostic_msgs/DiagnosticArray)
-once a second, and runs the lifecycle, the parameters and the warm start.
+Message -> call -> message: the rules live in core/handler.py, ROS-free and unit tested (state
+checks, stamp rules, arming, watchdogs, fault counters, health figures). The node decodes, calls
+the handler, publishes its answer, reports on ``diagnostics`` once a second, and runs the
+lifecycle, the parameters and the warm start.
 
 A managed node (doc/interfaces.md, "Lifecycle"): configure builds, activate answers with the
 law, inactive answers zero; ``autostart`` does both at start. Warm start (``estimates_file``)
@@ -61,10 +60,9 @@ class ControllerNode(LifecycleNode):
         self.controller: FlexibleJointController | None = None
         self.settings: ControllerNodeSettings | None = None
         self._configure_error: FjrError | None = None
-        self._joints = wire.JointMap(
-            link_joint=self._values["link_joint_name"], motor_joint=self._values["motor_joint_name"]
-        )
-        self.handler = StateHandler(joints=(self._joints.link_joint, self._joints.motor_joint), log=self._log)
+        names = (self._values["link_joint_name"], self._values["motor_joint_name"])
+        self._joints = wire.JointMap(link_joint=names[0], motor_joint=names[1])
+        self.handler = StateHandler(joints=names, log=self._log)
         self.handler.enabled = bool(self._values["start_enabled"])
         # What the last accepted parameter change built, for the post-set callback to apply.
         self._pending: tuple[dict[str, object], ControllerNodeSettings, Reconfiguration | None] | None = None
