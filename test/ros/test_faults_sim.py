@@ -194,9 +194,13 @@ def test_realtime_sim_goes_on_at_zero_effort_when_the_controller_dies(launcher, 
     commands = probe.record(JOINT_COMMANDS, JointState)
     sim = realtime_sim(launcher)
     driver = Driver(probe)  # listens only
+    # The default gains at 200 Hz and 3 N m clip most commands: the test is about the sim when the
+    # controller dies, so the saturation watchdog (which would zero the effort first) is off.
     controller = launcher.start(
         "fjr_controller",
         "--ros-args",
+        "-p",
+        "saturation_disarm:=0.0",
         "-p",
         f"effort_limit:={LIMIT}",
         "-p",
