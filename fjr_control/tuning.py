@@ -1,10 +1,10 @@
-"""Gains chosen by simulation: the search space, the perturbed plants, the scores of ``fjr tune``.
+r"""Gains chosen by simulation: the search space, the perturbed plants, the scores of ``fjr tune``.
 
 A trial is one set of gains (``SEARCH_SPACE``, on top of each scenario's
 own controller). It is scored on every scenario and, per scenario, on the
 file's own rig plus ``perturbations`` rigs whose true plant is the nominal
-model scaled by +-``model_error`` in I, K and M (the corners of that box, in
-a fixed order), each with ``angle_noise`` encoder counts (std) of angle noise
+model scaled by 1 +- w_p in p = I, K and M (the corners of that box, in
+a fixed order; ``half_widths``), each with ``angle_noise`` encoder counts (std) of angle noise
 (its own seed) on the file's quantisation, delay and loads; one more with a period more of
 delay. Every rig gets a rig's clock and wire: ``stamp_jitter`` (a fraction of the period,
 default 5 %) and ``state_loss`` (default 1 %), each only where the file has less; one batch
@@ -16,6 +16,18 @@ N m/s); the constraints (each feasible when <= 0) are no divergence, no
 more than a share of clipped commands over the window (the effort stays
 inside the limit; a quantised differenced velocity clips ~4 % of the steps of
 today's rig gains) and the chatter bound.
+
+The box's half-width per parameter is the default model error widened by what
+the identification left uncertain, when the scenario says (a digital twin's
+``fjr_identify`` section, fjr_control/scenario.py):
+
+.. math::
+
+    w_p = e_{model} + k \, \sigma_p / |p|,
+
+with ``model_error`` e_model, ``uncertainty_factor`` k (default 3: an unbiased
+estimate is rarely more than 3 std off the truth) and sigma_p the std of p.
+A scenario without stds (every shipped file) has w_p = e_model, as before.
 
 The basis count and period may be searched too, as a categorical over a few
 candidates (``Basis``, ``COUNT@PERIOD``): they fix the shape of a batch, so a
@@ -122,6 +134,8 @@ def gains_of(config: ControllerConfig) -> dict[str, float]:
 
 
 STAMP_JITTER = 0.05  # of the period: fjr tune's default clock
+UNCERTAINTY_FACTOR = 3.0  # k: identified stds added to the model error in each half-width
+PERTURBED = ("link_inertia", "stiffness", "mass")  # the box's axes, in the corners' order
 STATE_LOSS = 0.01  # fjr tune's default wire
 TIMING_SEED = 1000  # every rig of a scenario, when its clock or wire has faults
 
@@ -134,11 +148,13 @@ def perturbed_rigs(
     angle_noise: float,
     stamp_jitter: float = 0.0,
     state_loss: float = 0.0,
+    uncertainty_factor: float = UNCERTAINTY_FACTOR,
 ) -> list[Any]:
     """The file's rig, then ``perturbations`` rigs around the nominal model (module docstring).
 
     ``stamp_jitter`` (a fraction of the period) and ``state_loss`` (a probability) on every rig,
-    where the file has less.
+    where the file has less. ``uncertainty_factor``: k of ``half_widths`` (used only where the
+    scenario has identified stds).
     """
     if not 0.0 <= model_error < 1.0:
         raise InvalidArgumentError(f"model_error must be in [0, 1), got {model_error}")
@@ -146,7 +162,8 @@ def perturbed_rigs(
         raise InvalidArgumentError(
             f"stamp_jitter must be in [0, 1] periods and state_loss in [0, 0.99), got {stamp_jitter}, {state_loss}"
         )
-    rigs = _perturbed(scenario, perturbations=perturbations, model_error=model_error, angle_noise=angle_noise)
+    widths = half_widths(scenario, model_error=model_error, uncertainty_factor=uncertainty_factor)
+    rigs = _perturbed(scenario, perturbations=perturbations, widths=widths, angle_noise=angle_noise)
     jitter = max(scenario.rig.stamp_jitter, stamp_jitter * scenario.rig.period)
     loss = max(scenario.rig.state_loss, state_loss)
     if jitter > 0.0 or loss > 0.0:
@@ -154,10 +171,39 @@ def perturbed_rigs(
     return rigs
 
 
-def _perturbed(scenario: Scenario, *, perturbations: int, model_error: float, angle_noise: float) -> list[Any]:
+def half_widths(scenario: Scenario, *, model_error: float, uncertainty_factor: float) -> tuple[float, ...]:
+    r"""The box's half-width of each of ``PERTURBED`` (I, K, M), fractions of the nominal value.
+
+    .. math::
+
+        w_p = e_{model} + k \, \sigma_p / |p|
+
+    sigma_p from the scenario's identified stds (0 where it has none, or where p is 0: a scale
+    of 0 is 0 whatever the width). Raises InvalidArgumentError when a width reaches 1 (the
+    corner's plant would have a value <= 0).
+    """
+    if not (math.isfinite(uncertainty_factor) and uncertainty_factor >= 0.0):
+        raise InvalidArgumentError(f"uncertainty_factor must be finite and >= 0, got {uncertainty_factor}")
+    nominal = scenario.controller.nominal
+    widths = []
+    for name in PERTURBED:
+        value = abs(float(getattr(nominal, name)))
+        std = scenario.model_std.get(name, 0.0)
+        relative = std / value if value > 0.0 else 0.0
+        width = model_error + uncertainty_factor * relative
+        if width >= 1.0:
+            raise InvalidArgumentError(
+                f"the perturbation of {name} is model_error {model_error:g} + {uncertainty_factor:g} x its identified"
+                f" std ({relative:.3g} of its value) = {width:.3g}: it must stay below 1"
+            )
+        widths.append(width)
+    return tuple(widths)
+
+
+def _perturbed(scenario: Scenario, *, perturbations: int, widths: Sequence[float], angle_noise: float) -> list[Any]:
     rigs = [scenario.rig]
     nominal = scenario.controller.nominal
-    corners = list(itertools.product((1.0 + model_error, 1.0 - model_error), repeat=3))
+    corners = list(itertools.product(*((1.0 + w, 1.0 - w) for w in widths)))
     for j in range(perturbations):
         if j == perturbations - 1 and perturbations > 1:
             # The last one: the file's own plant, one period more of delay.
@@ -179,12 +225,13 @@ def trial_members(
     angle_noise: float = 0.25,
     stamp_jitter: float = 0.0,
     state_loss: float = 0.0,
+    uncertainty_factor: float = UNCERTAINTY_FACTOR,
 ) -> list[Member]:
     """The members one trial is scored on, scenario by scenario, in the order of ``perturbed_rigs``.
 
     ``gains``: config values by field or ROS name (``trial_values``: the gains, maybe the basis).
     ``stamp_jitter`` (of the period), ``state_loss``: the rigs' clock and wire (``fjr tune`` passes
-    ``STAMP_JITTER`` and ``STATE_LOSS`` by default).
+    ``STAMP_JITTER`` and ``STATE_LOSS`` by default); ``uncertainty_factor``: k of ``half_widths``.
     """
     out = []
     for scenario in scenarios:
@@ -196,6 +243,7 @@ def trial_members(
             angle_noise=angle_noise,
             stamp_jitter=stamp_jitter,
             state_loss=state_loss,
+            uncertainty_factor=uncertainty_factor,
         ):
             out.append(Member(controller, rig))
     return out

@@ -11,7 +11,9 @@ nominal model, frictions included, as a ROS parameter file
 ``--scenario`` writes a complete scenario, a digital twin: that nominal
 model for the controller, and the same model as the sim's plant with the
 period, delay, encoder resolution, noise, stamp jitter and state loss the
-bag shows.
+bag shows, and a third section, ``fjr_identify``, with the std of each
+identified value (``NAME_std``) that ``fjr tune`` widens its perturbed
+plants by (no node has that name: ``ros2 run --params-file`` skips it).
 M g L maps to ``mass`` with ``com_length`` and ``gravity`` at their defaults
 (0.02 m, 9.81 m/s^2): the law and its coordinates (7)-(8) use only the
 product M g L. A bag that cannot identify ends with one line and exit 2.
@@ -43,6 +45,7 @@ from fjr_control.core.errors import FjrError, InvalidArgumentError
 from fjr_control.core.plant import PlantParameters
 from fjr_control.core.spec import ParamSpec
 from fjr_control.parameters import CONTROLLER_SPECS, SIM_SPECS
+from fjr_control.scenario import MODEL_STD_NAMES, MODEL_STD_NODE, STD_SUFFIX
 from fjr_control.wire import CONTROLLER_STATE, JOINT_COMMANDS, JOINT_STATES
 
 _DEFAULT = PlantParameters()
@@ -111,6 +114,16 @@ def parameter_file(result: Identification, bag: Path) -> str:
     return "\n".join(lines + _controller_lines(result)) + "\n"
 
 
+def model_stds(result: Identification) -> dict[str, float]:
+    """The std of each value the twin writes, by its parameter name (``MODEL_STD_NAMES``), in its unit.
+
+    ``mass`` is M g L's std over g L at their defaults, as the value is (``nominal_parameters``).
+    """
+    stds = {name: result.estimates[name].std for name in MODEL_STD_NAMES if name != "mass"}
+    stds["mass"] = result.estimates["mgl"].std / (_DEFAULT.gravity * _DEFAULT.com_length)
+    return {name: stds[name] for name in MODEL_STD_NAMES}
+
+
 def twin_sim_parameters(result: Identification, rig: RigMeasurements) -> dict[str, Any]:
     """The sim section of a twin: the identified plant with the bag's period, delay, encoder, noise, jitter, loss."""
     plant = nominal_parameters(result)
@@ -147,6 +160,14 @@ def scenario_file(result: Identification, rig: RigMeasurements, bag: Path) -> st
     declared, comments = _declared(twin_sim_parameters(result, rig), SIM_SPECS)
     lines += ["", "fjr_plant_sim:", "  ros__parameters:"]
     lines += [f"    {name}: {yaml_value(value)}" for name, value in declared.items()] + comments
+    lines += [
+        "",
+        "# The identification's std of each value above, in its unit: fjr tune widens its perturbed plants by",
+        "# them (doc/identification.md). No node has this name, so ros2 run --params-file skips the section.",
+        f"{MODEL_STD_NODE}:",
+        "  ros__parameters:",
+    ]
+    lines += [f"    {name}{STD_SUFFIX}: {yaml_value(float(std))}" for name, std in model_stds(result).items()]
     return "\n".join(lines) + "\n"
 
 

@@ -1,9 +1,10 @@
-"""``fjr tune``: the gains that minimise the worst-case error over scenarios and perturbed plants.
+r"""``fjr tune``: the gains that minimise the worst-case error over scenarios and perturbed plants.
 
     fjr tune SCENARIO... [--budget N] [--batch B] [--output FILE.yaml] [--report DIR]
                          [--scheduler ADDRESS [--tls-ca-file PEM --tls-cert PEM [--tls-key PEM]]]
                          [--storage URL] [--study NAME] [--seed S]
-                         [--perturbations K] [--model-error F] [--stamp-jitter F] [--state-loss P]
+                         [--perturbations K] [--model-error F] [--uncertainty-factor K]
+                         [--stamp-jitter F] [--state-loss P]
                          [--max-chatter C] [--max-clipped P]
                          [--duration S] [--window S] [--basis COUNT@PERIOD ...]
                          [--params-file FILE.yaml ...]
@@ -21,6 +22,17 @@ puts a file's ``fjr_controller`` values on top of every scenario's, in order,
 as ``ros2 run ... --params-file`` would (e.g. a state estimator for all). The study lives
 in ``--storage`` (default: DIR/study.db with --report, else in memory): run
 the same command again and it resumes, up to ``--budget`` trials in all.
+The perturbed plants are the corners of a box about each scenario's nominal
+model in I, K and M, of half-width ``--model-error`` (default 0.3); a digital
+twin (``fjr identify --scenario``) also gives the std sigma_p of each value it
+identified, and the half-width of p is then
+
+.. math::
+
+    w_p = e_{model} + k \, \sigma_p / |p|
+
+with k ``--uncertainty-factor`` (default 3): the tune covers what the
+identification left uncertain as well as the model error (fjr_control/tuning.py).
 Every rig runs on a rig's clock and wire: ``--stamp-jitter`` (of the period, default
 0.05) and ``--state-loss`` (default 0.01); 0 and 0 give the simulator's exact clock.
 
@@ -53,6 +65,7 @@ from fjr_control.tuning import (
     SEARCH_SPACE,
     STAMP_JITTER,
     STATE_LOSS,
+    UNCERTAINTY_FACTOR,
     Basis,
     basis_candidates,
     basis_of,
@@ -107,6 +120,7 @@ def tune(
     seed: int = 0,
     perturbations: int = 4,
     model_error: float = 0.3,
+    uncertainty_factor: float = UNCERTAINTY_FACTOR,
     angle_noise: float = 0.25,
     stamp_jitter: float = STAMP_JITTER,
     state_loss: float = STATE_LOSS,
@@ -147,6 +161,7 @@ def tune(
                 angle_noise=angle_noise,
                 stamp_jitter=stamp_jitter,
                 state_loss=state_loss,
+                uncertainty_factor=uncertainty_factor,
             )
         ]
         results = evaluate(members, duration=duration, window=window, scheduler=scheduler, security=security)
@@ -273,9 +288,11 @@ def overlay(scenario: Scenario, path: Path) -> Scenario:
     """``scenario`` with the ``fjr_controller`` values of the parameter file at ``path`` on top.
 
     The file is read by the scenario reader's rules (``fjr_controller``, ``/fjr_controller`` or ``/**``).
+    The scenario's identified stds stay (they are the twin's, whatever nominal model goes on top).
     """
     values = node_params(path, CONTROLLER_NODE)
-    return from_params({**scenario.controller_params, **values}, scenario.sim_params, scenario.path)
+    controller = {**scenario.controller_params, **values}
+    return from_params(controller, scenario.sim_params, scenario.path, model_std=scenario.model_std)
 
 
 def _tune(args: argparse.Namespace) -> int:
@@ -302,6 +319,7 @@ def _tune(args: argparse.Namespace) -> int:
         seed=args.seed,
         perturbations=args.perturbations,
         model_error=args.model_error,
+        uncertainty_factor=args.uncertainty_factor,
         angle_noise=args.angle_noise,
         stamp_jitter=args.stamp_jitter,
         state_loss=args.state_loss,
@@ -344,6 +362,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     sub.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
     sub.add_argument("--perturbations", type=int, default=4, help="perturbed rigs per scenario (default 4)")
     sub.add_argument("--model-error", type=float, default=0.3, help="+- fraction of I, K, M (default 0.3)")
+    sub.add_argument(
+        "--uncertainty-factor",
+        type=float,
+        default=UNCERTAINTY_FACTOR,
+        help=f"k: a twin's identified std times k widens each +- (default {UNCERTAINTY_FACTOR:g})",
+    )
     sub.add_argument("--max-chatter", type=float, default=math.inf, help="bound on the chatter, N m/s (default none)")
     sub.add_argument(
         "--angle-noise", type=float, default=0.25, help="encoder noise of the perturbed rigs, counts std (default 0.25)"

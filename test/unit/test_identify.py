@@ -337,9 +337,49 @@ def test_a_jittered_bag_identifies_and_writes_a_twin_that_loads(tmp_path, jitter
     # Round trip: the parameters as read give the same configs again.
     again = from_params(scenario.controller_params, scenario.sim_params)
     assert again.controller == scenario.controller and again.rig == scenario.rig
+    assert scenario.model_std["stiffness"] == result["stiffness"]["std"] > 0  # the fit's stds, for fjr tune
+    assert scenario.model_std["mass"] * n.gravity * n.com_length == pytest.approx(result["mgl"]["std"], rel=1e-12)
     # --output is the same nominal model and frictions as a --params-file overlay.
     overlay = controller_config(yaml.safe_load(nominal.read_text())["fjr_controller"]["ros__parameters"])
     assert overlay.nominal == n and overlay.friction == f
+
+
+def test_a_twin_carries_the_identified_stds_in_a_section_no_node_reads(tmp_path):
+    from fjr_control.analysis.identify import Estimate, Identification, RigMeasurements
+    from fjr_control.commands.identify import scenario_file
+
+    values = truth(RIG) | {"link_friction": 1e-5, "motor_friction": 2e-3, "link_coulomb": 0.0, "motor_coulomb": 0.02}
+    rel = dict(zip(PARAMETERS, (0.003, 0.0025, 0.0004, 0.006, 0.2, 0.01, 0.0, 0.005), strict=True))
+    stds = {n: rel[n] * values[n] + (3e-5 if n == "link_coulomb" else 0.0) for n in PARAMETERS}
+    result = Identification(
+        estimates={n: Estimate(values[n], stds[n]) for n in PARAMETERS},
+        delay_periods=1,
+        residual_rms=6e-4,
+        fit_ratio=0.01,
+        first_stage={},
+        samples=7000,
+        duration=7.0,
+    )
+    rig = RigMeasurements(
+        period=1e-3, stamp_jitter=5e-5, state_loss=0.0, encoder_counts=4096, noise_std=4e-4, angle_noise_counts=0.26
+    )
+    text = scenario_file(result, rig, tmp_path / "run")
+    (tmp_path / "twin.yaml").write_text(text)
+    document = yaml.safe_load(text)
+    assert set(document) == {"fjr_controller", "fjr_plant_sim", "fjr_identify"}
+    stds = document["fjr_identify"]["ros__parameters"]
+    twin = load_scenario(tmp_path / "twin.yaml")
+    # Each std in the unit of the value the twin writes; mass's is M g L's over g L, as the value is.
+    for name in ("link_inertia", "stiffness", "rotor_inertia", "link_friction", "motor_friction", "motor_coulomb"):
+        assert stds[f"{name}_std"] == twin.model_std[name] == result.estimates[name].std, name
+    assert twin.model_std["link_coulomb"] == 3e-5
+    n = twin.controller.nominal
+    assert twin.model_std["mass"] / n.mass == pytest.approx(rel["mgl"], rel=1e-12)
+    assert n.mass * n.gravity * n.com_length == pytest.approx(values["mgl"], rel=1e-12)
+    # The two node sections are as before: nothing in them a node would refuse.
+    again = from_params(twin.controller_params, twin.sim_params)
+    assert again.controller == twin.controller and again.rig == twin.rig
+    assert not any(key.endswith("_std") for key in twin.controller_params | twin.sim_params)
 
 
 @pytest.mark.slow

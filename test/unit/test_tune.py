@@ -228,3 +228,82 @@ def test_fjr_tune_scores_on_a_rigs_clock_and_wire_in_one_batch():
     assert len({group_key(m) for m in members if m.rig.delay_periods == scenario.rig.delay_periods}) == 1
     # Without them, today's rigs.
     assert perturbed_rigs(scenario, perturbations=4, model_error=0.3, angle_noise=0.5)[0] == scenario.rig
+
+
+# --- the perturbed plants of a digital twin: widened by the identified stds ------------------------
+RELATIVE_STDS = {"link_inertia": 0.02, "stiffness": 0.01, "mass": 0.004}  # of each nominal value
+
+
+def _with_stds(tmp_path, stds):
+    """RIG's file with an ``fjr_identify`` section of ``stds`` (by parameter name), as a twin has."""
+    document = yaml.safe_load(RIG.read_text())
+    document["fjr_identify"] = {"ros__parameters": {f"{name}_std": value for name, value in stds.items()}}
+    path = tmp_path / "twin.yaml"
+    path.write_text(yaml.safe_dump(document))
+    return load_scenario(path)
+
+
+def test_identified_stds_widen_each_perturbed_parameter_to_its_own_corner(tmp_path):
+    nominal = load_scenario(RIG).controller.nominal
+    stds = {name: r * getattr(nominal, name) for name, r in RELATIVE_STDS.items()}
+    stds["rotor_inertia"] = 0.05 * nominal.rotor_inertia  # J is not an axis of the box: it stays
+    twin = _with_stds(tmp_path, stds)
+    assert twin.model_std == stds
+    rigs = perturbed_rigs(twin, perturbations=4, model_error=0.3, angle_noise=0.5)
+    widths = {name: 0.3 + 3.0 * r for name, r in RELATIVE_STDS.items()}  # w_p = e + k sigma_p / |p|, k = 3
+    corners = [(+1, +1, +1), (+1, +1, -1), (+1, -1, +1)]  # the first three of the box's eight, in order
+    for rig, signs in zip(rigs[1:4], corners, strict=True):
+        for name, sign in zip(("link_inertia", "stiffness", "mass"), signs, strict=True):
+            ratio = getattr(rig.plant, name) / getattr(nominal, name)
+            assert math.isclose(ratio, 1.0 + sign * widths[name], rel_tol=1e-12), (name, ratio)
+        assert rig.plant.rotor_inertia == nominal.rotor_inertia
+    # Wider than the model error alone on every axis, by the std of that axis.
+    assert min(widths.values()) > 0.3 and len(set(widths.values())) == 3
+    assert rigs[0] == twin.rig and rigs[4].delay_periods == twin.rig.delay_periods + 1
+    # k = 0: the model error alone again.
+    plain = perturbed_rigs(twin, perturbations=4, model_error=0.3, angle_noise=0.5, uncertainty_factor=0.0)
+    assert plain == perturbed_rigs(load_scenario(RIG), perturbations=4, model_error=0.3, angle_noise=0.5)
+
+
+def test_a_scenario_without_stds_is_perturbed_by_the_model_error_alone(tmp_path):
+    scenario = load_scenario(RIG)
+    assert scenario.model_std == {}
+    nominal = scenario.controller.nominal
+    rigs = perturbed_rigs(scenario, perturbations=9, model_error=0.3, angle_noise=0.5, uncertainty_factor=3.0)
+    # The box's corners as they always were: +-0.3 on I, K and M, in itertools.product order.
+    expected = [
+        nominal.scaled(link_inertia=1.0 + a * 0.3, stiffness=1.0 + b * 0.3, mass=1.0 + c * 0.3)
+        for a in (1, -1)
+        for b in (1, -1)
+        for c in (1, -1)
+    ]
+    assert [r.plant for r in rigs[1:9]] == expected
+    # Zero stds in a twin's section are the same rigs as none at all.
+    zeros = _with_stds(tmp_path, dict.fromkeys(RELATIVE_STDS, 0.0))
+    assert perturbed_rigs(zeros, perturbations=9, model_error=0.3, angle_noise=0.5) == rigs
+
+
+def test_the_stds_stay_under_a_params_file_and_bad_ones_are_refused(tmp_path):
+    from fjr_control.commands.tune import overlay
+    from fjr_control.core.errors import InvalidArgumentError, ScenarioError
+
+    twin = _with_stds(tmp_path, {"stiffness": 0.05})
+    extra = tmp_path / "gains.yaml"
+    extra.write_text("fjr_controller:\n  ros__parameters:\n    lambda: 150.0\n")
+    assert overlay(twin, extra).model_std == {"stiffness": 0.05}
+    for section, match in (
+        ({"stiffnes_std": 0.1}, "unknown key 'stiffnes_std'"),
+        ({"stiffness": 0.1}, "unknown key 'stiffness'"),
+        ({"stiffness_std": -0.1}, "finite number >= 0"),
+        ({"stiffness_std": float("nan")}, "finite number >= 0"),
+    ):
+        document = yaml.safe_load(RIG.read_text()) | {"fjr_identify": {"ros__parameters": section}}
+        path = tmp_path / "bad.yaml"
+        path.write_text(yaml.safe_dump(document))
+        with pytest.raises(ScenarioError, match=match) as info:
+            load_scenario(path)
+        assert "\n" not in str(info.value)
+    # A std so large that a corner would have a stiffness <= 0.
+    k = load_scenario(RIG).controller.nominal.stiffness
+    with pytest.raises(InvalidArgumentError, match=r"stiffness.*below 1"):
+        perturbed_rigs(_with_stds(tmp_path, {"stiffness": 0.25 * k}), perturbations=2, model_error=0.3, angle_noise=0.5)
