@@ -171,7 +171,11 @@ def test_bring_up_a_hidden_rig_from_one_excitation_run_to_tracking(launcher, ros
     phases["fjr identify"] = time.monotonic() - start
     result = json.loads(out.stdout)
     errors = {name: result[name]["value"] / value - 1.0 for name, value in truth(RIG).items()}
-    print("bring-up, identified against the truth: " + ", ".join(f"{k} {100 * v:+.3f} %" for k, v in errors.items()))
+    rel_std = {k: result[k]["std"] / result[k]["value"] for k in errors}
+    print(
+        "bring-up, identified against the truth (std): "
+        + ", ".join(f"{k} {100 * v:+.3f} % ({100 * rel_std[k]:.3f} %)" for k, v in errors.items())
+    )
     assert all(abs(v) < 0.01 for v in errors.values()), errors
     assert result["motor_coulomb"]["value"] == pytest.approx(MOTOR_COULOMB, rel=0.1)
     assert result["motor_friction"]["value"] == pytest.approx(TRUE_B3, rel=0.1)
