@@ -62,6 +62,7 @@ from fjr_control.core.validation import positive
 from fjr_control.scenario import CONTROLLER_NODE, Scenario, from_params, load_scenario, node_params
 from fjr_control.tuning import (
     BASIS,
+    PERTURBED,
     SEARCH_SPACE,
     STAMP_JITTER,
     STATE_LOSS,
@@ -70,6 +71,7 @@ from fjr_control.tuning import (
     basis_candidates,
     basis_of,
     gains_of,
+    half_widths,
     pareto_front,
     parse_basis,
     ros_name,
@@ -305,6 +307,12 @@ def _tune(args: argparse.Namespace) -> int:
     scenarios = [load_scenario(p) for p in args.scenario]
     for extra in args.params_file:
         scenarios = [overlay(sc, extra) for sc in scenarios]
+    for sc in scenarios:
+        if sc.model_std and args.perturbations > 0:
+            # Said before the study starts (and a width of 1 or more refused then): what the stds did.
+            widths = half_widths(sc, model_error=args.model_error, uncertainty_factor=args.uncertainty_factor)
+            text = ", ".join(f"{name} +-{100 * w:.3g} %" for name, w in zip(PERTURBED, widths, strict=True))
+            print(f"{sc.path}: perturbed by {text} (model error and {args.uncertainty_factor:g} identified stds)")
     storage = args.storage
     if storage is None and args.report is not None:
         args.report.mkdir(parents=True, exist_ok=True)

@@ -12,6 +12,7 @@ Every node is its own process, started as ``ros2 run`` starts it, in lockstep (d
 from __future__ import annotations
 
 import json
+import re
 import signal
 import time
 
@@ -197,6 +198,12 @@ def test_bring_up_a_hidden_rig_from_one_excitation_run_to_tracking(launcher, ros
     out = fjr("tune", twin, "--params-file", MY_RIG, "--params-file", identified, *tune_args, "--output", tuned)
     phases["fjr tune"] = time.monotonic() - start
     print(out.stdout.strip().splitlines()[-2])
+    # The twin's plants were widened by its stds: w_p = 0.3 + 3 std_p / p on I, K and M (as printed, 3 digits).
+    widened = re.search(r"perturbed by link_inertia \+-(\S+) %, stiffness \+-(\S+) %, mass \+-(\S+) %", out.stdout)
+    assert widened is not None, out.stdout
+    for name, printed in zip(("link_inertia", "stiffness", "mass"), widened.groups(), strict=True):
+        width = 0.3 + 3.0 * scenario.model_std[name] / getattr(n, name)
+        assert float(printed) == pytest.approx(100.0 * width, rel=5e-3) and width > 0.3, name
     gains = yaml.safe_load(tuned.read_text())["fjr_controller"]["ros__parameters"]
 
     # 4b. Run: the user's file, the identified model (the twin's controller section is the same), the gains.
