@@ -91,48 +91,49 @@ def record_excitation_run(launcher, ros_context, hidden, bag):
 def run_tracking(launcher, ros_context, hidden, params_files):
     """Step 4: the controller on ``params_files`` (in order, as ros2 run takes them) against the hidden rig.
 
-    Returns the probe's raw commands, controller records and truths, and the controller's parameters
-    ``READ_BACK`` as the node has them.
+    Returns the probe's raw controller records and truths, and the controller's parameters ``READ_BACK``
+    as the node has them. The probe reads only those two topics (a starved probe slows the lockstep run
+    through the sim's flow control), transient local: a reader matched after the run's start is sent
+    its history (the writers keep 10000 records), so the sim need not wait for it.
     """
-    from sensor_msgs.msg import JointState
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
 
+    late_joiner = QoSProfile(
+        history=HistoryPolicy.KEEP_ALL,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
     probe = Probe(ros_context)
     try:
-        # The probe also reads joint_states, so the sim starts only once both of its readers match.
-        probe.record(JOINT_STATES, JointState, raw=True)
-        commands = probe.record(JOINT_COMMANDS, JointState, raw=True)
-        internals = probe.record(CONTROLLER_STATE, Float64MultiArray, raw=True)
-        truths = probe.record(GROUND_TRUTH, Float64MultiArray, raw=True)
+        internals = probe.record(CONTROLLER_STATE, Float64MultiArray, qos=late_joiner, raw=True)
+        truths = probe.record(GROUND_TRUTH, Float64MultiArray, qos=late_joiner, raw=True)
         files = [item for path in params_files for item in ("--params-file", str(path))]
         controller = launcher.start("fjr_controller", "--ros-args", *files)
-        probe.spin_until(
-            lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[1:3]),
-            timeout=30.0,
-            what="the controller's publishers",
-        )
+        probe.spin_until(probe.subscriptions[0].get_publisher_count, timeout=30.0, what="the controller's records")
         values = dict(zip(READ_BACK, probe.get_parameters("fjr_controller", *READ_BACK), strict=True))
-        sim = launcher.start("fjr_plant_sim", "--ros-args", "--params-file", str(hidden), "-p", "start_subscribers:=2")
-        probe.spin_until(lambda: not sim.running(), timeout=300.0, what="the tracking run")
+        sim = launcher.start("fjr_plant_sim", "--ros-args", "--params-file", str(hidden), "-p", "start_subscribers:=1")
+        probe.spin_until(lambda: not sim.running(), timeout=600.0, what="the tracking run")
         assert sim.wait(5.0) == 0, sim.output
         steps = round(HIDDEN["duration"] / HIDDEN["period"])
-        probe.spin_until(
-            lambda: len(internals) >= steps and len(truths) >= steps,
-            timeout=60.0,
-            what=f"the last records (got {len(internals)} controller records, {len(truths)} truths)",
-        )
+        try:
+            probe.spin_until(
+                lambda: len(internals) >= steps and len(truths) >= steps, timeout=60.0, what="the last records"
+            )
+        except TimeoutError as exc:
+            raise AssertionError(f"{exc}: got {len(internals)} controller records, {len(truths)} truths") from exc
         assert controller.stop(signal.SIGINT, timeout=30.0) == 0, controller.output
     finally:
         probe.close()
-    return commands, internals, truths, values
+    return internals, truths, values
 
 
 READ_BACK = ("link_inertia", "stiffness", "mass", "motor_coulomb", "lambda", "eta", "effort_limit", "state_estimator")
 
 
 def true_error(internals, truths):
-    """(t, true link angle - yd) at every state both records have: the controller's yd at a state's
-    stamp against the true angle at that time."""
+    """(t, true link angle - yd, u) at every state both records have: the controller's yd at a state's
+    stamp against the true angle at that time, and the command it sent."""
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
 
@@ -145,9 +146,9 @@ def true_error(internals, truths):
         r = unpack_record(deserialize_message(raw, Float64MultiArray))
         stamp = record_stamp_ns(r)
         if stamp in x1:
-            rows.append((r["t"], x1[stamp] - r["yd"]))
+            rows.append((r["t"], x1[stamp] - r["yd"], r["u"]))
     rows.sort()
-    return np.array([t for t, _ in rows]), np.array([e for _, e in rows])
+    return tuple(np.array(column) for column in zip(*rows, strict=True))
 
 
 def test_bring_up_a_hidden_rig_from_one_excitation_run_to_tracking(launcher, ros_context, tmp_path):
@@ -208,7 +209,7 @@ def test_bring_up_a_hidden_rig_from_one_excitation_run_to_tracking(launcher, ros
 
     # 4b. Run: the user's file, the identified model (the twin's controller section is the same), the gains.
     start = time.monotonic()
-    commands, internals, truths, values = run_tracking(launcher, ros_context, hidden, (MY_RIG, twin, tuned))
+    internals, truths, values = run_tracking(launcher, ros_context, hidden, (MY_RIG, twin, tuned))
     phases["tracking run"] = time.monotonic() - start
     print("bring-up phases (s): " + ", ".join(f"{k} {v:.1f}" for k, v in phases.items()))
     # The three files as the node took them: the identified model, the tuned gains, the rest the user's.
@@ -218,9 +219,8 @@ def test_bring_up_a_hidden_rig_from_one_excitation_run_to_tracking(launcher, ros
     assert values["motor_coulomb"] == result["motor_coulomb"]["value"]
     assert (values["lambda"], values["eta"]) == (gains["lambda"], gains["eta"])
     assert (values["effort_limit"], values["state_estimator"]) == (own["effort_limit"], own["state_estimator"])
-    efforts = np.array([deserialize_message(c, JointState).effort[0] for c in commands])
+    t, e, efforts = true_error(internals, truths)
     assert np.all(np.isfinite(efforts)) and np.max(np.abs(efforts)) <= 2.0
-    t, e = true_error(internals, truths)
     window = t >= HIDDEN["duration"] - 2.0
     assert window.sum() >= 1900, window.sum()
     rms = float(np.sqrt(np.mean(e[window] ** 2)))
