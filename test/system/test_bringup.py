@@ -56,7 +56,7 @@ def last_command_stamp(commands):
 
 
 def record_excitation_run(launcher, ros_context, hidden, bag):
-    """Steps 1 and 2: fjr_recorder, then the user's controller in excitation mode against the hidden rig."""
+    """Step 1: fjr_recorder, then the user's controller in excitation mode against the hidden rig."""
     from sensor_msgs.msg import JointState
 
     probe = Probe(ros_context)
@@ -160,14 +160,14 @@ def test_bring_up_a_hidden_rig_from_one_excitation_run_to_tracking(launcher, ros
     bag, identified, twin, tuned = (tmp_path / n for n in ("excitation", "identified.yaml", "twin.yaml", "tuned.yaml"))
     phases = {}
 
-    # 1-2. Record an excitation run.
+    # 1. Record an excitation run.
     start = time.monotonic()
     commands = record_excitation_run(launcher, ros_context, hidden, bag)
     phases["excitation run"] = time.monotonic() - start
     efforts = [deserialize_message(c, JointState).effort[0] for c in commands]
     assert max(abs(u) for u in efforts) <= 2.0
 
-    # 3. Identify: the nominal model, the twin (with the stds) and nothing else read from the truth.
+    # 2. Identify: the nominal model, the twin (with the stds) and nothing else read from the truth.
     start = time.monotonic()
     out = fjr("identify", bag, "--json", "--output", identified, "--scenario", twin)
     phases["fjr identify"] = time.monotonic() - start
@@ -192,7 +192,7 @@ def test_bring_up_a_hidden_rig_from_one_excitation_run_to_tracking(launcher, ros
     n = scenario.controller.nominal
     assert scenario.model_std["mass"] * n.gravity * n.com_length == pytest.approx(result["mgl"]["std"], rel=1e-12)
 
-    # 4a. Tune on the twin: the user's controller with the identified model on top, as it will run.
+    # 3. Tune on the twin: the user's controller with the identified model on top, as it will run.
     start = time.monotonic()
     # Two trials (the user's gains first), the twin and one corner widened by the stds, 3 s each: a smoke-size tune.
     tune_args = ["--budget", "2", "--batch", "2", "--perturbations", "1", "--duration", "3", "--window", "1"]
@@ -207,7 +207,7 @@ def test_bring_up_a_hidden_rig_from_one_excitation_run_to_tracking(launcher, ros
         assert float(printed) == pytest.approx(100.0 * width, rel=5e-3) and width > 0.3, name
     gains = yaml.safe_load(tuned.read_text())["fjr_controller"]["ros__parameters"]
 
-    # 4b. Run: the user's file, the identified model (the twin's controller section is the same), the gains.
+    # 4. Run: the user's file, the identified model (the twin's controller section is the same), the gains.
     start = time.monotonic()
     internals, truths, values = run_tracking(launcher, ros_context, hidden, (MY_RIG, twin, tuned))
     phases["tracking run"] = time.monotonic() - start
