@@ -13,9 +13,10 @@ from __future__ import annotations
 import sqlite3
 from array import array
 from collections import defaultdict
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from operator import attrgetter
 from pathlib import Path
 from typing import Any
 
@@ -230,24 +231,38 @@ def bag_joints(reader: Any, path: Path, *, link_joint: str | None = None, motor_
     link = link_joint or custom.get("link_joint_name")
     motor = motor_joint or custom.get("motor_joint_name")
     seen = _first_names(reader, JOINT_STATES)
-    if not seen:  # nothing to check the names against: the one joint the commands name is the motor's
-        commanded = _first_names(reader, JOINT_COMMANDS)
-        if motor is None and len(commanded) == 1 and commanded[0] != (link or LINK_JOINT):
-            motor = commanded[0]
-        try:
-            return JointMap(link_joint=link or LINK_JOINT, motor_joint=motor or MOTOR_JOINT)
-        except FjrError as exc:
-            raise BagReadError(f"bag {path}: {exc}") from exc
+    if not seen:  # nothing to check the names against
+        return _joint_map(path, *_joints_from_commands(reader, link, motor))
+    link, motor = _joints_among(reader, seen, link, motor)
+    return _joint_map(path, *_on_joint_states(path, seen, link, motor))
+
+
+def _joints_from_commands(reader: Any, link: str | None, motor: str | None) -> tuple[str, str]:
+    """Without joint_states: the one joint joint_commands names is the motor's, the defaults otherwise."""
+    commanded = _first_names(reader, JOINT_COMMANDS)
+    if motor is None and len(commanded) == 1 and commanded[0] != (link or LINK_JOINT):
+        motor = commanded[0]
+    return link or LINK_JOINT, motor or MOTOR_JOINT
+
+
+def _joints_among(reader: Any, seen: list[str], link: str | None, motor: str | None) -> tuple[str | None, str | None]:
+    """The names not given, inferred from joint_states' ``seen``: the defaults, or the commanded one of two."""
     if link is None and motor is None and LINK_JOINT in seen and MOTOR_JOINT in seen:
-        link, motor = LINK_JOINT, MOTOR_JOINT
-    if len(seen) == 2 and (link is None or motor is None):
-        commanded = [n for n in _first_names(reader, JOINT_COMMANDS) if n in seen]
-        if motor is None and link in (None, *seen) and len(commanded) == 1 and commanded[0] != link:
-            motor = commanded[0]
-        if motor in seen and link is None:
-            link = next(n for n in seen if n != motor)
-        elif link in seen and motor is None:
-            motor = next(n for n in seen if n != link)
+        return LINK_JOINT, MOTOR_JOINT
+    if len(seen) != 2 or (link is not None and motor is not None):
+        return link, motor
+    commanded = [n for n in _first_names(reader, JOINT_COMMANDS) if n in seen]
+    if motor is None and link in (None, *seen) and len(commanded) == 1 and commanded[0] != link:
+        motor = commanded[0]
+    if motor in seen and link is None:
+        link = next(n for n in seen if n != motor)
+    elif link in seen and motor is None:
+        motor = next(n for n in seen if n != link)
+    return link, motor
+
+
+def _on_joint_states(path: Path, seen: list[str], link: str | None, motor: str | None) -> tuple[str, str]:
+    """Both names, each one joint_states has; else a BagReadError naming the joints there."""
     there = ", ".join(seen)
     if link is None or motor is None:
         raise BagReadError(
@@ -257,6 +272,10 @@ def bag_joints(reader: Any, path: Path, *, link_joint: str | None = None, motor_
     for what, name in (("link", link), ("motor", motor)):
         if name not in seen:
             raise BagReadError(f"bag {path}: no {what} joint {name!r} on joint_states, which has {there}")
+    return link, motor
+
+
+def _joint_map(path: Path, link: str, motor: str) -> JointMap:
     try:
         return JointMap(link_joint=link, motor_joint=motor)
     except FjrError as exc:
@@ -290,6 +309,19 @@ def _decoded(decoder: Any, raw: bytes, topic: str) -> Any:
 
 def _read(reader: Any, path: Path, wanted: set[str], joints: JointMap) -> RunData:
     run = RunData(path=path, total_messages=int(reader.message_count))
+    by_topic = _run_connections(reader, path, wanted, run)
+    connections = [c for topic in _topics_to_read(run) for c in by_topic[topic]]
+    sinks = _Sinks(run, joints)
+    # One handler per connection, chosen once: the loop over the messages only calls it.
+    handlers = {c.id: sinks.handler(c) for c in connections}
+    for connection, _, raw in reader.messages(connections=connections):
+        handlers[connection.id](raw)
+    sinks.finish(run)
+    return run
+
+
+def _run_connections(reader: Any, path: Path, wanted: set[str], run: RunData) -> dict[str, list[Any]]:
+    """The connections of each wanted run topic, their types checked; counts them into ``run``."""
     by_topic: dict[str, list[Any]] = defaultdict(list)
     for connection in reader.connections:
         known = _match(connection.topic)
@@ -301,51 +333,94 @@ def _read(reader: Any, path: Path, wanted: set[str], joints: JointMap) -> RunDat
         run.message_counts[known] = run.message_counts.get(known, 0) + int(connection.msgcount)
     if not any(run.message_counts.values()):
         raise BagReadError(f"bag {path} has no messages on any of {', '.join(RUN_TOPICS)}")
-    # joint_states only matters for the time axis when there is no controller state.
+    return by_topic
+
+
+def _topics_to_read(run: RunData) -> list[str]:
+    """The topics with messages; joint_states only matters for the time axis when there is no controller state."""
     read = [t for t in (JOINT_COMMANDS, CONTROLLER_STATE, GROUND_TRUTH) if run.message_counts.get(t)]
     if not run.message_counts.get(CONTROLLER_STATE) and run.message_counts.get(JOINT_STATES):
         read.append(JOINT_STATES)
-    connections = [c for t in read for c in by_topic[t]]
-    topic_of = {c.id: _match(c.topic) for c in connections}
-    rows: dict[str, dict[str, _Rows]] = {CONTROLLER_STATE: {}, GROUND_TRUTH: {}}
-    # Growing buffers, not arrays sized from the metadata counts: a bag's counts may be wrong.
-    cmd_stamp, cmd_u = array("q"), array("d")
-    js_stamp, js_y = array("q"), array("d")
-    readers: dict[int, Any] = {}  # one per connection: a topic's messages share their shape
-    for connection, _, raw in reader.messages(connections=connections):
-        topic = topic_of[connection.id]
-        if topic in (CONTROLLER_STATE, GROUND_TRUTH):
-            decode = readers.get(connection.id) or readers.setdefault(connection.id, RecordReader())
-            record = _decoded(decode, raw, connection.topic)
-            if record.dim:  # a record without a layout says nothing: skipped
-                label = record.dim[0][0]
-                group = rows[topic].get(label)
-                if group is None:
-                    group = rows[topic][label] = _Rows(label, len(record.data), run.message_counts[topic])
-                group.append(record.data)
-            continue
-        decode = readers.get(connection.id) or readers.setdefault(connection.id, JointStateReader())
-        js = _decoded(decode, raw, connection.topic)
-        stamp = stamp_ns(js.sec, js.nanosec)
+    return read
+
+
+class _RecordSink:
+    """One connection of a record topic: its records into the topic's rows, by layout label."""
+
+    def __init__(self, topic: str, rows: dict[str, _Rows], capacity: int) -> None:
+        self.topic, self.rows, self.capacity = topic, rows, capacity
+        self.decoder = RecordReader()  # one per connection: a topic's messages share their shape
+
+    def add(self, raw: bytes) -> None:
+        record = _decoded(self.decoder, raw, self.topic)
+        if not record.dim:  # a record without a layout says nothing: skipped
+            return
+        label = record.dim[0][0]
+        group = self.rows.get(label)
+        if group is None:
+            group = self.rows[label] = _Rows(label, len(record.data), self.capacity)
+        group.append(record.data)
+
+
+class _JointSink:
+    """One connection of a JointState topic: each message's stamp and one joint's value of one field."""
+
+    def __init__(
+        self, topic: str, columns: tuple[array[int], array[float]], *, attribute: str, joint: str, joints: JointMap
+    ) -> None:
+        self.topic, (self.stamps, self.values) = topic, columns
+        self.attribute, self.joint, self.value = attrgetter(attribute), joint, joints.joint_value
+        self.decoder = JointStateReader()
+
+    def add(self, raw: bytes) -> None:
+        js = _decoded(self.decoder, raw, self.topic)
+        self.stamps.append(stamp_ns(js.sec, js.nanosec))
+        self.values.append(self.value(js.name, self.attribute(js), self.joint))
+
+
+class _Sinks:
+    """Where a run's messages go while the bag is read: growing buffers, then ``finish`` fills the RunData.
+
+    Growing buffers, not arrays sized from the metadata counts: a bag's counts may be wrong.
+    """
+
+    def __init__(self, run: RunData, joints: JointMap) -> None:
+        self.counts, self.joints = run.message_counts, joints
+        self.rows: dict[str, dict[str, _Rows]] = {CONTROLLER_STATE: {}, GROUND_TRUTH: {}}
+        self.commands = (array("q"), array("d"))  # stamps, the motor joint's effort
+        self.positions = (array("q"), array("d"))  # stamps, the link joint's position
+
+    def handler(self, connection: Any) -> Callable[[bytes], None]:
+        topic = _match(connection.topic)
+        assert topic is not None
+        if topic in self.rows:
+            return _RecordSink(connection.topic, self.rows[topic], self.counts[topic]).add
         if topic == JOINT_COMMANDS:
-            cmd_stamp.append(stamp)
-            cmd_u.append(joints.joint_value(js.name, js.effort, joints.motor_joint))
+            sink = _JointSink(
+                connection.topic, self.commands, attribute="effort", joint=self.joints.motor_joint, joints=self.joints
+            )
         else:
-            js_stamp.append(stamp)
-            js_y.append(joints.joint_value(js.name, js.position, joints.link_joint))
-    if rows[CONTROLLER_STATE]:
-        run.state = _records(rows[CONTROLLER_STATE], True)
-    if rows[GROUND_TRUTH]:
-        run.truth = _records(rows[GROUND_TRUTH], True)
-    if cmd_stamp:
-        stamps = np.frombuffer(cmd_stamp, dtype=np.int64)
-        order = np.argsort(stamps, kind="stable")
-        run.command_stamp_ns, run.command_effort = stamps[order], np.frombuffer(cmd_u, dtype=np.float64)[order]
-    if js_stamp:
-        stamps = np.frombuffer(js_stamp, dtype=np.int64)
-        order = np.argsort(stamps, kind="stable")
-        run.joint_stamp_ns, run.joint_position = stamps[order], np.frombuffer(js_y, dtype=np.float64)[order]
-    return run
+            sink = _JointSink(
+                connection.topic, self.positions, attribute="position", joint=self.joints.link_joint, joints=self.joints
+            )
+        return sink.add
+
+    def finish(self, run: RunData) -> None:
+        if self.rows[CONTROLLER_STATE]:
+            run.state = _records(self.rows[CONTROLLER_STATE], True)
+        if self.rows[GROUND_TRUTH]:
+            run.truth = _records(self.rows[GROUND_TRUTH], True)
+        if self.commands[0]:
+            run.command_stamp_ns, run.command_effort = _in_stamp_order(*self.commands)
+        if self.positions[0]:
+            run.joint_stamp_ns, run.joint_position = _in_stamp_order(*self.positions)
+
+
+def _in_stamp_order(stamps: array[int], values: array[float]) -> tuple[NDArray[np.int64], Array]:
+    """The buffers as arrays, sorted by stamp (stable: bag order among equal stamps)."""
+    stamp = np.frombuffer(stamps, dtype=np.int64)
+    order = np.argsort(stamp, kind="stable")
+    return stamp[order], np.frombuffer(values, dtype=np.float64)[order]
 
 
 @dataclass

@@ -30,7 +30,23 @@ __all__ = ["json_safe", "register"]
 
 
 def _analyze(args: argparse.Namespace) -> int:
-    window = tuple(args.window) if args.window else None
+    window = _checked_options(args)
+    paths = [args.bag] + ([args.compare] if args.compare else [])
+    labels = args.labels or [p.name for p in paths]
+    if len(labels) != len(paths):
+        raise InvalidArgumentError(f"--labels needs {len(paths)} names, one per bag")
+    runs = [read_run(path, **joint_options(args)) for path in paths]
+    results = [compute_metrics(run, window=window, band=args.band, converged_from=args.converged_from) for run in runs]
+    plots, notes = _outputs(runs, labels, args, window=window)
+    _print(results, plots, as_json=args.json, listed=bool(args.plots or args.report))
+    for note in notes:
+        print(f"fjr: note: {note}", file=sys.stderr)
+    return 0
+
+
+def _checked_options(args: argparse.Namespace) -> tuple[float, float] | None:
+    """The metrics window, once every numeric option is checked (InvalidArgumentError naming the option)."""
+    window = (float(args.window[0]), float(args.window[1])) if args.window else None
     if window is not None and not (math.isfinite(window[0]) and math.isfinite(window[1]) and window[0] < window[1]):
         raise InvalidArgumentError(f"--window needs finite T0 < T1, got {window[0]:g} {window[1]:g}")
     if not (math.isfinite(args.band) and args.band > 0):
@@ -39,12 +55,13 @@ def _analyze(args: argparse.Namespace) -> int:
         raise InvalidArgumentError(f"--converged-from must be >= 0, got {args.converged_from:g}")
     if args.effort_limit is not None and not (math.isfinite(args.effort_limit) and args.effort_limit > 0):
         raise InvalidArgumentError(f"--effort-limit must be > 0, got {args.effort_limit:g}")
-    paths = [args.bag] + ([args.compare] if args.compare else [])
-    labels = args.labels or [p.name for p in paths]
-    if len(labels) != len(paths):
-        raise InvalidArgumentError(f"--labels needs {len(paths)} names, one per bag")
-    runs = [read_run(path, **joint_options(args)) for path in paths]
-    results = [compute_metrics(run, window=window, band=args.band, converged_from=args.converged_from) for run in runs]
+    return window
+
+
+def _outputs(
+    runs: list[Any], labels: list[str], args: argparse.Namespace, *, window: tuple[float, float] | None
+) -> tuple[list[str], list[str]]:
+    """The figures of ``--plots`` and the report of ``--report``: (files written, notes), each listed once."""
     plots: list[str] = []
     notes: list[str] = []
     if args.plots:
@@ -63,20 +80,22 @@ def _analyze(args: argparse.Namespace) -> int:
         )
         plots += [str(p) for p in written if str(p) not in plots]
         notes += [n for n in report_notes if n not in notes]
-    if args.json:
+    return plots, notes
+
+
+def _print(results: list[dict[str, Any]], plots: list[str], *, as_json: bool, listed: bool) -> None:
+    """The metrics as tables (and the files written), or as one JSON object (``listed``: with ``plots``)."""
+    if as_json:
         out = dict(results[0])
         if len(results) > 1:
             out["compare"] = results[1]
-        if args.plots or args.report:
+        if listed:
             out["plots"] = plots
         print(json.dumps(json_safe(out), allow_nan=False))
-    else:
-        print("\n\n".join(format_table(r) for r in results))
-        for path in plots:
-            print(f"wrote {path}")
-    for note in notes:
-        print(f"fjr: note: {note}", file=sys.stderr)
-    return 0
+        return
+    print("\n\n".join(format_table(r) for r in results))
+    for path in plots:
+        print(f"wrote {path}")
 
 
 def _figures(
