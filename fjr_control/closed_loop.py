@@ -23,6 +23,7 @@ from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import ControlOutput, FlexibleJointController
 from fjr_control.core.errors import DivergenceError
 from fjr_control.core.handler import SaturationWatch
+from fjr_control.core.safety import DIVERGENCE_LIMIT, state_diverged
 from fjr_control.core.validation import positive
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 from fjr_plant_sim.sequencing import lost_state
@@ -89,16 +90,16 @@ def _row(
 
 
 def _advance_diverged(rig: SimulatedRig, u: float, *, raise_on_divergence: bool) -> bool:
-    """Advance the rig one period under ``u``; True (or DivergenceError) once its state leaves the finite numbers."""
+    """Advance the rig one period under ``u``; True (or DivergenceError) once its state diverges (core/safety.py)."""
     try:
         rig.advance(u)
     except FloatingPointError as exc:
         if raise_on_divergence:
             raise DivergenceError(f"diverged at t = {rig.time:.6g} s") from exc
         return True
-    if np.max(np.abs(rig.x)) > 1.0e6:
+    if state_diverged(rig.x):
         if raise_on_divergence:
-            raise DivergenceError(f"diverged at t = {rig.time:.6g} s: |x| > 1e6")
+            raise DivergenceError(f"diverged at t = {rig.time:.6g} s: |x| > {DIVERGENCE_LIMIT:g}")
         return True
     return False
 

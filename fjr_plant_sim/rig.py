@@ -48,15 +48,16 @@ rest in its initial state, so the first delayed samples are stamped < 0.
 
 from __future__ import annotations
 
-import collections
-import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from fjr_control.core.coordinates import drift_term
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.load import mass_factor
 from fjr_control.core.plant import DEFAULT_MAX_STEP, PlantIntegrator, PlantParameters, Vector
+from fjr_control.core.sensing import DelayLine, Sensors
 from fjr_control.core.spec import POSITIVE, check_fields, needs, param
 from fjr_control.core.validation import finite_scalar
 
@@ -144,13 +145,28 @@ class RigConfig:
             raise InvalidArgumentError("plant must be a PlantParameters")
 
     def mass_factor(self, t: float) -> float:
-        """M(t) / M of the time-varying load at rig time t (s)."""
-        factor = 1.0
-        if self.load_step_factor != 1.0 and t >= self.load_step_time:
-            factor *= self.load_step_factor
-        if self.load_periodic_amplitude > 0.0:
-            factor *= 1.0 + self.load_periodic_amplitude * math.sin(self.load_periodic_frequency * t)
-        return factor
+        """M(t) / M of the time-varying load at rig time t (s): core/load.py's ``mass_factor``."""
+        return mass_factor(
+            t,
+            step_time=self.load_step_time,
+            step_factor=self.load_step_factor,
+            periodic_amplitude=self.load_periodic_amplitude,
+            periodic_frequency=self.load_periodic_frequency,
+        )
+
+
+def rig_sensors(configs: Sequence[RigConfig]) -> Sensors:
+    """The sensors of these rigs (core/sensing.py); they share the period and the velocity source."""
+    first = configs[0]
+    return Sensors(
+        period=first.period,
+        difference=first.velocity_source == "difference",
+        noise_std=[c.noise_std for c in configs],
+        encoder_counts=[c.encoder_counts for c in configs],
+        angle_noise_counts=[c.angle_noise_counts for c in configs],
+        velocity_filter_time=[c.velocity_filter_time for c in configs],
+        seeds=[c.seed for c in configs],
+    )
 
 
 TIMING_STREAM = 1  # the clock and wire's generator: default_rng([seed, TIMING_STREAM]), apart from the noise's
@@ -203,7 +219,7 @@ class SimulatedRig:
             link_coulomb=config.link_coulomb,
             motor_coulomb=config.motor_coulomb,
         )
-        self._rng = np.random.default_rng(config.seed)
+        self.sensors = rig_sensors([config])  # one rig of core/sensing.py's Sensors
         self.period_ns = round(config.period * 1e9)
         self.reset()
 
@@ -212,9 +228,8 @@ class SimulatedRig:
         self.step_index = 0
         self.clock = RigClock(self.config)
         self.applied_effort = 0.0
-        self._pending: collections.deque[tuple[float, int, Vector]] = collections.deque()
-        self._last_angles: tuple[float, float] | None = None
-        self._velocity = np.zeros(2)
+        self.sensors.reset()
+        self._delayed = DelayLine(self.config.delay_periods, period=self.config.period, period_ns=self.period_ns)
         self.measurement_time = 0.0
         self.measurement_time_ns = 0
         self._sensed_index = -1
@@ -264,55 +279,16 @@ class SimulatedRig:
         self._set_load(self.time)
         return applied
 
-    def _sense(self, x: Vector) -> Vector:
-        c = self.config
-        y = x.copy()
-        if c.noise_std > 0.0:
-            y += self._rng.normal(0.0, c.noise_std, size=4)
-        if c.encoder_counts > 0:
-            q = 2.0 * math.pi / c.encoder_counts
-            if c.angle_noise_counts > 0.0:
-                # Sensor noise (jitter, electrical noise) enters before the counter quantises.
-                y[0] += q * c.angle_noise_counts * self._rng.standard_normal()
-                y[2] += q * c.angle_noise_counts * self._rng.standard_normal()
-            y[0] = q * np.round(y[0] / q)
-            y[2] = q * np.round(y[2] / q)
-        if c.velocity_source == "difference":
-            angles = (float(y[0]), float(y[2]))
-            if self._last_angles is None:
-                raw = np.zeros(2)  # the rig starts at rest
-            else:
-                dt = c.period if self.clock.interval is None else self.clock.interval
-                raw = np.array([angles[0] - self._last_angles[0], angles[1] - self._last_angles[1]]) / dt
-            self._last_angles = angles
-            if c.velocity_filter_time > 0.0 and self.step_index > 0:
-                dt = c.period if self.clock.interval is None else self.clock.interval
-                self._velocity += (dt / (c.velocity_filter_time + dt)) * (raw - self._velocity)
-            else:
-                self._velocity = raw
-            y[1], y[3] = self._velocity
-        return y
-
     def measure(self) -> Vector:
         """What the sensors report now: the state ``delay_periods`` periods ago, noisy, quantised.
 
         Repeated calls within one period return the same sample (the
         velocity difference and the delay line advance once per period).
         """
-        delay = self.config.delay_periods
-        if self._sensed_index == self.step_index:
-            return self._pending[0][2].copy()
-        self._sensed_index = self.step_index
-        if not self._pending:
-            # Before t = 0 the rig rested in its initial state.
-            rest = self._sense(self.x)
-            for j in range(delay, 0, -1):
-                self._pending.append((-j * self.config.period, -j * self.period_ns, rest.copy()))
-            self._pending.append((self.time, self.time_ns, rest))
-        else:
-            self._pending.append((self.time, self.time_ns, self._sense(self.x)))
-        while len(self._pending) > delay + 1:
-            self._pending.popleft()
-        stamp, stamp_ns, value = self._pending[0]
+        if self._sensed_index != self.step_index:
+            self._sensed_index = self.step_index
+            sensed = self.sensors.sense(self.x[:, None], interval=self.clock.interval)
+            self._delayed.push(sensed[:, 0], self.time, self.time_ns)
+        stamp, stamp_ns, value = self._delayed.oldest
         self.measurement_time, self.measurement_time_ns = stamp, stamp_ns
         return value.copy()

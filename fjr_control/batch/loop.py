@@ -20,7 +20,7 @@ stamps only, is one ``StateEstimator``'s for the batch (the estimator's
 settings are in ``group_key``).
 
 A member that would stop the single loop stops here alone: its rig leaves
-the finite numbers or |x| > 1e6 (diverged), or its controller refuses a
+the finite numbers or |x| > 1e6 (diverged, core/safety.py), or its controller refuses a
 state (outside the envelope) or would leave its estimates past their bounds
 (the single loop raises; here the member is marked ``failure`` and counts as
 diverged). Its figures over the window are then infinite, as ``fjr sweep``
@@ -49,13 +49,12 @@ from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.estimator import StateEstimator, estimate_kernel
 from fjr_control.core.law import LawGains, frozen_by_saturation, law_kernel
 from fjr_control.core.reference import SineReference, smooth_start_blend
-from fjr_control.core.safety import squared_ratio, within
+from fjr_control.core.safety import all_within, estimate_measures, inside_envelope, stacked, state_diverged
 from fjr_control.core.surface import integral_term
 from fjr_control.core.validation import positive
 from fjr_plant_sim.rig import RigConfig
 
 Array = NDArray[np.float64]
-DIVERGENCE_STATE = 1.0e6  # |x| past this is divergence, as run_closed_loop has it
 
 
 @dataclass(frozen=True)
@@ -174,17 +173,10 @@ class _BatchController:
         self.w_3 = np.zeros((self.n, count))
         self.xi = np.zeros(self.n)
         self.rate = np.zeros(self.n)
+        # Each member's envelope and estimate bounds, decided by core/safety.py's own functions.
         limits = [safety_limits(c) for c in configs]
-        env = [lim[0] for lim in limits]
-        est = [lim[1] for lim in limits]
-        self.position_limit = np.array([v.position_limit for v in env])
-        self.velocity_limit = np.array([v.velocity_limit for v in env])
-        self.deflection_limit = np.array([v.deflection_limit for v in env])
-        self.f_rms = np.array([b.f_rms for b in est])
-        self.m_rms = np.array([b.m_rms for b in est])
-        self.integral_bound = np.array([b.integral_term for b in est])
-        self.bias_rms = np.array([b.bias_rms for b in est])
-        self.xi_bound = np.array([b.observer_velocity for b in est])
+        self.envelope = stacked([lim[0] for lim in limits])
+        self.bounds = stacked([lim[1] for lim in limits])
         self.lambdas = np.array([c.lambda_ for c in configs])
         self.start_stamp: float | None = None
         self.start: Array | None = None
@@ -234,14 +226,7 @@ class _BatchController:
 
     def implausible(self, x: Array) -> Array:
         """Members whose measured state the envelope of core/safety.py refuses (or is not finite)."""
-        inside = (
-            (np.abs(x[0]) <= self.position_limit)
-            & (np.abs(x[2]) <= self.position_limit)
-            & (np.abs(x[1]) <= self.velocity_limit)
-            & (np.abs(x[3]) <= self.velocity_limit)
-            & (np.abs(x[0] - x[2]) <= self.deflection_limit)
-        )
-        result: Array = ~inside
+        result: Array = ~inside_envelope(x[0], x[1], x[2], x[3], **self.envelope)
         return result
 
     def step(self, x: Array, stamp: float, u_applied: Array | None) -> tuple[Any, ...]:
@@ -306,19 +291,22 @@ class _BatchController:
             adapt=True,
         )
         # The bounds decided as EstimateBounds.past decides them (core/safety.py), per member.
-        period = self.basis.period
-        over = ~(
-            within(squared_ratio(np.einsum("ij,ij->i", k.w_f, k.w_f), bound=self.f_rms, period=period))
-            & within(squared_ratio(np.einsum("ij,ij->i", k.w_m, k.w_m), bound=self.m_rms, period=period))
-            & within(np.abs(integral_term(self.lambdas, k.integral_e)) / self.integral_bound)
+        measures = estimate_measures(
+            self.bounds,
+            w_f=k.w_f,
+            w_m=k.w_m,
+            integral_term=integral_term(self.lambdas, k.integral_e),
+            period=self.basis.period,
+            w_3=bias.w if self.fourier else None,
+            xi=bias.xi if self.fourier else None,
         )
         if self.fourier:
             assert bias_on is not None
-            over |= bias_on & ~(
-                within(squared_ratio(np.einsum("ij,ij->i", bias.w, bias.w), bound=self.bias_rms, period=period))
-                & within(np.abs(bias.xi) / self.xi_bound)
-            )
+            # A member whose z3 estimator is off has no such measure (the controller passes None).
+            for name in ("w_3", "xi"):
+                measures[name] = np.where(bias_on, measures[name], 0.0)
             self.w_3, self.xi, self.rate = bias.w, bias.xi, bias.rate
+        over = ~all_within(measures)
         self.w_f, self.w_m, self.integral_e = k.w_f, k.w_m, k.integral_e
         self.last_u, self.last_saturated = k.u, k.saturated
         self.last_t = t
@@ -382,7 +370,7 @@ def run_batch(
                 break
             # A stopped member holds zero torque (its figures are already infinite).
             rig.advance(np.where(live, u, 0.0))
-            gone = live & ~(np.all(np.isfinite(rig.x), axis=0) & (np.max(np.abs(rig.x), axis=0) <= DIVERGENCE_STATE))
+            gone = live & state_diverged(rig.x)
             diverged |= gone
             live &= ~gone
             if not live.any():

@@ -9,34 +9,35 @@ Arrays are component-first, x of shape (4, N), as ``coordinates_of`` takes
 them. The arithmetic is the one of ``SimulatedRig`` / ``PlantIntegrator``
 operation for operation (the plant's is one function, ``lawson_substeps``,
 called on arrays), so a member matches its own rig to round-off
-(test/unit/test_batch_loop.py). Each member's noise comes from its own
-``default_rng(seed)`` drawn in the same order as the single rig's, a block
-of steps at a time.
+(test/unit/test_batch_loop.py). The sensing, the delay line and the load
+are the single rig's own: core/sensing.py's ``Sensors`` and ``DelayLine``
+and core/load.py's ``mass_factor``, here with one entry per member.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fjr_control.core.errors import InvalidArgumentError
+from fjr_control.core.load import mass_factor
 from fjr_control.core.plant import (
     IntervalLadder,
     PlantIntegrator,
     coulomb_max_step,
+    gravity_torque,
     lawson_coefficients,
     lawson_substeps,
     linear_part,
     substep_count,
 )
-from fjr_plant_sim.rig import RigClock, RigConfig
+from fjr_control.core.sensing import DelayLine
+from fjr_plant_sim.rig import RigClock, RigConfig, rig_sensors
 
 Array = NDArray[np.float64]
 SHARED = ("period", "max_step", "delay_periods", "velocity_source", "initial_state")
-NOISE_BLOCK = 256  # steps of noise drawn per member at a time
 
 
 def plant_max_step(config: RigConfig) -> float:
@@ -66,7 +67,6 @@ class BatchRig:
         self.n = len(configs)
         self.period = first.period
         self.delay = first.delay_periods
-        self.difference = first.velocity_source == "difference"
         # Each member's sub-step as its own rig's integrator takes it (Coulomb friction may shorten it),
         # and its clock and wire: one batch shares them.
         for name, key in (
@@ -105,20 +105,8 @@ class BatchRig:
         self.step_time = col([c.load_step_time for c in configs])
         self.periodic_amplitude = col([c.load_periodic_amplitude for c in configs])
         self.periodic_frequency = col([c.load_periodic_frequency for c in configs])
-        self.noise_std = col([c.noise_std for c in configs])
-        counts = col([float(c.encoder_counts) for c in configs])
-        self.quantised = counts > 0
-        self.q = np.where(self.quantised, 2.0 * math.pi / np.where(self.quantised, counts, 1.0), 1.0)
-        self.angle_noise = col([c.angle_noise_counts for c in configs])
-        self.filter_gain = col(
-            [c.period / (c.velocity_filter_time + c.period) if c.velocity_filter_time > 0.0 else 1.0 for c in configs]
-        )
-        self._filtered = np.array([c.velocity_filter_time > 0.0 for c in configs])
-        self.filter_time = col([c.velocity_filter_time for c in configs])
-        # Draws per step of each member's generator: 4 normals, then 2 for the angles.
-        self._draws = [(4 if c.noise_std > 0.0 else 0) + (2 if c.angle_noise_counts > 0.0 else 0) for c in configs]
-        self._noisy = [i for i, d in enumerate(self._draws) if d]
-        self._rngs = {i: np.random.default_rng(configs[i].seed) for i in self._noisy}
+        self.sensors = rig_sensors(configs)  # the single rig's sensors, one entry per member
+        self.period_ns = round(self.period * 1e9)
         self.reset()
 
     def _coefficients(self, h: float) -> list[Array]:
@@ -154,13 +142,9 @@ class BatchRig:
         self.x = np.repeat(np.array(self.configs[0].initial_state, dtype=np.float64)[:, None], self.n, axis=1)
         self.step_index = 0
         self.clock = RigClock(self.configs[0])
-        self._times: list[float] = []  # sampling times of the delay line's samples (jittered)
         self.applied = np.zeros(self.n)
-        self._pending: list[Array] = []
-        self._last_angles: Array | None = None
-        self._velocity = np.zeros((2, self.n))
-        self._block: Array | None = None
-        self._noise_start = 0
+        self.sensors.reset()
+        self._delayed = DelayLine(self.delay, period=self.period, period_ns=self.period_ns)
         self._set_load(0.0)
 
     @property
@@ -170,11 +154,14 @@ class BatchRig:
         return self.step_index * self.period
 
     @property
+    def time_ns(self) -> int:
+        """``time`` in whole ns, as ``SimulatedRig.time_ns``."""
+        return self.clock.time_ns if self.clock.jittered else self.step_index * self.period_ns
+
+    @property
     def measurement_time(self) -> float:
         """Rig time of the sample ``measure`` returns: ``delay`` periods (jittered: samples) before ``time``."""
-        if self.clock.jittered:
-            return self._times[0]
-        return (self.step_index - self.delay) * self.period
+        return self._delayed.oldest[0]
 
     @property
     def state_lost(self) -> bool:
@@ -182,75 +169,19 @@ class BatchRig:
         return self.clock.lost
 
     def _set_load(self, t: float) -> None:
-        factor = np.where((self.step_factor != 1.0) & (t >= self.step_time), self.step_factor, 1.0)
-        factor = factor * (1.0 + self.periodic_amplitude * np.sin(self.periodic_frequency * t))
-        mass = self.mass * factor
-        self.gravity_term = mass * self.gravity * self.com_length / self.link_inertia
-
-    def _noise_row(self, sample: int) -> tuple[Array, Array]:
-        """(white (4, N), angle (2, N)) standard normals of every member for its ``sample``-th sensing.
-
-        Each noisy member's generator is drawn NOISE_BLOCK sensings at a time, in the single
-        rig's order within a sensing (4 for ``noise_std``, then 2 for the angles); members
-        without noise get zeros.
-        """
-        offset = sample - self._noise_start
-        if self._block is None or offset >= NOISE_BLOCK:
-            self._noise_start, offset = sample, 0
-            block = np.zeros((NOISE_BLOCK, 6, self.n))
-            for i in self._noisy:
-                draws = self._rngs[i].standard_normal(self._draws[i] * NOISE_BLOCK).reshape(NOISE_BLOCK, -1)
-                if self.noise_std[i] > 0.0:
-                    block[:, :4, i] = draws[:, :4]
-                if self.angle_noise[i] > 0.0:
-                    block[:, 4:, i] = draws[:, -2:]
-            self._block = block
-        row = self._block[offset]
-        return row[:4], row[4:]
-
-    def _sense(self, sample: int) -> Array:
-        y = self.x.copy()
-        if self._noisy:
-            white, angle = self._noise_row(sample)
-            # normal(0, std) is 0 + std * standard_normal: the single rig's numbers.
-            y += self.noise_std * white
-            y[0] += self.q * self.angle_noise * angle[0]
-            y[2] += self.q * self.angle_noise * angle[1]
-        for k in (0, 2):
-            y[k] = np.where(self.quantised, self.q * np.round(y[k] / self.q), y[k])
-        if self.difference:
-            angles = np.stack((y[0], y[2]))
-            if self._last_angles is None:
-                raw = np.zeros((2, self.n))
-            else:
-                raw = (angles - self._last_angles) / (
-                    self.period if self.clock.interval is None else self.clock.interval
-                )
-            self._last_angles = angles
-            if self.step_index > 0:
-                dt = self.clock.interval
-                # Jittered: the single rig's gain over the true interval, dt / (tau + dt).
-                gain = self.filter_gain if dt is None else dt / (self.filter_time + dt)
-                filtered = self._velocity + gain * (raw - self._velocity)
-                self._velocity = np.where(self._filtered, filtered, raw)
-            else:
-                self._velocity = raw
-            y[1], y[3] = self._velocity
-        return y
+        factor = mass_factor(
+            t,
+            step_time=self.step_time,
+            step_factor=self.step_factor,
+            periodic_amplitude=self.periodic_amplitude,
+            periodic_frequency=self.periodic_frequency,
+        )
+        self.gravity_term = gravity_torque(self.mass * factor, self.gravity, self.com_length) / self.link_inertia
 
     def measure(self) -> Array:
         """What the sensors report now (4, N): the state ``delay`` periods ago, noisy, quantised."""
-        if not self._pending:
-            rest = self._sense(0)
-            self._pending = [rest.copy() for _ in range(self.delay)] + [rest]
-            self._times = [-j * self.period for j in range(self.delay, 0, -1)] + [self.time]
-        else:
-            self._pending.append(self._sense(self.step_index))
-            self._times.append(self.time)
-        while len(self._pending) > self.delay + 1:
-            self._pending.pop(0)
-            self._times.pop(0)
-        return self._pending[0].copy()
+        sensed = self.sensors.sense(self.x, interval=self.clock.interval)
+        return self._delayed.push(sensed, self.time, self.time_ns)[2].copy()
 
     def advance(self, u: Array) -> Array:
         """Apply u (N,) clipped to each motor's limit for one period; return the applied torques.

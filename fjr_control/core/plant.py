@@ -64,10 +64,15 @@ class PlantParameters:
                 )
 
     @property
+    def gravity_torque(self) -> float:
+        """M g L, N m: the largest gravity torque on the link (``gravity_torque``)."""
+        return gravity_torque(self.mass, self.gravity, self.com_length)
+
+    @property
     def gravity_term(self) -> float:
         """M g L / I, s^-2."""
         try:
-            return self.mass * self.gravity * self.com_length / self.link_inertia
+            return gravity_torque(self.mass, self.gravity, self.com_length) / self.link_inertia
         except ZeroDivisionError:
             return math.inf
 
@@ -103,6 +108,18 @@ class PlantParameters:
                 raise KeyError(name)
             values[name] *= finite_scalar(name, factor)
         return PlantParameters(**values)
+
+
+Num = TypeVar("Num", float, NDArray[np.float64])
+
+
+def gravity_torque(mass: Num, gravity: Num, com_length: Num) -> Num:
+    r"""The gravity torque on the link at x1 = pi/2, N m: :math:`M g L` (floats or (N,) arrays alike).
+
+    One home for the product: the plant's a = M g L / I, the safety envelope's deflection and
+    acceleration limits, the batched rigs' varying loads.
+    """
+    return mass * gravity * com_length
 
 
 def vector_field(x: Vector, u: float, params: PlantParameters) -> Vector:
@@ -250,9 +267,6 @@ def lawson_coefficients(
         b_3 / rotor_inertia,
         h=h,
     )
-
-
-Num = TypeVar("Num", float, NDArray[np.float64])
 
 
 # Coulomb friction is smoothed over this velocity, rad/s: tanh(v / v_s) reaches 0.96 of the

@@ -55,8 +55,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from fjr_control.core.errors import EstimateBoundError, ImplausibleStateError, InvalidArgumentError
 from fjr_control.core.plant import PlantParameters, Vector
@@ -64,6 +68,42 @@ from fjr_control.core.plant import PlantParameters, Vector
 ENVELOPE_MARGIN = 10.0  # R_x
 ANGLE_MARGIN = 10 * 2.0 * math.pi  # P, rad: ten turns
 ESTIMATE_MARGIN = 1000.0  # R_w
+# A simulated rig's true state past this (rad, rad/s), or not finite, has diverged: the run stops.
+DIVERGENCE_LIMIT = 1.0e6
+
+Array = NDArray[np.float64]
+
+
+def state_diverged(x: Array) -> Any:
+    r"""Whether a true state has left the finite numbers or :math:`\max_i |x_i| >` ``DIVERGENCE_LIMIT``.
+
+    x (4,): one bool; (4, N), component-first: one per column. The one divergence test of the
+    offline loop, the batched loop and ``fjr sweep``.
+    """
+    return ~(np.max(np.abs(x), axis=0) <= DIVERGENCE_LIMIT)
+
+
+def inside_envelope(
+    x1: Any, x2: Any, x3: Any, x4: Any, *, position_limit: Any, velocity_limit: Any, deflection_limit: Any
+) -> Any:
+    r"""The envelope's test: :math:`|x_1|, |x_3| \le P`, :math:`|x_2|, |x_4| \le V`, :math:`|x_1 - x_3| \le D`.
+
+    Floats for one state, or (N,) arrays of N states with their own limits (a batch); a NaN is
+    outside. ``SafetyEnvelope.check_values`` and the batched controller both decide by it.
+    """
+    return (
+        (abs(x1) <= position_limit)
+        & (abs(x3) <= position_limit)
+        & (abs(x2) <= velocity_limit)
+        & (abs(x4) <= velocity_limit)
+        & (abs(x1 - x3) <= deflection_limit)
+    )
+
+
+def stacked(limits: Sequence[SafetyEnvelope] | Sequence[EstimateBounds]) -> dict[str, Array]:
+    """Each field of N envelopes (or N estimate bounds) as an (N,) array, by its name."""
+    names = [f.name for f in dataclasses.fields(limits[0])]
+    return {name: np.array([getattr(item, name) for item in limits], dtype=np.float64) for name in names}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -85,8 +125,7 @@ class SafetyEnvelope:
         reference_frequency: float,
     ) -> SafetyEnvelope:
         """The envelope of the module docstring for a nominal model, a torque limit (N m) and yd."""
-        gravity_torque = nominal.mass * nominal.gravity * nominal.com_length
-        deflection = ENVELOPE_MARGIN * (effort_limit + gravity_torque) / nominal.stiffness
+        deflection = ENVELOPE_MARGIN * (effort_limit + nominal.gravity_torque) / nominal.stiffness
         omega_n = math.sqrt(nominal.stiffness * (1.0 / nominal.link_inertia + 1.0 / nominal.rotor_inertia))
         reach = abs(reference_offset) + abs(reference_amplitude)
         return cls(
@@ -108,14 +147,15 @@ class SafetyEnvelope:
 
     def check_values(self, x1: float, x2: float, x3: float, x4: float) -> None:
         """``check`` on the four floats of x (the controller's step has them already)."""
-        position, velocity = self.position_limit, self.velocity_limit
         # A state inside every limit (every step of a working rig) passes without building the table.
-        if (
-            abs(x1) <= position
-            and abs(x3) <= position
-            and abs(x2) <= velocity
-            and abs(x4) <= velocity
-            and abs(x1 - x3) <= self.deflection_limit
+        if inside_envelope(
+            x1,
+            x2,
+            x3,
+            x4,
+            position_limit=self.position_limit,
+            velocity_limit=self.velocity_limit,
+            deflection_limit=self.deflection_limit,
         ):
             return
         for name, value, limit in (
@@ -173,9 +213,7 @@ class EstimateBounds:
     ) -> EstimateBounds:
         """Bounds from the nominal model, the envelope, the torque limit (N m), the m_hat ceiling and eta."""
         f_full = m_ceiling * effort_limit
-        accel = (
-            nominal.stiffness * envelope.deflection_limit + nominal.mass * nominal.gravity * nominal.com_length
-        ) / nominal.link_inertia
+        accel = (nominal.stiffness * envelope.deflection_limit + nominal.gravity_torque) / nominal.link_inertia
         return cls(
             f_rms=ESTIMATE_MARGIN * f_full,
             m_rms=ESTIMATE_MARGIN * m_ceiling,
@@ -199,16 +237,10 @@ class EstimateBounds:
         ``squared_ratio`` for the vectors, |v| over the bound for the scalars; ``past`` (so
         ``check``) and ``ratios`` both read these.
         """
-        values = {
-            "w_f": float(squared_ratio(float(w_f @ w_f), bound=self.f_rms, period=period)),
-            "w_m": float(squared_ratio(float(w_m @ w_m), bound=self.m_rms, period=period)),
-            "integral": abs(integral_term) / self.integral_term,
-        }
-        if w_3 is not None:
-            values["w_3"] = float(squared_ratio(float(w_3 @ w_3), bound=self.bias_rms, period=period))
-        if xi is not None:
-            values["xi"] = abs(xi) / self.observer_velocity
-        return values
+        values = estimate_measures(
+            vars(self), w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi
+        )
+        return {k: float(v) for k, v in values.items()}
 
     def ratios(
         self,
@@ -263,6 +295,50 @@ class EstimateBounds:
 
 
 _SQUARED = frozenset({"w_f", "w_m", "w_3"})  # the measures that are squared ratios
+
+
+def squared_norm(w: Array) -> Any:
+    """w^T w of a vector (a float), or of each row of an (N, n) array (an (N,) array)."""
+    if w.ndim == 1:
+        return float(w @ w)
+    return np.einsum("ij,ij->i", w, w)
+
+
+def estimate_measures(
+    bounds: Mapping[str, Any],
+    *,
+    w_f: Array,
+    w_m: Array,
+    integral_term: Any,
+    period: float,
+    w_3: Array | None = None,
+    xi: Any = None,
+) -> dict[str, Any]:
+    """Each learnt quantity's measure against its bound, ``within`` it when <= 1.
+
+    ``squared_ratio`` for the vectors, |v| over the bound for the scalars. ``bounds``: the fields of
+    ``EstimateBounds`` by name, floats for one controller (``vars(bounds)``) or (N,) arrays for N
+    (``stacked``); the vectors then (N, n), the scalars (N,). ``w_3`` and ``xi`` None: the z3
+    model-error estimator is off, and has no measure.
+    """
+    values = {
+        "w_f": squared_ratio(squared_norm(w_f), bound=bounds["f_rms"], period=period),
+        "w_m": squared_ratio(squared_norm(w_m), bound=bounds["m_rms"], period=period),
+        "integral": abs(integral_term) / bounds["integral_term"],
+    }
+    if w_3 is not None:
+        values["w_3"] = squared_ratio(squared_norm(w_3), bound=bounds["bias_rms"], period=period)
+    if xi is not None:
+        values["xi"] = abs(xi) / bounds["observer_velocity"]
+    return values
+
+
+def all_within(measures: Mapping[str, Any]) -> Any:
+    """Whether every measure is ``within`` its bound: a bool, or one per member of a batch."""
+    result: Any = True
+    for measure in measures.values():
+        result = result & within(measure)
+    return result
 
 
 class ImplausibleRun:
