@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import enum
 import math
+from typing import Protocol
 
 from fjr_control.wire import ns_seconds
 from fjr_plant_sim.rig import SimulatedRig
@@ -55,10 +56,20 @@ def measurement_stamp_ns(rig_ns: int, rig: SimulatedRig, period_ns: int) -> int:
     return rig_ns - (rig.time_ns - rig.measurement_time_ns)
 
 
-def lost_state(rig: SimulatedRig, *, last_step: int) -> bool:
+class Wire(Protocol):
+    """What :func:`lost_state` reads of a rig: ``SimulatedRig``'s, or the batched rigs' shared clock and wire."""
+
+    step_index: int
+
+    @property
+    def state_lost(self) -> bool: ...
+
+
+def lost_state(rig: Wire, *, last_step: int) -> bool:
     """Whether the rig's current state, after an ``advance``, is lost: drawn by the rig, never the ``last_step``-th.
 
-    The first state of a run is published before any advance, so it is never asked about.
+    The first state of a run is published before any advance, so it is never asked about. The
+    node, the offline loop and the batched loop all decide by it.
     """
     return rig.state_lost and rig.step_index != last_step
 

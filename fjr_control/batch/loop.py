@@ -53,6 +53,7 @@ from fjr_control.core.safety import all_within, estimate_measures, inside_envelo
 from fjr_control.core.surface import integral_term
 from fjr_control.core.validation import positive
 from fjr_plant_sim.rig import RigConfig
+from fjr_plant_sim.sequencing import lost_state
 
 Array = NDArray[np.float64]
 
@@ -346,7 +347,7 @@ def run_batch(
             stamp = rig.measurement_time
             # A lost state (the batch's shared clock and wire) is not given to the controllers:
             # the rig holds their last commands, as run_closed_loop has it.
-            lost = 0 < k < steps and rig.state_lost
+            lost = k > 0 and lost_state(rig, last_step=steps)
             if not lost:
                 u, saturated, u_raw, yd, refused, over = controller.step(x_meas, stamp, rig.applied if k else None)
                 for reason, flags in (("implausible state", refused), ("estimates past their bounds", over)):
