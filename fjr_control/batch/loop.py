@@ -127,7 +127,7 @@ class _Window:
         self.last_u: Array | None = None
         self.peak_u = np.zeros(n)
 
-    def add(self, t: float, e: Array, u: Array, clipped: Array, live: Array) -> None:
+    def add(self, t: float, e: Array, u: Array, clipped: NDArray[np.bool_], live: Array) -> None:
         self.peak_u = np.where(live, np.maximum(self.peak_u, np.abs(u)), self.peak_u)
         if not self.t0 <= t <= self.t1:
             return
@@ -314,6 +314,12 @@ class _BatchController:
         return k.u, k.saturated, k.u_raw, yd, refused, over
 
 
+def clipped(u: Array, saturated: NDArray[np.bool_], effort_limit: Any) -> NDArray[np.bool_]:
+    """The commands clipped by the law (``saturated``) or by the motor (|u| past its ``effort_limit``, N m)."""
+    result: NDArray[np.bool_] = saturated | (np.abs(u) > effort_limit)
+    return result
+
+
 def run_batch(
     members: Sequence[Member],
     *,
@@ -360,8 +366,7 @@ def run_batch(
             else:
                 yd_now = controller.reference(rig.time - (controller.start_stamp or 0.0))[0]
             e = rig.x[0] - yd_now
-            motor_clipped = np.abs(u) > rig.effort_limit
-            stats.add(rig.time, np.where(live, e, np.inf), u, (saturated | motor_clipped) & live, live)
+            stats.add(rig.time, np.where(live, e, np.inf), u, clipped(u, saturated, rig.effort_limit) & live, live)
             if record:
                 series["t"][k] = rig.time
                 series["e"][k] = np.where(live, e, np.nan)
@@ -419,8 +424,8 @@ def run_single(member: Member, *, duration: float, window: float, diverge_error:
         s["t"], s["e"], s["t"], s["u"], window=(duration - window, duration), effort_window=False, non_finite="inf"
     )
     keep = (s["t"] >= duration - window) & (s["t"] <= duration)
-    clipped = (s["u"] != s["u_raw"]) | (np.abs(s["u"]) > member.rig.effort_limit)
-    chatter = command_chatter(s["t"][keep], s["u"][keep], clipped[keep].astype(np.float64))
+    limited = clipped(s["u"], s["u"] != s["u_raw"], member.rig.effort_limit)
+    chatter = command_chatter(s["t"][keep], s["u"][keep], limited[keep].astype(np.float64))
     worst = m["max_abs_error"]
     return MemberResult(
         rms_error=m["rms_error"],
