@@ -246,7 +246,7 @@ class _BatchController:
         z = coordinates_of(x, self.nominal, self.friction)
         e = z - yd[:4]
         f_offset: Any = drift_of(x, self.nominal, self.friction) if self.feedforward else 0.0
-        bias_on = None
+        bias = None
         if self.fourier:
             b, d1, d2 = fourier_derivatives(self.basis, t)  # type: ignore[arg-type]
             first = dt == 0.0 and t == 0.0
@@ -264,8 +264,6 @@ class _BatchController:
                 dt=dt,
                 adapt=True,
             )
-            # As the controller: the estimator runs for a member with a gain or a learnt w_3.
-            bias_on = (self.bias_gain > 0.0) | np.any(self.w_3 != 0.0, axis=1)
             e = np.array(e)
             e[2] = e[2] - bias.delta3
             e[3] = e[3] - bias.delta4
@@ -291,27 +289,36 @@ class _BatchController:
             u_prev=u_prev,
             adapt=True,
         )
-        # The bounds decided as EstimateBounds.past decides them (core/safety.py), per member.
+        over = self._past_bounds(k, bias)
+        if bias is not None:
+            self.w_3, self.xi, self.rate = bias.w, bias.xi, bias.rate
+        self.w_f, self.w_m, self.integral_e = k.w_f, k.w_m, k.integral_e
+        self.last_u, self.last_saturated = k.u, k.saturated
+        self.last_t = t
+        return k.u, k.saturated, k.u_raw, yd, refused, over
+
+    def _past_bounds(self, k: Any, bias: Any) -> Array:
+        """Members whose step would leave the estimates past their bounds (``EstimateBounds.past``, per member).
+
+        ``k``: the law kernel's step, ``bias``: the z3 observer's (None without a Fourier basis).
+        """
         measures = estimate_measures(
             self.bounds,
             w_f=k.w_f,
             w_m=k.w_m,
             integral_term=integral_term(self.lambdas, k.integral_e),
             period=self.basis.period,
-            w_3=bias.w if self.fourier else None,
-            xi=bias.xi if self.fourier else None,
+            w_3=None if bias is None else bias.w,
+            xi=None if bias is None else bias.xi,
         )
-        if self.fourier:
-            assert bias_on is not None
-            # A member whose z3 estimator is off has no such measure (the controller passes None).
+        if bias is not None:
+            # As the controller: the z3 estimator runs, and has measures, for a member with a gain or a
+            # learnt w_3 (the committed one: this step's is not yet).
+            on = (self.bias_gain > 0.0) | np.any(self.w_3 != 0.0, axis=1)
             for name in ("w_3", "xi"):
-                measures[name] = np.where(bias_on, measures[name], 0.0)
-            self.w_3, self.xi, self.rate = bias.w, bias.xi, bias.rate
-        over = ~all_within(measures)
-        self.w_f, self.w_m, self.integral_e = k.w_f, k.w_m, k.integral_e
-        self.last_u, self.last_saturated = k.u, k.saturated
-        self.last_t = t
-        return k.u, k.saturated, k.u_raw, yd, refused, over
+                measures[name] = np.where(on, measures[name], 0.0)
+        over: Array = ~all_within(measures)
+        return over
 
 
 def clipped(u: Array, saturated: NDArray[np.bool_], effort_limit: Any) -> NDArray[np.bool_]:
