@@ -20,7 +20,7 @@ stamps only, is one ``StateEstimator``'s for the batch (the estimator's
 settings are in ``group_key``).
 
 A member that would stop the single loop stops here alone: its rig leaves
-the finite numbers or |x| > 1e6 (diverged), or its controller refuses a
+the finite numbers or |x| > 1e6 (diverged, core/safety.py), or its controller refuses a
 state (outside the envelope) or would leave its estimates past their bounds
 (the single loop raises; here the member is marked ``failure`` and counts as
 diverged). Its figures over the window are then infinite, as ``fjr sweep``
@@ -49,13 +49,13 @@ from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.estimator import StateEstimator, estimate_kernel
 from fjr_control.core.law import LawGains, frozen_by_saturation, law_kernel
 from fjr_control.core.reference import SineReference, smooth_start_blend
-from fjr_control.core.safety import squared_ratio, within
+from fjr_control.core.safety import all_within, estimate_measures, inside_envelope, stacked, state_diverged
 from fjr_control.core.surface import integral_term
 from fjr_control.core.validation import positive
 from fjr_plant_sim.rig import RigConfig
+from fjr_plant_sim.sequencing import lost_state
 
 Array = NDArray[np.float64]
-DIVERGENCE_STATE = 1.0e6  # |x| past this is divergence, as run_closed_loop has it
 
 
 @dataclass(frozen=True)
@@ -127,7 +127,7 @@ class _Window:
         self.last_u: Array | None = None
         self.peak_u = np.zeros(n)
 
-    def add(self, t: float, e: Array, u: Array, clipped: Array, live: Array) -> None:
+    def add(self, t: float, e: Array, u: Array, clipped: NDArray[np.bool_], live: Array) -> None:
         self.peak_u = np.where(live, np.maximum(self.peak_u, np.abs(u)), self.peak_u)
         if not self.t0 <= t <= self.t1:
             return
@@ -174,17 +174,10 @@ class _BatchController:
         self.w_3 = np.zeros((self.n, count))
         self.xi = np.zeros(self.n)
         self.rate = np.zeros(self.n)
+        # Each member's envelope and estimate bounds, decided by core/safety.py's own functions.
         limits = [safety_limits(c) for c in configs]
-        env = [lim[0] for lim in limits]
-        est = [lim[1] for lim in limits]
-        self.position_limit = np.array([v.position_limit for v in env])
-        self.velocity_limit = np.array([v.velocity_limit for v in env])
-        self.deflection_limit = np.array([v.deflection_limit for v in env])
-        self.f_rms = np.array([b.f_rms for b in est])
-        self.m_rms = np.array([b.m_rms for b in est])
-        self.integral_bound = np.array([b.integral_term for b in est])
-        self.bias_rms = np.array([b.bias_rms for b in est])
-        self.xi_bound = np.array([b.observer_velocity for b in est])
+        self.envelope = stacked([lim[0] for lim in limits])
+        self.bounds = stacked([lim[1] for lim in limits])
         self.lambdas = np.array([c.lambda_ for c in configs])
         self.start_stamp: float | None = None
         self.start: Array | None = None
@@ -234,14 +227,7 @@ class _BatchController:
 
     def implausible(self, x: Array) -> Array:
         """Members whose measured state the envelope of core/safety.py refuses (or is not finite)."""
-        inside = (
-            (np.abs(x[0]) <= self.position_limit)
-            & (np.abs(x[2]) <= self.position_limit)
-            & (np.abs(x[1]) <= self.velocity_limit)
-            & (np.abs(x[3]) <= self.velocity_limit)
-            & (np.abs(x[0] - x[2]) <= self.deflection_limit)
-        )
-        result: Array = ~inside
+        result: Array = ~inside_envelope(x[0], x[1], x[2], x[3], **self.envelope)
         return result
 
     def step(self, x: Array, stamp: float, u_applied: Array | None) -> tuple[Any, ...]:
@@ -260,7 +246,7 @@ class _BatchController:
         z = coordinates_of(x, self.nominal, self.friction)
         e = z - yd[:4]
         f_offset: Any = drift_of(x, self.nominal, self.friction) if self.feedforward else 0.0
-        bias_on = None
+        bias = None
         if self.fourier:
             b, d1, d2 = fourier_derivatives(self.basis, t)  # type: ignore[arg-type]
             first = dt == 0.0 and t == 0.0
@@ -278,8 +264,6 @@ class _BatchController:
                 dt=dt,
                 adapt=True,
             )
-            # As the controller: the estimator runs for a member with a gain or a learnt w_3.
-            bias_on = (self.bias_gain > 0.0) | np.any(self.w_3 != 0.0, axis=1)
             e = np.array(e)
             e[2] = e[2] - bias.delta3
             e[3] = e[3] - bias.delta4
@@ -305,24 +289,42 @@ class _BatchController:
             u_prev=u_prev,
             adapt=True,
         )
-        # The bounds decided as EstimateBounds.past decides them (core/safety.py), per member.
-        period = self.basis.period
-        over = ~(
-            within(squared_ratio(np.einsum("ij,ij->i", k.w_f, k.w_f), bound=self.f_rms, period=period))
-            & within(squared_ratio(np.einsum("ij,ij->i", k.w_m, k.w_m), bound=self.m_rms, period=period))
-            & within(np.abs(integral_term(self.lambdas, k.integral_e)) / self.integral_bound)
-        )
-        if self.fourier:
-            assert bias_on is not None
-            over |= bias_on & ~(
-                within(squared_ratio(np.einsum("ij,ij->i", bias.w, bias.w), bound=self.bias_rms, period=period))
-                & within(np.abs(bias.xi) / self.xi_bound)
-            )
+        over = self._past_bounds(k, bias)
+        if bias is not None:
             self.w_3, self.xi, self.rate = bias.w, bias.xi, bias.rate
         self.w_f, self.w_m, self.integral_e = k.w_f, k.w_m, k.integral_e
         self.last_u, self.last_saturated = k.u, k.saturated
         self.last_t = t
         return k.u, k.saturated, k.u_raw, yd, refused, over
+
+    def _past_bounds(self, k: Any, bias: Any) -> Array:
+        """Members whose step would leave the estimates past their bounds (``EstimateBounds.past``, per member).
+
+        ``k``: the law kernel's step, ``bias``: the z3 observer's (None without a Fourier basis).
+        """
+        measures = estimate_measures(
+            self.bounds,
+            w_f=k.w_f,
+            w_m=k.w_m,
+            integral_term=integral_term(self.lambdas, k.integral_e),
+            period=self.basis.period,
+            w_3=None if bias is None else bias.w,
+            xi=None if bias is None else bias.xi,
+        )
+        if bias is not None:
+            # As the controller: the z3 estimator runs, and has measures, for a member with a gain or a
+            # learnt w_3 (the committed one: this step's is not yet).
+            on = (self.bias_gain > 0.0) | np.any(self.w_3 != 0.0, axis=1)
+            for name in ("w_3", "xi"):
+                measures[name] = np.where(on, measures[name], 0.0)
+        over: Array = ~all_within(measures)
+        return over
+
+
+def clipped(u: Array, saturated: NDArray[np.bool_], effort_limit: Any) -> NDArray[np.bool_]:
+    """The commands clipped by the law (``saturated``) or by the motor (|u| past its ``effort_limit``, N m)."""
+    result: NDArray[np.bool_] = saturated | (np.abs(u) > effort_limit)
+    return result
 
 
 def run_batch(
@@ -358,7 +360,7 @@ def run_batch(
             stamp = rig.measurement_time
             # A lost state (the batch's shared clock and wire) is not given to the controllers:
             # the rig holds their last commands, as run_closed_loop has it.
-            lost = 0 < k < steps and rig.state_lost
+            lost = k > 0 and lost_state(rig, last_step=steps)
             if not lost:
                 u, saturated, u_raw, yd, refused, over = controller.step(x_meas, stamp, rig.applied if k else None)
                 for reason, flags in (("implausible state", refused), ("estimates past their bounds", over)):
@@ -371,8 +373,7 @@ def run_batch(
             else:
                 yd_now = controller.reference(rig.time - (controller.start_stamp or 0.0))[0]
             e = rig.x[0] - yd_now
-            motor_clipped = np.abs(u) > rig.effort_limit
-            stats.add(rig.time, np.where(live, e, np.inf), u, (saturated | motor_clipped) & live, live)
+            stats.add(rig.time, np.where(live, e, np.inf), u, clipped(u, saturated, rig.effort_limit) & live, live)
             if record:
                 series["t"][k] = rig.time
                 series["e"][k] = np.where(live, e, np.nan)
@@ -382,7 +383,7 @@ def run_batch(
                 break
             # A stopped member holds zero torque (its figures are already infinite).
             rig.advance(np.where(live, u, 0.0))
-            gone = live & ~(np.all(np.isfinite(rig.x), axis=0) & (np.max(np.abs(rig.x), axis=0) <= DIVERGENCE_STATE))
+            gone = live & state_diverged(rig.x)
             diverged |= gone
             live &= ~gone
             if not live.any():
@@ -430,8 +431,8 @@ def run_single(member: Member, *, duration: float, window: float, diverge_error:
         s["t"], s["e"], s["t"], s["u"], window=(duration - window, duration), effort_window=False, non_finite="inf"
     )
     keep = (s["t"] >= duration - window) & (s["t"] <= duration)
-    clipped = (s["u"] != s["u_raw"]) | (np.abs(s["u"]) > member.rig.effort_limit)
-    chatter = command_chatter(s["t"][keep], s["u"][keep], clipped[keep].astype(np.float64))
+    limited = clipped(s["u"], s["u"] != s["u_raw"], member.rig.effort_limit)
+    chatter = command_chatter(s["t"][keep], s["u"][keep], limited[keep].astype(np.float64))
     worst = m["max_abs_error"]
     return MemberResult(
         rms_error=m["rms_error"],
