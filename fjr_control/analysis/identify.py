@@ -69,8 +69,10 @@ from fjr_control.core.plant import (
     coulomb_friction,
     coulomb_max_step,
     lawson_substeps,
+    split_intervals,
     step_coefficients,
     substep_count,
+    substep_ns,
 )
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 from fjr_plant_sim.sequencing import lost_state
@@ -357,8 +359,8 @@ def simulate_segments(
     dt = np.broadcast_to(np.asarray(intervals, dtype=np.float64), (steps, batch))
     if period is None:
         period = float(np.median(dt)) if steps else 1.0  # one interval given: that interval
-    h0_ns = max(1, round(period / substep_count(period, max_step) * 1e9))
-    whole, rest_ns = np.divmod(np.rint(dt * 1e9).astype(np.int64), h0_ns)
+    h0_ns = substep_ns(period, substep_count(period, max_step))
+    whole, rest_ns = split_intervals(dt, h0_ns)
     h0, rest = h0_ns * 1e-9, rest_ns * 1e-9
     rests = rest[rest_ns > 0]
     h_lo = float(rests.min()) if rests.size else h0

@@ -31,7 +31,9 @@ from fjr_control.core.plant import (
     lawson_coefficients,
     lawson_substeps,
     linear_part,
+    split_interval,
     substep_count,
+    substep_ns,
 )
 from fjr_control.core.sensing import DelayLine
 from fjr_plant_sim.rig import RigClock, RigConfig, rig_sensors
@@ -79,7 +81,7 @@ class BatchRig:
         self.max_step = plant_max_step(first)
         self.substeps = substep_count(self.period, self.max_step)
         self._h = self.period / self.substeps
-        self._h_ns = max(1, round(self._h * 1e9))
+        self._h_ns = substep_ns(self.period, self.substeps)
         self._intervals: dict[int, list[Array]] = {}
         self._ladder: IntervalLadder | None = None
 
@@ -193,8 +195,7 @@ class BatchRig:
         if interval is None:
             pieces = [(self.substeps, self.coefficients)]
         else:
-            # As PlantIntegrator.advance: whole sub-steps of the period's, then one of the rest.
-            m, rest = divmod(round(interval * 1e9), self._h_ns)
+            m, rest = split_interval(interval, self._h_ns)
             pieces = [(m, self.coefficients)] if m else []
             if rest:
                 pieces.append((1, self.rest_coefficients(rest)))

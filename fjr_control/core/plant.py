@@ -460,6 +460,26 @@ def substep_count(period: float, max_step: float) -> int:
     return max(1, math.ceil(ratio - 1e-9))
 
 
+def substep_ns(period: float, substeps: int) -> int:
+    """The period's sub-step h0 = period / substeps (s), in whole ns (at least 1)."""
+    return max(1, round(period / substeps * 1e9))
+
+
+def split_interval(interval: float, h0_ns: int) -> tuple[int, int]:
+    """An interval (s, whole ns) as (m, r): m sub-steps of h0 (``h0_ns`` ns), then one of r ns, 0 <= r < h0.
+
+    The one rule by which the sim, the batched rigs and the identification's simulation
+    (``split_intervals``) split a rig's interval: whole sub-steps of the period's own, then the rest.
+    """
+    return divmod(round(interval * 1e9), h0_ns)
+
+
+def split_intervals(intervals: Array, h0_ns: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """``split_interval`` of every entry of ``intervals`` (s): (m, r) as int64 arrays."""
+    whole, rest = np.divmod(np.rint(np.asarray(intervals) * 1e9).astype(np.int64), h0_ns)
+    return whole, rest
+
+
 class IntervalLadder:
     r"""The constants of one sub-step of any whole-ns length r below a sub-step h0, by products.
 
@@ -534,7 +554,7 @@ class PlantIntegrator:
             substeps = substep_count(self.period, self.max_step)
         self.substeps = positive_int("substeps", substeps)
         self._h = self.period / self.substeps
-        self._h_ns = max(1, round(self._h * 1e9))  # a jittered interval is whole sub-steps of this and a rest
+        self._h_ns = substep_ns(self.period, self.substeps)
         self._linear: tuple[float, float, float] | None = None
         self._intervals: dict[int, tuple[float, ...]] = {}
         self._ladder: IntervalLadder | None = None
@@ -594,7 +614,7 @@ class PlantIntegrator:
         if interval is None:
             pieces = [(self.substeps, self.coefficients)]
         else:
-            m, rest = divmod(round(positive("interval", interval) * 1e9), self._h_ns)
+            m, rest = split_interval(positive("interval", interval), self._h_ns)
             pieces = [(m, self.coefficients)] if m else []
             if rest:
                 pieces.append((1, self.rest_coefficients(rest)))
