@@ -144,8 +144,10 @@ def main() -> None:
             samples = offline_excitation_run(controller, rig)
             result = identify(samples)
             elapsed = time.perf_counter() - started
+            c3_error = math.nan
             if truth["motor_coulomb"] > 0.0:
-                coulomb.append(abs(result.estimates["motor_coulomb"].value / truth["motor_coulomb"] - 1.0))
+                c3_error = result.estimates["motor_coulomb"].value / truth["motor_coulomb"] - 1.0
+                coulomb.append(abs(c3_error))
             cells = []
             for n in PARAMETERS[:4]:
                 e = result.estimates[n]
@@ -156,6 +158,8 @@ def main() -> None:
                 f"{result.estimates[n].value:+.2e} ({result.estimates[n].std:.0e})"
                 for n in ("link_friction", "motor_friction", "link_coulomb", "motor_coulomb")
             ]
+            if math.isfinite(c3_error):  # the Coulomb goal is relative: its error too
+                fric[-1] += f" {100 * c3_error:+.2f}%"
             print(
                 f"{name:<32}{seed:>5}"
                 + "".join(f"{c:>17}" for c in cells)
