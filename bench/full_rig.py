@@ -7,12 +7,13 @@ controllers (the file's controller section, each with another nominal model):
 
 - the shipped file: its nominal model, no friction in it;
 - the identified model: ``fjr identify``'s functions on an excitation run of the same rig (the
-  controller's ``control_mode: excitation`` defaults, the same clock, wire, noise, delay and
-  friction, the true plant before its load step; the seed's own draws), its I, K, J, M g L and
-  the four frictions as the nominal;
+  controller's ``control_mode: excitation`` defaults, the same clock, noise, delay and friction,
+  the true plant before its load step, no state lost unless ``--excitation-loss``; the seed's own
+  draws), its I, K, J, M g L and the four frictions as the nominal;
 - the true model and frictions as nominal (what an identification that found the truth would give).
 
-    .venv/bin/python bench/full_rig.py [SEED ...] [--params-file FILE.yaml ...] [--write-scenario FILE.yaml]
+    .venv/bin/python bench/full_rig.py [SEED ...] [--cases NAME ...] [--excitation-loss P]
+        [--params-file FILE.yaml ...] [--write-scenario FILE.yaml]
 
 ``--params-file``: fjr_controller values on top of the file's (as ``fjr tune --params-file``);
 ``--write-scenario``: write the full rig as a scenario file (for ``fjr tune``) and stop.
@@ -29,7 +30,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from fjr_control.analysis.identify import identify, offline_excitation_run
+from fjr_control.analysis.identify import IdentificationError, identify, offline_excitation_run
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.commands.identify import friction_parameters, nominal_parameters
 from fjr_control.commands.tune import overlay
@@ -65,12 +66,20 @@ def report(name: str, controller: ControllerConfig, rig: RigConfig) -> tuple[flo
     return rms, clipped
 
 
-def identified_nominal(rig: RigConfig) -> tuple[PlantParameters, NominalFriction]:
-    """``fjr identify`` on an excitation run of ``rig`` without its loads: the nominal model and frictions."""
+def identified_nominal(rig: RigConfig, *, state_loss: float) -> tuple[PlantParameters, NominalFriction] | None:
+    """``fjr identify`` on an excitation run of ``rig`` without its loads: the nominal model and frictions.
+
+    The excitation run loses ``state_loss`` of its states (the issue's identification rig has none).
+    None (and the reason printed) if the run does not identify.
+    """
     excitation = ControllerConfig(control_mode="excitation", effort_limit=rig.effort_limit)
-    quiet = replace(rig, load_step_time=0.0, load_step_factor=1.0)
+    quiet = replace(rig, load_step_time=0.0, load_step_factor=1.0, state_loss=state_loss)
     started = time.perf_counter()
-    result = identify(offline_excitation_run(excitation, quiet))
+    try:
+        result = identify(offline_excitation_run(excitation, quiet))
+    except IdentificationError as exc:
+        print(f"seed {rig.seed}, not identified ({time.perf_counter() - started:.0f} s): {exc}", flush=True)
+        return None
     values = nominal_parameters(result)
     frictions = friction_parameters(result)
     truth = rig.plant
@@ -101,6 +110,9 @@ def main() -> None:
     parser.add_argument("--params-file", action="append", default=[], type=Path)
     parser.add_argument("--write-scenario", type=Path)
     parser.add_argument("--cases", nargs="+", default=["shipped file", "identified model", "true model"])
+    parser.add_argument(
+        "--excitation-loss", type=float, default=0.0, help="share of the excitation run's states lost (default 0)"
+    )
     args = parser.parse_args()
     if args.write_scenario:
         write_scenario(args.write_scenario)
@@ -119,8 +131,10 @@ def main() -> None:
         if "shipped file" in args.cases:
             cases["shipped file"] = scenario.controller
         if "identified model" in args.cases:
-            nominal, friction = identified_nominal(seeded)
-            cases["identified model"] = replace(scenario.controller, nominal=nominal, friction=friction)
+            identified = identified_nominal(seeded, state_loss=args.excitation_loss)
+            if identified is not None:
+                nominal, friction = identified
+                cases["identified model"] = replace(scenario.controller, nominal=nominal, friction=friction)
         if "true model" in args.cases:
             cases["true model and frictions"] = replace(scenario.controller, nominal=rig.plant, friction=true_friction)
         for name, controller in cases.items():
