@@ -6,6 +6,10 @@
 # The controller section is rig_1khz.yaml's (fjr tune's gains and its Kalman
 # estimator; the command is in that file's header): RMS error over the last
 # 2 s of 8 s 1.31e-3 rad (hand-tuned: 1.52e-3, doc/tuning.md).
+# On a rig's clock, wire and friction as well (0.5 count of angle noise, 50 us
+# of stamp jitter, 1 % of states lost, 0.03 N m of motor Coulomb friction:
+# bench/full_rig.py, doc/benchmarks.md) 3.05-3.26e-3 rad over seeds 0-2; with
+# the model and frictions fjr identify finds as the nominal, 1.30-1.41e-3.
 fjr_controller:
   ros__parameters:
     control_mode: asmc
