@@ -9,7 +9,8 @@
 # On a rig's clock, wire and friction as well (0.5 count of angle noise, 50 us
 # of stamp jitter, 1 % of states lost, 0.03 N m of motor Coulomb friction:
 # bench/full_rig.py, doc/benchmarks.md) 3.05-3.26e-3 rad over seeds 0-2; with
-# the model and frictions fjr identify finds as the nominal, 1.30-1.41e-3.
+# the model and frictions fjr identify finds as the nominal, 1.30-1.41e-3
+# (3 runs; it refused 2 other excitation runs of that rig).
 fjr_controller:
   ros__parameters:
     control_mode: asmc
