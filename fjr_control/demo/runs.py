@@ -3,7 +3,7 @@
 For each control mode (the adaptive law, then the PI baseline) it starts
 fjr_recorder, fjr_controller and fjr_plant_sim (lockstep) as separate
 processes, as ``ros2 run`` would, in one ROS domain on localhost; follows
-the simulated clock for progress; stops everything cleanly when the sim has
+the latest command's stamp for progress; stops everything cleanly when the sim has
 run its duration. report.py then analyses both bags.
 """
 
@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 import random
 import signal
-import struct
 import sys
 import threading
 import time
@@ -25,15 +24,12 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from fjr_control import wire
 from fjr_control.core.errors import FjrError
 from fjr_control.ros.wire import qos_profile
 from fjr_control.supervisor import ManagedProcess, find_executable
-
-_CLOCK = {True: struct.Struct("<iI"), False: struct.Struct(">iI")}
 
 
 class DemoError(FjrError):
@@ -45,41 +41,39 @@ class RunRecord:
     mode: str
     bag: Path
     wall_time: float
-    clocks_seen: int  # clock messages (one per simulated step) the watcher received
-    commands_seen: int
+    commands_seen: int  # looks of the watcher that found a command (a few a second, not every step)
     logs: dict[str, Path] = field(default_factory=dict)
 
 
 class Watcher:
-    """An rclpy node of the demo: follows the clock and the commands; answers graph questions.
+    """An rclpy node of the demo: the latest command's stamp, looked at a few times a second.
 
-    Both subscriptions take raw CDR bytes, keep only the latest message and read only its stamp
-    (wire.py's codec): a message object per step, or a queue of every step, would make this
-    process, which shares the cores with six nodes, the slowest reader of the run. It does not
-    read joint_states: the sim waits for the recorder and the controller only. ``clocks`` and
-    ``commands`` count what it took, not every step.
+    It must stay off the run's per-step path: the six node processes of two runs already keep both
+    cores of a small machine busy, and a reader that wakes Python for every one of 40000 steps
+    (a clock subscription, a queue of commands) cost as much CPU as a node. So it takes only
+    ``joint_commands``, as raw CDR into a keep-last-1 queue that Fast DDS overwrites between looks,
+    and reads the stamp of what is there every ``POLL`` s: progress is the stamp of the latest
+    command, and the end of a run is the command that answers its last state. It does not read
+    ``clock`` or ``joint_states``: the sim waits for the recorder and the controller only.
+    ``commands`` counts the looks that found a command, not every step.
     """
 
-    def __init__(self, context: Context) -> None:
-        self.node = Node("fjr_demo", context=context)
+    POLL = 0.1  # s between looks at the latest command
+
+    def __init__(self, context: Context, *, name: str = "fjr_demo") -> None:
+        self.node = Node(name, context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
-        # Reliable, but only the latest command: the watcher needs the last stamp, not every step, and a
-        # deep queue that this process drains one callback at a time kept it far behind the run.
-        latest = qos_profile(wire.Qos(depth=1))
-        self.sim_time = 0.0
-        self.clocks = 0
         self.commands = 0
         self.last_command_ns = -1
         self._commands_read = wire.JointStateReader()
-        self.node.create_subscription(Clock, wire.CLOCK, self._on_clock, qos_profile(wire.CLOCK_QOS), raw=True)
+        latest = qos_profile(wire.Qos(depth=1))  # reliable: the last command is not lost; one deep: no backlog
         self.node.create_subscription(JointState, wire.JOINT_COMMANDS, self._on_command, latest, raw=True)
 
-    def _on_clock(self, raw: bytes) -> None:
-        # rosgraph_msgs/Clock is one builtin_interfaces/Time: int32 sec, uint32 nanosec after the CDR header.
-        self.clocks += 1
-        sec, nanosec = _CLOCK[raw[1] == 1].unpack_from(raw, 4)
-        self.sim_time = wire.ns_seconds(wire.stamp_ns(sec, nanosec))
+    @property
+    def sim_time(self) -> float:
+        """s, the stamp of the latest command seen (the run's simulated time, 0 before the first)."""
+        return max(0.0, wire.ns_seconds(self.last_command_ns))
 
     def _on_command(self, raw: bytes) -> None:
         self.commands += 1
@@ -101,7 +95,8 @@ class Watcher:
                 raise DemoError(f"timed out after {timeout:g} s waiting for {what}")
             if alive is not None:
                 alive()
-            self.executor.spin_once(timeout_sec=0.05)
+            time.sleep(self.POLL)  # not spin_once(POLL): that returns at the next command, 10000 times a second
+            self.executor.spin_once(timeout_sec=0.0)  # the one command the queue holds, if any
             if tick is not None:
                 tick()
 
@@ -242,7 +237,6 @@ def run_mode(
         mode,
         bag,
         time.monotonic() - started,
-        watcher.clocks,
         watcher.commands,
         {name: p.log_path for name, p in processes.items()},
     )
@@ -253,7 +247,7 @@ def _run_in_domain(
 ) -> RunRecord:
     context = Context()
     rclpy.init(context=context, domain_id=domain)
-    watcher = Watcher(context)
+    watcher = Watcher(context, name=f"fjr_demo_{mode}")  # one name per node: rosout warns of a shared one
     try:
         return run_mode(mode, options, watcher, domain, progress=progress, abort=abort)
     finally:
