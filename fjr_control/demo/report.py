@@ -110,8 +110,21 @@ def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, 
         "",
     ]
     for record in records:
-        lines.append(f"- {record.mode}: {record.wall_time:.1f} s wall; bag `{record.bag}`")
+        lines.append(
+            f"- {record.mode}: {record.wall_time:.1f} s wall; bag `{record.bag}`; {_completeness(metrics, record)}"
+        )
     return "\n".join(lines) + "\n"
+
+
+def _completeness(metrics: dict[str, Any], record: RunRecord) -> str:
+    """Whether the bag holds a controller record for every state the sim published (one per answered state)."""
+    run = metrics.get(record.mode)
+    recorded = None if run is None else run["whole"].get("samples")
+    if record.sim_states is None or recorded is None:
+        return "states published by the sim: unknown"
+    if recorded < record.sim_states:
+        return f"INCOMPLETE: {recorded} controller records for {record.sim_states} states the sim published"
+    return f"{recorded} controller records for {record.sim_states} states published"
 
 
 def _analyse(record: RunRecord, duration: float) -> tuple[dict[str, Any], Series, EstimateSeries | None]:
@@ -139,6 +152,28 @@ def _analyse(record: RunRecord, duration: float) -> tuple[dict[str, Any], Series
         out["m_hat_min"], out["m_hat_max"] = min(m_hat), max(m_hat)
         out["m_true"] = float(s.m[0])
     return out, s, estimate_series(run)
+
+
+def _analyse_and_plot(
+    record: RunRecord, duration: float, output: Path, effort_limit: float
+) -> tuple[dict[str, Any], Series, list[Path]]:
+    """One run's metrics and series from its bag, and the figures of that run alone.
+
+    The adaptive run: figures 3, 4, 5 and 7; the PI baseline: its figure 7. Figure 6 compares both
+    and is drawn by the caller.
+    """
+    metrics, s, estimate = _analyse(record, duration)
+    from fjr_control.analysis.plots import write_command, write_figures  # noqa: PLC0415 - slow
+
+    if record.mode == "asmc":
+        figures, _ = write_figures(
+            s, output, label="adaptive sliding (FAT)", effort_limit=effort_limit, estimate=estimate
+        )
+        return metrics, s, figures
+    command = write_command(
+        s, output / f"fig7_command_{record.mode}.png", label="PI baseline", effort_limit=effort_limit
+    )
+    return metrics, s, [] if command is None else [command]
 
 
 def write_demo(
@@ -175,19 +210,17 @@ def write_demo(
     )
     records = run_demo(options)
     print("analysing the bags ...", flush=True)
-    analysed = {record.mode: _analyse(record, duration) for record in records}
+    limit = scenario.controller.effort_limit
+    # One after the other in this process: two worker processes, each importing rclpy, rosbags and
+    # matplotlib and sending 40000-point series back, took twice the CPU (15 s against 7.5 s).
+    analysed = {record.mode: _analyse_and_plot(record, duration, output, limit) for record in records}
+    from fjr_control.analysis.plots import write_comparison  # noqa: PLC0415 - slow
+
     metrics = {mode: m for mode, (m, _, _) in analysed.items()}
     runs = {mode: s for mode, (_, s, _) in analysed.items()}
-    estimates = {mode: est for mode, (_, _, est) in analysed.items()}
-    from fjr_control.analysis.plots import write_command, write_comparison, write_figures  # noqa: PLC0415 - slow
-
-    limit = scenario.controller.effort_limit
-    figures, _ = write_figures(
-        runs["asmc"], output, label="adaptive sliding (FAT)", effort_limit=limit, estimate=estimates["asmc"]
-    )
+    figures = [*analysed["asmc"][2]]
     figures.append(write_comparison([("PI baseline", runs["pi"]), ("adaptive sliding (FAT)", runs["asmc"])], output))
-    pi_command = write_command(runs["pi"], output / "fig7_command_pi.png", label="PI baseline", effort_limit=limit)
-    figures += [pi_command] if pi_command is not None else []
+    figures += analysed["pi"][2]
     (output / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n")
     (output / "report.md").write_text(_report(metrics, records, duration, scenario.rig.period))
     print()
@@ -198,5 +231,8 @@ def write_demo(
             f"{mode:6s} {_fmt(c['rms_error'], 'rad'):>18s} {_fmt(c['max_abs_error'], 'rad'):>16s} "
             f"{_fmt(w['settling_time'], 's'):>10s} {_fmt(w['peak_effort'], 'N m'):>13s}"
         )
+    for record in records:
+        if "INCOMPLETE" in (text := _completeness(metrics, record)):
+            print(f"warning: {record.mode}: the bag is {text}", flush=True)
     print(f"\n{len(figures)} figures, metrics.json and report.md in {output} ({time.monotonic() - started:.0f} s)")
     return 0

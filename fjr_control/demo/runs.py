@@ -9,6 +9,7 @@ run its duration. report.py then analyses both bags.
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import signal
@@ -43,6 +44,19 @@ class RunRecord:
     wall_time: float
     commands_seen: int  # looks of the watcher that found a command (a few a second, not every step)
     logs: dict[str, Path] = field(default_factory=dict)
+    sim_states: int | None = None  # states the sim published, from its last log line (None: not found)
+
+
+def sim_states_published(log: str) -> int | None:
+    """The ``states`` count of the sim's ``lockstep: done at ...; {json}`` line, or None."""
+    for line in reversed(log.splitlines()):
+        _, sep, counts = line.partition("lockstep: done at ")
+        if sep:
+            try:
+                return int(json.loads(counts[counts.index("{") :])["states"])
+            except (ValueError, KeyError, TypeError):
+                return None
+    return None
 
 
 class Watcher:
@@ -73,7 +87,7 @@ class Watcher:
     @property
     def sim_time(self) -> float:
         """s, the stamp of the latest command seen (the run's simulated time, 0 before the first)."""
-        return max(0.0, wire.ns_seconds(self.last_command_ns))
+        return max(0.0, float(wire.ns_seconds(self.last_command_ns)))
 
     def _on_command(self, raw: bytes) -> None:
         self.commands += 1
@@ -205,7 +219,9 @@ def run_mode(
         # The three at once, in no particular order: the recorded writers keep a transient-local
         # history (its first 10000 messages) that the recorder is sent when it matches them (wire.PUBLISH_QOS).
         start("fjr_recorder", "-p", f"output:={bag}", "-p", f"storage:={options.storage}", "-p", "use_sim_time:=true")
-        start("fjr_controller", "--params-file", scenario, "-p", f"control_mode:={mode}", "-p", "use_sim_time:=true")
+        # The controller without use_sim_time: its law runs on the states' stamps, never its own clock, and a
+        # clock subscription would cost it one more message and Python callback every step.
+        start("fjr_controller", "--params-file", scenario, "-p", f"control_mode:={mode}")
         sim = start(
             "fjr_plant_sim", "--params-file", scenario, "-p", f"duration:={options.duration}", "-p", "mode:=lockstep",
             # Recorder and controller: the first state goes out once both read it
@@ -239,6 +255,7 @@ def run_mode(
         time.monotonic() - started,
         watcher.commands,
         {name: p.log_path for name, p in processes.items()},
+        sim_states_published(sim.output) if "fjr_plant_sim" in processes else None,
     )
 
 

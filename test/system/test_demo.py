@@ -44,6 +44,9 @@ def _run_and_check(output, *domains):
         assert counts["joint_states"] >= 15001 and counts["fjr_controller/state"] >= 15001, counts
     report = (output / "report.md").read_text()
     assert "Figure 3" in report and "Figure 6" in report and "converged window is the run after its first 1 s" in report
+    # The demo checks each bag against the sim's own count of the states it published (its last log line).
+    assert report.count("15001 controller records for 15001 states published") == 2, report[-600:]
+    assert "warning" not in run.stdout
     assert (output / "bags" / "asmc" / "metadata.yaml").is_file() and (
         output / "bags" / "pi" / "metadata.yaml"
     ).is_file()
