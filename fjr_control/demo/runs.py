@@ -9,10 +9,12 @@ run its duration. report.py then analyses both bags.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
 import signal
+import sqlite3
 import sys
 import threading
 import time
@@ -199,6 +201,46 @@ def _check_alive(
     return check
 
 
+BAG_WAIT = 60.0  # s at most for the recorder to commit the run's last messages
+
+
+def bag_counts(bag: Path) -> dict[str, int]:
+    """Messages per topic committed so far in a sqlite3 bag the recorder is still writing ({} if unreadable)."""
+    counts: dict[str, int] = {}
+    for path in sorted(bag.glob("*.db3")):
+        try:
+            with contextlib.closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True)) as db:
+                query = "SELECT topics.name, COUNT(*) FROM messages JOIN topics ON topics.id = messages.topic_id"
+                for name, count in db.execute(query + " GROUP BY topics.name"):
+                    counts[name] = counts.get(name, 0) + int(count)
+        except sqlite3.Error:
+            return {}
+    return counts
+
+
+def _wait_for_bag(
+    bag: Path, states: int | None, options: DemoOptions, watcher: Watcher, *, alive: Callable[[], None]
+) -> None:
+    """Before the recorder is stopped: wait until its bag holds every run topic's last messages.
+
+    The sim leaves once the recorder has acknowledged its states, but acknowledged is not yet in the
+    bag: a recorder that fell behind under load, stopped at once, lost the run's last few hundred
+    steps. It commits every ``split_period``, so the demo reads the committed counts (sqlite3 bags).
+    """
+    if states is None or options.storage != "sqlite3":
+        return
+    topics = ["/" + t.lstrip("/") for t in wire.RUN_TOPICS]
+    try:
+        watcher.spin_until(
+            lambda: min(bag_counts(bag).get(t, 0) for t in topics) >= states,
+            timeout=BAG_WAIT,
+            what=f"{bag} to hold {states} messages on each of {', '.join(topics)}",
+            alive=alive,
+        )
+    except DemoError as exc:
+        options.stream.write(f"  ({exc}; the bag is checked below)\n")
+
+
 def run_mode(
     mode: str, options: DemoOptions, watcher: Watcher, domain: int, *, progress: Progress, abort: threading.Event
 ) -> RunRecord:
@@ -244,6 +286,8 @@ def run_mode(
             watcher.spin_until(lambda: watcher.last_command_ns >= final_ns, timeout=30.0, what="the last command")
         except DemoError:
             options.stream.write("  (the demo's watcher did not see the last command; the bag is checked below)\n")
+        alive = _check_alive(processes, abort, except_for=("fjr_plant_sim",))
+        _wait_for_bag(bag, sim_states_published(sim.output), options, watcher, alive=alive)
         progress.update(mode, options.duration)
     finally:
         for name in ("fjr_recorder", "fjr_controller", "fjr_plant_sim"):

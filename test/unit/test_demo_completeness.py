@@ -2,8 +2,9 @@
 
 from pathlib import Path
 
+from fjr_control.bag.writer import BagWriter
 from fjr_control.demo.report import _completeness
-from fjr_control.demo.runs import RunRecord, sim_states_published
+from fjr_control.demo.runs import RunRecord, bag_counts, sim_states_published
 
 DONE = (
     '[INFO] [1797722373.213145761] [fjr_plant_sim]: lockstep: done at t = 4 s; {"states": 40001, "lost": 0, '
@@ -35,3 +36,19 @@ def test_a_bag_short_of_the_published_states_is_reported_incomplete():
     assert "INCOMPLETE" not in _completeness(complete, _record(40001))
     assert "unknown" in _completeness(complete, _record(None))
     assert "unknown" in _completeness({}, _record(40001))
+
+
+def test_the_bag_counts_are_what_the_recorder_has_committed_while_it_still_writes(tmp_path):
+    writer = BagWriter(tmp_path / "bag", storage="sqlite3")
+    writer.open()
+    states = writer.add_topic("/joint_states", "sensor_msgs/msg/JointState", qos=[])
+    records = writer.add_topic("/fjr_controller/state", "std_msgs/msg/Float64MultiArray", qos=[])
+    for k in range(3):
+        writer.write(states, k, b"\x00\x01\x00\x00")
+    writer.write(records, 0, b"\x00\x01\x00\x00")
+    writer.sync()
+    writer.write(states, 3, b"\x00\x01\x00\x00")  # written, not committed: not counted yet
+    assert bag_counts(tmp_path / "bag") == {"/joint_states": 3, "/fjr_controller/state": 1}
+    writer.close()
+    assert bag_counts(tmp_path / "bag") == {"/joint_states": 4, "/fjr_controller/state": 1}
+    assert bag_counts(tmp_path / "no_bag") == {}
