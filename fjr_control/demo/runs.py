@@ -3,16 +3,18 @@
 For each control mode (the adaptive law, then the PI baseline) it starts
 fjr_recorder, fjr_controller and fjr_plant_sim (lockstep) as separate
 processes, as ``ros2 run`` would, in one ROS domain on localhost; follows
-the simulated clock for progress; stops everything cleanly when the sim has
+the latest command's stamp for progress; stops everything cleanly when the sim has
 run its duration. report.py then analyses both bags.
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import random
 import signal
-import struct
+import sqlite3
 import sys
 import threading
 import time
@@ -25,15 +27,12 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from fjr_control import wire
 from fjr_control.core.errors import FjrError
 from fjr_control.ros.wire import qos_profile
 from fjr_control.supervisor import ManagedProcess, find_executable
-
-_CLOCK = {True: struct.Struct("<iI"), False: struct.Struct(">iI")}
 
 
 class DemoError(FjrError):
@@ -45,41 +44,52 @@ class RunRecord:
     mode: str
     bag: Path
     wall_time: float
-    clocks_seen: int  # clock messages (one per simulated step) the watcher received
-    commands_seen: int
+    commands_seen: int  # looks of the watcher that found a command (a few a second, not every step)
     logs: dict[str, Path] = field(default_factory=dict)
+    sim_states: int | None = None  # states the sim published, from its last log line (None: not found)
+
+
+def sim_states_published(log: str) -> int | None:
+    """The ``states`` count of the sim's ``lockstep: done at ...; {json}`` line, or None."""
+    for line in reversed(log.splitlines()):
+        _, sep, counts = line.partition("lockstep: done at ")
+        if sep:
+            try:
+                return int(json.loads(counts[counts.index("{") :])["states"])
+            except (ValueError, KeyError, TypeError):
+                return None
+    return None
 
 
 class Watcher:
-    """An rclpy node of the demo: follows the clock and the commands; answers graph questions.
+    """An rclpy node of the demo: the latest command's stamp, looked at a few times a second.
 
-    Both subscriptions take raw CDR bytes, keep only the latest message and read only its stamp
-    (wire.py's codec): a message object per step, or a queue of every step, would make this
-    process, which shares the cores with six nodes, the slowest reader of the run. It does not
-    read joint_states: the sim waits for the recorder and the controller only. ``clocks`` and
-    ``commands`` count what it took, not every step.
+    It must stay off the run's per-step path: the six node processes of two runs already keep both
+    cores of a small machine busy, and a reader that wakes Python for every one of 40000 steps
+    (a clock subscription, a queue of commands) cost as much CPU as a node. So it takes only
+    ``joint_commands``, as raw CDR into a keep-last-1 queue that Fast DDS overwrites between looks,
+    and reads the stamp of what is there every ``POLL`` s: progress is the stamp of the latest
+    command, and the end of a run is the command that answers its last state. It does not read
+    ``clock`` or ``joint_states``: the sim waits for the recorder and the controller only.
+    ``commands`` counts the looks that found a command, not every step.
     """
 
-    def __init__(self, context: Context) -> None:
-        self.node = Node("fjr_demo", context=context)
+    POLL = 0.1  # s between looks at the latest command
+
+    def __init__(self, context: Context, *, name: str = "fjr_demo") -> None:
+        self.node = Node(name, context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
-        # Reliable, but only the latest command: the watcher needs the last stamp, not every step, and a
-        # deep queue that this process drains one callback at a time kept it far behind the run.
-        latest = qos_profile(wire.Qos(depth=1))
-        self.sim_time = 0.0
-        self.clocks = 0
         self.commands = 0
         self.last_command_ns = -1
         self._commands_read = wire.JointStateReader()
-        self.node.create_subscription(Clock, wire.CLOCK, self._on_clock, qos_profile(wire.CLOCK_QOS), raw=True)
+        latest = qos_profile(wire.Qos(depth=1))  # reliable: the last command is not lost; one deep: no backlog
         self.node.create_subscription(JointState, wire.JOINT_COMMANDS, self._on_command, latest, raw=True)
 
-    def _on_clock(self, raw: bytes) -> None:
-        # rosgraph_msgs/Clock is one builtin_interfaces/Time: int32 sec, uint32 nanosec after the CDR header.
-        self.clocks += 1
-        sec, nanosec = _CLOCK[raw[1] == 1].unpack_from(raw, 4)
-        self.sim_time = wire.ns_seconds(wire.stamp_ns(sec, nanosec))
+    @property
+    def sim_time(self) -> float:
+        """s, the stamp of the latest command seen (the run's simulated time, 0 before the first)."""
+        return max(0.0, float(wire.ns_seconds(self.last_command_ns)))
 
     def _on_command(self, raw: bytes) -> None:
         self.commands += 1
@@ -101,7 +111,8 @@ class Watcher:
                 raise DemoError(f"timed out after {timeout:g} s waiting for {what}")
             if alive is not None:
                 alive()
-            self.executor.spin_once(timeout_sec=0.05)
+            time.sleep(self.POLL)  # not spin_once(POLL): that returns at the next command, 10000 times a second
+            self.executor.spin_once(timeout_sec=0.0)  # the one command the queue holds, if any
             if tick is not None:
                 tick()
 
@@ -190,6 +201,46 @@ def _check_alive(
     return check
 
 
+BAG_WAIT = 60.0  # s at most for the recorder to commit the run's last messages
+
+
+def bag_counts(bag: Path) -> dict[str, int]:
+    """Messages per topic committed so far in a sqlite3 bag the recorder is still writing ({} if unreadable)."""
+    counts: dict[str, int] = {}
+    for path in sorted(bag.glob("*.db3")):
+        try:
+            with contextlib.closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True)) as db:
+                query = "SELECT topics.name, COUNT(*) FROM messages JOIN topics ON topics.id = messages.topic_id"
+                for name, count in db.execute(query + " GROUP BY topics.name"):
+                    counts[name] = counts.get(name, 0) + int(count)
+        except sqlite3.Error:
+            return {}
+    return counts
+
+
+def _wait_for_bag(
+    bag: Path, states: int | None, options: DemoOptions, watcher: Watcher, *, alive: Callable[[], None]
+) -> None:
+    """Before the recorder is stopped: wait until its bag holds every run topic's last messages.
+
+    The sim leaves once the recorder has acknowledged its states, but acknowledged is not yet in the
+    bag: a recorder that fell behind under load, stopped at once, lost the run's last few hundred
+    steps. It commits every ``split_period``, so the demo reads the committed counts (sqlite3 bags).
+    """
+    if states is None or options.storage != "sqlite3":
+        return
+    topics = ["/" + t.lstrip("/") for t in wire.RUN_TOPICS]
+    try:
+        watcher.spin_until(
+            lambda: min(bag_counts(bag).get(t, 0) for t in topics) >= states,
+            timeout=BAG_WAIT,
+            what=f"{bag} to hold {states} messages on each of {', '.join(topics)}",
+            alive=alive,
+        )
+    except DemoError as exc:
+        options.stream.write(f"  ({exc}; the bag is checked below)\n")
+
+
 def run_mode(
     mode: str, options: DemoOptions, watcher: Watcher, domain: int, *, progress: Progress, abort: threading.Event
 ) -> RunRecord:
@@ -210,7 +261,9 @@ def run_mode(
         # The three at once, in no particular order: the recorded writers keep a transient-local
         # history (its first 10000 messages) that the recorder is sent when it matches them (wire.PUBLISH_QOS).
         start("fjr_recorder", "-p", f"output:={bag}", "-p", f"storage:={options.storage}", "-p", "use_sim_time:=true")
-        start("fjr_controller", "--params-file", scenario, "-p", f"control_mode:={mode}", "-p", "use_sim_time:=true")
+        # The controller without use_sim_time: its law runs on the states' stamps, never its own clock, and a
+        # clock subscription would cost it one more message and Python callback every step.
+        start("fjr_controller", "--params-file", scenario, "-p", f"control_mode:={mode}")
         sim = start(
             "fjr_plant_sim", "--params-file", scenario, "-p", f"duration:={options.duration}", "-p", "mode:=lockstep",
             # Recorder and controller: the first state goes out once both read it
@@ -233,6 +286,8 @@ def run_mode(
             watcher.spin_until(lambda: watcher.last_command_ns >= final_ns, timeout=30.0, what="the last command")
         except DemoError:
             options.stream.write("  (the demo's watcher did not see the last command; the bag is checked below)\n")
+        alive = _check_alive(processes, abort, except_for=("fjr_plant_sim",))
+        _wait_for_bag(bag, sim_states_published(sim.output), options, watcher, alive=alive)
         progress.update(mode, options.duration)
     finally:
         for name in ("fjr_recorder", "fjr_controller", "fjr_plant_sim"):
@@ -242,9 +297,9 @@ def run_mode(
         mode,
         bag,
         time.monotonic() - started,
-        watcher.clocks,
         watcher.commands,
         {name: p.log_path for name, p in processes.items()},
+        sim_states_published(sim.output) if "fjr_plant_sim" in processes else None,
     )
 
 
@@ -253,7 +308,7 @@ def _run_in_domain(
 ) -> RunRecord:
     context = Context()
     rclpy.init(context=context, domain_id=domain)
-    watcher = Watcher(context)
+    watcher = Watcher(context, name=f"fjr_demo_{mode}")  # one name per node: rosout warns of a shared one
     try:
         return run_mode(mode, options, watcher, domain, progress=progress, abort=abort)
     finally:
