@@ -4,7 +4,9 @@ Takes ``joint_states`` as raw CDR and answers each with a ``joint_commands`` of 
 state's stamp, on the controller's topics and QoS, under rclpy's EventsExecutor, with our own codec:
 everything the controller does to a state but the control law and its checks. Applies the
 ``sched_priority`` and ``cpu_affinity`` ROS parameters as the nodes do (fjr_control/ros/process.py),
-so a run with ``--node-args "-p sched_priority:=50"`` compares like with like.
+so a run with ``--node-args "-p sched_priority:=50"`` compares like with like, and freezes its
+start-up objects out of the garbage collector's reach before it serves, as the nodes' runtime does
+(``process.freeze_heap``).
 
     .venv/bin/python bench/echo_node.py --ros-args --params-file config/realtime_1khz.yaml
 """
@@ -51,6 +53,7 @@ def main() -> None:
     node.create_subscription(JointState, wire.JOINT_STATES, answer, qos_profile(wire.state_qos(depth)), raw=True)
     executor = EventsExecutor()
     executor.add_node(node)
+    process.freeze_heap()
     try:
         while rclpy.ok():  # EventsExecutor.spin() does not return on SIGTERM
             executor.spin_once(timeout_sec=0.1)

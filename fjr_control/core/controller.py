@@ -16,13 +16,13 @@ from typing import NamedTuple
 import numpy as np
 
 from fjr_control.core.basis import FourierBasis, make_basis
-from fjr_control.core.bias import AccelerationBiasEstimator
+from fjr_control.core.bias import AccelerationBiasEstimator, BiasStep, bias_kernel
 from fjr_control.core.config import BASIS_FIELDS, ControllerConfig
 from fjr_control.core.coordinates import coordinates_and_drift
 from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
 from fjr_control.core.estimator import EstimatorProposal, StateEstimator
 from fjr_control.core.excitation import ExcitationRun
-from fjr_control.core.law import AdaptiveSlidingLaw, input_gain_bounds
+from fjr_control.core.law import AdaptiveSlidingLaw, KernelStep, frozen_by_saturation, input_gain_bounds, law_kernel
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import Vector
 from fjr_control.core.reference import SineReference, SmoothStartReference
@@ -78,6 +78,7 @@ class FlexibleJointController:
         self.envelope, self.bounds = safety_limits(config)
         self.excitation_run = ExcitationRun(config.excitation, config.nominal, effort_limit=config.effort_limit)
         self.estimator = self._build_estimator(config)
+        self._derivatives: FourierDerivatives | None = None  # b' and b'' of the bias estimator's basis
         self.restart()
 
     @staticmethod
@@ -279,7 +280,10 @@ class FlexibleJointController:
         if u_applied is not None:
             u_applied = finite_scalar("u_applied", u_applied)
         yd_values = reference.derivative_values(t)
-        estimate = self._estimate(x, t, dt, u_applied)
+        mode = self.config.control_mode
+        # b(t), evaluated once for every piece that uses it (the law; the z3 error with the estimator).
+        b = self.law.basis.evaluate_unchecked(t) if mode == "asmc" or self.bias is not None else None
+        estimate = self._estimate(x, t, dt, u_applied, b)
         f_model = f_measured
         if estimate is not None:  # x_measured -> x_hat; committed once the step is accepted
             x = estimate.x_hat  # finite: the estimator refuses any other
@@ -292,12 +296,12 @@ class FlexibleJointController:
         e_values.append(z_values[3] - yd_values[3])
         _check_finite("e", e_values)
         step = _Step(stamp, t, dt, reference, yd_values, x, z, z_values, e_values, estimate)
-        mode = self.config.control_mode
         if mode == "pi":
             return self._pi_step(step)
         if mode == "excitation":
             return self._excitation_step(step)
-        return self._law_step(step, f_model, u_applied)
+        assert b is not None
+        return self._law_step(step, f_model, u_applied, b)
 
     def _time_base(self, stamp: float, x: Vector) -> tuple[float, float, SineReference | SmoothStartReference]:
         """(t, dt, reference) of a step at ``stamp``: t = 0 and a new reference at the first one."""
@@ -312,12 +316,17 @@ class FlexibleJointController:
             raise InvalidArgumentError(f"stamp {stamp} does not advance past the previous one (dt = {dt})")
         return t, dt, self.reference
 
-    def _estimate(self, x: Vector, t: float, dt: float, u_applied: float | None) -> EstimatorProposal | None:
-        """The state estimator's proposal of x_hat for the measured x (core/estimator.py); None without one."""
+    def _estimate(
+        self, x: Vector, t: float, dt: float, u_applied: float | None, b: Vector | None
+    ) -> EstimatorProposal | None:
+        """The state estimator's proposal of x_hat for the measured x (core/estimator.py); None without one.
+
+        ``b`` is b(t) (None only without the bias estimator).
+        """
         if self.estimator is None:
             return None
         # The learnt z3 model error (core/bias.py) is a known input of the link acceleration.
-        d3 = float(self.bias.w @ self.law.basis.evaluate(t)) if self.bias is not None else 0.0
+        d3 = float(self.bias.w @ b) if self.bias is not None and b is not None else 0.0
         return self.estimator.propose(x, dt, u_applied=u_applied, link_accel_correction=d3)
 
     def _pi_step(self, step: _Step) -> ControlOutput:
@@ -343,11 +352,11 @@ class FlexibleJointController:
         nan, z = math.nan, step.z
         return ControlOutput(step.t, step.dt, yd, z, z - yd[:4], nan, nan, nan, nan, ex.u, ex.u_raw, 0.0, ex.saturated)
 
-    def _law_step(self, step: _Step, f_model: float, u_applied: float | None) -> ControlOutput:
+    def _law_step(self, step: _Step, f_model: float, u_applied: float | None, b: Vector) -> ControlOutput:
         """The adaptive sliding law (12)-(25), with the z3 model-error estimate when it is on.
 
         ``f_model`` is f of (8) under the nominal model at the state the law uses (the measured x,
-        or x_hat with the estimator): the feedforward of ``model_feedforward``.
+        or x_hat with the estimator): the feedforward of ``model_feedforward``. ``b`` is b(t).
         """
         c, t, dt, x, z_values, e_values = self.config, step.t, step.dt, step.x, step.z_values, step.e_values
         if not c.model_feedforward:
@@ -359,7 +368,7 @@ class FlexibleJointController:
         # count_nonzero: the test of w.any() (NaN counts) without the ufunc reduction, 0.5 against 1.5 us.
         if self.bias is not None and (c.accel_bias_gain > 0.0 or np.count_nonzero(self.bias.w)):
             # z3, z4 corrected by the learnt model error; its second derivative is a known part of z4'.
-            bias_step = self.bias.propose(float(x[1]), z_values[2], t, dt, adapt=adapt)
+            bias_step = self._bias_proposal(float(x[1]), z_values[2], t, dt, b, adapt=adapt)
             e_values[2] -= float(bias_step.delta3)
             e_values[3] -= float(bias_step.delta4)
             f_offset -= float(bias_step.delta5)
@@ -370,7 +379,7 @@ class FlexibleJointController:
         if not math.isfinite(f_offset):
             raise InvalidArgumentError(f"f_offset must be finite, got {f_offset}")
         u_prev = self.law.last_u if u_applied is None else u_applied
-        k = self.law.kernel_step(e_values, yd4, t, dt, f_offset=f_offset, u_prev=u_prev, adapt=adapt)
+        k = self._kernel_step(e_values, yd4, dt, b, f_offset=f_offset, u_prev=u_prev, adapt=adapt)
         try:
             self.bounds.check(
                 w_f=k.w_f,
@@ -393,6 +402,55 @@ class FlexibleJointController:
         yd = np.array(step.yd_values)
         return ControlOutput(t, dt, yd, step.z, e, k.s, k.ebar, k.f_hat, k.m_hat, k.u, k.u_raw, k.u_robust, k.saturated)
 
+    def _bias_proposal(self, x2: float, z3: float, t: float, dt: float, b: Vector, *, adapt: bool) -> BiasStep:
+        """``AccelerationBiasEstimator.propose`` on the step's b(t) and its derivatives (x2, z3 finite floats)."""
+        bias = self.bias
+        assert bias is not None
+        derivatives = self._derivatives
+        if derivatives is None or derivatives.basis is not bias.basis:  # built once per basis
+            assert isinstance(bias.basis, FourierBasis)
+            derivatives = self._derivatives = FourierDerivatives(bias.basis)
+        d1, d2 = derivatives.at(t, b)
+        started = bias.xi is not None
+        return bias_kernel(
+            gain=bias.gain,
+            observer_gain=bias.observer_gain,
+            w=bias.w,
+            xi=bias.xi if started else x2,
+            rate=bias._rate if started else 0.0,
+            x2=x2,
+            z3=z3,
+            b=b,
+            d1=d1,
+            d2=d2,
+            dt=dt,
+            adapt=adapt,
+        )
+
+    def _kernel_step(
+        self, e: list[float], yd4: float, dt: float, b: Vector, *, f_offset: float, u_prev: float, adapt: bool
+    ) -> KernelStep:
+        """``AdaptiveSlidingLaw.kernel_step`` on the step's b(t) (checked numbers, as there)."""
+        law = self.law
+        g = law.kernel_gains
+        return law_kernel(
+            g,
+            w_f=law.w_f,
+            w_m=law.w_m,
+            w_f0=law.w_f0,
+            w_m0=law.w_m0,
+            integral_e=law.integral_e,
+            frozen=frozen_by_saturation(g, u_prev, law.last_u, law.last_saturated),
+            e=e,
+            yd4=yd4,
+            b=b,
+            bb=float(b @ b),
+            dt=dt,
+            f_offset=f_offset,
+            u_prev=u_prev,
+            adapt=adapt,
+        )
+
     def _commit_estimate(self, estimate: EstimatorProposal | None, u: float) -> None:
         """The step is accepted: the estimator takes its proposal, with the command it gave."""
         if estimate is not None and self.estimator is not None:
@@ -403,6 +461,48 @@ class FlexibleJointController:
             self.start_stamp = stamp
             self.reference = reference
         self.last_t = t
+
+
+class FourierDerivatives:
+    r"""b(t), b'(t), b''(t) of a Fourier set at one t: core/bias.py's ``fourier_derivatives``, bit for bit.
+
+    .. math::
+
+        b'_{2k-1} = -\sqrt{2/T}\,\omega_k \sin(k\theta),\quad
+        b'_{2k} = \sqrt{2/T}\,\omega_k \cos(k\theta),\quad
+        b''_i = -\omega_k^2\, b_i,\qquad \omega_k = 2\pi k / T,\ \theta = 2\pi (t \bmod T) / T
+
+    What ``fourier_derivatives`` builds per call and does not depend on t (the ks, their
+    frequencies and the scaled ones) is built once here; every number that depends on t comes
+    from the same operation on the same operands, so the three arrays are the same bits (a
+    control step evaluates them once: the estimator's z3 correction, the bias estimator and
+    the law share b(t)).
+    """
+
+    def __init__(self, basis: FourierBasis) -> None:
+        self.basis = basis
+        period, count = basis.period, basis.count
+        scale = math.sqrt(2.0 / period)
+        k_cos = np.arange(1, count // 2 + 1, dtype=np.float64)
+        k_sin = np.arange(1, (count - 1) // 2 + 1, dtype=np.float64)
+        w_cos = 2.0 * math.pi * k_cos / period
+        w_sin = 2.0 * math.pi * k_sin / period
+        self._k_cos, self._k_sin = k_cos, k_sin
+        self._d1_cos, self._d1_sin = -scale * w_cos, scale * w_sin
+        self._d2_cos, self._d2_sin = -(w_cos**2), -(w_sin**2)
+
+    def at(self, t: float, b: Vector) -> tuple[Vector, Vector]:
+        """(b'(t), b''(t)) for a checked t (a finite float) and b = ``basis.evaluate(t)``; fresh arrays."""
+        period = self.basis.period
+        theta = 2.0 * math.pi * (t % period) / period
+        count = self.basis.count
+        d1 = np.zeros(count)
+        d2 = np.zeros(count)
+        np.multiply(self._d1_cos, np.sin(self._k_cos * theta), out=d1[1::2])
+        np.multiply(self._d1_sin, np.cos(self._k_sin * theta), out=d1[2::2])
+        np.multiply(self._d2_cos, b[1::2], out=d2[1::2])
+        np.multiply(self._d2_sin, b[2::2], out=d2[2::2])
+        return d1, d2
 
 
 class _Step(NamedTuple):

@@ -1,4 +1,4 @@
-"""A node's process: CPU affinity and SCHED_FIFO priority where the OS allows them, and the executor.
+"""A node's process: CPU affinity and SCHED_FIFO priority where the OS allows them, the executor, the heap.
 
 Both settings are optional (ProcessSettings in fjr_control/parameters.py). A rig PC that grants
 them gets a process pinned to its CPUs and scheduled ahead of ordinary work; one that does not (no
@@ -8,6 +8,7 @@ log line, and the controller's health status carries the same text.
 
 from __future__ import annotations
 
+import gc
 import os
 from typing import Any
 
@@ -67,6 +68,20 @@ def describe(settings: ProcessSettings, refused: list[str]) -> str:
     if settings.sched_priority and not any(r.startswith("SCHED_FIFO") for r in refused):
         got.append(f"SCHED_FIFO {settings.sched_priority}")
     return ", ".join(got) + ("; " + "; ".join(refused) + ": running without" if refused else "")
+
+
+def freeze_heap() -> int:
+    """Collect once, then put every object alive now out of the cyclic collector's reach; how many.
+
+    A node's start-up leaves some 40 000 objects the collector tracks (rclpy, numpy, the node).
+    A full collection visits them all, ~20 ms of CPU on the 2-core test machine, 20 periods at
+    1 kHz, and Python starts one on its own within the first seconds of a run. Frozen
+    (``gc.freeze``), they are never visited again: the collections of a running node see only
+    what it allocated since. Called by the runtime once the node is built.
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
 
 
 def executor(kind: str) -> Executor:

@@ -2,6 +2,8 @@
 
 A node with a ``process`` attribute (ProcessSettings) gets its CPU affinity and SCHED_FIFO
 priority applied where the OS allows (fjr_control/ros/process.py) and the executor it names.
+Every node's start-up objects are frozen out of the garbage collector's reach before it
+serves (``process.freeze_heap``): a full collection of them would stall a callback ~20 ms.
 
 Our own SIGINT/SIGTERM handler only sets a flag; the spin loop checks it between callbacks.
 
@@ -187,6 +189,7 @@ def run(
     status: int | None = None
     executor = _executor_for(node)
     executor.add_node(node)
+    process.freeze_heap()  # the start-up's objects: no full collection of them while serving
     try:
         _serve(executor, node, runnable, stop)
     except (KeyboardInterrupt, ExternalShutdownException):

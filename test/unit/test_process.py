@@ -88,3 +88,28 @@ def test_sched_fifo_applies_or_is_reported():
 def test_defaults_ask_for_nothing():
     settings = ProcessSettings()
     assert settings.cpus == () and settings.sched_priority == 0 and settings.executor == "events"
+
+
+FREEZE = """
+import gc, weakref
+import numpy
+from fjr_control.ros import process  # rclpy with it: most of a node's start-up objects
+class Cycle:
+    pass
+garbage = Cycle()
+garbage.me = garbage
+collected = weakref.ref(garbage)
+del garbage  # unreachable, but only a collection frees a cycle
+before = len(gc.get_objects())
+frozen = process.freeze_heap()
+print(repr((before, frozen, len(gc.get_objects()), collected() is None)))
+"""
+
+
+def test_freeze_heap_collects_first_then_leaves_the_collector_only_new_objects():
+    out = subprocess.run([sys.executable, "-c", FREEZE], capture_output=True, text=True, check=True)
+    before, frozen, after, collected = eval(out.stdout.strip())  # our own repr of plain data
+    assert before > 10_000  # the start-up's objects (tens of thousands)
+    assert frozen >= 0.9 * before  # out of the collector's reach ...
+    assert after < 0.01 * before  # ... so a full collection visits almost nothing
+    assert collected  # the cycle was collected before the freeze, not kept forever
