@@ -109,3 +109,22 @@ def test_the_bound_check_and_the_batch_decide_as_past_does(bounds, which, ratio)
         assert bounds.ratios(**state)[which] == pytest.approx(1.0, rel=1e-12)
     else:
         assert passed == (ratio <= 1.0)
+
+
+@pytest.mark.parametrize("count", [1, 2, 3, 15, 30, 301])
+def test_the_step_s_basis_derivatives_are_the_bias_estimator_s_bit_for_bit(count):
+    from fjr_control.core.basis import FourierBasis
+    from fjr_control.core.bias import fourier_derivatives
+    from fjr_control.core.controller import FourierDerivatives
+
+    basis = FourierBasis(count=count, period=2.0 * math.pi / 5.0)
+    fast = FourierDerivatives(basis)
+    ts = np.random.default_rng(7).uniform(-3.0, 40.0, 200).tolist() + [0.0, basis.period, 1e-3 * 12345]
+    seen = 0.0
+    for t in ts:
+        _, d1, d2 = fourier_derivatives(basis, t)
+        got = fast.at(t, basis.evaluate(t))
+        np.testing.assert_array_equal(got[0], d1)
+        np.testing.assert_array_equal(got[1], d2)
+        seen = max(seen, float(np.max(np.abs(d1))))
+    assert (seen > 1.0) == (count > 1)  # derivatives were compared, not only zeros
