@@ -7,6 +7,7 @@ import os
 import re
 import signal
 import subprocess
+import time
 from pathlib import Path
 from typing import Any
 
@@ -23,11 +24,14 @@ def run_controller_and_sim(
     node_args: tuple[str, ...] = (),
     sim_args: tuple[str, ...] = (),
     controller: tuple[str, ...] = (),
+    cpu: dict[str, float] | None = None,
 ) -> Any:
     """Both nodes on ``config`` for ``duration`` s of simulated time; the JSON after ``summary`` in the sim's log.
 
     ``node_args``: more ROS arguments for both nodes (``-p executor:=single``), ``sim_args`` for the sim only;
     ``controller``: the command that stands in for fjr_controller (default: fjr_controller itself).
+    ``cpu``: given, the sim starts once the controller has started up (its CPU time stands still), and
+    ``cpu["seconds"]`` is the controller process's CPU time (every thread) from then to the sim's end.
     """
     args = ["--ros-args", "--params-file", str(config), *node_args]
     process = subprocess.Popen(
@@ -38,6 +42,7 @@ def run_controller_and_sim(
         start_new_session=True,
     )
     try:
+        before = started_up(process.pid) if cpu is not None else 0.0
         out = subprocess.run(
             [str(find_executable("fjr_plant_sim")), *args, *sim_args, "-p", f"duration:={duration!r}"],
             env=env,
@@ -46,6 +51,8 @@ def run_controller_and_sim(
             timeout=timeout,
             check=True,
         )
+        if cpu is not None:
+            cpu["seconds"] = cpu_seconds(process.pid) - before
     finally:
         process.terminate()
         try:
@@ -57,3 +64,23 @@ def run_controller_and_sim(
     if not match:
         raise RuntimeError(f"no summary in the sim's output:\n{out.stdout}{out.stderr}")
     return json.loads(match.group(1))
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process, every thread (Linux /proc; 1 / CLK_TCK resolution)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def started_up(pid: int, *, quiet: float = 0.5, timeout: float = 60.0) -> float:
+    """Wait until the process's CPU time has stood still for ``quiet`` s (its start-up is done); that time."""
+    deadline = time.monotonic() + timeout
+    last, since = cpu_seconds(pid), time.monotonic()
+    while time.monotonic() < deadline:
+        time.sleep(0.1)
+        now = cpu_seconds(pid)
+        if now != last:
+            last, since = now, time.monotonic()
+        elif time.monotonic() - since >= quiet:
+            return now
+    raise RuntimeError(f"process {pid} still busy after {timeout:g} s")

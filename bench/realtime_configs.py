@@ -6,10 +6,13 @@ fjr_controller of the file, and then with bench/echo_node.py (a bare raw echo on
 and QoS) in its place; the two alternate, ``--rounds`` times. As bench/realtime_latency.py:
 command_timeout 5 periods and state_queue_depth 1 (answer the newest state only).
 
-Prints per file and round the share of periods without a fresh command and the p50/p99 latency
-from a state's stamp to its command, for both, and the medians over the rounds with the targets'
-figures: unanswered share minus the echo's (target <= 0.25 points for the 1 kHz files) and p99
-latency over the echo's (target <= 1.5).
+Prints per file and round the share of periods without a fresh command (the rig's tick found the
+last state it sent unanswered), the p50/p99 latency from a state's stamp to its command, and the
+CPU time of the controller's (or the echo's) process per period, every thread, from the end of its
+start-up (the rig starts once the responder's CPU time stands still) to the rig's end, with the
+load average; then the medians over the rounds with the targets' figures: unanswered share minus
+the echo's (target <= 0.25 points for the 1 kHz files) and p99 latency over the echo's (target
+<= 1.5).
 
     .venv/bin/python bench/realtime_configs.py [--duration 5] [--rounds 3] [files...]
 """
@@ -35,10 +38,11 @@ CONFIGS = sorted((PREFIX / "share" / "fjr_control" / "config").glob("*.yaml"))
 ECHO = (sys.executable, str(Path(__file__).with_name("echo_node.py")))
 
 
-def figures(stats: dict[str, Any]) -> tuple[float, float, float]:
-    """(unanswered share %, p50 latency us, p99 latency us) of one run."""
-    missed = 100.0 * stats["missed_periods"] / max(1, stats["periods"])
-    return missed, stats["latency"]["p50"] * 1e6, stats["latency"]["p99"] * 1e6
+def figures(stats: dict[str, Any], cpu: float) -> tuple[float, float, float, float]:
+    """(unanswered share %, p50 latency us, p99 latency us, responder CPU us per period) of one run."""
+    periods = max(1, stats["periods"])
+    missed = 100.0 * stats["missed_periods"] / periods
+    return missed, stats["latency"]["p50"] * 1e6, stats["latency"]["p99"] * 1e6, cpu / periods * 1e6
 
 
 def main() -> None:
@@ -50,15 +54,19 @@ def main() -> None:
     with private_domain() as domain:
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         print(f"{args.duration:g} s a run, {args.rounds} alternating rounds, load average {os.getloadavg()[0]:.2f}")
-        print(f"{'file':28s} {'round':>5s} {'who':>10s} {'unanswered %':>12s} {'p50 us':>8s} {'p99 us':>8s}")
+        print(
+            f"{'file':28s} {'round':>5s} {'who':>10s} {'unanswered %':>12s} {'p50 us':>8s} {'p99 us':>8s}"
+            f" {'CPU us/period':>13s} {'load':>5s}"
+        )
         summary = []
         for path in args.files:
             period = load_scenario(path).rig.period
             sim_args = ("-p", "mode:=realtime", "-p", f"command_timeout:={5.0 * period!r}")
             node_args = ("-p", "state_queue_depth:=1")
-            rows: dict[str, list[tuple[float, float, float]]] = {"echo": [], "controller": []}
+            rows: dict[str, list[tuple[float, float, float, float]]] = {"echo": [], "controller": []}
             for r in range(args.rounds):
                 for who, command in (("echo", ECHO), ("controller", ())):
+                    cpu: dict[str, float] = {}
                     stats = run_controller_and_sim(
                         path,
                         args.duration,
@@ -68,11 +76,16 @@ def main() -> None:
                         node_args=node_args,
                         sim_args=sim_args,
                         controller=command,
+                        cpu=cpu,
                     )
-                    row = figures(stats)
+                    row = figures(stats, cpu["seconds"])
                     rows[who].append(row)
-                    print(f"{path.name:28s} {r:5d} {who:>10s} {row[0]:12.2f} {row[1]:8.0f} {row[2]:8.0f}", flush=True)
-            med = {who: [statistics.median(v[i] for v in rows[who]) for i in range(3)] for who in rows}
+                    print(
+                        f"{path.name:28s} {r:5d} {who:>10s} {row[0]:12.2f} {row[1]:8.0f} {row[2]:8.0f}"
+                        f" {row[3]:13.0f} {os.getloadavg()[0]:5.2f}",
+                        flush=True,
+                    )
+            med = {who: [statistics.median(v[i] for v in rows[who]) for i in range(4)] for who in rows}
             summary.append((path.name, period, med))
         print("medians over the rounds: unanswered % (controller - echo, points), p99 controller / echo")
         for name, period, med in summary:
@@ -81,6 +94,7 @@ def main() -> None:
                 f"{name:28s} {1.0 / period:6.0f} Hz  unanswered {ours[0]:6.2f} % echo {echo[0]:6.2f} %"
                 f" ({ours[0] - echo[0]:+.2f})  p50 {ours[1]:6.0f} us echo {echo[1]:6.0f}"
                 f"  p99 {ours[2]:6.0f} us echo {echo[2]:6.0f} ({ours[2] / echo[2]:.2f}x)"
+                f"  CPU/period {ours[3]:4.0f} us echo {echo[3]:4.0f}"
             )
         print(f"load average at the end {os.getloadavg()[0]:.2f}")
 

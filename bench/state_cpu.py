@@ -15,7 +15,8 @@ The new code is this checkout's tree, the old code ``--baseline`` (a git ref, de
 exported into a temporary folder; each shadows the installed package. Old and new workers
 alternate, ``--rounds`` each, and the figures are the median per state of each round, with their
 spread. In the new code the worker freezes the heap as the runtime does before serving. ``--parts`` adds a breakdown
-of the new code's callback (wrappers cost ~0.3 us a part; the parts do not add up to the total).
+of the new code's callback from a run of its own (wrappers cost ~0.3 us a part; the parts do not
+add up to the total).
 GC: the collections of each generation during the loop and their summed pause.
 
     .venv/bin/python bench/state_cpu.py [--baseline main] [--states 4000] [--rounds 3] [--parts] [files...]
@@ -122,9 +123,9 @@ def report(name: str, rows: dict[str, list[dict[str, Any]]], *, parts: bool) -> 
         f" ({min(over):.2f}-{max(over):.2f})"
     )
     if parts:
-        print("  new, its parts (thread CPU per state, us; median over the rounds):")
-        for part in rows["new"][0]["parts"]:
-            print(f"    {part:44s} {statistics.median(r['parts'][part] for r in rows['new']):7.1f}")
+        print("  new, its parts (thread CPU per state, us; one run of its own):")
+        for part, us in rows["new"][0]["parts"].items():
+            print(f"    {part:44s} {us:7.1f}")
 
 
 def main() -> None:
@@ -152,7 +153,9 @@ def main() -> None:
                 rows: dict[str, list[dict[str, Any]]] = {"old": [], "new": []}
                 for _ in range(args.rounds):
                     for who in ("old", "new"):
-                        rows[who].append(run_worker(path, args.states, args.parts and who == "new", envs[who]))
+                        rows[who].append(run_worker(path, args.states, False, envs[who]))
+                if args.parts:  # a run of its own: the wrappers' cost stays out of the comparison
+                    rows["new"][0]["parts"] = run_worker(path, args.states, True, envs["new"])["parts"]
                 report(path.name, rows, parts=args.parts)
             load = os.getloadavg()
             print(f"\nload average at the end {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")

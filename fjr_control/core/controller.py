@@ -282,7 +282,8 @@ class FlexibleJointController:
         yd_values = reference.derivative_values(t)
         mode = self.config.control_mode
         # b(t), evaluated once for every piece that uses it (the law; the z3 error with the estimator).
-        b = self.law.basis.evaluate_unchecked(t) if mode == "asmc" or self.bias is not None else None
+        shared = mode == "asmc" or (self.bias is not None and self.estimator is not None)
+        b = self.law.basis.evaluate_unchecked(t) if shared else None
         estimate = self._estimate(x, t, dt, u_applied, b)
         f_model = f_measured
         if estimate is not None:  # x_measured -> x_hat; committed once the step is accepted
