@@ -1,11 +1,12 @@
 """Instructions per state of the controller's per-state path, old code against new: a count no load changes.
 
 Thread CPU time is not steady on a machine others load (a VM's CPU time stretches with the host's
-contention), so this counts instructions instead: valgrind's callgrind runs
-bench/step_instructions_worker.py (a closed loop's states replayed through ``StateHandler.on_state``
-with the CDR decode, as the node's callback does; no DDS) twice, replaying ``--warm`` and
-``--warm`` + ``--states`` states, and the difference of the two counts over ``--states`` is the
-instructions per state (start-up and the closed loop that makes the states cancel out). The new
+contention), so this counts instructions instead. bench/step_instructions_worker.py makes the states
+of one closed loop of the file's rig (once, without valgrind), then valgrind's callgrind runs it
+twice replaying them through ``StateHandler.on_state`` with the CDR decode, as the node's callback
+does (no DDS): ``--warm`` states, and ``--warm`` + ``--states``. The difference of the two counts
+over ``--states`` is the instructions per state (the start-up cancels out); the four runs of a
+file (old and new, two counts) run side by side. The new
 code is this checkout's tree, the old code ``--baseline`` (a git ref, default ``main``) exported
 into a temporary folder; each shadows the installed package. The count is deterministic: one run
 each is the figure.
@@ -14,7 +15,7 @@ each is the figure.
 /usr/bin/python3.11, the system's; valgrind 3.19 never finishes a run of the pyenv build the venv
 was made from). Instruction counts are the interpreter's: compare old and new under the same one.
 
-    .venv/bin/python bench/step_instructions.py [--baseline main] [--states 300] [--warm 100] [files...]
+    .venv/bin/python bench/step_instructions.py [--baseline main] [--states 200] [--warm 50] [files...]
 """
 
 from __future__ import annotations
@@ -33,28 +34,19 @@ from state_cpu import DEFAULT_FILES, ROOT, export
 WORKER = Path(__file__).with_name("step_instructions_worker.py")
 
 
-def instructions(python: str, pythonpath: str, config: Path, states: int, replay: int) -> int:
-    """Instructions of one worker run under callgrind (every instruction the process executed)."""
-    out = subprocess.run(
-        [
-            "valgrind",
-            "--tool=callgrind",
-            "--callgrind-out-file=/dev/null",
-            python,
-            str(WORKER),
-            str(config),
-            str(states),
-            str(replay),
-        ],
-        env=dict(os.environ, PYTHONPATH=pythonpath),
-        capture_output=True,
-        text=True,
-        timeout=3600,
-        check=False,
+def callgrind(python: str, pythonpath: str, *args: str) -> subprocess.Popen[str]:
+    """A worker run under callgrind (counts every instruction the process executes)."""
+    command = ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", python, str(WORKER), *args]
+    return subprocess.Popen(
+        command, env=dict(os.environ, PYTHONPATH=pythonpath), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
-    match = re.search(r"Collected\s*:\s*(\d+)", out.stderr)
-    if out.returncode != 0 or not match:
-        raise RuntimeError(f"callgrind run failed ({out.returncode}):\n{out.stderr[-3000:]}")
+
+
+def collected(run: subprocess.Popen[str]) -> int:
+    _, err = run.communicate(timeout=7200)
+    match = re.search(r"Collected\s*:\s*(\d+)", err)
+    if run.returncode != 0 or not match:
+        raise RuntimeError(f"callgrind run failed ({run.returncode}):\n{err[-3000:]}")
     return int(match.group(1))
 
 
@@ -62,8 +54,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("files", nargs="*", type=Path, default=DEFAULT_FILES)
     parser.add_argument("--baseline", default="main", help="git ref of the old code")
-    parser.add_argument("--states", type=int, default=300)
-    parser.add_argument("--warm", type=int, default=100)
+    parser.add_argument("--states", type=int, default=200)
+    parser.add_argument("--warm", type=int, default=50)
     parser.add_argument("--python", default="/usr/bin/python3.11")
     args = parser.parse_args()
     site = sysconfig.get_paths()["purelib"]
@@ -73,13 +65,20 @@ def main() -> None:
         paths = {"old": f"{tmp}{os.pathsep}{site}", "new": f"{ROOT}{os.pathsep}{site}"}
         print(f"instructions per state (callgrind), states {args.warm}..{total} of a closed loop; {args.python}")
         for path in args.files:
-            per_state = {}
-            for who, pythonpath in paths.items():
-                counts = [instructions(args.python, pythonpath, path, total, n) for n in (args.warm, total)]
-                per_state[who] = (counts[1] - counts[0]) / args.states
-            old, new = per_state["old"], per_state["new"]
+            states = Path(tmp) / f"{path.stem}.states"
+            env = dict(os.environ, PYTHONPATH=str(ROOT))
+            subprocess.run(
+                [sys.executable, str(WORKER), "generate", str(path), str(total), str(states)], env=env, check=True
+            )
+            runs = {
+                (who, n): callgrind(args.python, pythonpath, "replay", str(path), str(n), str(states))
+                for who, pythonpath in paths.items()
+                for n in (args.warm, total)
+            }
+            counts = {key: collected(run) for key, run in runs.items()}
+            old, new = ((counts[who, total] - counts[who, args.warm]) / args.states for who in ("old", "new"))
             print(f"{path.name:28s} old {old:10.0f}  new {new:10.0f}  new / old x{new / old:.3f}", flush=True)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -1,17 +1,21 @@
-"""bench/step_instructions.py's worker: a closed loop's states, then the first REPLAY of them through a fresh handler.
+"""bench/step_instructions.py's worker: a closed loop's states to a file, or the first REPLAY of them through a handler.
 
-The states come from one closed loop of the file's rig (``stamp_jitter`` 50 us) with a StateHandler
-driving it; the replay decodes each state's CDR and calls ``StateHandler.on_state``, as the node's
-callback does. Run twice under callgrind with two REPLAY counts, the difference of the instruction
-counts is the replay's cost per state alone (the start-up and the closed loop are the same in both).
+``generate``: one closed loop of the file's rig (``stamp_jitter`` 50 us) driven by a StateHandler,
+each state's CDR written to STATES_FILE. ``replay``: a fresh handler decodes the first REPLAY of
+them and calls ``StateHandler.on_state``, as the node's callback does. Run under callgrind with
+two REPLAY counts, the difference of the instruction counts is the replay's cost per state alone
+(start-up and reading the file are the same in both).
 
-    python bench/step_instructions_worker.py CONFIG STATES REPLAY
+    python bench/step_instructions_worker.py generate CONFIG STATES STATES_FILE
+    python bench/step_instructions_worker.py replay CONFIG REPLAY STATES_FILE
 """
 
 from __future__ import annotations
 
+import pickle
 import sys
 from dataclasses import replace
+from pathlib import Path
 
 from fjr_control import wire
 from fjr_control.core import FlexibleJointController
@@ -20,22 +24,23 @@ from fjr_control.parameters import controller_settings
 from fjr_control.scenario import load_scenario
 from fjr_plant_sim.rig import SimulatedRig
 
+NAMES = (wire.LINK_JOINT, wire.MOTOR_JOINT)
 
-def main(config: str, states: int, replay: int) -> None:
+
+def handler(config: str) -> StateHandler:
+    controller_config, settings = controller_settings(load_scenario(config).controller_params)
+    built = StateHandler(joints=NAMES)
+    built.configure(FlexibleJointController(controller_config), settings, enabled=True)
+    built.activate()
+    return built
+
+
+def generate(config: str, states: int, out: Path) -> None:
     scenario = load_scenario(config)
-    controller_config, settings = controller_settings(scenario.controller_params)
-    names = (wire.LINK_JOINT, wire.MOTOR_JOINT)
-    joints = wire.JointMap(link_joint=names[0], motor_joint=names[1])
+    joints = wire.JointMap(link_joint=NAMES[0], motor_joint=NAMES[1])
     writer = joints.state_writer()
-
-    def handler() -> StateHandler:
-        built = StateHandler(joints=names)
-        built.configure(FlexibleJointController(controller_config), settings, enabled=True)
-        built.activate()
-        return built
-
     rig = SimulatedRig(replace(scenario.rig, stamp_jitter=max(scenario.rig.stamp_jitter, 50e-6), seed=1))
-    driving, reader, raws = handler(), wire.JointStateReader(), []
+    driving, reader, raws = handler(config), wire.JointStateReader(), []
     for _ in range(states):
         y = rig.measure()
         ns = rig.time_ns
@@ -43,12 +48,18 @@ def main(config: str, states: int, replay: int) -> None:
         raws.append(raw)
         driving.on_state(reader.read(raw))
         rig.advance(driving.last_effort)
-    replaying, reader = handler(), wire.JointStateReader()
-    for raw in raws[:replay]:
+    out.write_bytes(pickle.dumps(raws))
+
+
+def replay(config: str, count: int, states: Path) -> None:
+    raws = pickle.loads(states.read_bytes())  # our own file, written by generate
+    replaying, reader = handler(config), wire.JointStateReader()
+    for raw in raws[:count]:
         replaying.on_state(reader.read(raw))
-    if replaying.steps != replay:
+    if replaying.steps != count:
         raise RuntimeError(f"not every state was a step: {replaying.counters()}")
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]))
+    mode, config, count, path = sys.argv[1], sys.argv[2], int(sys.argv[3]), Path(sys.argv[4])
+    (generate if mode == "generate" else replay)(config, count, path)
