@@ -45,8 +45,14 @@ lint: setup
 	$(VENV)/bin/ruff format --check --quiet fjr_control fjr_plant_sim test bench
 	$(VENV)/bin/mypy
 
+# Every test: on TEST_WORKERS parallel pytest-xdist workers (most DDS tests wait on the wall clock, each
+# in its own domain), except those marked timing (wall-clock bounds), which then run alone. Tests
+# sharing an expensive module fixture carry an xdist_group, so that one worker computes it once.
+# Exit status 5 (nothing selected, e.g. PYTEST_ARGS="-k law" selects no timing test) is not a failure.
+TEST_WORKERS ?= 4
 test: lint
-	$(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup -m "not timing" $(PYTEST_ARGS) || test $$? -eq 5
+	$(PY) -m pytest -m timing $(PYTEST_ARGS) || test $$? -eq 5
 
 # The fast loop: no DDS, no test marked slow (whole-scenario runs, fits, builds; test/conftest.py).
 test-fast: setup

@@ -107,6 +107,38 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
     return report
 
 
+class _WorkerTallies:
+    """Under pytest-xdist each worker keeps its own tally: it sends it with its output, merged here."""
+
+    @staticmethod
+    def pytest_testnodedown(node: Any, error: object | None) -> None:
+        sent = getattr(node, "workeroutput", {}).get("fjr_faults")
+        if not sent:
+            return
+        faultkit = sys.modules["harness.faults"]
+        for name in ("FED", "UNSAFE", "CHECKED"):
+            getattr(faultkit, name).update(sent[name])
+        for name, values in sent["MEASURED"].items():
+            faultkit.MEASURED.setdefault(name, []).extend(values)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if config.pluginmanager.hasplugin("xdist"):
+        config.pluginmanager.register(_WorkerTallies(), "fjr_worker_tallies")
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    workeroutput = getattr(session.config, "workeroutput", None)  # set on an xdist worker only
+    faultkit = sys.modules.get("harness.faults")
+    if workeroutput is not None and faultkit is not None:
+        workeroutput["fjr_faults"] = {
+            "FED": dict(faultkit.FED),
+            "UNSAFE": dict(faultkit.UNSAFE),
+            "CHECKED": dict(faultkit.CHECKED),
+            "MEASURED": {name: list(values) for name, values in faultkit.MEASURED.items()},
+        }
+
+
 def pytest_terminal_summary(terminalreporter: Any) -> None:
     """Unmarked slow tests; the fault tests' tally: bad inputs fed per kind, commands checked, unsafe seen."""
     for seconds, nodeid in sorted(UNMARKED_SLOW, reverse=True):

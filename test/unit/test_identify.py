@@ -11,6 +11,7 @@ import pytest
 import yaml
 from harness.bags import bag_joint_state, bag_record, fjr, write_bag
 from harness.identification import MOTOR_COULOMB, RIG, STAMP_JITTER, TRUE, TRUE_B1, TRUE_B3, real_rig, truth
+from harness.shared import computed_once
 
 from fjr_control.analysis.identify import (
     PARAMETERS,
@@ -24,6 +25,7 @@ from fjr_control.analysis.identify import (
     simulate_segments,
     stamp_sequence,
 )
+from fjr_control.commands import identify as identify_command
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.excitation import ExcitationSettings
 from fjr_control.core.plant import PlantIntegrator, PlantParameters
@@ -43,10 +45,9 @@ def fjr_identify(*args):
     return out
 
 
-@pytest.fixture(scope="module")
-def excitation_run():
-    """A default excitation run against a rig 30 % off the nominal, with friction, as a 1 kHz rig measures."""
-    rig = RigConfig(
+def excitation_rig():
+    """The rig of ``excitation_run``: 30 % off the nominal, with friction, as a 1 kHz rig measures."""
+    return RigConfig(
         period=1e-3,
         plant=TRUE,
         effort_limit=2.0,
@@ -58,12 +59,19 @@ def excitation_run():
         link_friction=TRUE_B1,
         motor_friction=TRUE_B3,
     )
-    return offline_excitation_run(ControllerConfig(control_mode="excitation", effort_limit=2.0), rig)
+
+
+# The runs and fits below are shared by several tests; computed once per session, also under xdist.
+@pytest.fixture(scope="module")
+def excitation_run(tmp_path_factory):
+    """A default excitation run against ``excitation_rig``."""
+    config = ControllerConfig(control_mode="excitation", effort_limit=2.0)
+    return computed_once("excitation_run", lambda: offline_excitation_run(config, excitation_rig()), tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
-def identified(excitation_run):
-    return identify(excitation_run)
+def identified(excitation_run, tmp_path_factory):
+    return computed_once("identified", lambda: identify(excitation_run), tmp_path_factory)
 
 
 def samples_bag(
@@ -153,7 +161,7 @@ def test_identified_parameters_are_within_1_percent_of_the_truth(identified):
 
 
 @pytest.mark.slow
-def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, excitation_run, identified):
+def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, monkeypatch, excitation_run, identified):
     bag = samples_bag(tmp_path / "run", excitation_run)
     out = fjr_identify(bag, "--json", "--output", tmp_path / "nominal.yaml", "--plot", tmp_path / "fit.png")
     result = json.loads(out.stdout)
@@ -171,7 +179,15 @@ def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, excitat
     import matplotlib.image
 
     assert matplotlib.image.imread(tmp_path / "fit.png").shape[0] > 100
-    text = fjr_identify(bag).stdout
+
+    # Without --json it prints a table. The fit is the one checked above, not run a third time: the
+    # stub takes the bag's run (every state of it) and returns the in-process fit of the same samples.
+    def fitted(samples):
+        assert samples.y1.shape == excitation_run.y1.shape and np.isfinite(samples.y1).all()
+        return identified
+
+    monkeypatch.setattr(identify_command, "identify", fitted)
+    text = fjr("identify", bag).stdout
     assert "stiffness" in text and "delay 1 periods" in text
 
 
@@ -249,15 +265,16 @@ def test_a_sweep_that_misses_the_spring_mode_is_refused():
 
 # --- a rig's clock and friction ------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def jittered_run():
+def jittered_run(tmp_path_factory):
     """The sim as an outside rig: I x1.22, K x0.83, J x1.1, M x1.4, 50 us of stamp jitter, 0.5 count of
     angle noise, one period of delay, 4096 counts and 0.02 N m of Coulomb friction on the motor."""
-    return offline_excitation_run(ControllerConfig(control_mode="excitation", effort_limit=2.0), real_rig(seed=1))
+    config = ControllerConfig(control_mode="excitation", effort_limit=2.0)
+    return computed_once("jittered_run", lambda: offline_excitation_run(config, real_rig(seed=1)), tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
-def jittered_identified(jittered_run):
-    return identify(jittered_run)
+def jittered_identified(jittered_run, tmp_path_factory):
+    return computed_once("jittered_identified", lambda: identify(jittered_run), tmp_path_factory)
 
 
 @pytest.mark.slow
