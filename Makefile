@@ -46,12 +46,13 @@ lint: setup
 	$(VENV)/bin/mypy
 
 # Every test: on TEST_WORKERS parallel pytest-xdist workers (most DDS tests wait on the wall clock, each
-# in its own domain), except those marked timing (wall-clock bounds), which then run alone. Tests
-# sharing an expensive module fixture carry an xdist_group, so that one worker computes it once.
-# Exit status 5 (nothing selected, e.g. PYTEST_ARGS="-k law" selects no timing test) is not a failure.
+# in its own domain; worksteal evens out tests of 0.01 to 80 s), except those marked timing (wall-clock
+# bounds with the slack of one test at a time), which then run alone. An expensive shared fixture is
+# computed once for all workers (test/harness/shared.py). Exit status 5 (nothing selected, e.g.
+# PYTEST_ARGS="-k law" selects no timing test) is not a failure.
 TEST_WORKERS ?= 4
 test: lint
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup -m "not timing" $(PYTEST_ARGS) || test $$? -eq 5
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist worksteal -m "not timing" $(PYTEST_ARGS) || test $$? -eq 5
 	$(PY) -m pytest -m timing $(PYTEST_ARGS) || test $$? -eq 5
 
 # The fast loop: no DDS, no test marked slow (whole-scenario runs, fits, builds; test/conftest.py).

@@ -12,7 +12,7 @@ import time
 
 import pytest
 from harness.faults import FED, MEASURED, check_command, stamp_ns
-from harness.launch import logged_summary
+from harness.launch import SHORT_LEASE, logged_summary
 
 from fjr_control.wire import CLOCK, JOINT_COMMANDS, JOINT_STATES
 
@@ -207,6 +207,7 @@ def test_realtime_sim_goes_on_at_zero_effort_when_the_controller_dies(launcher, 
         "reference_offset:=0.5",
         "-p",
         "reference_amplitude:=0.0",
+        **SHORT_LEASE,  # the sim's stop then waits for no acknowledgement from it (the teardown: 10 s)
     )
     driver.spin_until(lambda: len(commands) > 40 and driver.states and driver.applied() != 0.0, "driving", 30.0)
     controller.send_signal(signal.SIGKILL)
@@ -236,7 +237,9 @@ def test_lockstep_sim_reports_waiting_then_stops_when_the_controller_dies(launch
     from sensor_msgs.msg import JointState
 
     states = probe.record(JOINT_STATES, JointState, raw=True)
-    controller = launcher.start("fjr_controller")
+    # A short lease: after its error the sim waits for its readers' acknowledgements, the killed
+    # controller's until DDS drops it (20 s by default).
+    controller = launcher.start("fjr_controller", **SHORT_LEASE)
     sim = launcher.start("fjr_plant_sim", "--ros-args", "-p", "lockstep_timeout:=1.0")
     probe.spin_until(lambda: len(states) > 200, timeout=30.0, what="a running lockstep pair")
     controller.send_signal(signal.SIGKILL)

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from harness.shared import computed_once
 
 pytestmark = pytest.mark.slow  # a colcon build into a fresh workspace
 
@@ -23,7 +24,12 @@ COLCON = Path(sys.prefix) / "bin" / "colcon"
 
 @pytest.fixture(scope="module")
 def colcon_install(tmp_path_factory):
-    workspace = tmp_path_factory.mktemp("ws")
+    # One build for the session, also when the two tests run on two xdist workers.
+    return computed_once("colcon_install", lambda: colcon_build(tmp_path_factory.mktemp("ws")), tmp_path_factory)
+
+
+def colcon_build(workspace):
+    """The checkout's files copied into ``workspace``/src, built there; the package's install prefix."""
     files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
     for name in filter(None, files.decode().split("\0")):
         if (ROOT / name).is_file():
