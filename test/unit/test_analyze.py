@@ -193,6 +193,7 @@ def test_estimated_state_is_read_against_the_measured_one(tmp_path):
     np.testing.assert_allclose(est.true_angle, [v["y"] for v in values], atol=1e-12)
 
 
+@pytest.mark.slow  # a whole report with its figures: 5.2 s of CPU measured
 def test_report_of_any_run(tmp_path):
     bag = run_bag(tmp_path / "run", state_overrides=_estimated)
     report = tmp_path / "report"
