@@ -120,6 +120,12 @@ class AccelerationBiasEstimator:
         x2 = finite_scalar("x2", x2)
         z3 = finite_scalar("z3", z3)
         b, d1, d2 = fourier_derivatives(self.basis, t)
+        return self.propose_on(x2, z3, dt, b=b, d1=d1, d2=d2, adapt=adapt)
+
+    def propose_on(
+        self, x2: float, z3: float, dt: float, *, b: Vector, d1: Vector, d2: Vector, adapt: bool
+    ) -> BiasStep:
+        """``propose`` on checked floats x2, z3 and the basis b(t) with its derivatives b', b'' already evaluated."""
         started = self.xi is not None
         return bias_kernel(
             gain=self.gain,

@@ -16,13 +16,13 @@ from typing import NamedTuple
 import numpy as np
 
 from fjr_control.core.basis import FourierBasis, make_basis
-from fjr_control.core.bias import AccelerationBiasEstimator, BiasStep, bias_kernel
+from fjr_control.core.bias import AccelerationBiasEstimator, BiasStep
 from fjr_control.core.config import BASIS_FIELDS, ControllerConfig
 from fjr_control.core.coordinates import coordinates_and_drift
 from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
 from fjr_control.core.estimator import EstimatorProposal, StateEstimator
 from fjr_control.core.excitation import ExcitationRun
-from fjr_control.core.law import AdaptiveSlidingLaw, KernelStep, frozen_by_saturation, input_gain_bounds, law_kernel
+from fjr_control.core.law import AdaptiveSlidingLaw, KernelStep, input_gain_bounds
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import Vector
 from fjr_control.core.reference import SineReference, SmoothStartReference
@@ -412,45 +412,13 @@ class FlexibleJointController:
             assert isinstance(bias.basis, FourierBasis)
             derivatives = self._derivatives = FourierDerivatives(bias.basis)
         d1, d2 = derivatives.at(t, b)
-        started = bias.xi is not None
-        return bias_kernel(
-            gain=bias.gain,
-            observer_gain=bias.observer_gain,
-            w=bias.w,
-            xi=bias.xi if started else x2,
-            rate=bias._rate if started else 0.0,
-            x2=x2,
-            z3=z3,
-            b=b,
-            d1=d1,
-            d2=d2,
-            dt=dt,
-            adapt=adapt,
-        )
+        return bias.propose_on(x2, z3, dt, b=b, d1=d1, d2=d2, adapt=adapt)
 
     def _kernel_step(
         self, e: list[float], yd4: float, dt: float, b: Vector, *, f_offset: float, u_prev: float, adapt: bool
     ) -> KernelStep:
         """``AdaptiveSlidingLaw.kernel_step`` on the step's b(t) (checked numbers, as there)."""
-        law = self.law
-        g = law.kernel_gains
-        return law_kernel(
-            g,
-            w_f=law.w_f,
-            w_m=law.w_m,
-            w_f0=law.w_f0,
-            w_m0=law.w_m0,
-            integral_e=law.integral_e,
-            frozen=frozen_by_saturation(g, u_prev, law.last_u, law.last_saturated),
-            e=e,
-            yd4=yd4,
-            b=b,
-            bb=float(b @ b),
-            dt=dt,
-            f_offset=f_offset,
-            u_prev=u_prev,
-            adapt=adapt,
-        )
+        return self.law.kernel_step(e, yd4, 0.0, dt, f_offset=f_offset, u_prev=u_prev, adapt=adapt, b=b)
 
     def _commit_estimate(self, estimate: EstimatorProposal | None, u: float) -> None:
         """The step is accepted: the estimator takes its proposal, with the command it gave."""

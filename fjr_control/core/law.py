@@ -432,15 +432,25 @@ class AdaptiveSlidingLaw:
         return LawStep(output, k.w_f, k.w_m, k.integral_e)
 
     def kernel_step(
-        self, e: list[float], yd4: float, t: float, dt: float, *, f_offset: float, u_prev: float, adapt: bool
+        self,
+        e: list[float],
+        yd4: float,
+        t: float,
+        dt: float,
+        *,
+        f_offset: float,
+        u_prev: float,
+        adapt: bool,
+        b: Vector | None = None,
     ) -> KernelStep:
         """``propose`` on numbers the caller has checked (the controller's step): the kernel's own step.
 
         ``e`` four finite floats, ``yd4``, ``t``, ``f_offset``, ``u_prev`` finite floats, ``dt`` >= 0;
-        ``commit_kernel`` applies it.
+        ``b`` the basis at t when the caller has it already; ``commit_kernel`` applies the step.
         """
         g = self.kernel_gains
-        b = self.basis.evaluate_unchecked(t)
+        if b is None:
+            b = self.basis.evaluate_unchecked(t)
         return law_kernel(
             g,
             w_f=self.w_f,

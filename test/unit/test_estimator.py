@@ -184,8 +184,7 @@ def test_a_refused_control_step_leaves_the_estimator_untouched(monkeypatch):
     def refuse(*args, **kwargs):
         raise InvalidArgumentError("refused after the estimate was proposed")
 
-    # The law's kernel, which the controller calls after the estimate was proposed and before it commits.
-    monkeypatch.setattr("fjr_control.core.controller.law_kernel", refuse)
+    monkeypatch.setattr(controller.law, "kernel_step", refuse)  # the controller proposes, then commits
     with pytest.raises(InvalidArgumentError):
         controller.step(np.array([5.0, 0.0, 5.0, 0.0]), 20 * T)
     np.testing.assert_array_equal(estimator.x_hat, x_hat)
