@@ -1,5 +1,5 @@
 """One lockstep run of a rig scenario over DDS: controller and sim as separate processes, the probe
-recording every state, command, controller record and truth as raw CDR bytes (cheap while it lasts)."""
+recording every command, controller record and truth as raw CDR bytes (cheap while it lasts)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES
+from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS
 from harness.launch import Launcher
 from harness.probe import Probe
 
@@ -21,24 +21,31 @@ class RigRun:
 
 def run_rig_lockstep(launcher: Launcher, ros_context: Any, scenario: Path, *, steps: int, timeout: float) -> RigRun:
     """Run ``scenario`` in lockstep to its end; wait for its ``steps`` records (within ``timeout`` s)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
+    # Transient local, as the writers are (wire.PUBLISH_QOS keeps 10000): a probe starved of CPU (a
+    # loaded machine, parallel test workers) catches up from the writers' history, and the sim need
+    # not wait for it (start_subscribers 1: the controller). It does not read joint_states.
+    late_joiner = QoSProfile(
+        history=HistoryPolicy.KEEP_ALL,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
     probe = Probe(ros_context)
     try:
-        # The probe also reads joint_states, so the sim starts only once both of its readers match.
-        probe.record(JOINT_STATES, JointState, raw=True)
-        commands = probe.record(JOINT_COMMANDS, JointState, raw=True)
-        internals = probe.record(CONTROLLER_STATE, Float64MultiArray, raw=True)
-        truth = probe.record(GROUND_TRUTH, Float64MultiArray, raw=True)
+        commands = probe.record(JOINT_COMMANDS, JointState, qos=late_joiner, raw=True)
+        internals = probe.record(CONTROLLER_STATE, Float64MultiArray, qos=late_joiner, raw=True)
+        truth = probe.record(GROUND_TRUTH, Float64MultiArray, qos=late_joiner, raw=True)
         launcher.start("fjr_controller", "--ros-args", "--params-file", str(scenario))
         probe.spin_until(
-            lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[1:3]),
+            lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[0:2]),
             timeout=30.0,
             what="the controller's publishers",
         )
         sim = launcher.start(
-            "fjr_plant_sim", "--ros-args", "--params-file", str(scenario), "-p", "start_subscribers:=2"
+            "fjr_plant_sim", "--ros-args", "--params-file", str(scenario), "-p", "start_subscribers:=1"
         )
         probe.spin_until(lambda: not sim.running(), timeout=timeout, what="the rig run")
         assert sim.wait(5.0) == 0, sim.output
