@@ -45,15 +45,15 @@ lint: setup
 	$(VENV)/bin/ruff format --check --quiet fjr_control fjr_plant_sim test bench
 	$(VENV)/bin/mypy
 
-# Every test: on TEST_WORKERS parallel pytest-xdist workers (most DDS tests wait on the wall clock, each
-# in its own domain; worksteal evens out tests of 0.01 to 80 s), except those marked timing (wall-clock
-# bounds with the slack of one test at a time), which then run alone. An expensive shared fixture is
-# computed once for all workers (test/harness/shared.py). Exit status 5 (nothing selected, e.g.
-# PYTEST_ARGS="-k law" selects no timing test) is not a failure.
+# Every test. The tests that start no DDS run on TEST_WORKERS parallel pytest-xdist workers (worksteal
+# evens out tests of 0.01 to 80 s; an expensive shared fixture is computed once for all workers:
+# test/harness/shared.py). The DDS tests and those marked timing then run one at a time: on 2 cores,
+# DDS tests beside other workers starved their in-test readers and missed service replies. Exit
+# status 5 (nothing selected, e.g. PYTEST_ARGS="-k law" selects no DDS test) is not a failure.
 TEST_WORKERS ?= 4
 test: lint
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist worksteal -m "not timing" $(PYTEST_ARGS) || test $$? -eq 5
-	$(PY) -m pytest -m timing $(PYTEST_ARGS) || test $$? -eq 5
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist worksteal -m "not ros and not timing" $(PYTEST_ARGS) || test $$? -eq 5
+	$(PY) -m pytest -m "ros or timing" $(PYTEST_ARGS) || test $$? -eq 5
 
 # The fast loop: no DDS, no test marked slow (whole-scenario runs, fits, builds; test/conftest.py).
 test-fast: setup
