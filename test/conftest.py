@@ -18,8 +18,9 @@ Markers are set per test, by what the test does, not by its file:
   bound is measured from message stamps where a stamp exists and keeps the slack it needs.
 
 ``make test`` runs every marker: the tests neither ``ros`` nor ``timing`` on parallel pytest-xdist
-workers, then the ``ros`` and ``timing`` tests one at a time. ``make test-fast`` is ``-m "not ros and not slow"``. Under xdist each
-worker keeps its own fault tally; it sends it with its output and the tally here is their sum.
+workers, then the ``ros`` and ``timing`` tests one at a time. ``make test-fast`` is
+``-m "not ros and not slow"``. Under xdist each worker keeps its own fault tally; it sends it with
+its output and the tally here is their sum.
 """
 
 from __future__ import annotations
