@@ -16,6 +16,19 @@ def keep_all_qos() -> Any:
     return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 
 
+def late_joiner_qos() -> Any:
+    """``keep_all_qos``, transient local as the nodes' writers are (wire.PUBLISH_QOS keeps 10000).
+
+    A reader starved of CPU, or matched after the run's start, is sent the writers' history, so the
+    sim need not wait for it.
+    """
+    from rclpy.qos import DurabilityPolicy
+
+    qos = keep_all_qos()
+    qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return qos
+
+
 class Probe:
     """Records messages per topic: the message, its arrival (monotonic, s) and its DDS source timestamp.
 

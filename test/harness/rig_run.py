@@ -9,7 +9,7 @@ from typing import Any
 
 from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS
 from harness.launch import Launcher
-from harness.probe import Probe
+from harness.probe import Probe, late_joiner_qos
 
 
 @dataclass
@@ -21,18 +21,12 @@ class RigRun:
 
 def run_rig_lockstep(launcher: Launcher, ros_context: Any, scenario: Path, *, steps: int, timeout: float) -> RigRun:
     """Run ``scenario`` in lockstep to its end; wait for its ``steps`` records (within ``timeout`` s)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    # Transient local, as the writers are (wire.PUBLISH_QOS keeps 10000): a probe starved of CPU (a
-    # loaded machine, parallel test workers) catches up from the writers' history, and the sim need
-    # not wait for it (start_subscribers 1: the controller). It does not read joint_states.
-    late_joiner = QoSProfile(
-        history=HistoryPolicy.KEEP_ALL,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
+    # Late joiners: a probe starved of CPU catches up from the writers' history, and the sim need not
+    # wait for it (start_subscribers 1: the controller). It does not read joint_states.
+    late_joiner = late_joiner_qos()
     probe = Probe(ros_context)
     try:
         commands = probe.record(JOINT_COMMANDS, JointState, qos=late_joiner, raw=True)

@@ -23,7 +23,7 @@ from harness.bags import fjr
 from harness.identification import MOTOR_COULOMB, RIG, STAMP_JITTER, TRUE_B1, TRUE_B3, truth
 from harness.launch import PREFIX
 from harness.messages import record_stamp_ns, unpack_record
-from harness.probe import Probe
+from harness.probe import Probe, late_joiner_qos
 
 from fjr_control.scenario import MODEL_STD_NAMES, load_scenario
 from fjr_control.wire import CONTROLLER_STATE, GROUND_TRUTH, JOINT_COMMANDS, JOINT_STATES
@@ -96,14 +96,9 @@ def run_tracking(launcher, ros_context, hidden, params_files):
     through the sim's flow control), transient local: a reader matched after the run's start is sent
     its history (the writers keep 10000 records), so the sim need not wait for it.
     """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
 
-    late_joiner = QoSProfile(
-        history=HistoryPolicy.KEEP_ALL,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
+    late_joiner = late_joiner_qos()
     probe = Probe(ros_context)
     try:
         internals = probe.record(CONTROLLER_STATE, Float64MultiArray, qos=late_joiner, raw=True)
