@@ -8,6 +8,10 @@ at rig time, so ``e`` is the true tracking error. A state the rig loses on
 the wire (``state_loss``, fjr_plant_sim/sequencing.lost_state) is not given
 to the controller: the rig holds the last command over the next interval,
 and the row repeats the controller's last output.
+
+``messages``: what the two nodes would publish at each step, handed to a
+:class:`StepMessages` (fjr_control/demo/offline.py writes them into a bag as
+fjr_recorder would); the series are the same with it or without.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,11 +29,23 @@ from fjr_control.core.controller import ControlOutput, FlexibleJointController
 from fjr_control.core.errors import DivergenceError
 from fjr_control.core.handler import SaturationWatch
 from fjr_control.core.safety import DIVERGENCE_LIMIT, state_diverged
+from fjr_control.core.stamps import StampPolicy
 from fjr_control.core.validation import positive
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
 from fjr_plant_sim.sequencing import lost_state
 
 SERIES = ("t", "yd", "y", "e", "s", "f_hat", "m_hat", "f", "m", "u", "u_raw", "x1", "x2", "x3", "x4")
+
+
+class StepMessages(Protocol):
+    """Where the offline loop hands what the sim and the controller publish at one step."""
+
+    def step(self, rig: SimulatedRig, x_meas: NDArray[np.float64], out: ControlOutput | None) -> None:
+        """The rig's state at one step, as measured (``x_meas``) and true (``rig``).
+
+        ``out``: the controller's answer to it, or None when the state was lost on the wire (the
+        sim then publishes only its ground truth).
+        """
 
 
 @dataclass(frozen=True)
@@ -54,11 +71,17 @@ def _command(
     *,
     first: bool,
     saturation: SaturationWatch | None,
+    stamps: StampPolicy | None,
 ) -> ControlOutput:
     """The controller's answer to the measured state; zero effort once the saturation watchdog trips."""
     # Stamped with its sampling time, as a rig would: with a delay the
     # controller's t lags the rig's, and the true error is taken at rig time.
-    out = controller.step(x_meas, rig.measurement_time, u_applied=None if first else rig.applied_effort)
+    t = rig.measurement_time
+    if stamps is not None:  # the node's t: whole ns since the first stamp (core/stamps.py)
+        decision = stamps.decide(rig.measurement_time_ns, jump=0.0)
+        stamps.commit(decision)
+        t = decision.t
+    out = controller.step(x_meas, t, u_applied=None if first else rig.applied_effort)
     tripped = saturation is not None and (saturation.tripped or saturation.stepped(rig.measurement_time, out.saturated))
     return out._replace(u=0.0) if tripped else out  # disarmed: zero effort from the step that trips on
 
@@ -114,6 +137,8 @@ def run_closed_loop(
     controller: FlexibleJointController | None = None,
     rig: SimulatedRig | None = None,
     saturation: SaturationWatch | None = None,
+    messages: StepMessages | None = None,
+    stamp_time: bool = False,
 ) -> RunResult:
     """Run ``duration`` s; stop early (``diverged``) if the state leaves the finite numbers.
 
@@ -123,6 +148,11 @@ def run_closed_loop(
     lockstep sim starts it, after fjr_plant_sim/sequencing.preroll).
     ``saturation``: the node's saturation watchdog (core/handler.py, ``saturation_disarm``): once it
     trips the rig gets zero effort, as from the node, and ``u`` is recorded as zero.
+    ``messages``: given each step's measured state and answer (:class:`StepMessages`).
+    ``stamp_time``: the controller's t from the states' stamps as fjr_controller takes it (whole ns
+    since the first stamp, core/stamps.py) instead of the rig's time in s; the two differ by float
+    round-off only (0.2577 against 0.25770000000000004 s), which the adaptation carries to about
+    1e-8 relative in f_hat. The demo's runs use it, so its bags equal the nodes' to 1e-9.
     """
     duration = positive("duration", duration)
     steps = round(duration / rig_config.period)
@@ -132,14 +162,17 @@ def run_closed_loop(
         controller = FlexibleJointController(controller_config)
     data = {name: np.full(steps + 1, np.nan) for name in SERIES}
     diverged = False
+    stamps = StampPolicy() if stamp_time else None
     last_step = rig.step_index + steps
     for k in range(steps + 1):
         x_meas = rig.measure()
         lost = k > 0 and lost_state(rig, last_step=last_step)
         if not lost:  # a lost state gets no new command: the rig holds the last one
-            out = _command(controller, rig, x_meas, first=k == 0, saturation=saturation)
+            out = _command(controller, rig, x_meas, first=k == 0, saturation=saturation, stamps=stamps)
         for name, value in _row(controller, rig, out, fresh=not lost).items():
             data[name][k] = value
+        if messages is not None:
+            messages.step(rig, x_meas, None if lost else out)
         if on_step is not None:
             on_step(k, steps)
         if k == steps:

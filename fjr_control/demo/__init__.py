@@ -1,12 +1,16 @@
-"""``fjr demo`` in one place: runs.py starts and watches the runs over DDS, report.py analyses them.
+"""``fjr demo`` in one place: the runs, the DDS check, the analysis and the report.
 
-For each control mode (the adaptive law, then the PI baseline) runs.py starts
-fjr_recorder, fjr_controller and fjr_plant_sim (lockstep) as separate
-processes, as ``ros2 run`` would; report.py reads both bags once for the
-metrics and the figures and writes metrics.json and report.md.
-fjr_control/commands/demo.py is the thin command that parses the arguments.
+By default both runs (the adaptive law and the PI baseline) are written by the
+offline closed loop (offline.py: fjr_control/closed_loop.py into a bag as
+fjr_recorder writes one), side by side in two processes, and a short lockstep
+run of each over DDS through the three node processes (runs.py) is compared
+with their first steps (check.py). With ``--dds`` the whole runs go over DDS.
+report.py reads both bags once for the metrics and the figures and writes
+metrics.json and report.md. fjr_control/commands/demo.py is the thin command
+that parses the arguments.
 """
 
-from fjr_control.demo.runs import DemoError, DemoOptions, RunRecord, run_demo
+from fjr_control.demo.errors import DdsCheckError, DemoError
+from fjr_control.demo.runs import DemoOptions, RunRecord, run_demo
 
-__all__ = ["DemoError", "DemoOptions", "RunRecord", "run_demo"]
+__all__ = ["DdsCheckError", "DemoError", "DemoOptions", "RunRecord", "run_demo"]

@@ -30,13 +30,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from fjr_control import wire
-from fjr_control.core.errors import FjrError
+from fjr_control.demo.errors import DemoError
 from fjr_control.ros.wire import qos_profile
 from fjr_control.supervisor import ManagedProcess, find_executable
-
-
-class DemoError(FjrError):
-    """A demo run could not be completed."""
 
 
 @dataclass
