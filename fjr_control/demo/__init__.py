@@ -7,10 +7,9 @@ run of each over DDS through the three node processes (runs.py) is compared
 with their first steps (check.py). With ``--dds`` the whole runs go over DDS.
 report.py reads both bags once for the metrics and the figures and writes
 metrics.json and report.md. fjr_control/commands/demo.py is the thin command
-that parses the arguments.
+that parses the arguments. This package module imports nothing: the command
+reads its defaults without loading rclpy.
 """
 
-from fjr_control.demo.errors import DdsCheckError, DemoError
-from fjr_control.demo.runs import DemoOptions, RunRecord, run_demo
-
-__all__ = ["DdsCheckError", "DemoError", "DemoOptions", "RunRecord", "run_demo"]
+DDS_CHECK = 0.3
+"""s of each run that the default demo also runs over DDS and compares with the offline loop."""

@@ -109,8 +109,26 @@ def compare_topics(dds: Mapping[str, Topic], offline: Mapping[str, Topic], *, rt
     return len(dds[wire.JOINT_STATES].by_stamp)
 
 
-def check_bags(dds_bag: Path, offline_bag: Path, *, rtol: float = RTOL) -> int:
-    """The states of the DDS run's bag that equal the offline bag's first steps; DdsCheckError otherwise."""
+def check_bags(dds_bag: Path, offline_bag: Path, *, states: int, rtol: float = RTOL) -> int:
+    """The ``states`` states of the DDS run's bag, equal to the offline bag's first steps; DdsCheckError otherwise.
+
+    A DDS bag with fewer states than the run published is an error too: its last steps went unchecked.
+    """
     dds = read_topics(dds_bag)
+    have = len(dds[wire.JOINT_STATES].by_stamp) if wire.JOINT_STATES in dds else 0
+    if have != states:
+        raise DdsCheckError(f"DDS check: the bag {dds_bag} holds {have} of the run's {states} states")
     last = {name: max(topic.by_stamp) for name, topic in dds.items() if topic.by_stamp}
     return compare_topics(dds, read_topics(offline_bag, until_ns=last), rtol=rtol)
+
+
+def dds_check_line(checked: Mapping[str, int], *, rtol: float = RTOL) -> str:
+    """The check's result in one line: ``DDS check: N steps over DDS equal the offline loop to 1e-9 (...)``."""
+    each = ", ".join(f"{mode} {count}" for mode, count in checked.items())
+    return f"DDS check: {sum(checked.values())} steps over DDS equal the offline loop to {_power(rtol)} ({each})"
+
+
+def _power(value: float) -> str:
+    """1e-09 as 1e-9."""
+    mantissa, _, exponent = f"{value:.0e}".partition("e")
+    return f"{mantissa}e{int(exponent)}"

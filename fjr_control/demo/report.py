@@ -20,7 +20,9 @@ from fjr_control.analysis.estimate import EstimateSeries, estimate_series
 from fjr_control.analysis.metrics import CONVERGED_FROM, Series, compute_metrics, series
 from fjr_control.analysis.run_report import json_safe
 from fjr_control.core.errors import InvalidArgumentError
-from fjr_control.demo.runs import DemoOptions, RunRecord, run_demo
+from fjr_control.demo import DDS_CHECK
+from fjr_control.demo.check import dds_check_line
+from fjr_control.demo.runs import DemoOptions, RunRecord, run_demo, run_offline_and_check
 from fjr_control.scenario import load_scenario
 from fjr_control.supervisor import find_executable
 
@@ -35,13 +37,31 @@ def _fmt(value: float | None, unit: str, digits: str = ".3g") -> str:
     return "n/a" if value is None else f"{value:{digits}} {unit}"
 
 
-def _report(metrics: dict[str, Any], records: list[RunRecord], duration: float, period: float) -> str:
+def _how(duration: float, period: float, checked: dict[str, int] | None) -> str:
+    """How the runs were made: over DDS (``checked`` None), or by the offline loop with the DDS check."""
+    if checked is None:
+        return (
+            f"Lockstep over DDS, control period {period * 1e3:g} ms, {duration:g} s of simulated time per run; "
+            "recorded by fjr_recorder and analysed by `fjr analyze`."
+        )
+    return (
+        f"Lockstep, control period {period * 1e3:g} ms, {duration:g} s of simulated time per run, by the offline "
+        "closed loop (fjr_control/closed_loop.py: the sim's rig and the controller's law in one process, the "
+        "loop the three nodes run over DDS), written into a bag as fjr_recorder records one and analysed by "
+        f"`fjr analyze`. {dds_check_line(checked)}: the first steps of each run also went through fjr_plant_sim, "
+        "fjr_controller and fjr_recorder as separate processes over DDS, and every field of every recorded "
+        "message was compared (bags in dds-check/). `fjr demo --dds` runs the whole experiment over DDS."
+    )
+
+
+def _report(
+    metrics: dict[str, Any], records: list[RunRecord], duration: float, period: float, checked: dict[str, int] | None
+) -> str:
     adaptive, pi = metrics.get("asmc"), metrics.get("pi")
     lines = [
         "# fjr demo: the report's experiment over ROS 2",
         "",
-        f"Lockstep over DDS, control period {period * 1e3:g} ms, {duration:g} s of simulated time per run; "
-        "recorded by fjr_recorder and analysed by `fjr analyze`. The converged window is the run after its "
+        _how(duration, period, checked) + " The converged window is the run after its "
         f'first {CONVERGED_FROM:g} s, [{CONVERGED_FROM:g}, {duration:g}] s: the "converged" figures are taken '
         "over it, the others over the whole run. `fjr analyze BAG --report DIR` writes the same figures and "
         "a report of any recorded run.",
@@ -184,9 +204,13 @@ def write_demo(
     storage: str,
     domain_ids: tuple[int, ...] = (),
     force: bool = False,
+    dds: bool = False,
+    dds_check: float = DDS_CHECK,
 ) -> int:
-    """Both runs of the scenario over DDS, then their bags analysed into ``output``; 0 when done.
+    """Both runs of the scenario, then their bags analysed into ``output``; 0 when done.
 
+    ``dds`` False: the runs by the offline loop, and their first ``dds_check`` s over DDS compared
+    with them (a DdsCheckError if they differ); True: the whole runs over DDS.
     ``scenario_path`` None: config/paper.yaml as installed; ``duration`` None: the scenario's, else 4 s.
     """
     scenario_path = scenario_path or default_scenario()
@@ -194,6 +218,8 @@ def write_demo(
     duration = duration or scenario.duration or 4.0
     if not (math.isfinite(duration) and duration > 0):
         raise InvalidArgumentError(f"--duration must be > 0, got {duration:g}")
+    if not (math.isfinite(dds_check) and dds_check > 0):
+        raise InvalidArgumentError(f"--dds-check must be > 0, got {dds_check:g}")
     if output.exists():
         if not force:
             raise InvalidArgumentError(f"output folder {output} exists: remove it or pass --force")
@@ -208,7 +234,11 @@ def write_demo(
         storage=storage,
         domain_ids=domain_ids,
     )
-    records = run_demo(options)
+    checked: dict[str, int] | None = None
+    if dds:
+        records = run_demo(options)
+    else:
+        records, checked = run_offline_and_check(scenario, options, check_duration=min(dds_check, duration))
     print("analysing the bags ...", flush=True)
     limit = scenario.controller.effort_limit
     # One after the other in this process: two worker processes, each importing rclpy, rosbags and
@@ -222,7 +252,7 @@ def write_demo(
     figures.append(write_comparison([("PI baseline", runs["pi"]), ("adaptive sliding (FAT)", runs["asmc"])], output))
     figures += analysed["pi"][2]
     (output / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n")
-    (output / "report.md").write_text(_report(metrics, records, duration, scenario.rig.period))
+    (output / "report.md").write_text(_report(metrics, records, duration, scenario.rig.period, checked))
     print()
     print(f"{'run':6s} {'RMS error [1, T]':>18s} {'max |e| [1, T]':>16s} {'settling':>10s} {'peak effort':>13s}")
     for mode, m in metrics.items():

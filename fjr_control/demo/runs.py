@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import multiprocessing
 import os
 import random
 import signal
@@ -19,7 +20,8 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TextIO
 
@@ -30,8 +32,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from fjr_control import wire
+from fjr_control.demo.check import check_bags, dds_check_line
 from fjr_control.demo.errors import DemoError
+from fjr_control.demo.offline import write_offline_bag
 from fjr_control.ros.wire import qos_profile
+from fjr_control.scenario import Scenario
 from fjr_control.supervisor import ManagedProcess, find_executable
 
 
@@ -360,3 +365,47 @@ def run_demo(options: DemoOptions) -> list[RunRecord]:
         first = next((e for e in errors if not (isinstance(e, DemoError) and "another run" in str(e))), errors[0])
         raise first
     return [results[mode] for mode in options.modes]
+
+
+def run_offline_and_check(
+    scenario: Scenario, options: DemoOptions, *, check_duration: float
+) -> tuple[list[RunRecord], dict[str, int]]:
+    """Every mode by the offline loop (offline.py), and its first ``check_duration`` s over DDS against it.
+
+    The offline runs go in one process each (started first, by fork, before this process starts any
+    thread or ROS context), side by side with the short runs over DDS (:func:`run_demo`, into
+    ``output/dds-check``). Returns the offline runs' records and, per mode, the number of states of
+    the DDS run that equal the offline bag (check.py); DdsCheckError if any differs.
+    """
+    stream = options.stream
+    stream.write(
+        f"fjr demo: {', '.join(options.modes)} by the offline closed loop, {options.duration:g} s each, "
+        f"side by side; their first {check_duration:g} s also over DDS as a check\n"
+    )
+    with ProcessPoolExecutor(len(options.modes), mp_context=multiprocessing.get_context("fork")) as pool:
+        futures = {
+            mode: pool.submit(
+                write_offline_bag,
+                scenario,
+                control_mode=mode,
+                duration=options.duration,
+                bag=options.output / "bags" / mode,
+                storage=options.storage,
+            )
+            for mode in options.modes
+        }
+        check = replace(options, output=options.output / "dds-check", duration=check_duration)
+        try:
+            dds_runs = run_demo(check)
+        except BaseException:
+            for future in futures.values():
+                future.cancel()
+            raise
+        offline = {mode: future.result() for mode, future in futures.items()}
+    for run in offline.values():
+        stream.write(f"  {run.mode}: {run.states} steps by the offline loop in {run.wall_time:.1f} s\n")
+    expected = round(check_duration / options.period) + 1
+    checked = {run.mode: check_bags(run.bag, offline[run.mode].bag, states=expected) for run in dds_runs}
+    stream.write(dds_check_line(checked) + "\n")
+    records = [RunRecord(run.mode, run.bag, run.wall_time, 0, {}, run.states) for run in offline.values()]
+    return records, checked
