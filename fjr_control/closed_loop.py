@@ -40,8 +40,10 @@ SERIES = ("t", "yd", "y", "e", "s", "f_hat", "m_hat", "f", "m", "u", "u_raw", "x
 class StepMessages(Protocol):
     """Where the offline loop hands what the sim and the controller publish at one step."""
 
-    def step(self, rig: SimulatedRig, x_meas: NDArray[np.float64], out: ControlOutput | None) -> None:
-        """The rig's state at one step, as measured (``x_meas``) and true (``rig``).
+    def step(
+        self, rig: SimulatedRig, x_meas: NDArray[np.float64], out: ControlOutput | None, *, f: float, m: float
+    ) -> None:
+        """The rig's state at one step, as measured (``x_meas``) and true (``rig``; ``f``, ``m``: its true f and m).
 
         ``out``: the controller's answer to it, or None when the state was lost on the wire (the
         sim then publishes only its ground truth).
@@ -169,10 +171,11 @@ def run_closed_loop(
         lost = k > 0 and lost_state(rig, last_step=last_step)
         if not lost:  # a lost state gets no new command: the rig holds the last one
             out = _command(controller, rig, x_meas, first=k == 0, saturation=saturation, stamps=stamps)
-        for name, value in _row(controller, rig, out, fresh=not lost).items():
+        row = _row(controller, rig, out, fresh=not lost)
+        for name, value in row.items():
             data[name][k] = value
         if messages is not None:
-            messages.step(rig, x_meas, None if lost else out)
+            messages.step(rig, x_meas, None if lost else out, f=row["f"], m=row["m"])
         if on_step is not None:
             on_step(k, steps)
         if k == steps:

@@ -74,7 +74,9 @@ class BagMessages:
         self._period_ns = wire.seconds_ns(scenario.rig.period)
         self.states = 0  # joint_states messages written
 
-    def step(self, rig: SimulatedRig, x_meas: NDArray[np.float64], out: ControlOutput | None) -> None:
+    def step(
+        self, rig: SimulatedRig, x_meas: NDArray[np.float64], out: ControlOutput | None, *, f: float, m: float
+    ) -> None:
         rig_ns = rig.time_ns
         stamp = wire.Stamp(*wire.ns_stamp(measurement_stamp_ns(rig_ns, rig, self._period_ns)))
         write = self._write
@@ -82,7 +84,6 @@ class BagMessages:
             values = self._sim_joints.state_values(x_meas, rig.applied_effort)
             write(self._states, rig_ns, self._state_writer.pack(stamp.sec, stamp.nanosec, values))
             self.states += 1
-        f, m = rig.true_f_m()
         truth = wire.pack_ground_truth(wire.Stamp(*wire.ns_stamp(rig_ns)), rig.time, f, m, rig.x, rig.applied_effort)
         write(self._truths, rig_ns, self._truth_writer.pack(truth))
         if out is not None:
