@@ -1,4 +1,8 @@
-"""``fjr demo`` end to end over DDS (shortened), checked on its output folder."""
+"""``fjr demo`` end to end (shortened), checked on its output folder.
+
+The default demo: both runs by the offline loop, and the first 0.2 s of each over DDS through the
+three node processes, compared with them (the DDS check).
+"""
 
 import json
 import subprocess
@@ -18,7 +22,7 @@ def test_demo_writes_bags_figures_metrics_and_report(ros_domain, tmp_path):
 
 def _run_and_check(output, *domains):
     run = subprocess.run(
-        [str(executable_path("fjr")), "demo", "--duration", "1.5", "--output", str(output),
+        [str(executable_path("fjr")), "demo", "--duration", "1.5", "--dds-check", "0.2", "--output", str(output),
          "--domain-id", *map(str, domains)],
         capture_output=True, text=True, timeout=600, check=False,
     )  # fmt: skip
@@ -38,15 +42,36 @@ def _run_and_check(output, *domains):
     assert converged["f_error_rms"] < 0.2 * converged["f_rms"], converged
     assert whole["f_error_max"] > 1e3 * converged["f_error_max"], (whole["f_error_max"], converged)
     assert metrics["asmc"]["whole"]["clipped_share"] == 0.0  # the report's loop has no torque limit (fig7)
-    # Nothing lost: one command recorded for every recorded state (the last command is the zero on shutdown).
+    # One message of each topic for every step (the offline loop resends nothing).
     for mode in ("asmc", "pi"):
         counts = metrics[mode]["whole"]["message_counts"]
-        assert counts["joint_states"] >= 15001 and counts["fjr_controller/state"] >= 15001, counts
+        assert counts == {topic: 15001 for topic in counts} and len(counts) == 4, counts
     report = (output / "report.md").read_text()
     assert "Figure 3" in report and "Figure 6" in report and "converged window is the run after its first 1 s" in report
-    # The demo checks each bag against the sim's own count of the states it published (its last log line).
     assert report.count("15001 controller records for 15001 states published") == 2, report[-600:]
+    # The DDS check ran both modes through the nodes and found every recorded field equal.
+    check = "DDS check: 4002 steps over DDS equal the offline loop to 1e-9 (asmc 2001, pi 2001)"
+    assert check in run.stdout and check in report, run.stdout[-2000:]
+    for mode in ("asmc", "pi"):
+        assert (output / "dds-check" / "bags" / mode / "metadata.yaml").is_file()
+    assert len(list((output / "dds-check" / "logs").glob("fjr_controller-*.log"))) == 2
     assert "warning" not in run.stdout
     assert (output / "bags" / "asmc" / "metadata.yaml").is_file() and (
         output / "bags" / "pi" / "metadata.yaml"
     ).is_file()
+
+
+def test_demo_dds_runs_the_whole_experiment_over_dds(ros_domain, tmp_path):
+    output = tmp_path / "demo-dds"
+    with private_domain() as second_domain:
+        run = subprocess.run(
+            [str(executable_path("fjr")), "demo", "--dds", "--duration", "0.3", "--output", str(output),
+             "--domain-id", str(ros_domain), str(second_domain)],
+            capture_output=True, text=True, timeout=600, check=False,
+        )  # fmt: skip
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    report = (output / "report.md").read_text()
+    assert report.startswith("# fjr demo") and "Lockstep over DDS" in report and "DDS check" not in report
+    # Each bag checked against the sim's own count of the states it published (its last log line).
+    assert report.count("3001 controller records for 3001 states published") == 2, report[-600:]
+    assert not (output / "dds-check").exists() and "warning" not in run.stdout

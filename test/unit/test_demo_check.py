@@ -12,9 +12,11 @@ import pytest
 from fjr_control import wire
 from fjr_control.analysis.bagdata import read_run
 from fjr_control.closed_loop import run_closed_loop
+from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.demo.check import RTOL, Topic, check_bags, compare_topics, dds_check_line, read_topics
 from fjr_control.demo.errors import DdsCheckError
 from fjr_control.demo.offline import BagMessages, write_offline_bag
+from fjr_control.demo.report import write_demo
 from fjr_control.scenario import load_scenario
 
 PAPER = Path(__file__).resolve().parents[2] / "config" / "paper.yaml"
@@ -139,3 +141,11 @@ def test_the_pi_baselines_nan_estimates_agree_with_nan(scenario, tmp_path):
         for v in topics[wire.CONTROLLER_STATE].by_stamp.values()
     )
     assert check_bags(bag, bag, states=STEPS) == STEPS
+
+
+@pytest.mark.parametrize("seconds", [0.0, -0.1, float("nan")])
+def test_a_dds_check_of_no_time_is_refused_before_anything_runs(seconds, tmp_path):
+    output = tmp_path / "demo"
+    with pytest.raises(InvalidArgumentError, match="--dds-check must be > 0"):
+        write_demo(scenario_path=PAPER, output=output, duration=1.0, storage="sqlite3", dds_check=seconds)
+    assert not output.exists()
