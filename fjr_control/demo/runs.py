@@ -404,7 +404,8 @@ def run_offline_and_check(
         offline = {mode: future.result() for mode, future in futures.items()}
     for run in offline.values():
         stream.write(
-            f"  {run.mode}: {run.states} steps by the offline loop in {run.wall_time:.1f} s ({run.cpu_time:.1f} s CPU)\n"
+            f"  {run.mode}: {run.states} steps by the offline loop in {run.wall_time:.1f} s "
+            f"({run.cpu_time:.1f} s CPU)\n"
         )
     expected = round(check_duration / options.period) + 1
     checked = {run.mode: check_bags(run.bag, offline[run.mode].bag, states=expected) for run in dds_runs}
