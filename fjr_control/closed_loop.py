@@ -84,7 +84,7 @@ def _command(
         stamps.commit(decision)
         t = decision.t
     out = controller.step(x_meas, t, u_applied=None if first else rig.applied_effort)
-    tripped = saturation is not None and (saturation.tripped or saturation.stepped(rig.measurement_time, out.saturated))
+    tripped = saturation is not None and (saturation.tripped or saturation.stepped(t, out.saturated))
     return out._replace(u=0.0) if tripped else out  # disarmed: zero effort from the step that trips on
 
 
@@ -152,9 +152,10 @@ def run_closed_loop(
     trips the rig gets zero effort, as from the node, and ``u`` is recorded as zero.
     ``messages``: given each step's measured state and answer (:class:`StepMessages`).
     ``stamp_time``: the controller's t from the states' stamps as fjr_controller takes it (whole ns
-    since the first stamp, core/stamps.py) instead of the rig's time in s; the two differ by float
-    round-off only (0.2577 against 0.25770000000000004 s), which the adaptation carries to about
-    1e-8 relative in f_hat. The demo's runs use it, so its bags equal the nodes' to 1e-9.
+    since the first stamp, core/stamps.py) instead of the rig's time in s. The two differ by float
+    round-off only (0.2577 against 0.25770000000000004 s), which over the paper's first 0.3 s the
+    adaptation carries to a few 1e-8 relative in f_hat and s (more in fields near zero). The demo's
+    runs use it: its bags then equal the nodes' bit for bit on this machine.
     """
     duration = positive("duration", duration)
     steps = round(duration / rig_config.period)

@@ -4,7 +4,7 @@
 
 runs the adaptive law and the PI baseline side by side by the offline closed
 loop, written into bags as fjr_recorder writes them, and the first
-``--dds-check`` s of each in lockstep over DDS (three processes each:
+``--dds-check`` s of the adaptive run (``--dds-check-modes``) in lockstep over DDS (three processes each:
 recorder, controller, sim), compared field by field with the offline bags;
 ``--dds`` runs the whole experiment over DDS instead. It analyses both bags
 and writes into DIR: bags/asmc, bags/pi, the figures (PNG), metrics.json and
@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fjr_control.demo import DDS_CHECK
+from fjr_control.demo import DDS_CHECK, DDS_CHECK_MODES, MODES
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -33,6 +33,7 @@ def _demo(args: argparse.Namespace) -> int:
         force=args.force,
         dds=args.dds,
         dds_check=args.dds_check,
+        dds_check_modes=tuple(args.dds_check_modes),
     )
 
 
@@ -43,10 +44,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description="Runs the experiment once with the adaptive sliding law and once with the PI baseline, "
         "then analyses both bags and writes the report's figures, metrics.json and report.md into the output "
         "folder. By default both runs are made by the offline closed loop (the loop the nodes run, in one "
-        "process each, written into bags as fjr_recorder writes them), and the first --dds-check s of each "
-        "also by fjr_plant_sim (lockstep), fjr_controller and fjr_recorder as separate processes over DDS on "
-        "localhost: every recorded field must equal the offline loop's to 1e-9, else the demo fails. With "
-        "--dds the whole runs go over DDS (about 2 min of both cores of a small machine).",
+        "process each, written into bags as fjr_recorder writes them), and the first --dds-check s of the "
+        "adaptive run (--dds-check-modes) also by fjr_plant_sim (lockstep), fjr_controller and fjr_recorder "
+        "as separate processes over DDS on localhost: every recorded field must equal the offline loop's "
+        "to 1e-9, else the demo fails. With --dds the whole runs go over DDS (about 2 min of both cores of "
+        "a small machine).",
     )
     cmd.add_argument("--scenario", type=Path, help="parameter YAML for both nodes (default: config/paper.yaml)")
     cmd.add_argument("--output", type=Path, default=Path("demo-output"), help="output folder (default: demo-output)")
@@ -63,8 +65,17 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         type=float,
         default=DDS_CHECK,
         metavar="S",
-        help=f"simulated seconds of each run also run over DDS and compared with the offline loop "
+        help=f"simulated seconds of the checked runs also run over DDS and compared with the offline loop "
         f"(default {DDS_CHECK:g})",
+    )
+    cmd.add_argument(
+        "--dds-check-modes",
+        nargs="+",
+        choices=MODES,
+        default=list(DDS_CHECK_MODES),
+        metavar="MODE",
+        help=f"the runs checked over DDS: {' and/or '.join(MODES)} (default {' '.join(DDS_CHECK_MODES)}; "
+        "each costs the three node processes about 3 ms of CPU per step)",
     )
     cmd.add_argument(
         "--domain-id",

@@ -23,7 +23,7 @@ from fjr_control import wire
 from fjr_control.bag.writer import BagWriter
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.core.controller import ControlOutput
-from fjr_control.parameters import joint_map
+from fjr_control.parameters import controller_settings, joint_map
 from fjr_control.scenario import Scenario
 from fjr_plant_sim.rig import SimulatedRig
 from fjr_plant_sim.sequencing import measurement_stamp_ns, preroll
@@ -90,6 +90,25 @@ class BagMessages:
             write(self._commands, rig_ns, self._command_writer.pack(stamp.sec, stamp.nanosec, (out.u,)))
             record = wire.pack_controller_state(stamp, out, float(x_meas[0]), self._mode)
             write(self._records, rig_ns, self._record_writer.pack(record))
+
+
+def not_modelled(scenario: Scenario) -> list[str]:
+    """The scenario's fjr_controller settings that make the node answer otherwise than the offline loop.
+
+    The loop steps the law at every state: it has no lifecycle, arming, warm start or saturation
+    watchdog. A scenario that sets any of them away from its default needs the runs over DDS.
+    """
+    _, settings = controller_settings(scenario.controller_params)
+    found = []
+    if not settings.autostart:
+        found.append("autostart false")
+    if not settings.start_enabled:
+        found.append("start_enabled false")
+    if settings.estimates_file:
+        found.append("estimates_file (a warm start)")
+    if settings.saturation_disarm > 0.0:
+        found.append(f"saturation_disarm {settings.saturation_disarm:g}")
+    return found
 
 
 @dataclass(frozen=True)

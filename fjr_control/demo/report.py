@@ -20,8 +20,9 @@ from fjr_control.analysis.estimate import EstimateSeries, estimate_series
 from fjr_control.analysis.metrics import CONVERGED_FROM, Series, compute_metrics, series
 from fjr_control.analysis.run_report import json_safe
 from fjr_control.core.errors import InvalidArgumentError
-from fjr_control.demo import DDS_CHECK
+from fjr_control.demo import DDS_CHECK, DDS_CHECK_MODES, MODES
 from fjr_control.demo.check import dds_check_line
+from fjr_control.demo.offline import not_modelled
 from fjr_control.demo.runs import DemoOptions, RunRecord, run_demo, run_offline_and_check
 from fjr_control.scenario import load_scenario
 from fjr_control.supervisor import find_executable
@@ -48,7 +49,7 @@ def _how(duration: float, period: float, checked: dict[str, int] | None) -> str:
         f"Lockstep, control period {period * 1e3:g} ms, {duration:g} s of simulated time per run, by the offline "
         "closed loop (fjr_control/closed_loop.py: the sim's rig and the controller's law in one process, the "
         "loop the three nodes run over DDS), written into a bag as fjr_recorder records one and analysed by "
-        f"`fjr analyze`. {dds_check_line(checked)}: the first steps of each run also went through fjr_plant_sim, "
+        f"`fjr analyze`. {dds_check_line(checked)}: the first steps of the run also went through fjr_plant_sim, "
         "fjr_controller and fjr_recorder as separate processes over DDS, and every field of every recorded "
         "message was compared (bags in dds-check/). `fjr demo --dds` runs the whole experiment over DDS."
     )
@@ -206,11 +207,12 @@ def write_demo(
     force: bool = False,
     dds: bool = False,
     dds_check: float = DDS_CHECK,
+    dds_check_modes: tuple[str, ...] = DDS_CHECK_MODES,
 ) -> int:
     """Both runs of the scenario, then their bags analysed into ``output``; 0 when done.
 
-    ``dds`` False: the runs by the offline loop, and their first ``dds_check`` s over DDS compared
-    with them (a DdsCheckError if they differ); True: the whole runs over DDS.
+    ``dds`` False: the runs by the offline loop, and the first ``dds_check`` s of ``dds_check_modes``
+    over DDS compared with them (a DdsCheckError if they differ); True: the whole runs over DDS.
     ``scenario_path`` None: config/paper.yaml as installed; ``duration`` None: the scenario's, else 4 s.
     """
     scenario_path = scenario_path or default_scenario()
@@ -220,6 +222,13 @@ def write_demo(
         raise InvalidArgumentError(f"--duration must be > 0, got {duration:g}")
     if not (math.isfinite(dds_check) and dds_check > 0):
         raise InvalidArgumentError(f"--dds-check must be > 0, got {dds_check:g}")
+    if not dds_check_modes or not set(dds_check_modes) <= set(MODES):
+        raise InvalidArgumentError(f"--dds-check-modes must be some of {', '.join(MODES)}, got {dds_check_modes}")
+    if not dds and (unmodelled := not_modelled(scenario)):
+        raise InvalidArgumentError(
+            f"{scenario_path}: the offline loop does not model {', '.join(unmodelled)} of fjr_controller: "
+            "run the demo with --dds"
+        )
     if output.exists():
         if not force:
             raise InvalidArgumentError(f"output folder {output} exists: remove it or pass --force")
@@ -238,7 +247,9 @@ def write_demo(
     if dds:
         records = run_demo(options)
     else:
-        records, checked = run_offline_and_check(scenario, options, check_duration=min(dds_check, duration))
+        records, checked = run_offline_and_check(
+            scenario, options, check_duration=min(dds_check, duration), check_modes=dds_check_modes
+        )
     print("analysing the bags ...", flush=True)
     limit = scenario.controller.effort_limit
     # One after the other in this process: two worker processes, each importing rclpy, rosbags and

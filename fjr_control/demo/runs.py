@@ -32,6 +32,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from fjr_control import wire
+from fjr_control.demo import MODES
 from fjr_control.demo.check import check_bags, dds_check_line
 from fjr_control.demo.errors import DemoError
 from fjr_control.demo.offline import write_offline_bag
@@ -169,7 +170,7 @@ class DemoOptions:
     period: float  # s, the sim's control period (for the stamp of the last state)
     storage: str = "sqlite3"
     domain_ids: tuple[int, ...] = ()  # one per mode; default: pick_domain() and the ids after it
-    modes: tuple[str, ...] = ("asmc", "pi")
+    modes: tuple[str, ...] = MODES
     run_timeout: float = 600.0  # s of wall time per run before the demo gives up
     stream: TextIO = sys.stdout
 
@@ -368,9 +369,9 @@ def run_demo(options: DemoOptions) -> list[RunRecord]:
 
 
 def run_offline_and_check(
-    scenario: Scenario, options: DemoOptions, *, check_duration: float
+    scenario: Scenario, options: DemoOptions, *, check_duration: float, check_modes: tuple[str, ...]
 ) -> tuple[list[RunRecord], dict[str, int]]:
-    """Every mode by the offline loop (offline.py), and its first ``check_duration`` s over DDS against it.
+    """Every mode by the offline loop (offline.py), and the first ``check_duration`` s of ``check_modes`` over DDS.
 
     The offline runs go in one process each (started first, by fork, before this process starts any
     thread or ROS context), side by side with the short runs over DDS (:func:`run_demo`, into
@@ -380,7 +381,7 @@ def run_offline_and_check(
     stream = options.stream
     stream.write(
         f"fjr demo: {', '.join(options.modes)} by the offline closed loop, {options.duration:g} s each, "
-        f"side by side; their first {check_duration:g} s also over DDS as a check\n"
+        f"side by side; the first {check_duration:g} s of {', '.join(check_modes)} also over DDS as a check\n"
     )
     with ProcessPoolExecutor(len(options.modes), mp_context=multiprocessing.get_context("fork")) as pool:
         futures = {
@@ -394,7 +395,7 @@ def run_offline_and_check(
             )
             for mode in options.modes
         }
-        check = replace(options, output=options.output / "dds-check", duration=check_duration)
+        check = replace(options, output=options.output / "dds-check", duration=check_duration, modes=check_modes)
         try:
             dds_runs = run_demo(check)
         except BaseException:

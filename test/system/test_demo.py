@@ -1,7 +1,7 @@
 """``fjr demo`` end to end (shortened), checked on its output folder.
 
-The default demo: both runs by the offline loop, and the first 0.2 s of each over DDS through the
-three node processes, compared with them (the DDS check).
+The default demo: both runs by the offline loop, and (here) the first 0.2 s of each over DDS through
+the three node processes, compared with them (the DDS check; by default of the adaptive run only).
 """
 
 import json
@@ -22,7 +22,8 @@ def test_demo_writes_bags_figures_metrics_and_report(ros_domain, tmp_path):
 
 def _run_and_check(output, *domains):
     run = subprocess.run(
-        [str(executable_path("fjr")), "demo", "--duration", "1.5", "--dds-check", "0.2", "--output", str(output),
+        [str(executable_path("fjr")), "demo", "--duration", "1.5", "--dds-check", "0.2",
+         "--dds-check-modes", "asmc", "pi", "--output", str(output),
          "--domain-id", *map(str, domains)],
         capture_output=True, text=True, timeout=600, check=False,
     )  # fmt: skip

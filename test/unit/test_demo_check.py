@@ -149,3 +149,19 @@ def test_a_dds_check_of_no_time_is_refused_before_anything_runs(seconds, tmp_pat
     with pytest.raises(InvalidArgumentError, match="--dds-check must be > 0"):
         write_demo(scenario_path=PAPER, output=output, duration=1.0, storage="sqlite3", dds_check=seconds)
     assert not output.exists()
+
+
+def test_a_scenario_the_offline_loop_does_not_model_is_sent_to_dds(tmp_path):
+    scenario = tmp_path / "disarming.yaml"
+    text = PAPER.read_text().replace("    control_mode: asmc\n", "    control_mode: asmc\n    saturation_disarm: 0.5\n")
+    scenario.write_text(text)
+    with pytest.raises(InvalidArgumentError, match=r"does not model saturation_disarm 0\.5 of fjr_controller: .*--dds"):
+        write_demo(scenario_path=scenario, output=tmp_path / "demo", duration=1.0, storage="sqlite3")
+    assert not (tmp_path / "demo").exists()
+
+
+def test_a_dds_check_of_an_unknown_mode_is_refused(tmp_path):
+    with pytest.raises(InvalidArgumentError, match="--dds-check-modes must be some of asmc, pi"):
+        write_demo(
+            scenario_path=PAPER, output=tmp_path / "demo", duration=1.0, storage="sqlite3", dds_check_modes=("lqr",)
+        )
