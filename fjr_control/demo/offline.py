@@ -23,6 +23,7 @@ from fjr_control import wire
 from fjr_control.bag.writer import BagWriter
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.core.controller import ControlOutput
+from fjr_control.core.handler import SaturationWatch
 from fjr_control.parameters import controller_settings, joint_map
 from fjr_control.scenario import Scenario
 from fjr_plant_sim.rig import SimulatedRig
@@ -56,10 +57,13 @@ class BagMessages:
     At a step: ``joint_states`` (the measured state, stamped with its sampling time), the ground
     truth (stamped with the rig's time), and unless the state was lost on the wire the command and
     the ``fjr_controller/state`` record, both stamped with the state's stamp, as the nodes publish
-    them (fjr_plant_sim/node.py, fjr_control/ros/controller_node.py).
+    them (fjr_plant_sim/node.py, fjr_control/ros/controller_node.py). ``saturation``: the node's
+    saturation watchdog, as the loop runs it: from its trip on, zero effort and no record.
     """
 
-    def __init__(self, bag: BagWriter, scenario: Scenario, *, control_mode: str) -> None:
+    def __init__(
+        self, bag: BagWriter, scenario: Scenario, *, control_mode: str, saturation: SaturationWatch | None = None
+    ) -> None:
         qos = [offered_qos()]
         topics = {topic: bag.add_topic("/" + topic, wire.TYPES[topic], qos=qos) for topic in wire.RUN_TOPICS}
         self._write = bag.write
@@ -72,6 +76,7 @@ class BagMessages:
         self._truth_writer = wire.RecordWriter(wire.GROUND_TRUTH_LAYOUT)
         self._mode = wire.CONTROL_MODE_CODES[control_mode]
         self._period_ns = wire.seconds_ns(scenario.rig.period)
+        self._saturation = saturation
         self.states = 0  # joint_states messages written
 
     def step(
@@ -88,6 +93,8 @@ class BagMessages:
         write(self._truths, rig_ns, self._truth_writer.pack(truth))
         if out is not None:
             write(self._commands, rig_ns, self._command_writer.pack(stamp.sec, stamp.nanosec, (out.u,)))
+            if self._saturation is not None and self._saturation.tripped:
+                return  # disarmed by the saturation watchdog: zero effort and, as from the node, no record
             record = wire.pack_controller_state(stamp, out, float(x_meas[0]), self._mode)
             write(self._records, rig_ns, self._record_writer.pack(record))
 
@@ -95,8 +102,9 @@ class BagMessages:
 def not_modelled(scenario: Scenario) -> list[str]:
     """The scenario's fjr_controller settings that make the node answer otherwise than the offline loop.
 
-    The loop steps the law at every state: it has no lifecycle, arming, warm start or saturation
-    watchdog. A scenario that sets any of them away from its default needs the runs over DDS.
+    The loop steps the law at every state: it has no lifecycle, arming or warm start. A scenario
+    that sets any of them away from its default needs the runs over DDS. The saturation watchdog
+    it runs as the node does (:func:`write_offline_bag`).
     """
     _, settings = controller_settings(scenario.controller_params)
     found = []
@@ -106,8 +114,6 @@ def not_modelled(scenario: Scenario) -> list[str]:
         found.append("start_enabled false")
     if settings.estimates_file:
         found.append("estimates_file (a warm start)")
-    if settings.saturation_disarm > 0.0:
-        found.append(f"saturation_disarm {settings.saturation_disarm:g}")
     return found
 
 
@@ -128,15 +134,26 @@ def write_offline_bag(
     """The scenario's lockstep run of ``control_mode`` over ``duration`` s, by the offline loop, into ``bag``.
 
     The rig starts as the lockstep sim starts it (``delay_periods`` of rest at zero effort first), the
-    controller as ``fjr_controller -p control_mode:=...`` builds it.
+    controller as ``fjr_controller -p control_mode:=...`` builds it, with the node's saturation
+    watchdog (``saturation_disarm``, ``saturation_window``).
     """
     started, cpu = time.monotonic(), time.process_time()
     rig = SimulatedRig(scenario.rig)
     preroll(rig)
     controller = replace(scenario.controller, control_mode=control_mode)
+    _, settings = controller_settings(scenario.controller_params)
+    saturation = SaturationWatch(limit=settings.saturation_disarm, window=settings.saturation_window)
     joints = joint_map(scenario.sim_params)
     names = {"link_joint_name": joints.link_joint, "motor_joint_name": joints.motor_joint}
     with BagWriter(bag, storage=storage, custom_data=names) as writer:
-        messages = BagMessages(writer, scenario, control_mode=control_mode)
-        run_closed_loop(controller, scenario.rig, duration=duration, rig=rig, messages=messages, stamp_time=True)
+        messages = BagMessages(writer, scenario, control_mode=control_mode, saturation=saturation)
+        run_closed_loop(
+            controller,
+            scenario.rig,
+            duration=duration,
+            rig=rig,
+            messages=messages,
+            stamp_time=True,
+            saturation=saturation,
+        )
     return OfflineRun(control_mode, bag, messages.states, time.monotonic() - started, time.process_time() - cpu)

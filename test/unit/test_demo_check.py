@@ -152,10 +152,10 @@ def test_a_dds_check_of_no_time_is_refused_before_anything_runs(seconds, tmp_pat
 
 
 def test_a_scenario_the_offline_loop_does_not_model_is_sent_to_dds(tmp_path):
-    scenario = tmp_path / "disarming.yaml"
-    text = PAPER.read_text().replace("    control_mode: asmc\n", "    control_mode: asmc\n    saturation_disarm: 0.5\n")
+    scenario = tmp_path / "disarmed.yaml"
+    text = PAPER.read_text().replace("    control_mode: asmc\n", "    control_mode: asmc\n    start_enabled: false\n")
     scenario.write_text(text)
-    with pytest.raises(InvalidArgumentError, match=r"does not model saturation_disarm 0\.5 of fjr_controller: .*--dds"):
+    with pytest.raises(InvalidArgumentError, match=r"does not model start_enabled false of fjr_controller: .*--dds"):
         write_demo(scenario_path=scenario, output=tmp_path / "demo", duration=1.0, storage="sqlite3")
     assert not (tmp_path / "demo").exists()
 
@@ -165,3 +165,21 @@ def test_a_dds_check_of_an_unknown_mode_is_refused(tmp_path):
         write_demo(
             scenario_path=PAPER, output=tmp_path / "demo", duration=1.0, storage="sqlite3", dds_check_modes=("lqr",)
         )
+
+
+def test_after_the_saturation_watchdog_trips_the_bag_has_zero_commands_and_no_records(tmp_path):
+    # A 1 N m limit clips every step of the PI baseline's start (about 12 N m asked): the watchdog (the
+    # node's default saturation_disarm over a shortened window) trips, and the node answers zero without a record.
+    text = PAPER.read_text().replace("  effort_limit: 1.0e+6", "  effort_limit: 1.0")
+    text = text.replace("    control_mode: asmc\n", "    control_mode: asmc\n    saturation_window: 0.005\n")
+    path = tmp_path / "clipped.yaml"
+    path.write_text(text)
+    bag = tmp_path / "clipped"
+    write_offline_bag(load_scenario(path), control_mode="pi", duration=DURATION, bag=bag)
+    topics = read_topics(bag)
+    records, commands = topics[wire.CONTROLLER_STATE].by_stamp, topics[wire.JOINT_COMMANDS].by_stamp
+    assert len(commands) == STEPS and 0 < len(records) < STEPS
+    tripped = max(records)
+    assert all(u != 0.0 for stamp, (u,) in commands.items() if stamp <= tripped)
+    assert all(u == 0.0 for stamp, (u,) in commands.items() if stamp > tripped)
+    assert set(records) == {stamp for stamp in commands if stamp <= tripped}
