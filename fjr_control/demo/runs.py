@@ -408,8 +408,14 @@ def run_offline_and_check(
             f"  {run.mode}: {run.states} steps by the offline loop in {run.wall_time:.1f} s "
             f"({run.cpu_time:.1f} s CPU)\n"
         )
+    # The states the sim published (its last log line; lost ones it did not), else one per period.
     expected = round(check_duration / options.period) + 1
-    checked = {run.mode: check_bags(run.bag, offline[run.mode].bag, states=expected) for run in dds_runs}
+    checked = {
+        run.mode: check_bags(
+            run.bag, offline[run.mode].bag, states=expected if run.sim_states is None else run.sim_states
+        )
+        for run in dds_runs
+    }
     stream.write(dds_check_line(checked) + "\n")
     records = [RunRecord(run.mode, run.bag, run.wall_time, 0, {}, run.states) for run in offline.values()]
     return records, checked

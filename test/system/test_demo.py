@@ -1,7 +1,8 @@
 """``fjr demo`` end to end (shortened), checked on its output folder.
 
-The default demo: both runs by the offline loop, and (here) the first 0.2 s of each over DDS through
-the three node processes, compared with them (the DDS check; by default of the adaptive run only).
+The default demo: both runs by the offline loop, and the first 0.2 s of the adaptive one over DDS
+through the three node processes, compared with it (the DDS check); and a short ``--dds`` demo,
+both runs over DDS.
 """
 
 import json
@@ -22,8 +23,7 @@ def test_demo_writes_bags_figures_metrics_and_report(ros_domain, tmp_path):
 
 def _run_and_check(output, *domains):
     run = subprocess.run(
-        [str(executable_path("fjr")), "demo", "--duration", "1.5", "--dds-check", "0.2",
-         "--dds-check-modes", "asmc", "pi", "--output", str(output),
+        [str(executable_path("fjr")), "demo", "--duration", "1.5", "--dds-check", "0.2", "--output", str(output),
          "--domain-id", *map(str, domains)],
         capture_output=True, text=True, timeout=600, check=False,
     )  # fmt: skip
@@ -50,12 +50,11 @@ def _run_and_check(output, *domains):
     report = (output / "report.md").read_text()
     assert "Figure 3" in report and "Figure 6" in report and "converged window is the run after its first 1 s" in report
     assert report.count("15001 controller records for 15001 states published") == 2, report[-600:]
-    # The DDS check ran both modes through the nodes and found every recorded field equal.
-    check = "DDS check: 4002 steps over DDS equal the offline loop to 1e-9 (asmc 2001, pi 2001)"
+    # The DDS check ran the adaptive run through the nodes and found every recorded field equal.
+    check = "DDS check: 2001 steps over DDS equal the offline loop to 1e-9 (asmc 2001)"
     assert check in run.stdout and check in report, run.stdout[-2000:]
-    for mode in ("asmc", "pi"):
-        assert (output / "dds-check" / "bags" / mode / "metadata.yaml").is_file()
-    assert len(list((output / "dds-check" / "logs").glob("fjr_controller-*.log"))) == 2
+    assert (output / "dds-check" / "bags" / "asmc" / "metadata.yaml").is_file()
+    assert len(list((output / "dds-check" / "logs").glob("fjr_controller-*.log"))) == 1
     assert "warning" not in run.stdout
     assert (output / "bags" / "asmc" / "metadata.yaml").is_file() and (
         output / "bags" / "pi" / "metadata.yaml"
