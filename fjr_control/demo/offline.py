@@ -23,7 +23,9 @@ from fjr_control import wire
 from fjr_control.bag.writer import BagWriter
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.core.controller import ControlOutput
+from fjr_control.core.errors import DivergenceError
 from fjr_control.core.handler import SaturationWatch
+from fjr_control.demo.errors import DemoError
 from fjr_control.parameters import controller_settings, joint_map
 from fjr_control.scenario import Scenario
 from fjr_plant_sim.rig import SimulatedRig
@@ -147,13 +149,17 @@ def write_offline_bag(
     names = {"link_joint_name": joints.link_joint, "motor_joint_name": joints.motor_joint}
     with BagWriter(bag, storage=storage, custom_data=names) as writer:
         messages = BagMessages(writer, scenario, control_mode=control_mode, saturation=saturation)
-        run_closed_loop(
-            controller,
-            scenario.rig,
-            duration=duration,
-            rig=rig,
-            messages=messages,
-            stamp_time=True,
-            saturation=saturation,
-        )
+        try:
+            run_closed_loop(
+                controller,
+                scenario.rig,
+                duration=duration,
+                rig=rig,
+                messages=messages,
+                stamp_time=True,
+                saturation=saturation,
+                raise_on_divergence=True,
+            )
+        except DivergenceError as exc:  # the sim node stops with status 1 there too
+            raise DemoError(f"the {control_mode} run {exc} in the offline loop") from exc
     return OfflineRun(control_mode, bag, messages.states, time.monotonic() - started, time.process_time() - cpu)

@@ -14,7 +14,7 @@ from fjr_control.analysis.bagdata import read_run
 from fjr_control.closed_loop import run_closed_loop
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.demo.check import RTOL, Topic, check_bags, compare_topics, dds_check_line, read_topics
-from fjr_control.demo.errors import DdsCheckError
+from fjr_control.demo.errors import DdsCheckError, DemoError
 from fjr_control.demo.offline import BagMessages, write_offline_bag
 from fjr_control.demo.report import write_demo
 from fjr_control.scenario import load_scenario
@@ -183,3 +183,11 @@ def test_after_the_saturation_watchdog_trips_the_bag_has_zero_commands_and_no_re
     assert all(u != 0.0 for stamp, (u,) in commands.items() if stamp <= tripped)
     assert all(u == 0.0 for stamp, (u,) in commands.items() if stamp > tripped)
     assert set(records) == {stamp for stamp in commands if stamp <= tripped}
+
+
+def test_a_run_that_diverges_offline_fails_the_demo_as_the_sim_would(tmp_path):
+    # The report's gains diverge at a 1 ms period (eta T = 2): the sim node stops with status 1 there.
+    path = tmp_path / "coarse.yaml"
+    path.write_text(PAPER.read_text().replace("    period: 1.0e-4", "    period: 1.0e-3"))
+    with pytest.raises(DemoError, match=r"^the asmc run diverged at t = .* in the offline loop$"):
+        write_offline_bag(load_scenario(path), control_mode="asmc", duration=1.0, bag=tmp_path / "coarse")
