@@ -24,6 +24,7 @@ from fjr_control.demo import DDS_CHECK, DDS_CHECK_MODES, MODES
 from fjr_control.demo.check import dds_check_line
 from fjr_control.demo.offline import not_modelled
 from fjr_control.demo.runs import DemoOptions, RunRecord, run_demo, run_offline_and_check
+from fjr_control.parameters import joint_map
 from fjr_control.scenario import load_scenario
 from fjr_control.supervisor import find_executable
 
@@ -235,6 +236,7 @@ def write_demo(
         shutil.rmtree(output)
     output.mkdir(parents=True)
     started = time.monotonic()
+    joints = joint_map(scenario.sim_params)
     options = DemoOptions(
         scenario=Path(scenario_path).resolve(),
         output=output.resolve(),
@@ -242,6 +244,7 @@ def write_demo(
         period=scenario.rig.period,
         storage=storage,
         domain_ids=domain_ids,
+        joint_names=(joints.link_joint, joints.motor_joint),
     )
     checked: dict[str, int] | None = None
     if dds:

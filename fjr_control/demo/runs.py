@@ -171,6 +171,7 @@ class DemoOptions:
     storage: str = "sqlite3"
     domain_ids: tuple[int, ...] = ()  # one per mode; default: pick_domain() and the ids after it
     modes: tuple[str, ...] = MODES
+    joint_names: tuple[str, str] = (wire.LINK_JOINT, wire.MOTOR_JOINT)  # the sim's link and motor joints
     run_timeout: float = 600.0  # s of wall time per run before the demo gives up
     stream: TextIO = sys.stdout
 
@@ -262,7 +263,11 @@ def run_mode(
     try:
         # The three at once, in no particular order: the recorded writers keep a transient-local
         # history (its first 10000 messages) that the recorder is sent when it matches them (wire.PUBLISH_QOS).
-        start("fjr_recorder", "-p", f"output:={bag}", "-p", f"storage:={options.storage}", "-p", "use_sim_time:=true")
+        link, motor = options.joint_names  # into the bag's metadata, as the offline bags have them
+        start(
+            "fjr_recorder", "-p", f"output:={bag}", "-p", f"storage:={options.storage}", "-p", "use_sim_time:=true",
+            "-p", f"link_joint_name:={link}", "-p", f"motor_joint_name:={motor}",
+        )  # fmt: skip
         # The controller without use_sim_time: its law runs on the states' stamps, never its own clock, and a
         # clock subscription would cost it one more message and Python callback every step.
         start("fjr_controller", "--params-file", scenario, "-p", f"control_mode:={mode}")

@@ -9,6 +9,7 @@ import json
 import subprocess
 
 import pytest
+import yaml
 from harness.launch import executable_path, private_domain
 from PIL import Image
 
@@ -53,7 +54,7 @@ def _run_and_check(output, *domains):
     # The DDS check ran the adaptive run through the nodes and found every recorded field equal.
     check = "DDS check: 2001 steps over DDS equal the offline loop to 1e-9 (asmc 2001)"
     assert check in run.stdout and check in report, run.stdout[-2000:]
-    assert (output / "dds-check" / "bags" / "asmc" / "metadata.yaml").is_file()
+    assert _custom_data(output / "dds-check" / "bags" / "asmc") == JOINTS == _custom_data(output / "bags" / "asmc")
     assert len(list((output / "dds-check" / "logs").glob("fjr_controller-*.log"))) == 1
     assert "warning" not in run.stdout
     assert (output / "bags" / "asmc" / "metadata.yaml").is_file() and (
@@ -75,3 +76,13 @@ def test_demo_dds_runs_the_whole_experiment_over_dds(ros_domain, tmp_path):
     # Each bag checked against the sim's own count of the states it published (its last log line).
     assert report.count("3001 controller records for 3001 states published") == 2, report[-600:]
     assert not (output / "dds-check").exists() and "warning" not in run.stdout
+    # The recorder stores the joint names, as the offline bags do.
+    for mode in ("asmc", "pi"):
+        assert _custom_data(output / "bags" / mode) == JOINTS
+
+
+JOINTS = {"link_joint_name": "link_joint", "motor_joint_name": "motor_joint"}
+
+
+def _custom_data(bag):
+    return yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["custom_data"]
