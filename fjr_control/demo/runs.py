@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import multiprocessing
 import os
 import random
 import signal
@@ -19,7 +20,8 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TextIO
 
@@ -30,13 +32,13 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from fjr_control import wire
-from fjr_control.core.errors import FjrError
+from fjr_control.demo import MODES
+from fjr_control.demo.check import check_bags, dds_check_line
+from fjr_control.demo.errors import DemoError
+from fjr_control.demo.offline import write_offline_bag
 from fjr_control.ros.wire import qos_profile
+from fjr_control.scenario import Scenario
 from fjr_control.supervisor import ManagedProcess, find_executable
-
-
-class DemoError(FjrError):
-    """A demo run could not be completed."""
 
 
 @dataclass
@@ -168,7 +170,8 @@ class DemoOptions:
     period: float  # s, the sim's control period (for the stamp of the last state)
     storage: str = "sqlite3"
     domain_ids: tuple[int, ...] = ()  # one per mode; default: pick_domain() and the ids after it
-    modes: tuple[str, ...] = ("asmc", "pi")
+    modes: tuple[str, ...] = MODES
+    joint_names: tuple[str, str] = (wire.LINK_JOINT, wire.MOTOR_JOINT)  # the sim's link and motor joints
     run_timeout: float = 600.0  # s of wall time per run before the demo gives up
     stream: TextIO = sys.stdout
 
@@ -260,7 +263,11 @@ def run_mode(
     try:
         # The three at once, in no particular order: the recorded writers keep a transient-local
         # history (its first 10000 messages) that the recorder is sent when it matches them (wire.PUBLISH_QOS).
-        start("fjr_recorder", "-p", f"output:={bag}", "-p", f"storage:={options.storage}", "-p", "use_sim_time:=true")
+        link, motor = options.joint_names  # into the bag's metadata, as the offline bags have them
+        start(
+            "fjr_recorder", "-p", f"output:={bag}", "-p", f"storage:={options.storage}", "-p", "use_sim_time:=true",
+            "-p", f"link_joint_name:={link}", "-p", f"motor_joint_name:={motor}",
+        )  # fmt: skip
         # The controller without use_sim_time: its law runs on the states' stamps, never its own clock, and a
         # clock subscription would cost it one more message and Python callback every step.
         start("fjr_controller", "--params-file", scenario, "-p", f"control_mode:={mode}")
@@ -364,3 +371,56 @@ def run_demo(options: DemoOptions) -> list[RunRecord]:
         first = next((e for e in errors if not (isinstance(e, DemoError) and "another run" in str(e))), errors[0])
         raise first
     return [results[mode] for mode in options.modes]
+
+
+def run_offline_and_check(
+    scenario: Scenario, options: DemoOptions, *, check_duration: float, check_modes: tuple[str, ...]
+) -> tuple[list[RunRecord], dict[str, int]]:
+    """Every mode by the offline loop (offline.py), and the first ``check_duration`` s of ``check_modes`` over DDS.
+
+    The offline runs go in one process each (started first, by fork, before this process starts any
+    thread or ROS context), side by side with the short runs over DDS (:func:`run_demo`, into
+    ``output/dds-check``). Returns the offline runs' records and, per mode, the number of states of
+    the DDS run that equal the offline bag (check.py); DdsCheckError if any differs.
+    """
+    stream = options.stream
+    stream.write(
+        f"fjr demo: {', '.join(options.modes)} by the offline closed loop, {options.duration:g} s each, "
+        f"side by side; the first {check_duration:g} s of {', '.join(check_modes)} also over DDS as a check\n"
+    )
+    with ProcessPoolExecutor(len(options.modes), mp_context=multiprocessing.get_context("fork")) as pool:
+        futures = {
+            mode: pool.submit(
+                write_offline_bag,
+                scenario,
+                control_mode=mode,
+                duration=options.duration,
+                bag=options.output / "bags" / mode,
+                storage=options.storage,
+            )
+            for mode in options.modes
+        }
+        check = replace(options, output=options.output / "dds-check", duration=check_duration, modes=check_modes)
+        try:
+            dds_runs = run_demo(check)
+        except BaseException:
+            for future in futures.values():
+                future.cancel()
+            raise
+        offline = {mode: future.result() for mode, future in futures.items()}
+    for run in offline.values():
+        stream.write(
+            f"  {run.mode}: {run.states} steps by the offline loop in {run.wall_time:.1f} s "
+            f"({run.cpu_time:.1f} s CPU)\n"
+        )
+    # The states the sim published (its last log line; lost ones it did not), else one per period.
+    expected = round(check_duration / options.period) + 1
+    checked = {
+        run.mode: check_bags(
+            run.bag, offline[run.mode].bag, states=expected if run.sim_states is None else run.sim_states
+        )
+        for run in dds_runs
+    }
+    stream.write(dds_check_line(checked) + "\n")
+    records = [RunRecord(run.mode, run.bag, run.wall_time, 0, {}, run.states) for run in offline.values()]
+    return records, checked
