@@ -56,12 +56,25 @@ class FourierBasis:
         # sines of k = 1 .. (count - 1) // 2: one array of k serves both (the sines use its head).
         self._k = np.arange(1, self.count // 2 + 1, dtype=np.float64)
         self._sin_count = (self.count - 1) // 2
-        self._k_theta = np.empty(self.count // 2)  # k theta of the current call (no per-call array)
+        self._k_theta = np.empty(self.count // 2)  # k theta at the t below (no per-call array)
+        self._angles_t = math.nan  # the t whose k theta _k_theta holds (none yet)
         self._scale0 = 1.0 / math.sqrt(self.period)
         self._scale = math.sqrt(2.0 / self.period)
 
     def evaluate(self, t: float) -> Vector:
         return self.evaluate_unchecked(finite_scalar("t", t))
+
+    def angles(self, t: float) -> Vector:
+        r"""The angles k theta, k = 1 .. count // 2, at a checked t (a finite float): theta = 2 pi (t mod T) / T.
+
+        A buffer the next call at another t overwrites; a call at the same t (b(t) and the bias
+        estimator's b'(t), b''(t) of one control step) finds it computed.
+        """
+        if t != self._angles_t:
+            theta = 2.0 * math.pi * (t % self.period) / self.period
+            np.multiply(self._k, theta, out=self._k_theta)
+            self._angles_t = t
+        return self._k_theta
 
     def evaluate_unchecked(self, t: float) -> Vector:
         """b(t) for a t the caller has checked (a finite float): a fresh array, as ``evaluate``.
@@ -70,10 +83,9 @@ class FourierBasis:
         written out (bit for bit), with one multiply for k theta and one for the scale. The
         angle-addition recurrences were measured and not taken (doc/benchmarks.md, "Controller step").
         """
-        theta = 2.0 * math.pi * (t % self.period) / self.period
         out = np.empty(self.count)
         out[0] = self._scale0
-        k_theta = np.multiply(self._k, theta, out=self._k_theta)
+        k_theta = self.angles(t)
         np.cos(k_theta, out=out[1::2])
         np.sin(k_theta[: self._sin_count], out=out[2::2])
         tail = out[1:]

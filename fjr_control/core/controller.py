@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -72,7 +72,7 @@ class FlexibleJointController:
 
     def __init__(self, config: ControllerConfig) -> None:
         self.config = config
-        self._nominal_terms: tuple[object, float, float, float] = (None, 0.0, 0.0, 0.0)
+        self._nominal_terms: tuple[object, float, float, float, Any] = (None, 0.0, 0.0, 0.0, None)
         self.law, self.bias = self._build_law(config)
         self.pi = PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
         self.envelope, self.bounds = safety_limits(config)
@@ -111,8 +111,8 @@ class FlexibleJointController:
 
     def restart(self) -> None:
         """Forget the reference start, the estimates and the integrators."""
-        # check_state's last array with its z, f and the config they were computed with
-        self._checked: tuple[Vector, Vector, float, ControllerConfig, list[float]] | None = None
+        # check_state's last array with its f, the config they were computed with and z
+        self._checked: tuple[Vector, float, ControllerConfig, list[float]] | None = None
         self.start_stamp: float | None = None
         self.last_t: float | None = None
         self.reference: SineReference | SmoothStartReference | None = None
@@ -214,16 +214,17 @@ class FlexibleJointController:
 
     def _coordinates(self, x1: float, x2: float, x3: float, x4: float) -> tuple[list[float], float]:
         """(z of (7), f of (8)) under the nominal model (and its friction), on floats."""
-        nominal = self.config.nominal
+        config = self.config
         terms = self._nominal_terms
-        if terms[0] is not nominal:  # the ratios of (7)-(8), once per set of nominal parameters
+        if terms[0] is not config:  # the constants of (7)-(8), once per configuration
+            nominal, friction = config.nominal, config.friction
             terms = self._nominal_terms = (
-                nominal,
+                config,
                 nominal.gravity_term,
                 nominal.link_stiffness,
                 nominal.motor_stiffness,
+                (friction, nominal) if friction.any else None,
             )
-        friction = self.config.friction
         return coordinates_and_drift(
             x1,
             x2,
@@ -232,7 +233,7 @@ class FlexibleJointController:
             gravity_term=terms[1],
             link_stiffness=terms[2],
             motor_stiffness=terms[3],
-            friction=(friction, nominal) if friction.any else None,
+            friction=terms[4],
         )
 
     def check_state(self, x: Vector) -> Vector:
@@ -252,7 +253,7 @@ class FlexibleJointController:
         # The array returned is read-only and fresh: step() recognises it and reuses z and f rather
         # than check and compute them again (a node checks each state before its stamp rules).
         x.flags.writeable = False
-        self._checked = (x, np.array(z_values), f, self.config, z_values)
+        self._checked = (x, f, self.config, z_values)
         return x
 
     def step(self, x: Vector, stamp: float, *, u_applied: float | None = None) -> ControlOutput:
@@ -269,12 +270,12 @@ class FlexibleJointController:
         or ``_law_step``).
         """
         checked = self._checked
-        if checked is None or x is not checked[0] or checked[3] is not self.config:
+        if checked is None or x is not checked[0] or checked[2] is not self.config:
             self.check_state(x)
             checked = self._checked
             assert checked is not None
         # From here on every number is checked once, where it enters; the law's kernel takes them as they are.
-        x, z_measured, f_measured, _, z_values = checked
+        x, f_measured, _, z_values = checked
         stamp = finite_scalar("stamp", stamp)
         t, dt, reference = self._time_base(stamp, x)
         if u_applied is not None:
@@ -290,9 +291,7 @@ class FlexibleJointController:
             x = estimate.x_hat  # finite: the estimator refuses any other
             x1, x2, x3, x4 = x.tolist()
             z_values, f_model = self._coordinates(x1, x2, x3, x4)
-            z = np.array(z_values)
-        else:
-            z = z_measured
+        z = np.array(z_values)
         e_values = [z_values[0] - yd_values[0], z_values[1] - yd_values[1], z_values[2] - yd_values[2]]
         e_values.append(z_values[3] - yd_values[3])
         _check_finite("e", e_values)
@@ -328,7 +327,7 @@ class FlexibleJointController:
             return None
         # The learnt z3 model error (core/bias.py) is a known input of the link acceleration.
         d3 = float(self.bias.w @ b) if self.bias is not None and b is not None else 0.0
-        return self.estimator.propose(x, dt, u_applied=u_applied, link_accel_correction=d3)
+        return self.estimator.propose_checked(x, dt, u_applied=u_applied, link_accel_correction=d3)
 
     def _pi_step(self, step: _Step) -> ControlOutput:
         """The report's PI baseline on e (s and ebar are still the surface of the error)."""
@@ -442,9 +441,10 @@ class FourierDerivatives:
         b''_i = -\omega_k^2\, b_i,\qquad \omega_k = 2\pi k / T,\ \theta = 2\pi (t \bmod T) / T
 
     What ``fourier_derivatives`` builds per call and does not depend on t (the ks, their
-    frequencies and the scaled ones) is built once here; every number that depends on t comes
-    from the same operation on the same operands, so the three arrays are the same bits (a
-    control step evaluates them once: the estimator's z3 correction, the bias estimator and
+    frequencies and the scaled ones) is built once here, and k theta is the basis's own
+    (``FourierBasis.angles``, computed once a step for b(t)); every number that depends on t
+    comes from the same operation on the same operands, so the three arrays are the same bits
+    (a control step evaluates them once: the estimator's z3 correction, the bias estimator and
     the law share b(t)).
     """
 
@@ -456,19 +456,22 @@ class FourierDerivatives:
         k_sin = np.arange(1, (count - 1) // 2 + 1, dtype=np.float64)
         w_cos = 2.0 * math.pi * k_cos / period
         w_sin = 2.0 * math.pi * k_sin / period
-        self._k_cos, self._k_sin = k_cos, k_sin
+        self._sin_count = k_sin.size
         self._d1_cos, self._d1_sin = -scale * w_cos, scale * w_sin
         self._d2_cos, self._d2_sin = -(w_cos**2), -(w_sin**2)
+        # The outputs and the sines and cosines they scale, written in place each call (b'_0 = b''_0 = 0).
+        self._d1, self._d2 = np.zeros(count), np.zeros(count)
+        self._sin, self._cos = np.empty(k_cos.size), np.empty(k_sin.size)
 
     def at(self, t: float, b: Vector) -> tuple[Vector, Vector]:
-        """(b'(t), b''(t)) for a checked t (a finite float) and b = ``basis.evaluate(t)``; fresh arrays."""
-        period = self.basis.period
-        theta = 2.0 * math.pi * (t % period) / period
-        count = self.basis.count
-        d1 = np.zeros(count)
-        d2 = np.zeros(count)
-        np.multiply(self._d1_cos, np.sin(self._k_cos * theta), out=d1[1::2])
-        np.multiply(self._d1_sin, np.cos(self._k_sin * theta), out=d1[2::2])
+        """(b'(t), b''(t)) for a checked t (a finite float) and b = ``basis.evaluate(t)``.
+
+        Buffers that the next call overwrites: read them before (the bias estimator's step does).
+        """
+        k_theta = self.basis.angles(t)
+        d1, d2 = self._d1, self._d2
+        np.multiply(self._d1_cos, np.sin(k_theta, out=self._sin), out=d1[1::2])
+        np.multiply(self._d1_sin, np.cos(k_theta[: self._sin_count], out=self._cos), out=d1[2::2])
         np.multiply(self._d2_cos, b[1::2], out=d2[1::2])
         np.multiply(self._d2_sin, b[2::2], out=d2[2::2])
         return d1, d2

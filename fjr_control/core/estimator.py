@@ -243,16 +243,17 @@ def estimate_kernel(
         torque = torque - coulomb_friction(x4, motor_coulomb)
 
     def apply(rows: list[list[float]]) -> list[Any]:
+        # C v for v = (x1, x2, x3, x4, torque, held, y1, y3), summed left to right; a row unpacked
+        # once rather than subscripted eight times.
         return [
-            r[0] * x1 + r[1] * x2 + r[2] * x3 + r[3] * x4 + r[4] * torque + r[5] * held + r[6] * y1 + r[7] * y3
-            for r in rows
+            c0 * x1 + c1 * x2 + c2 * x3 + c3 * x4 + c4 * torque + c5 * held + c6 * y1 + c7 * y3
+            for c0, c1, c2, c3, c4, c5, c6, c7 in rows
         ]
 
     out = apply(step.rows)
     if step.rows_1 is not None and step.rows_2 is not None:
         d = step.delta
-        first, second = apply(step.rows_1), apply(step.rows_2)
-        out = [out[i] + d * (first[i] + d * second[i]) for i in range(4)]
+        out = [a + d * (b + d * c) for a, b, c in zip(out, apply(step.rows_1), apply(step.rows_2), strict=True)]
     return out if isinstance(x1, float) else np.array(out)
 
 
@@ -303,9 +304,11 @@ class EstimatorSettings:
         check_fields(self)
 
 
-@dataclass(frozen=True)
-class EstimatorProposal:
-    """The estimate one step would produce, and the state the estimator takes if it is committed."""
+class EstimatorProposal(NamedTuple):
+    """The estimate one step would produce, and the state the estimator takes if it is committed.
+
+    A NamedTuple (one is built every step): a quarter of a frozen dataclass's construction.
+    """
 
     x_hat: Vector  # [x1, x2, x3, x4] at the measurement time
     covariance: Matrix  # posterior P
@@ -497,7 +500,19 @@ class StateEstimator:
         """
         x_measured = finite_vector("x", x_measured, 4)
         dt = non_negative("dt", dt)
-        torque = self._last_command if u_applied is None else finite_scalar("u_applied", u_applied)
+        if u_applied is not None:
+            u_applied = finite_scalar("u_applied", u_applied)
+        return self.propose_checked(x_measured, dt, u_applied=u_applied, link_accel_correction=link_accel_correction)
+
+    def propose_checked(
+        self, x_measured: Vector, dt: float, *, u_applied: float | None, link_accel_correction: float
+    ) -> EstimatorProposal:
+        """``propose`` for arguments the caller has checked (the controller's step).
+
+        ``x_measured`` a finite float64 (4,) array, ``dt`` a float >= 0, ``u_applied`` a finite
+        float or None; ``link_accel_correction`` is checked here.
+        """
+        torque = self._last_command if u_applied is None else u_applied
         torques = self.torques[1:] + (torque,)
         if self.x_hat is None or dt == 0.0:
             return EstimatorProposal(x_measured.copy(), self.start_covariance(dt), torques, False)

@@ -286,7 +286,7 @@ class StateHandler:
             )
         i, j = self._link, self._motor
         x = (position[i], velocity[i], position[j], velocity[j])
-        if not all(math.isfinite(v) for v in x):
+        if not all(map(math.isfinite, x)):
             return self._refuse("bad_state", "joint_states with a non-finite value: no command")
         try:
             checked = controller.check_state(np.array(x))

@@ -286,6 +286,11 @@ class EstimateBounds:
         xi: float | None = None,
     ) -> None:
         """Raise EstimateBoundError naming each quantity that ``past`` names, with its ratio."""
+        # The measures ``past`` decides on, once: a step of a working controller is within them all.
+        if all_within(
+            estimate_measures(vars(self), w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi)
+        ):
+            return
         over = self.past(w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi)
         if over:
             ratios = self.ratios(w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi)

@@ -24,7 +24,7 @@ No ROS here: the node turns a message's stamp into ns and acts on the decision.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from typing import NamedTuple
 
 STALE_RESTART = 3  # states in a row behind the last stamp that mean a new timeline, not a stray message
 
@@ -36,8 +36,9 @@ class StampAction(enum.Enum):
     RESTART = "restart"  # restart the controller, then step at this state
 
 
-@dataclass(frozen=True)
-class StampDecision:
+class StampDecision(NamedTuple):
+    """What a stamp means (a NamedTuple: one is built for every state)."""
+
     action: StampAction
     ns: int  # the stamp, ns
     t: float  # s since the first stamp of the node (the law's own t restarts with it)
