@@ -22,7 +22,7 @@ from fjr_control.core.coordinates import coordinates_and_drift
 from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
 from fjr_control.core.estimator import EstimatorProposal, StateEstimator
 from fjr_control.core.excitation import ExcitationRun
-from fjr_control.core.law import AdaptiveSlidingLaw, KernelStep, input_gain_bounds
+from fjr_control.core.law import AdaptiveSlidingLaw, input_gain_bounds, row_dot
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import Vector
 from fjr_control.core.reference import SineReference, SmoothStartReference
@@ -326,7 +326,7 @@ class FlexibleJointController:
         if self.estimator is None:
             return None
         # The learnt z3 model error (core/bias.py) is a known input of the link acceleration.
-        d3 = float(self.bias.w @ b) if self.bias is not None and b is not None else 0.0
+        d3 = row_dot(self.bias.w, b) if self.bias is not None and b is not None else 0.0
         return self.estimator.propose_checked(x, dt, u_applied=u_applied, link_accel_correction=d3)
 
     def _pi_step(self, step: _Step) -> ControlOutput:
@@ -358,7 +358,7 @@ class FlexibleJointController:
         ``f_model`` is f of (8) under the nominal model at the state the law uses (the measured x,
         or x_hat with the estimator): the feedforward of ``model_feedforward``. ``b`` is b(t).
         """
-        c, t, dt, x, z_values, e_values = self.config, step.t, step.dt, step.x, step.z_values, step.e_values
+        c, t, dt, z_values, e_values = self.config, step.t, step.dt, step.z_values, step.e_values
         if not c.model_feedforward:
             f_offset = 0.0
         else:
@@ -368,10 +368,11 @@ class FlexibleJointController:
         # count_nonzero: the test of w.any() (NaN counts) without the ufunc reduction, 0.5 against 1.5 us.
         if self.bias is not None and (c.accel_bias_gain > 0.0 or np.count_nonzero(self.bias.w)):
             # z3, z4 corrected by the learnt model error; its second derivative is a known part of z4'.
-            bias_step = self._bias_proposal(float(x[1]), z_values[2], t, dt, b, adapt=adapt)
-            e_values[2] -= float(bias_step.delta3)
-            e_values[3] -= float(bias_step.delta4)
-            f_offset -= float(bias_step.delta5)
+            # z2 is x2 (the same float): the observer's velocity.
+            bias_step = self._bias_proposal(z_values[1], z_values[2], t, dt, b, adapt=adapt)
+            e_values[2] -= bias_step.delta3
+            e_values[3] -= bias_step.delta4
+            f_offset -= bias_step.delta5
             _check_finite("e", e_values)
         yd4 = step.yd_values[4]
         if not math.isfinite(yd4):
@@ -379,7 +380,8 @@ class FlexibleJointController:
         if not math.isfinite(f_offset):
             raise InvalidArgumentError(f"f_offset must be finite, got {f_offset}")
         u_prev = self.law.last_u if u_applied is None else u_applied
-        k = self._kernel_step(e_values, yd4, dt, b, f_offset=f_offset, u_prev=u_prev, adapt=adapt)
+        # The law's kernel on the step's b(t) (checked numbers, as ``kernel_step`` takes them).
+        k = self.law.kernel_step(e_values, yd4, 0.0, dt, f_offset=f_offset, u_prev=u_prev, adapt=adapt, b=b)
         try:
             self.bounds.check(
                 w_f=k.w_f,
@@ -412,12 +414,6 @@ class FlexibleJointController:
             derivatives = self._derivatives = FourierDerivatives(bias.basis)
         d1, d2 = derivatives.at(t, b)
         return bias.propose_on(x2, z3, dt, b=b, d1=d1, d2=d2, adapt=adapt)
-
-    def _kernel_step(
-        self, e: list[float], yd4: float, dt: float, b: Vector, *, f_offset: float, u_prev: float, adapt: bool
-    ) -> KernelStep:
-        """``AdaptiveSlidingLaw.kernel_step`` on the step's b(t) (checked numbers, as there)."""
-        return self.law.kernel_step(e, yd4, 0.0, dt, f_offset=f_offset, u_prev=u_prev, adapt=adapt, b=b)
 
     def _commit_estimate(self, estimate: EstimatorProposal | None, u: float) -> None:
         """The step is accepted: the estimator takes its proposal, with the command it gave."""
@@ -462,6 +458,7 @@ class FourierDerivatives:
         # The outputs and the sines and cosines they scale, written in place each call (b'_0 = b''_0 = 0).
         self._d1, self._d2 = np.zeros(count), np.zeros(count)
         self._sin, self._cos = np.empty(k_cos.size), np.empty(k_sin.size)
+        self._out = (self._d1[1::2], self._d1[2::2], self._d2[1::2], self._d2[2::2])  # views, built once
 
     def at(self, t: float, b: Vector) -> tuple[Vector, Vector]:
         """(b'(t), b''(t)) for a checked t (a finite float) and b = ``basis.evaluate(t)``.
@@ -469,12 +466,12 @@ class FourierDerivatives:
         Buffers that the next call overwrites: read them before (the bias estimator's step does).
         """
         k_theta = self.basis.angles(t)
-        d1, d2 = self._d1, self._d2
-        np.multiply(self._d1_cos, np.sin(k_theta, out=self._sin), out=d1[1::2])
-        np.multiply(self._d1_sin, np.cos(k_theta[: self._sin_count], out=self._cos), out=d1[2::2])
-        np.multiply(self._d2_cos, b[1::2], out=d2[1::2])
-        np.multiply(self._d2_sin, b[2::2], out=d2[2::2])
-        return d1, d2
+        d1_cos, d1_sin, d2_cos, d2_sin = self._out
+        np.multiply(self._d1_cos, np.sin(k_theta, out=self._sin), out=d1_cos)
+        np.multiply(self._d1_sin, np.cos(k_theta[: self._sin_count], out=self._cos), out=d1_sin)
+        np.multiply(self._d2_cos, b[1::2], out=d2_cos)
+        np.multiply(self._d2_sin, b[2::2], out=d2_sin)
+        return self._d1, self._d2
 
 
 class _Step(NamedTuple):

@@ -289,7 +289,7 @@ class StateHandler:
         if not all(map(math.isfinite, x)):
             return self._refuse("bad_state", "joint_states with a non-finite value: no command")
         try:
-            checked = controller.check_state(np.array(x))
+            checked = controller.check_state(x)
         except ImplausibleStateError as exc:
             self.fault("implausible_state", f"joint_states outside the rig's envelope: {exc}; no command")
             if not self.implausible.refused():

@@ -125,9 +125,13 @@ def _column(value: Numbers) -> Numbers:
 
 
 def row_dot(w: Vector, b: Vector) -> Numbers:
-    """w^T b: a float for w (n,); for w (N, n) an (N,) array, with b (n,) shared or (N, n) per member."""
+    """w^T b: a float for w (n,); for w (N, n) an (N,) array, with b (n,) shared or (N, n) per member.
+
+    Two vectors: ``w.dot(b)``, the same bits as ``w @ b`` at half its cost (numpy computes both
+    by the dtype's one dot function, BLAS ddot; matmul adds its generalised-ufunc dispatch).
+    """
     if w.ndim == 1:
-        return float(w @ b)
+        return float(w.dot(b))
     if b.ndim == 1:
         return w @ b
     return np.einsum("ij,ij->i", w, b)
@@ -254,11 +258,16 @@ def project_input_gain(g: LawGains, w_m: Vector, b: Vector, bb: Numbers) -> Vect
     return projected_input_gain(g, w_m, b, bb)[0]
 
 
-def projected_input_gain(g: LawGains, w_m: Vector, b: Vector, bb: Numbers) -> tuple[Vector, Numbers]:
-    """(``project_input_gain``, w^T b of the w it returns): the kernel's m_hat without a second dot."""
+def projected_input_gain(g: LawGains, w_m: Vector, b: Vector, bb: Numbers | None) -> tuple[Vector, Numbers]:
+    """(``project_input_gain``, w^T b of the w it returns): the kernel's m_hat without a second dot.
+
+    ``bb`` = b^T b, or None: computed here, only when w_m moves (a step inside the bounds needs none).
+    """
     m_hat = row_dot(w_m, b)
     m_target = clip(m_hat, g.m_floor, g.m_ceiling)
     if _any(m_target != m_hat):
+        if bb is None:
+            bb = row_dot(b, b)
         moved: Vector = w_m + _column((m_target - m_hat) / bb) * b
         return moved, row_dot(moved, b)
     return w_m, m_hat
@@ -276,7 +285,7 @@ def law_kernel(
     e: Any,
     yd4: Numbers,
     b: Vector,
-    bb: Numbers,
+    bb: Numbers | None,
     dt: Numbers,
     f_offset: Numbers,
     u_prev: Numbers,
@@ -285,7 +294,7 @@ def law_kernel(
     """One step of (12), (17), (23)-(25) with the projection and the rig options; changes nothing.
 
     ``e`` = (e, e', e'', e''') as four numbers (one law) or four (N,) rows (a
-    batch); ``b`` = b(t) and ``bb`` = b^T b; ``frozen`` the freeze rule of
+    batch); ``b`` = b(t) and ``bb`` = b^T b (None: computed if the projection needs it); ``frozen`` the freeze rule of
     ``frozen_by_saturation``; ``adapt`` False holds the estimates. The updates
     (17) are explicit Euler over the step that just ended, with sigma-leakage
     w' = ... - sigma (w - w_0) implicit in the leak: w - (sigma dt/(1 + sigma dt)) (w - w_0).
@@ -448,7 +457,7 @@ class AdaptiveSlidingLaw:
         ``e`` four finite floats, ``yd4``, ``t``, ``f_offset``, ``u_prev`` finite floats, ``dt`` >= 0;
         ``b`` the basis at t when the caller has it already; ``commit_kernel`` applies the step.
         """
-        g = self.kernel_gains
+        g = self._kernel_gains if self._kernel_gains is not None else self.kernel_gains
         if b is None:
             b = self.basis.evaluate_unchecked(t)
         return law_kernel(
@@ -462,7 +471,7 @@ class AdaptiveSlidingLaw:
             e=e,
             yd4=yd4,
             b=b,
-            bb=float(b @ b),
+            bb=None,
             dt=dt,
             f_offset=f_offset,
             u_prev=u_prev,

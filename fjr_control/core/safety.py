@@ -303,9 +303,12 @@ _SQUARED = frozenset({"w_f", "w_m", "w_3"})  # the measures that are squared rat
 
 
 def squared_norm(w: Array) -> Any:
-    """w^T w of a vector (a float), or of each row of an (N, n) array (an (N,) array)."""
+    """w^T w of a vector (a float), or of each row of an (N, n) array (an (N,) array).
+
+    A vector's by ``w.dot(w)``: the bits of ``w @ w`` (core/law.py's ``row_dot`` says why), faster.
+    """
     if w.ndim == 1:
-        return float(w @ w)
+        return float(w.dot(w))
     return np.einsum("ij,ij->i", w, w)
 
 
