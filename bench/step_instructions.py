@@ -3,19 +3,23 @@
 Thread CPU time is not steady on a machine others load (a VM's CPU time stretches with the host's
 contention), so this counts instructions instead. bench/step_instructions_worker.py makes the states
 of one closed loop of the file's rig (once, without valgrind), then valgrind's callgrind runs it
-twice replaying them through ``StateHandler.on_state`` with the CDR decode, as the node's callback
-does (no DDS): ``--warm`` states, and ``--warm`` + ``--states``. The difference of the two counts
-over ``--states`` is the instructions per state (the start-up cancels out); the four runs of a
-file (old and new, two counts) run side by side. The new
-code is this checkout's tree, the old code ``--baseline`` (a git ref, default ``main``) exported
-into a temporary folder; each shadows the installed package. The count is deterministic: one run
-each is the figure.
+replaying them through ``StateHandler.on_state`` with the CDR decode, as the node's callback does
+(no DDS), once for each end of each ``--window`` FROM:TO (states FROM .. TO of the loop): the
+difference of the counts at TO and at FROM over TO - FROM is the instructions per state of that
+window (start-up and reading the file cancel out). All runs of a file (old and new, each end) run
+side by side. The default windows are the smooth start's (states 50 .. 250: the reference's first
+second in the rig files) and after it (1100 .. 1400). The new code is this checkout's tree, the old
+code ``--baseline`` (a git ref, default ``main``) exported into a temporary folder; each shadows the
+installed package. The count is deterministic: one run each is the figure. ``--check`` first
+replays every state of the loop (no valgrind) through both and requires the same answers, bit
+for bit.
 
 ``--python``: the interpreter valgrind runs, with this venv's site-packages on the path (default
 /usr/bin/python3.11, the system's; valgrind 3.19 never finishes a run of the pyenv build the venv
 was made from). Instruction counts are the interpreter's: compare old and new under the same one.
 
-    .venv/bin/python bench/step_instructions.py [--baseline main] [--states 200] [--warm 50] [files...]
+    .venv/bin/python bench/step_instructions.py [--baseline main] [--window 50:250 --window 1100:1400]
+        [--check] [files...]
 """
 
 from __future__ import annotations
@@ -50,34 +54,65 @@ def collected(run: subprocess.Popen[str]) -> int:
     return int(match.group(1))
 
 
+def window(text: str) -> tuple[int, int]:
+    """FROM:TO, 0 <= FROM < TO."""
+    low, high = (int(v) for v in text.split(":"))
+    if not 0 <= low < high:
+        raise argparse.ArgumentTypeError(f"a window is FROM:TO with 0 <= FROM < TO, got {text}")
+    return low, high
+
+
+def same_answers(path: Path, states: Path, paths: dict[str, str]) -> bool:
+    """Whether old and new code answer every state of the file with the same bits (no valgrind)."""
+    digests = {
+        who: subprocess.run(
+            [sys.executable, str(WORKER), "answers", str(path), "0", str(states)],
+            env=dict(os.environ, PYTHONPATH=pythonpath),
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+        for who, pythonpath in paths.items()
+    }
+    return digests["old"] == digests["new"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("files", nargs="*", type=Path, default=DEFAULT_FILES)
     parser.add_argument("--baseline", default="main", help="git ref of the old code")
-    parser.add_argument("--states", type=int, default=200)
-    parser.add_argument("--warm", type=int, default=50)
+    parser.add_argument("--window", type=window, action="append", help="FROM:TO states (repeatable)")
+    parser.add_argument("--check", action="store_true", help="first require the same answers, bit for bit")
     parser.add_argument("--python", default="/usr/bin/python3.11")
     args = parser.parse_args()
+    windows = args.window or [(50, 250), (1100, 1400)]
+    ends = sorted({n for pair in windows for n in pair})
     site = sysconfig.get_paths()["purelib"]
-    total = args.warm + args.states
     with tempfile.TemporaryDirectory() as tmp:
         export(args.baseline, Path(tmp))
         paths = {"old": f"{tmp}{os.pathsep}{site}", "new": f"{ROOT}{os.pathsep}{site}"}
-        print(f"instructions per state (callgrind), states {args.warm}..{total} of a closed loop; {args.python}")
+        print(f"instructions per state (callgrind) of a closed loop's states; {args.python}")
         for path in args.files:
             states = Path(tmp) / f"{path.stem}.states"
             env = dict(os.environ, PYTHONPATH=str(ROOT))
             subprocess.run(
-                [sys.executable, str(WORKER), "generate", str(path), str(total), str(states)], env=env, check=True
+                [sys.executable, str(WORKER), "generate", str(path), str(ends[-1]), str(states)], env=env, check=True
             )
+            if args.check and not same_answers(path, states, paths):
+                raise SystemExit(f"{path.name}: old and new code answer differently")
             runs = {
                 (who, n): callgrind(args.python, pythonpath, "replay", str(path), str(n), str(states))
                 for who, pythonpath in paths.items()
-                for n in (args.warm, total)
+                for n in ends
             }
             counts = {key: collected(run) for key, run in runs.items()}
-            old, new = ((counts[who, total] - counts[who, args.warm]) / args.states for who in ("old", "new"))
-            print(f"{path.name:28s} old {old:10.0f}  new {new:10.0f}  new / old x{new / old:.3f}", flush=True)
+            for low, high in windows:
+                old, new = ((counts[who, high] - counts[who, low]) / (high - low) for who in ("old", "new"))
+                print(
+                    f"{path.name:28s} states {low:5d}..{high:<5d} old {old:10.0f}  new {new:10.0f}  "
+                    f"new / old x{new / old:.3f}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -8,14 +8,21 @@ two REPLAY counts, the difference of the instruction counts is the replay's cost
 
     python bench/step_instructions_worker.py generate CONFIG STATES STATES_FILE
     python bench/step_instructions_worker.py replay CONFIG REPLAY STATES_FILE
+    python bench/step_instructions_worker.py answers CONFIG 0 STATES_FILE
+
+``answers``: a digest of every answer to every state of the file (the command, the record's numbers
+and the learnt state at the end, as bytes): old and new code must print the same one.
 """
 
 from __future__ import annotations
 
+import hashlib
 import pickle
 import sys
 from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from fjr_control import wire
 from fjr_control.core import FlexibleJointController
@@ -51,6 +58,27 @@ def generate(config: str, states: int, out: Path) -> None:
     out.write_bytes(pickle.dumps(raws))
 
 
+def answers(config: str, states: Path) -> str:
+    """A digest of every answer to every state of the file (command, record numbers, learnt state), as bytes."""
+    raws = pickle.loads(states.read_bytes())  # our own file, written by generate
+    replaying, reader = handler(config), wire.JointStateReader()
+    digest = hashlib.sha256()
+    for raw in raws:
+        answer = replaying.on_state(reader.read(raw))
+        digest.update(repr((answer.command, answer.y, answer.zero_last)).encode())
+        if answer.output is not None:
+            digest.update(b"".join(np.asarray(v, dtype=np.float64).tobytes() for v in answer.output))
+    controller = replaying.controller
+    assert controller is not None
+    learnt = [controller.law.w_f, controller.law.w_m, np.array([controller.law.integral_e])]
+    if controller.bias is not None:
+        learnt.append(controller.bias.w)
+    if controller.estimator is not None and controller.estimator.x_hat is not None:
+        learnt.append(controller.estimator.x_hat)
+    digest.update(b"".join(v.tobytes() for v in learnt))
+    return digest.hexdigest()
+
+
 def replay(config: str, count: int, states: Path) -> None:
     raws = pickle.loads(states.read_bytes())  # our own file, written by generate
     replaying, reader = handler(config), wire.JointStateReader()
@@ -62,4 +90,7 @@ def replay(config: str, count: int, states: Path) -> None:
 
 if __name__ == "__main__":
     mode, config, count, path = sys.argv[1], sys.argv[2], int(sys.argv[3]), Path(sys.argv[4])
-    (generate if mode == "generate" else replay)(config, count, path)
+    if mode == "answers":
+        print(answers(config, path))
+    else:
+        (generate if mode == "generate" else replay)(config, count, path)

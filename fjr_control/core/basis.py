@@ -55,11 +55,15 @@ class FourierBasis:
         # Odd indices 1, 3, .. hold the cosines of k = 1 .. count // 2, even indices 2, 4, .. the
         # sines of k = 1 .. (count - 1) // 2: one array of k serves both (the sines use its head).
         self._k = np.arange(1, self.count // 2 + 1, dtype=np.float64)
-        self._sin_count = (self.count - 1) // 2
         self._k_theta = np.empty(self.count // 2)  # k theta at the t below (no per-call array)
         self._angles_t = math.nan  # the t whose k theta _k_theta holds (none yet)
         self._scale0 = 1.0 / math.sqrt(self.period)
         self._scale = math.sqrt(2.0 / self.period)
+        # b(t) at the t below, and the views the ufuncs write through, built once.
+        self._b = np.empty(self.count)
+        self._b[0] = self._scale0
+        self._b_t = math.nan
+        self._views = (self._b[1::2], self._b[2::2], self._b[1:], self._k_theta[: (self.count - 1) // 2])
 
     def evaluate(self, t: float) -> Vector:
         return self.evaluate_unchecked(finite_scalar("t", t))
@@ -80,17 +84,17 @@ class FourierBasis:
         """b(t) for a t the caller has checked (a finite float): a fresh array, as ``evaluate``.
 
         The same ufuncs on the same numbers as sqrt(2/T) cos(k theta), sqrt(2/T) sin(k theta)
-        written out (bit for bit), with one multiply for k theta and one for the scale. The
-        angle-addition recurrences were measured and not taken (doc/benchmarks.md, "Controller step").
+        written out (bit for bit), with one multiply for k theta and one for the scale, into a
+        buffer whose copy is returned. The angle-addition recurrences were measured and not taken
+        (doc/benchmarks.md, "Controller step").
         """
-        out = np.empty(self.count)
-        out[0] = self._scale0
-        k_theta = self.angles(t)
-        np.cos(k_theta, out=out[1::2])
-        np.sin(k_theta[: self._sin_count], out=out[2::2])
-        tail = out[1:]
-        np.multiply(tail, self._scale, out=tail)
-        return out
+        if t != self._b_t:
+            cosines, sines, tail, sine_angles = self._views
+            np.cos(self.angles(t), out=cosines)
+            np.sin(sine_angles, out=sines)
+            np.multiply(tail, self._scale, out=tail)
+            self._b_t = t
+        return self._b.copy()
 
 
 class LegendreBasis:

@@ -252,7 +252,7 @@ class FlexibleJointController:
             raise InvalidArgumentError(f"x = {x.tolist()} gives a non-finite z = {z_values} or f = {f}")
         # The array returned is read-only and fresh: step() recognises it and reuses z and f rather
         # than check and compute them again (a node checks each state before its stamp rules).
-        x.flags.writeable = False
+        x.setflags(write=False)  # (flags.writeable = False calls this method by name: slower)
         self._checked = (x, f, self.config, z_values)
         return x
 

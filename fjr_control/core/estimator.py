@@ -517,6 +517,7 @@ class StateEstimator:
         if self.x_hat is None or dt == 0.0:
             return EstimatorProposal(x_measured.copy(), self.start_covariance(dt), torques, False)
         correction = finite_scalar("link_accel_correction", link_accel_correction)
+        y1, _, y3, _ = x_measured.tolist()  # the measured angles
         step, covariance, steady = self.filter_gain(dt)
         # The torque that moved the plant between the two measurements: delay_periods steps old.
         values = estimate_kernel(
@@ -525,8 +526,8 @@ class StateEstimator:
             torque=torques[0],
             gravity_term=self._gravity_term,
             correction=correction,
-            y1=float(x_measured[0]),
-            y3=float(x_measured[2]),
+            y1=y1,
+            y3=y3,
             link_coulomb=self.link_coulomb,
             motor_coulomb=self.motor_coulomb,
         )
