@@ -36,7 +36,7 @@ from fjr_control.core.faults import ERROR, ERROR_FAULTS, FAULTS, OK, WARN
 from fjr_control.core.health import HealthWindow, percentile
 from fjr_control.core.plant import Vector
 from fjr_control.core.safety import ImplausibleRun
-from fjr_control.core.stamps import StampAction, StampPolicy
+from fjr_control.core.stamps import REPEAT, RESTART, SKIP, StampPolicy
 from fjr_control.core.surface import integral_term
 
 LEARN_INTERVALS = 100  # stamp intervals the expected period is learnt from when it is not set
@@ -313,13 +313,13 @@ class StateHandler:
         controller, rules = self.controller, self.rules
         assert controller is not None and rules is not None
         decision = self.stamps.decide(state.sec * 1_000_000_000 + state.nanosec, jump=rules.time_jump_restart)
-        if decision.action is StampAction.REPEAT:
+        if decision.action is REPEAT:
             self.faults["repeated_stamp"] += 1
             return Answer(self.last_effort)  # the same answer again
         self.stamps.commit(decision)
-        if decision.action is StampAction.SKIP:
+        if decision.action is SKIP:
             return self._refuse("stale_stamp", decision.why)
-        if decision.action is StampAction.RESTART:
+        if decision.action is RESTART:
             self.faults["restarts"] += 1
             self._log(
                 WARN, f"{decision.why}: controller restarted (t = 0 at this state, estimates re-initialised)", False

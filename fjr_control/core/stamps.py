@@ -36,6 +36,10 @@ class StampAction(enum.Enum):
     RESTART = "restart"  # restart the controller, then step at this state
 
 
+# The actions as module constants: a class attribute of an Enum costs ~30x a global's lookup here.
+STEP, REPEAT, SKIP, RESTART = StampAction.STEP, StampAction.REPEAT, StampAction.SKIP, StampAction.RESTART
+
+
 class StampDecision(NamedTuple):
     """What a stamp means (a NamedTuple: one is built for every state)."""
 
@@ -60,23 +64,23 @@ class StampPolicy:
         t = (ns - epoch) * 1.0e-9
         last = self.last_t
         if last is None:
-            return StampDecision(StampAction.STEP, ns, t)
+            return StampDecision(STEP, ns, t)
         if not t > last:
             if t == last:
-                return StampDecision(StampAction.REPEAT, ns, t)
+                return StampDecision(REPEAT, ns, t)
             back = last - t
             if (jump > 0.0 and back > jump) or self.stale_run + 1 >= self.stale_restart:
-                return StampDecision(StampAction.RESTART, ns, t, f"stamp jumped back {back:.3g} s")
-            return StampDecision(StampAction.SKIP, ns, t, "joint_states stamp does not advance: skipped")
+                return StampDecision(RESTART, ns, t, f"stamp jumped back {back:.3g} s")
+            return StampDecision(SKIP, ns, t, "joint_states stamp does not advance: skipped")
         if jump > 0.0 and t - last > jump:
-            return StampDecision(StampAction.RESTART, ns, t, f"no state for {t - last:.3g} s")
-        return StampDecision(StampAction.STEP, ns, t)
+            return StampDecision(RESTART, ns, t, f"no state for {t - last:.3g} s")
+        return StampDecision(STEP, ns, t)
 
     def commit(self, decision: StampDecision) -> None:
         """Apply a decision of ``decide`` (the latest one)."""
-        if decision.action is StampAction.REPEAT:
+        if decision.action is REPEAT:
             return
-        if decision.action is StampAction.SKIP:
+        if decision.action is SKIP:
             self.stale_run += 1
             return
         if self.epoch_ns is None:
