@@ -327,7 +327,8 @@ class StateHandler:
             controller.restart()
         t = decision.t
         self.last_stamp = (state.sec, state.nanosec)
-        self._learn_period(t)
+        if math.isnan(self._learnt_period):  # learning the period: the first intervals
+            self._learn_period(t)
         if not (self.active and self.enabled) or self.implausible.tripped or self.saturation.tripped:
             self.last_effort = 0.0
             return ZERO

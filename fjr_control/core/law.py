@@ -67,7 +67,7 @@ from fjr_control.core.basis import FourierBasis, LegendreBasis
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.plant import Vector
-from fjr_control.core.surface import SURFACES, integral_terms, proportional_terms, sliding_surface
+from fjr_control.core.surface import SURFACES, sliding_surface, surface_coefficients, surface_terms
 from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive
 
 # A per-member number of the kernel: a float for one law, an (N,) array for a batch.
@@ -159,6 +159,7 @@ class LawGains:
 
     surface: str
     lambda_: Numbers
+    surface_coefficients: tuple[Numbers, ...]  # of (9) or the integral surface (core/surface.py)
     eta: Numbers
     gamma_f: Numbers
     gamma_m: Numbers
@@ -201,9 +202,11 @@ class LawGains:
             return values[0]
 
         normalisation = [c.adaptation_normalisation if c.adaptation_normalisation > 0.0 else math.inf for c in configs]
+        lambdas = column([c.lambda_ for c in configs])
         return cls(
             surface=surface,
-            lambda_=column([c.lambda_ for c in configs]),
+            lambda_=lambdas,
+            surface_coefficients=surface_coefficients(surface, lambdas),
             eta=column([c.eta for c in configs]),
             gamma_f=column([c.gamma_f for c in configs]),
             gamma_m=column([c.gamma_m for c in configs]),
@@ -303,9 +306,7 @@ def law_kernel(
     if g.surface == "integral":
         # Conditional integration: the integral surface winds up like any integrator while clipped.
         integral_e = integral_e + e[0] * dt * live
-        s, ebar = integral_terms(e, integral_e, g.lambda_)
-    else:
-        s, ebar = proportional_terms(e, g.lambda_)
+    s, ebar = surface_terms(e, integral_e, g.surface_coefficients)
     gate = live & adapt & (dt > 0.0)
     if _any(gate) and (g.any_gamma_f or g.any_gamma_m):
         step = dt * gate
