@@ -41,9 +41,9 @@ WORKER = Path(__file__).with_name("step_instructions_worker.py")
 def callgrind(python: str, pythonpath: str, *args: str) -> subprocess.Popen[str]:
     """A worker run under callgrind (counts every instruction the process executes)."""
     command = ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", python, str(WORKER), *args]
-    return subprocess.Popen(
-        command, env=dict(os.environ, PYTHONPATH=pythonpath), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+    # A fixed hash seed: string hashing decides dict and set layouts, and so a few instructions.
+    env = dict(os.environ, PYTHONPATH=pythonpath, PYTHONHASHSEED="0")
+    return subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def collected(run: subprocess.Popen[str]) -> int:
