@@ -10,6 +10,7 @@ replaced by the estimate of core/estimator.py (committed only with the step).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -236,8 +237,8 @@ class FlexibleJointController:
             friction=terms[4],
         )
 
-    def check_state(self, x: Vector) -> Vector:
-        """``x`` as a float64 (4,) if a step may use it; raise InvalidArgumentError otherwise.
+    def check_state(self, x: Vector | Sequence[float]) -> Vector:
+        """``x`` (four numbers) as a float64 (4,) if a step may use it; raise InvalidArgumentError otherwise.
 
         Refused: non-finite values, a state outside the envelope of
         core/safety.py (ImplausibleStateError), and a state whose z of (7) or
