@@ -97,3 +97,17 @@ def test_fourier_basis_is_the_formula_bit_for_bit(count):
     assert got.shape == (len(ts), count)
     np.testing.assert_array_equal(got, expected[:, :count])
     np.testing.assert_array_equal(unchecked, got)
+
+
+def test_fourier_basis_gives_a_fresh_array_at_a_repeated_t():
+    """b(t) is computed into a buffer once per t and copied out: a caller that writes into its b(t),
+    or asks again at the same t, or at another t in between, gets the formula's bits every time."""
+    basis = FourierBasis(count=15, period=1.3)
+    first = basis.evaluate(0.4)
+    expected = first.copy()
+    first[:] = np.nan  # the caller's own array
+    np.testing.assert_array_equal(basis.evaluate(0.4), expected)
+    other = basis.evaluate(0.9)
+    assert not np.array_equal(other, expected)
+    np.testing.assert_array_equal(basis.evaluate(0.4), expected)
+    assert basis.evaluate(0.4) is not basis.evaluate(0.4)

@@ -43,3 +43,42 @@ def test_bad_arguments_are_refused():
         SmoothStartReference(SineReference(), start=0.0, ramp_time=-1.0)
     with pytest.raises(InvalidArgumentError):
         SineReference().derivatives(math.inf)
+
+
+SMOOTH_STEP_DERIVATIVES = [
+    np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70]).deriv(k) for k in range(5)
+]
+
+
+def straightforward_blend(r, start, ramp_time, t):
+    """The smooth start as it was first written: numpy Polynomial objects evaluated per call."""
+    tau = max(t, 0.0) / ramp_time
+    sigma = [float(SMOOTH_STEP_DERIVATIVES[k](tau)) / ramp_time**k for k in range(5)]
+    diff = [r[0] - start, *r[1:].tolist()]
+    out = np.empty(5)
+    out[0] = start + sigma[0] * diff[0]
+    for n in range(1, 5):
+        out[n] = sum(math.comb(n, k) * sigma[k] * diff[n - k] for k in range(n + 1))
+    return out
+
+
+def test_smooth_start_is_the_polynomial_objects_bit_for_bit():
+    """Horner's rule on cached float coefficients gives the Polynomial objects' values, to the bit,
+    over the whole ramp (both ends included), for the single reference and a batch's columns."""
+    from fjr_control.core.reference import smooth_start_blend
+
+    base = SineReference(offset=0.3, amplitude=1.1, frequency=4.0)
+    ramp_time = 0.7
+    ts = [0.0, 1e-12, ramp_time * (1.0 - 1e-15), *np.random.default_rng(4).uniform(0.0, ramp_time, 200).tolist()]
+    starts = np.array([-0.2, 0.0, 1.7])
+    for t in ts:
+        r = base.derivatives(t)
+        for start in starts.tolist():
+            expected = straightforward_blend(r, start, ramp_time, t)
+            got = SmoothStartReference(base, start=start, ramp_time=ramp_time).derivatives(t)
+            np.testing.assert_array_equal(got, expected)
+            assert np.array_equal(np.signbit(got), np.signbit(expected))  # zeros of the same sign
+        batch = smooth_start_blend(r, starts, ramp_time, t)
+        np.testing.assert_array_equal(
+            batch, np.stack([straightforward_blend(r, s, ramp_time, t) for s in starts], axis=1)
+        )

@@ -128,3 +128,37 @@ def test_the_step_s_basis_derivatives_are_the_bias_estimator_s_bit_for_bit(count
         np.testing.assert_array_equal(got[1], d2)
         seen = max(seen, float(np.max(np.abs(d1))))
     assert (seen > 1.0) == (count > 1)  # derivatives were compared, not only zeros
+
+
+def test_a_vector_dot_is_matmul_bit_for_bit():
+    """The core's dots of two vectors use ndarray.dot, which numpy computes by the dtype's one dot
+    function, as it does ``@``: the same bits, over sizes, magnitudes and strided views."""
+    from fjr_control.core.law import row_dot
+    from fjr_control.core.safety import squared_norm
+
+    rng = np.random.default_rng(11)
+    for n in [1, 2, 3, 4, 7, 15, 16, 31, 33, 300, 301]:
+        for _ in range(40):
+            w = rng.normal(size=2 * n) * 10.0 ** rng.uniform(-8.0, 8.0, size=2 * n)
+            b = rng.normal(size=2 * n)
+            for u, v in ((w[:n], b[:n]), (w[::2], b[1::2])):
+                assert np.float64(row_dot(u, v)).tobytes() == np.float64(u @ v).tobytes()
+                assert np.float64(squared_norm(u)).tobytes() == np.float64(u @ u).tobytes()
+
+
+@pytest.mark.parametrize("lam", [0.5, 7.3, 40.0, 123.456])
+def test_the_surfaces_on_their_coefficients_are_the_written_out_formulas_bit_for_bit(lam):
+    """surface_terms on coefficients computed once is, to the bit, (9) and the integral surface as
+    written out in lambda (Python evaluates 6.0 * lam**2 * e1 as (6.0 * lam**2) * e1)."""
+    from fjr_control.core.surface import integral_terms, proportional_terms
+
+    rng = np.random.default_rng(int(lam * 1000))
+    for _ in range(300):
+        e0, e1, e2, e3 = (rng.normal() * 10.0 ** rng.uniform(-6.0, 2.0) for _ in range(4))
+        ie = rng.normal() * 1e-3
+        s = e3 + 3.0 * lam * e2 + 3.0 * lam**2 * e1 + lam**3 * e0
+        ebar = 3.0 * lam * e3 + 3.0 * lam**2 * e2 + lam**3 * e1
+        assert proportional_terms([e0, e1, e2, e3], lam) == (s, ebar)
+        s = e3 + 4.0 * lam * e2 + 6.0 * lam**2 * e1 + 4.0 * lam**3 * e0 + lam**4 * ie
+        ebar = 4.0 * lam * e3 + 6.0 * lam**2 * e2 + 4.0 * lam**3 * e1 + lam**4 * e0
+        assert integral_terms([e0, e1, e2, e3], ie, lam) == (s, ebar)
