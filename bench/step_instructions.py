@@ -4,11 +4,12 @@ Thread CPU time is not steady on a machine others load (a VM's CPU time stretche
 contention), so this counts instructions instead. bench/step_instructions_worker.py makes the states
 of one closed loop of the file's rig (once, without valgrind), then valgrind's callgrind runs it
 replaying them through ``StateHandler.on_state`` with the CDR decode, as the node's callback does
-(no DDS), once for each end of each ``--window`` FROM:TO (states FROM .. TO of the loop): the
-difference of the counts at TO and at FROM over TO - FROM is the instructions per state of that
-window (start-up and reading the file cancel out). All runs of a file (old and new, each end) run
-side by side. The default windows are the smooth start's (states 50 .. 250: the reference's first
-second in the rig files) and after it (1100 .. 1400). The new code is this checkout's tree, the old
+(no DDS), once for the old and once for the new code, side by side: the worker calls getppid at
+each end of each ``--window`` FROM:TO (states FROM .. TO of the loop) and callgrind dumps its
+counts there (``--dump-before=getppid``), so the instructions between the marks over TO - FROM are
+the instructions per state of that window (start-up and reading the file are outside them). The
+default windows are in the smooth start (states 50 .. 250: the reference's first second in the rig
+files) and after it (1100 .. 1400). The new code is this checkout's tree, the old
 code ``--baseline`` (a git ref, default ``main``) exported into a temporary folder; each shadows the
 installed package. The count is deterministic: one run each is the figure. ``--check`` first
 replays every state of the loop (no valgrind) through both and requires the same answers, bit
@@ -38,20 +39,37 @@ from state_cpu import DEFAULT_FILES, ROOT, export
 WORKER = Path(__file__).with_name("step_instructions_worker.py")
 
 
-def callgrind(python: str, pythonpath: str, *args: str) -> subprocess.Popen[str]:
-    """A worker run under callgrind (counts every instruction the process executes)."""
-    command = ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", python, str(WORKER), *args]
+def callgrind(python: str, pythonpath: str, out: Path, *args: str) -> subprocess.Popen[str]:
+    """A worker run under callgrind, its counts dumped at each getppid mark (``out``.1, .2, ...)."""
+    command = [
+        "valgrind",
+        "--tool=callgrind",
+        "--dump-before=getppid",
+        f"--callgrind-out-file={out}",
+        python,
+        str(WORKER),
+        *args,
+    ]
     # A fixed hash seed: string hashing decides dict and set layouts, and so a few instructions.
     env = dict(os.environ, PYTHONPATH=pythonpath, PYTHONHASHSEED="0")
     return subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def collected(run: subprocess.Popen[str]) -> int:
+def segments(run: subprocess.Popen[str], out: Path, marks: int) -> list[int]:
+    """The instructions between consecutive marks of a finished run (``marks`` - 1 numbers)."""
     _, err = run.communicate(timeout=7200)
-    match = re.search(r"Collected\s*:\s*(\d+)", err)
-    if run.returncode != 0 or not match:
+    if run.returncode != 0:
         raise RuntimeError(f"callgrind run failed ({run.returncode}):\n{err[-3000:]}")
-    return int(match.group(1))
+    parts = {}
+    for path in out.parent.glob(out.name + ".*"):
+        text = path.read_text()
+        part, total = re.search(r"^part:\s*(\d+)", text, re.M), re.search(r"^summary:\s*(\d+)", text, re.M)
+        if part and total:
+            parts[int(part.group(1))] = int(total.group(1))
+    # part 1 runs from the start to the first mark; part k + 1 from mark k to mark k + 1
+    if sorted(parts) != list(range(1, marks + 1)):
+        raise RuntimeError(f"expected {marks} dumps at the marks, got parts {sorted(parts)}")
+    return [parts[k] for k in range(2, marks + 1)]
 
 
 def window(text: str) -> tuple[int, int]:
@@ -101,13 +119,22 @@ def main() -> None:
             if args.check and not same_answers(path, states, paths):
                 raise SystemExit(f"{path.name}: old and new code answer differently")
             runs = {
-                (who, n): callgrind(args.python, pythonpath, "replay", str(path), str(n), str(states))
+                who: callgrind(
+                    args.python,
+                    pythonpath,
+                    Path(tmp) / f"{path.stem}.{who}.cg",
+                    "replay",
+                    str(path),
+                    str(ends[-1]),
+                    str(states),
+                    *map(str, ends),
+                )
                 for who, pythonpath in paths.items()
-                for n in ends
             }
-            counts = {key: collected(run) for key, run in runs.items()}
+            counts = {who: segments(run, Path(tmp) / f"{path.stem}.{who}.cg", len(ends)) for who, run in runs.items()}
             for low, high in windows:
-                old, new = ((counts[who, high] - counts[who, low]) / (high - low) for who in ("old", "new"))
+                a, b = ends.index(low), ends.index(high)
+                old, new = (sum(counts[who][a:b]) / (high - low) for who in ("old", "new"))
                 print(
                     f"{path.name:28s} states {low:5d}..{high:<5d} old {old:10.0f}  new {new:10.0f}  "
                     f"new / old x{new / old:.3f}",

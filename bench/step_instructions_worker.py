@@ -7,7 +7,7 @@ two REPLAY counts, the difference of the instruction counts is the replay's cost
 (start-up and reading the file are the same in both).
 
     python bench/step_instructions_worker.py generate CONFIG STATES STATES_FILE
-    python bench/step_instructions_worker.py replay CONFIG REPLAY STATES_FILE
+    python bench/step_instructions_worker.py replay CONFIG REPLAY STATES_FILE [MARK...]
     python bench/step_instructions_worker.py answers CONFIG 0 STATES_FILE
 
 ``answers``: a digest of every answer to every state of the file (the command, the record's numbers
@@ -17,6 +17,7 @@ and the learnt state at the end, as bytes): old and new code must print the same
 from __future__ import annotations
 
 import hashlib
+import os
 import pickle
 import sys
 from dataclasses import replace
@@ -79,11 +80,19 @@ def answers(config: str, states: Path) -> str:
     return digest.hexdigest()
 
 
-def replay(config: str, count: int, states: Path) -> None:
+def replay(config: str, count: int, states: Path, marks: tuple[int, ...] = ()) -> None:
+    """The first ``count`` states through a fresh handler; ``os.getppid()`` before each state of ``marks``.
+
+    getppid marks a point in the loop for callgrind (``--dump-before=getppid`` dumps the counts there).
+    """
     raws = pickle.loads(states.read_bytes())  # our own file, written by generate
     replaying, reader = handler(config), wire.JointStateReader()
-    for raw in raws[:count]:
+    for k, raw in enumerate(raws[:count]):
+        if k in marks:
+            os.getppid()
         replaying.on_state(reader.read(raw))
+    if count in marks:
+        os.getppid()
     if replaying.steps != count:
         raise RuntimeError(f"not every state was a step: {replaying.counters()}")
 
@@ -92,5 +101,7 @@ if __name__ == "__main__":
     mode, config, count, path = sys.argv[1], sys.argv[2], int(sys.argv[3]), Path(sys.argv[4])
     if mode == "answers":
         print(answers(config, path))
+    elif mode == "generate":
+        generate(config, count, path)
     else:
-        (generate if mode == "generate" else replay)(config, count, path)
+        replay(config, count, path, tuple(int(v) for v in sys.argv[5:]))
