@@ -297,8 +297,8 @@ def law_kernel(
     """One step of (12), (17), (23)-(25) with the projection and the rig options; changes nothing.
 
     ``e`` = (e, e', e'', e''') as four numbers (one law) or four (N,) rows (a
-    batch); ``b`` = b(t) and ``bb`` = b^T b (None: computed if the projection needs it); ``frozen`` the freeze rule of
-    ``frozen_by_saturation``; ``adapt`` False holds the estimates. The updates
+    batch); ``b`` = b(t) and ``bb`` = b^T b (None: computed only if the projection moves w_m);
+    ``frozen`` the freeze rule of ``frozen_by_saturation``; ``adapt`` False holds the estimates. The updates
     (17) are explicit Euler over the step that just ended, with sigma-leakage
     w' = ... - sigma (w - w_0) implicit in the leak: w - (sigma dt/(1 + sigma dt)) (w - w_0).
     """
