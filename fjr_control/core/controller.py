@@ -10,8 +10,9 @@ replaced by the estimate of core/estimator.py (committed only with the step).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -22,7 +23,7 @@ from fjr_control.core.coordinates import coordinates_and_drift
 from fjr_control.core.errors import EstimateBoundError, InvalidArgumentError
 from fjr_control.core.estimator import EstimatorProposal, StateEstimator
 from fjr_control.core.excitation import ExcitationRun
-from fjr_control.core.law import AdaptiveSlidingLaw, KernelStep, input_gain_bounds
+from fjr_control.core.law import AdaptiveSlidingLaw, input_gain_bounds, row_dot
 from fjr_control.core.pi import PIController
 from fjr_control.core.plant import Vector
 from fjr_control.core.reference import SineReference, SmoothStartReference
@@ -72,7 +73,7 @@ class FlexibleJointController:
 
     def __init__(self, config: ControllerConfig) -> None:
         self.config = config
-        self._nominal_terms: tuple[object, float, float, float] = (None, 0.0, 0.0, 0.0)
+        self._nominal_terms: tuple[object, float, float, float, Any] = (None, 0.0, 0.0, 0.0, None)
         self.law, self.bias = self._build_law(config)
         self.pi = PIController(kp=config.pi_kp, ki=config.pi_ki, effort_limit=config.effort_limit)
         self.envelope, self.bounds = safety_limits(config)
@@ -111,8 +112,8 @@ class FlexibleJointController:
 
     def restart(self) -> None:
         """Forget the reference start, the estimates and the integrators."""
-        # check_state's last array with its z, f and the config they were computed with
-        self._checked: tuple[Vector, Vector, float, ControllerConfig, list[float]] | None = None
+        # check_state's last array with its f, the config they were computed with and z
+        self._checked: tuple[Vector, float, ControllerConfig, list[float]] | None = None
         self.start_stamp: float | None = None
         self.last_t: float | None = None
         self.reference: SineReference | SmoothStartReference | None = None
@@ -214,16 +215,17 @@ class FlexibleJointController:
 
     def _coordinates(self, x1: float, x2: float, x3: float, x4: float) -> tuple[list[float], float]:
         """(z of (7), f of (8)) under the nominal model (and its friction), on floats."""
-        nominal = self.config.nominal
+        config = self.config
         terms = self._nominal_terms
-        if terms[0] is not nominal:  # the ratios of (7)-(8), once per set of nominal parameters
+        if terms[0] is not config:  # the constants of (7)-(8), once per configuration
+            nominal, friction = config.nominal, config.friction
             terms = self._nominal_terms = (
-                nominal,
+                config,
                 nominal.gravity_term,
                 nominal.link_stiffness,
                 nominal.motor_stiffness,
+                (friction, nominal) if friction.any else None,
             )
-        friction = self.config.friction
         return coordinates_and_drift(
             x1,
             x2,
@@ -232,11 +234,11 @@ class FlexibleJointController:
             gravity_term=terms[1],
             link_stiffness=terms[2],
             motor_stiffness=terms[3],
-            friction=(friction, nominal) if friction.any else None,
+            friction=terms[4],
         )
 
-    def check_state(self, x: Vector) -> Vector:
-        """``x`` as a float64 (4,) if a step may use it; raise InvalidArgumentError otherwise.
+    def check_state(self, x: Vector | Sequence[float]) -> Vector:
+        """``x`` (four numbers) as a float64 (4,) if a step may use it; raise InvalidArgumentError otherwise.
 
         Refused: non-finite values, a state outside the envelope of
         core/safety.py (ImplausibleStateError), and a state whose z of (7) or
@@ -251,8 +253,8 @@ class FlexibleJointController:
             raise InvalidArgumentError(f"x = {x.tolist()} gives a non-finite z = {z_values} or f = {f}")
         # The array returned is read-only and fresh: step() recognises it and reuses z and f rather
         # than check and compute them again (a node checks each state before its stamp rules).
-        x.flags.writeable = False
-        self._checked = (x, np.array(z_values), f, self.config, z_values)
+        x.setflags(write=False)  # (flags.writeable = False calls this method by name: slower)
+        self._checked = (x, f, self.config, z_values)
         return x
 
     def step(self, x: Vector, stamp: float, *, u_applied: float | None = None) -> ControlOutput:
@@ -269,12 +271,12 @@ class FlexibleJointController:
         or ``_law_step``).
         """
         checked = self._checked
-        if checked is None or x is not checked[0] or checked[3] is not self.config:
+        if checked is None or x is not checked[0] or checked[2] is not self.config:
             self.check_state(x)
             checked = self._checked
             assert checked is not None
         # From here on every number is checked once, where it enters; the law's kernel takes them as they are.
-        x, z_measured, f_measured, _, z_values = checked
+        x, f_measured, _, z_values = checked
         stamp = finite_scalar("stamp", stamp)
         t, dt, reference = self._time_base(stamp, x)
         if u_applied is not None:
@@ -290,9 +292,7 @@ class FlexibleJointController:
             x = estimate.x_hat  # finite: the estimator refuses any other
             x1, x2, x3, x4 = x.tolist()
             z_values, f_model = self._coordinates(x1, x2, x3, x4)
-            z = np.array(z_values)
-        else:
-            z = z_measured
+        z = np.array(z_values)
         e_values = [z_values[0] - yd_values[0], z_values[1] - yd_values[1], z_values[2] - yd_values[2]]
         e_values.append(z_values[3] - yd_values[3])
         _check_finite("e", e_values)
@@ -327,8 +327,8 @@ class FlexibleJointController:
         if self.estimator is None:
             return None
         # The learnt z3 model error (core/bias.py) is a known input of the link acceleration.
-        d3 = float(self.bias.w @ b) if self.bias is not None and b is not None else 0.0
-        return self.estimator.propose(x, dt, u_applied=u_applied, link_accel_correction=d3)
+        d3 = row_dot(self.bias.w, b) if self.bias is not None and b is not None else 0.0
+        return self.estimator.propose_checked(x, dt, u_applied=u_applied, link_accel_correction=d3)
 
     def _pi_step(self, step: _Step) -> ControlOutput:
         """The report's PI baseline on e (s and ebar are still the surface of the error)."""
@@ -359,7 +359,7 @@ class FlexibleJointController:
         ``f_model`` is f of (8) under the nominal model at the state the law uses (the measured x,
         or x_hat with the estimator): the feedforward of ``model_feedforward``. ``b`` is b(t).
         """
-        c, t, dt, x, z_values, e_values = self.config, step.t, step.dt, step.x, step.z_values, step.e_values
+        c, t, dt, z_values, e_values = self.config, step.t, step.dt, step.z_values, step.e_values
         if not c.model_feedforward:
             f_offset = 0.0
         else:
@@ -369,10 +369,11 @@ class FlexibleJointController:
         # count_nonzero: the test of w.any() (NaN counts) without the ufunc reduction, 0.5 against 1.5 us.
         if self.bias is not None and (c.accel_bias_gain > 0.0 or np.count_nonzero(self.bias.w)):
             # z3, z4 corrected by the learnt model error; its second derivative is a known part of z4'.
-            bias_step = self._bias_proposal(float(x[1]), z_values[2], t, dt, b, adapt=adapt)
-            e_values[2] -= float(bias_step.delta3)
-            e_values[3] -= float(bias_step.delta4)
-            f_offset -= float(bias_step.delta5)
+            # z2 is x2 (the same float): the observer's velocity.
+            bias_step = self._bias_proposal(z_values[1], z_values[2], t, dt, b, adapt=adapt)
+            e_values[2] -= bias_step.delta3
+            e_values[3] -= bias_step.delta4
+            f_offset -= bias_step.delta5
             _check_finite("e", e_values)
         yd4 = step.yd_values[4]
         if not math.isfinite(yd4):
@@ -380,7 +381,8 @@ class FlexibleJointController:
         if not math.isfinite(f_offset):
             raise InvalidArgumentError(f"f_offset must be finite, got {f_offset}")
         u_prev = self.law.last_u if u_applied is None else u_applied
-        k = self._kernel_step(e_values, yd4, dt, b, f_offset=f_offset, u_prev=u_prev, adapt=adapt)
+        # The law's kernel on the step's b(t) (checked numbers, as ``kernel_step`` takes them).
+        k = self.law.kernel_step(e_values, yd4, 0.0, dt, f_offset=f_offset, u_prev=u_prev, adapt=adapt, b=b)
         try:
             self.bounds.check(
                 w_f=k.w_f,
@@ -414,12 +416,6 @@ class FlexibleJointController:
         d1, d2 = derivatives.at(t, b)
         return bias.propose_on(x2, z3, dt, b=b, d1=d1, d2=d2, adapt=adapt)
 
-    def _kernel_step(
-        self, e: list[float], yd4: float, dt: float, b: Vector, *, f_offset: float, u_prev: float, adapt: bool
-    ) -> KernelStep:
-        """``AdaptiveSlidingLaw.kernel_step`` on the step's b(t) (checked numbers, as there)."""
-        return self.law.kernel_step(e, yd4, 0.0, dt, f_offset=f_offset, u_prev=u_prev, adapt=adapt, b=b)
-
     def _commit_estimate(self, estimate: EstimatorProposal | None, u: float) -> None:
         """The step is accepted: the estimator takes its proposal, with the command it gave."""
         if estimate is not None and self.estimator is not None:
@@ -442,9 +438,10 @@ class FourierDerivatives:
         b''_i = -\omega_k^2\, b_i,\qquad \omega_k = 2\pi k / T,\ \theta = 2\pi (t \bmod T) / T
 
     What ``fourier_derivatives`` builds per call and does not depend on t (the ks, their
-    frequencies and the scaled ones) is built once here; every number that depends on t comes
-    from the same operation on the same operands, so the three arrays are the same bits (a
-    control step evaluates them once: the estimator's z3 correction, the bias estimator and
+    frequencies and the scaled ones) is built once here, and k theta is the basis's own
+    (``FourierBasis.angles``, computed once a step for b(t)); every number that depends on t
+    comes from the same operation on the same operands, so the three arrays are the same bits
+    (a control step evaluates them once: the estimator's z3 correction, the bias estimator and
     the law share b(t)).
     """
 
@@ -456,22 +453,26 @@ class FourierDerivatives:
         k_sin = np.arange(1, (count - 1) // 2 + 1, dtype=np.float64)
         w_cos = 2.0 * math.pi * k_cos / period
         w_sin = 2.0 * math.pi * k_sin / period
-        self._k_cos, self._k_sin = k_cos, k_sin
+        self._sin_count = k_sin.size
         self._d1_cos, self._d1_sin = -scale * w_cos, scale * w_sin
         self._d2_cos, self._d2_sin = -(w_cos**2), -(w_sin**2)
+        # The outputs and the sines and cosines they scale, written in place each call (b'_0 = b''_0 = 0).
+        self._d1, self._d2 = np.zeros(count), np.zeros(count)
+        self._sin, self._cos = np.empty(k_cos.size), np.empty(k_sin.size)
+        self._out = (self._d1[1::2], self._d1[2::2], self._d2[1::2], self._d2[2::2])  # views, built once
 
     def at(self, t: float, b: Vector) -> tuple[Vector, Vector]:
-        """(b'(t), b''(t)) for a checked t (a finite float) and b = ``basis.evaluate(t)``; fresh arrays."""
-        period = self.basis.period
-        theta = 2.0 * math.pi * (t % period) / period
-        count = self.basis.count
-        d1 = np.zeros(count)
-        d2 = np.zeros(count)
-        np.multiply(self._d1_cos, np.sin(self._k_cos * theta), out=d1[1::2])
-        np.multiply(self._d1_sin, np.cos(self._k_sin * theta), out=d1[2::2])
-        np.multiply(self._d2_cos, b[1::2], out=d2[1::2])
-        np.multiply(self._d2_sin, b[2::2], out=d2[2::2])
-        return d1, d2
+        """(b'(t), b''(t)) for a checked t (a finite float) and b = ``basis.evaluate(t)``.
+
+        Buffers that the next call overwrites: read them before (the bias estimator's step does).
+        """
+        k_theta = self.basis.angles(t)
+        d1_cos, d1_sin, d2_cos, d2_sin = self._out
+        np.multiply(self._d1_cos, np.sin(k_theta, out=self._sin), out=d1_cos)
+        np.multiply(self._d1_sin, np.cos(k_theta[: self._sin_count], out=self._cos), out=d1_sin)
+        np.multiply(self._d2_cos, b[1::2], out=d2_cos)
+        np.multiply(self._d2_sin, b[2::2], out=d2_sin)
+        return self._d1, self._d2
 
 
 class _Step(NamedTuple):

@@ -36,7 +36,7 @@ from fjr_control.core.faults import ERROR, ERROR_FAULTS, FAULTS, OK, WARN
 from fjr_control.core.health import HealthWindow, percentile
 from fjr_control.core.plant import Vector
 from fjr_control.core.safety import ImplausibleRun
-from fjr_control.core.stamps import StampAction, StampPolicy
+from fjr_control.core.stamps import REPEAT, RESTART, SKIP, StampPolicy
 from fjr_control.core.surface import integral_term
 
 LEARN_INTERVALS = 100  # stamp intervals the expected period is learnt from when it is not set
@@ -286,10 +286,10 @@ class StateHandler:
             )
         i, j = self._link, self._motor
         x = (position[i], velocity[i], position[j], velocity[j])
-        if not all(math.isfinite(v) for v in x):
+        if not all(map(math.isfinite, x)):
             return self._refuse("bad_state", "joint_states with a non-finite value: no command")
         try:
-            checked = controller.check_state(np.array(x))
+            checked = controller.check_state(x)
         except ImplausibleStateError as exc:
             self.fault("implausible_state", f"joint_states outside the rig's envelope: {exc}; no command")
             if not self.implausible.refused():
@@ -313,13 +313,13 @@ class StateHandler:
         controller, rules = self.controller, self.rules
         assert controller is not None and rules is not None
         decision = self.stamps.decide(state.sec * 1_000_000_000 + state.nanosec, jump=rules.time_jump_restart)
-        if decision.action is StampAction.REPEAT:
+        if decision.action is REPEAT:
             self.faults["repeated_stamp"] += 1
             return Answer(self.last_effort)  # the same answer again
         self.stamps.commit(decision)
-        if decision.action is StampAction.SKIP:
+        if decision.action is SKIP:
             return self._refuse("stale_stamp", decision.why)
-        if decision.action is StampAction.RESTART:
+        if decision.action is RESTART:
             self.faults["restarts"] += 1
             self._log(
                 WARN, f"{decision.why}: controller restarted (t = 0 at this state, estimates re-initialised)", False
@@ -327,7 +327,8 @@ class StateHandler:
             controller.restart()
         t = decision.t
         self.last_stamp = (state.sec, state.nanosec)
-        self._learn_period(t)
+        if math.isnan(self._learnt_period):  # learning the period: the first intervals
+            self._learn_period(t)
         if not (self.active and self.enabled) or self.implausible.tripped or self.saturation.tripped:
             self.last_effort = 0.0
             return ZERO

@@ -67,7 +67,7 @@ from fjr_control.core.basis import FourierBasis, LegendreBasis
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.plant import Vector
-from fjr_control.core.surface import SURFACES, integral_terms, proportional_terms, sliding_surface
+from fjr_control.core.surface import SURFACES, sliding_surface, surface_coefficients, surface_terms
 from fjr_control.core.validation import choice, finite_scalar, finite_vector, non_negative, positive
 
 # A per-member number of the kernel: a float for one law, an (N,) array for a batch.
@@ -125,9 +125,13 @@ def _column(value: Numbers) -> Numbers:
 
 
 def row_dot(w: Vector, b: Vector) -> Numbers:
-    """w^T b: a float for w (n,); for w (N, n) an (N,) array, with b (n,) shared or (N, n) per member."""
+    """w^T b: a float for w (n,); for w (N, n) an (N,) array, with b (n,) shared or (N, n) per member.
+
+    Two vectors: ``w.dot(b)``, the same bits as ``w @ b`` at half its cost (numpy computes both
+    by the dtype's one dot function, BLAS ddot; matmul adds its generalised-ufunc dispatch).
+    """
     if w.ndim == 1:
-        return float(w @ b)
+        return float(w.dot(b))
     if b.ndim == 1:
         return w @ b
     return np.einsum("ij,ij->i", w, b)
@@ -155,6 +159,7 @@ class LawGains:
 
     surface: str
     lambda_: Numbers
+    surface_coefficients: tuple[Numbers, ...]  # of (9) or the integral surface (core/surface.py)
     eta: Numbers
     gamma_f: Numbers
     gamma_m: Numbers
@@ -197,9 +202,11 @@ class LawGains:
             return values[0]
 
         normalisation = [c.adaptation_normalisation if c.adaptation_normalisation > 0.0 else math.inf for c in configs]
+        lambdas = column([c.lambda_ for c in configs])
         return cls(
             surface=surface,
-            lambda_=column([c.lambda_ for c in configs]),
+            lambda_=lambdas,
+            surface_coefficients=surface_coefficients(surface, lambdas),
             eta=column([c.eta for c in configs]),
             gamma_f=column([c.gamma_f for c in configs]),
             gamma_m=column([c.gamma_m for c in configs]),
@@ -254,11 +261,16 @@ def project_input_gain(g: LawGains, w_m: Vector, b: Vector, bb: Numbers) -> Vect
     return projected_input_gain(g, w_m, b, bb)[0]
 
 
-def projected_input_gain(g: LawGains, w_m: Vector, b: Vector, bb: Numbers) -> tuple[Vector, Numbers]:
-    """(``project_input_gain``, w^T b of the w it returns): the kernel's m_hat without a second dot."""
+def projected_input_gain(g: LawGains, w_m: Vector, b: Vector, bb: Numbers | None) -> tuple[Vector, Numbers]:
+    """(``project_input_gain``, w^T b of the w it returns): the kernel's m_hat without a second dot.
+
+    ``bb`` = b^T b, or None: computed here, only when w_m moves (a step inside the bounds needs none).
+    """
     m_hat = row_dot(w_m, b)
     m_target = clip(m_hat, g.m_floor, g.m_ceiling)
     if _any(m_target != m_hat):
+        if bb is None:
+            bb = row_dot(b, b)
         moved: Vector = w_m + _column((m_target - m_hat) / bb) * b
         return moved, row_dot(moved, b)
     return w_m, m_hat
@@ -276,7 +288,7 @@ def law_kernel(
     e: Any,
     yd4: Numbers,
     b: Vector,
-    bb: Numbers,
+    bb: Numbers | None,
     dt: Numbers,
     f_offset: Numbers,
     u_prev: Numbers,
@@ -285,8 +297,8 @@ def law_kernel(
     """One step of (12), (17), (23)-(25) with the projection and the rig options; changes nothing.
 
     ``e`` = (e, e', e'', e''') as four numbers (one law) or four (N,) rows (a
-    batch); ``b`` = b(t) and ``bb`` = b^T b; ``frozen`` the freeze rule of
-    ``frozen_by_saturation``; ``adapt`` False holds the estimates. The updates
+    batch); ``b`` = b(t) and ``bb`` = b^T b (None: computed only if the projection moves w_m);
+    ``frozen`` the freeze rule of ``frozen_by_saturation``; ``adapt`` False holds the estimates. The updates
     (17) are explicit Euler over the step that just ended, with sigma-leakage
     w' = ... - sigma (w - w_0) implicit in the leak: w - (sigma dt/(1 + sigma dt)) (w - w_0).
     """
@@ -294,9 +306,7 @@ def law_kernel(
     if g.surface == "integral":
         # Conditional integration: the integral surface winds up like any integrator while clipped.
         integral_e = integral_e + e[0] * dt * live
-        s, ebar = integral_terms(e, integral_e, g.lambda_)
-    else:
-        s, ebar = proportional_terms(e, g.lambda_)
+    s, ebar = surface_terms(e, integral_e, g.surface_coefficients)
     gate = live & adapt & (dt > 0.0)
     if _any(gate) and (g.any_gamma_f or g.any_gamma_m):
         step = dt * gate
@@ -448,7 +458,7 @@ class AdaptiveSlidingLaw:
         ``e`` four finite floats, ``yd4``, ``t``, ``f_offset``, ``u_prev`` finite floats, ``dt`` >= 0;
         ``b`` the basis at t when the caller has it already; ``commit_kernel`` applies the step.
         """
-        g = self.kernel_gains
+        g = self._kernel_gains if self._kernel_gains is not None else self.kernel_gains
         if b is None:
             b = self.basis.evaluate_unchecked(t)
         return law_kernel(
@@ -462,7 +472,7 @@ class AdaptiveSlidingLaw:
             e=e,
             yd4=yd4,
             b=b,
-            bb=float(b @ b),
+            bb=None,
             dt=dt,
             f_offset=f_offset,
             u_prev=u_prev,
