@@ -432,6 +432,83 @@ def _coulomb_substeps(  # noqa: PLR0917  the unrolled loop's inputs, as lawson_s
     return x1, x2, x3, x4
 
 
+# Above this |x|, tanh(x) is 1.0 in double precision (from x = 18.99 on): np.tanh's own value there.
+TANH_SATURATION = 20.0
+
+
+def saturating_tanh(x: Array) -> Array:
+    """``np.tanh(x)``, the same numbers, computed only where |x| < ``TANH_SATURATION`` (sign(x) elsewhere).
+
+    A Coulomb term's argument v / v_s is beyond it whenever the joint moves faster than 0.4 rad/s,
+    most of an excitation run: np.tanh costs ~20 times a product per entry.
+    """
+    result: Array = np.sign(x)
+    inside = np.abs(x) < TANH_SATURATION
+    result[inside] = np.tanh(x[inside])
+    return result
+
+
+def _stacked_layout() -> NDArray[np.intp]:
+    """Where each row of ``stacked_coulomb_substep``'s constants comes from in ``step_coefficients``."""
+    e0, f0, f1, f2, f3 = range(0, 5), range(5, 10), range(10, 15), range(15, 20), range(20, 25)
+    e1, e3 = range(36, 41), range(41, 46)
+    # The seven linear maps of [x, u], each row of 5: E[0], E[1], E[3]; F[0], F[1], F[3] (stage 4's
+    # arguments, contiguous), then F[2].
+    rows = [*e0, *e1, *e3, *f0, *f1, *f3, *f2]
+    rows += [33, 47, 49, 46, 48, 50]  # (h/2) E[0|1|3, 1], then (h/2) E[0|1|3, 3]
+    rows += [51]  # h/2
+    rows += [34, 53, 55, 52, 54, 56]  # h E[0|1|3, 1], then h E[0|1|3, 3]
+    rows += [*range(25, 29), *range(29, 33), *range(57, 61), *range(61, 65), 35]  # p, q, p_m, q_m, h/6
+    return np.array(rows, dtype=np.intp)
+
+
+# ``step_coefficients``' rows in the order ``stacked_coulomb_substep`` reads them: rows[STACKED_ROWS].
+STACKED_ROWS = _stacked_layout()
+
+
+def stacked_coulomb_substep(x: Array, torque: Array, rows: Array, *, minus_a: Array, coulomb: Array) -> Array:
+    r"""One sub-step of ``lawson_substeps`` with Coulomb friction, on stacked (., N) arrays.
+
+    The same step, :math:`z_{n+1} = F z_n + \tfrac{h}{6}(F g_1 + 2 E (g_2 + g_3) + g_4)`, and the
+    same arithmetic, operation for operation and in the same order (each member's numbers are
+    ``lawson_substeps``'s on (N,) arrays), with the gravity and Coulomb terms (s, r) of a stage in
+    one (2, N) array and the linear maps in one (7, N): a third of the numpy calls, for callers that
+    step many members one sub-step at a time (``fjr identify``'s segment simulation).
+
+    ``x`` (4, N) the states, ``torque`` (N,) u, ``rows`` (65, N) ``step_coefficients`` rows in the
+    order ``STACKED_ROWS``, ``minus_a`` (N,) -M g L / I, ``coulomb`` (2, N) [c1 / I, c3 / J]
+    (rad/s^2). Returns the new states (4, N).
+    """
+    linear = rows[0:35].reshape(7, 5, -1)
+    lin = linear[:, 0] * x[0]
+    for j in range(1, 4):
+        lin += linear[:, j] * x[j]
+    lin += linear[:, 4] * torque
+    half_1, half_3, half_h = rows[35:38], rows[38:41], rows[41]
+    full_1, full_3 = rows[42:45], rows[45:48]
+    p, q, p_m, q_m, sixth_h = rows[48:52], rows[52:56], rows[56:60], rows[60:64], rows[64]
+
+    def stage(gravity_argument: Array, velocities: Array) -> Array:
+        # [s, r] = [-a sin(.) - tau_c(v1; c1), -tau_c(v3; c3)], as coulomb_friction has them.
+        sr: Array = -(coulomb * saturating_tanh(velocities / COULOMB_VELOCITY))
+        sr[0] += minus_a * np.sin(gravity_argument)
+        return sr
+
+    sr1 = stage(x[0], x[1::2])
+    arguments = lin[0:3] + half_1 * sr1[0] + half_3 * sr1[1]
+    sr2 = stage(arguments[0], arguments[1:3])
+    sr3 = stage(lin[0], lin[1:3] + half_h * sr2)
+    arguments = lin[3:6] + full_1 * sr3[0] + full_3 * sr3[1]
+    sr4 = stage(arguments[0], arguments[1:3])
+    mean = sr2 + sr3
+    new: Array = lin[[3, 4, 6, 5]] + p * sr1[0] + q * mean[0]
+    motor_terms = p_m * sr1[1] + q_m * mean[1]
+    motor_terms[3] += sixth_h * sr4[1]
+    new[1] += sixth_h * sr4[0]
+    new += motor_terms
+    return new
+
+
 # Largest h c / (v_s I) of a sub-step: RK4 is stable on the friction's stiff rate up to 2.78;
 # 1 keeps a margin and the stage error of that mode below 1 % a step.
 COULOMB_STEP_RATE = 1.0

@@ -28,7 +28,15 @@ from fjr_control.analysis.identify import (
 from fjr_control.commands import identify as identify_command
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.excitation import ExcitationSettings
-from fjr_control.core.plant import PlantIntegrator, PlantParameters
+from fjr_control.core.plant import (
+    STACKED_ROWS,
+    PlantIntegrator,
+    PlantParameters,
+    lawson_coefficients,
+    lawson_substeps,
+    saturating_tanh,
+    stacked_coulomb_substep,
+)
 from fjr_control.parameters import controller_config
 from fjr_control.scenario import from_params, load_scenario
 from fjr_control.wire import CONTROLLER_STATE_LAYOUT
@@ -132,6 +140,33 @@ def test_the_fit_simulation_is_the_rigs_integration_with_friction():
     assert np.max(np.abs(s3[:, 0] - np.array(expected)[:, 2])) < 1e-12
 
 
+def test_the_fits_stacked_sub_step_is_the_rigs_array_sub_step_bit_for_bit():
+    # The fit steps all its segments at once through stacked_coulomb_substep: each member's numbers must
+    # be lawson_substeps' on (N,) arrays (the batched rigs' path), to the last bit, at slip and near rest
+    # (|v| / v_s on both sides of the tanh's saturation), for 3 plants x 2 sub-steps.
+    rng = np.random.default_rng(11)
+    n = 240
+    plants = [PlantParameters().scaled(link_inertia=f, stiffness=1.0 / f, rotor_inertia=f) for f in (0.8, 1.0, 1.3)]
+    member = np.arange(n) % 3
+    rows = np.concatenate(
+        [lawson_coefficients(plants, h, link_friction=[1e-5] * 3, motor_friction=[2e-3] * 3) for h in (2.5e-4, 1.1e-4)],
+        axis=1,
+    )[:, np.concatenate([member, 3 + member])[:n]]
+    x = rng.normal(size=(4, n)) * np.array([[0.5], [3.0], [0.5], [3.0]])
+    x[1::2, ::4] *= 1e-3  # near rest: the tanh's argument below its saturation
+    torque = rng.uniform(-2.0, 2.0, n)
+    minus_a = -np.array([plants[k].gravity_term for k in member])
+    coulomb = np.stack([rng.uniform(0.0, 40.0, n), rng.uniform(0.0, 10.0, n)])
+    expected = lawson_substeps(
+        *x, torque=torque, minus_a=minus_a, coefficients=list(rows), substeps=1, sin=np.sin,
+        link_coulomb=coulomb[0], motor_coulomb=coulomb[1],
+    )  # fmt: skip
+    got = stacked_coulomb_substep(x, torque, rows[STACKED_ROWS], minus_a=minus_a, coulomb=coulomb)
+    assert np.array_equal(got, np.stack(expected))
+    v = np.concatenate([np.linspace(-30.0, 30.0, 6001), [0.0, -0.0, np.inf, -np.inf]])
+    assert np.array_equal(saturating_tanh(v), np.tanh(v)) and np.signbit(saturating_tanh(np.array([-0.0])))[0]
+
+
 @pytest.mark.slow
 def test_the_torque_fixes_the_scale_of_every_parameter(excitation_run):
     # The link equation is homogeneous; the motor equation carries u. Scaling u by c with the same angles
@@ -191,16 +226,46 @@ def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, monkeyp
     assert "stiffness" in text and "delay 1 periods" in text
 
 
+def fit_of_the_run(monkeypatch, identified):
+    """The command's fit replaced by ``identified`` (the in-process fit of the same run, checked above):
+    the list of the samples the command handed it. The fit of a bag through the command is checked once,
+    end to end in its own process (``test_the_command_writes_json_a_parameter_file_and_a_figure``)."""
+    handed = []
+
+    def fitted(samples):
+        handed.append(samples)
+        return identified
+
+    monkeypatch.setattr(identify_command, "identify", fitted)
+    return handed
+
+
+def assert_same_samples(got, expected, *, stamp_tolerance=0.0):
+    """Every state, command and stamp of ``expected`` in ``got`` (lost ones as NaN where they are)."""
+    assert got.t.shape == expected.t.shape
+    assert np.max(np.abs(got.t - expected.t)) <= stamp_tolerance
+    for name in ("y1", "y3", "u"):
+        assert np.array_equal(getattr(got, name), getattr(expected, name), equal_nan=True), name
+
+
 @pytest.mark.slow
-def test_a_bag_with_a_urdfs_joint_names_is_identified_with_the_options(tmp_path, excitation_run, identified):
+def test_a_bag_with_a_urdfs_joint_names_is_identified_with_the_options(
+    tmp_path, monkeypatch, excitation_run, identified
+):
     bag = samples_bag(tmp_path / "run", excitation_run, joints=("arm_joint", "motor1"))
     out = fjr("identify", bag, check=False)
     assert out.returncode != 0 and "elbow, motor1, arm_joint" in out.stderr and "--link-joint" in out.stderr
-    out = fjr_identify(bag, "--json", "--link-joint", "arm_joint", "--motor-joint", "motor1")
-    result = json.loads(out.stdout)
-    for name in PARAMETERS:  # the same samples under other names: the numbers of the default-named bag
-        expected = identified.estimates[name]
-        assert result[name]["value"] == pytest.approx(expected.value, rel=1e-6, abs=1e-3 * expected.std)
+    # The same samples under other names: the options select exactly the default-named bag's samples,
+    # state for state (the fit of those is the one checked above), and the command reports that fit.
+    handed = fit_of_the_run(monkeypatch, identified)
+    fjr("identify", samples_bag(tmp_path / "default", excitation_run))
+    result = json.loads(fjr("identify", bag, "--json", "--link-joint", "arm_joint", "--motor-joint", "motor1").stdout)
+    default, named = handed
+    assert_same_samples(named, default)
+    assert named.period == default.period
+    assert_same_samples(named, excitation_run, stamp_tolerance=1e-9)  # the bag's stamps are whole ns
+    for name in PARAMETERS:
+        assert result[name] == {"value": identified.estimates[name].value, "std": identified.estimates[name].std}
 
 
 def refusal(tmp_path, samples, **kwargs):
@@ -333,15 +398,21 @@ def test_the_encoder_resolution_is_read_from_the_angles():
 
 
 @pytest.mark.slow
-def test_a_jittered_bag_identifies_and_writes_a_twin_that_loads(tmp_path, jittered_run, jittered_identified):
+def test_a_jittered_bag_identifies_and_writes_a_twin_that_loads(
+    tmp_path, monkeypatch, jittered_run, jittered_identified
+):
     bag = samples_bag(tmp_path / "rig", jittered_run)
     twin, nominal = tmp_path / "twin.yaml", tmp_path / "nominal.yaml"
-    out = fjr_identify(bag, "--json", "--scenario", twin, "--output", nominal)
-    result = json.loads(out.stdout)
+    # The command hands the fit the run's samples, its stamps to the nanosecond (jittered_identified is
+    # their fit, checked above; the bring-up system test fits a jittered bag through the command end to end).
+    handed = fit_of_the_run(monkeypatch, jittered_identified)
+    result = json.loads(fjr("identify", bag, "--json", "--scenario", twin, "--output", nominal).stdout)
+    (samples,) = handed
+    assert_same_samples(samples, jittered_run, stamp_tolerance=1e-9)
     for name in ("link_coulomb", "motor_coulomb"):
         assert set(result[name]) == {"value", "std"} and result[name]["std"] > 0
-    for name in PARAMETERS[:4]:  # the bag's stamps are the run's to the nanosecond
-        assert result[name]["value"] == pytest.approx(jittered_identified.estimates[name].value, rel=1e-4)
+    for name in PARAMETERS[:4]:
+        assert result[name]["value"] == jittered_identified.estimates[name].value
     scenario = load_scenario(twin)
     n, f = scenario.controller.nominal, scenario.controller.friction
     assert n.stiffness == result["stiffness"]["value"] and f.motor_coulomb == result["motor_coulomb"]["value"]
