@@ -45,15 +45,16 @@ lint: setup
 	$(VENV)/bin/ruff format --check --quiet fjr_control fjr_plant_sim test bench
 	$(VENV)/bin/mypy
 
-# Every test. The tests that start no DDS run on TEST_WORKERS parallel pytest-xdist workers (worksteal
-# evens out tests of 0.01 to 80 s; an expensive shared fixture is computed once for all workers:
-# test/harness/shared.py). The DDS tests and those marked timing then run one at a time: on 2 cores,
-# DDS tests beside other workers starved their in-test readers and missed service replies. Exit
-# status 5 (nothing selected, e.g. PYTEST_ARGS="-k law" selects no DDS test) is not a failure.
+# Every test, in two runs. First all but the timing tests on TEST_WORKERS pytest-xdist workers,
+# --dist loadgroup: the DDS tests in two chains (the whole-system runs, the rest; test/conftest.py),
+# each on one worker, one test at a time, beside the workers that take the tests without DDS one by
+# one; an expensive shared fixture is computed once for all workers (test/harness/shared.py). Then the
+# tests marked timing (a wall-clock bound) one at a time, with no other test beside them. Exit status 5
+# (nothing selected, e.g. PYTEST_ARGS="-k law" selects no timing test) is not a failure.
 TEST_WORKERS ?= 4
 test: lint
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist worksteal -m "not ros and not timing" $(PYTEST_ARGS) || test $$? -eq 5
-	$(PY) -m pytest -m "ros or timing" $(PYTEST_ARGS) || test $$? -eq 5
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup -m "not timing" $(PYTEST_ARGS) || test $$? -eq 5
+	$(PY) -m pytest -m timing $(PYTEST_ARGS) || test $$? -eq 5
 
 # The fast loop: no DDS, no test marked slow (whole-scenario runs, fits, builds; test/conftest.py).
 test-fast: setup
