@@ -45,16 +45,26 @@ lint: setup
 	$(VENV)/bin/ruff format --check --quiet fjr_control fjr_plant_sim test bench
 	$(VENV)/bin/mypy
 
-# Every test, in two runs. First all but the timing tests on TEST_WORKERS pytest-xdist workers,
-# --dist loadgroup: the DDS tests in two chains (the whole-system runs, the rest; test/conftest.py),
-# each on one worker, one test at a time, beside the workers that take the tests without DDS one by
-# one; an expensive shared fixture is computed once for all workers (test/harness/shared.py). Then the
-# tests marked timing (a wall-clock bound) one at a time, with no other test beside them. Exit status 5
-# (nothing selected, e.g. PYTEST_ARGS="-k law" selects no timing test) is not a failure.
-TEST_WORKERS ?= 4
+# Every test. The DDS tests run one at a time at normal priority, as if alone (on 2 cores, DDS tests
+# beside other busy workers starved their in-test readers and missed service replies). Beside them,
+# under nice, the tests that start no DDS run on TEST_WORKERS pytest-xdist workers (worksteal evens
+# out tests of 0.01 to 80 s; an expensive shared fixture is computed once for all workers:
+# test/harness/shared.py): they take the CPU the DDS tests leave idle while they wait on processes
+# and lockstep round trips. Their output goes to TEST_LOG, printed when both are done. Then the tests
+# marked timing (a wall-clock bound) one at a time, with nothing of the suite beside them. Exit
+# status 5 (nothing selected, e.g. PYTEST_ARGS="-k law" selects no DDS test) is not a failure.
+TEST_WORKERS ?= 2
+TEST_NICE ?= 10
+TEST_LOG ?= build/test-without-dds.log
 test: lint
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup -m "not timing" $(PYTEST_ARGS) || test $$? -eq 5
-	$(PY) -m pytest -m timing $(PYTEST_ARGS) || test $$? -eq 5
+	@mkdir -p $(dir $(TEST_LOG)); nice -n $(TEST_NICE) $(PY) -m pytest -n $(TEST_WORKERS) --dist worksteal -m "not ros and not timing" \
+		$(PYTEST_ARGS) > $(TEST_LOG) 2>&1 & others=$$!; \
+	$(PY) -m pytest -m "ros and not timing" $(PYTEST_ARGS); dds=$$?; \
+	wait $$others; without_dds=$$?; \
+	echo "--- the tests without DDS ($(TEST_LOG)):"; cat $(TEST_LOG); \
+	$(PY) -m pytest -m timing $(PYTEST_ARGS); timing=$$?; \
+	echo "make test: exit status $$dds (DDS), $$without_dds (without DDS), $$timing (timing)"; \
+	for status in $$dds $$without_dds $$timing; do test $$status -eq 0 -o $$status -eq 5 || exit 1; done
 
 # The fast loop: no DDS, no test marked slow (whole-scenario runs, fits, builds; test/conftest.py).
 test-fast: setup

@@ -17,10 +17,9 @@ Markers are set per test, by what the test does, not by its file:
 - ``timing``: written on a test that asserts a wall-clock bound (a timeout's length); such a
   bound is measured from message stamps where a stamp exists and keeps the slack it needs.
 
-``make test`` runs every marker: every test but the ``timing`` ones on parallel pytest-xdist
-workers (``--dist loadgroup``: the DDS tests in two chains, each one test at a time, see
-``dds_chain``), then the ``timing`` tests one at a time on an otherwise idle machine. ``make
-test-fast`` is ``-m "not ros and not slow"``. Under xdist each worker keeps its own fault tally; it sends it with
+``make test`` runs every marker: the ``ros`` tests one at a time, and beside them, under nice,
+the tests neither ``ros`` nor ``timing`` on parallel pytest-xdist workers; then the ``timing``
+tests one at a time, alone. ``make test-fast`` is ``-m "not ros and not slow"``. Under xdist each worker keeps its own fault tally; it sends it with
 its output and the tally here is their sum.
 """
 
@@ -91,25 +90,11 @@ SLOW_SECONDS = 3.0  # s of a test's call phase, idle: above it a test is marked 
 UNMARKED_SLOW: list[tuple[float, str]] = []  # (s, test) neither ros nor slow, over SLOW_SECONDS
 
 
-def dds_chain(item: pytest.Item) -> str:
-    """The pytest-xdist group of a DDS test: one chain for the whole-system runs, one for the rest.
-
-    Under ``--dist loadgroup`` each chain runs on one worker, one test after the other, beside the
-    workers of the tests without DDS: two DDS tests at most at a time. The system runs (the demo,
-    the bring-up: long lockstep runs, deterministic) take about as long as all of test/ros together.
-    """
-    return "dds-system" if Path(str(item.path)).parent.name == "system" else "dds"
-
-
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """``ros`` on every test that uses ``ros_domain``; ``slow`` and ``timing`` are written on tests.
-
-    Each DDS test also gets its ``xdist_group`` (``dds_chain``), used by ``--dist loadgroup``.
-    """
+    """``ros`` on every test that uses ``ros_domain``; ``slow`` and ``timing`` are written on tests."""
     for item in items:
         if "ros_domain" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.ros)
-            item.add_marker(pytest.mark.xdist_group(dds_chain(item)))
 
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
