@@ -19,8 +19,8 @@ Markers are set per test, by what the test does, not by its file:
 
 ``make test`` runs every marker: the ``ros`` tests one at a time, and beside them, under nice,
 the tests neither ``ros`` nor ``timing`` on parallel pytest-xdist workers; then the ``timing``
-tests one at a time, alone. ``make test-fast`` is ``-m "not ros and not slow"``. Under xdist each worker keeps its own fault tally; it sends it with
-its output and the tally here is their sum.
+tests one at a time, alone. ``make test-fast`` is ``-m "not ros and not slow"``. Under xdist each
+worker keeps its own fault tally; it sends it with its output and the tally here is their sum.
 """
 
 from __future__ import annotations
