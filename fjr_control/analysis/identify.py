@@ -65,12 +65,11 @@ from fjr_control.core.errors import FjrError
 from fjr_control.core.expm import expm
 from fjr_control.core.plant import (
     DEFAULT_MAX_STEP,
-    STACKED_ROWS,
     PlantParameters,
     coulomb_friction,
     coulomb_max_step,
+    lawson_substeps,
     split_intervals,
-    stacked_coulomb_substep,
     step_coefficients,
     substep_count,
     substep_ns,
@@ -323,10 +322,7 @@ class _Coefficients:
 
 
 def _coefficients(linear: Array, columns: NDArray[np.intp], h_lo: float, h_hi: float) -> _Coefficients:
-    """``_Coefficients`` of the columns ``columns`` of ``linear`` (5, distinct) = [K/I, K/J, J, b1/I, b3/J].
-
-    Its rows in the order of ``core.plant.stacked_coulomb_substep`` (``STACKED_ROWS``).
-    """
+    """``_Coefficients`` of the columns ``columns`` of ``linear`` (5, distinct) = [K/I, K/J, J, b1/I, b3/J]."""
     nodes = 1 if h_hi - h_lo <= 1e-9 * h_hi else CHEBYSHEV_NODES
     s = np.cos(math.pi * (np.arange(nodes) + 0.5) / nodes) if nodes > 1 else np.zeros(1)
     h_nodes = 0.5 * (h_lo + h_hi) + 0.5 * (h_hi - h_lo) * s
@@ -336,7 +332,7 @@ def _coefficients(linear: Array, columns: NDArray[np.intp], h_lo: float, h_hi: f
     monomial = monomial.reshape(values.shape)
     size = np.max(np.abs(monomial), axis=(1, 2))
     degree = int(np.flatnonzero(size > 1e-16 * size[0])[-1]) if nodes > 1 else 0
-    return _Coefficients(monomial[: degree + 1][:, STACKED_ROWS][..., columns], h_lo, h_hi)
+    return _Coefficients(monomial[: degree + 1][..., columns], h_lo, h_hi)
 
 
 def simulate_segments(
@@ -354,9 +350,8 @@ def simulate_segments(
     interval, ``intervals`` (steps, batch) or one period (s). Each interval is split as the rig
     splits it (``core.plant.PlantIntegrator.advance``): whole sub-steps of the period's own
     h0 = period / ceil(period / max_step), then one sub-step of the rest, of the sim's
-    integrating-factor RK4 with gravity and Coulomb friction (``core.plant.lawson_substeps``, here
-    as ``stacked_coulomb_substep``: the same arithmetic on the whole batch at once), so the fitted
-    model is the simulated rig's arithmetic, not another approximation of (5).
+    integrating-factor RK4 with gravity and Coulomb friction (``core.plant.lawson_substeps``), so
+    the fitted model is the simulated rig's arithmetic, not another approximation of (5).
     ``period`` (s): the rig's; by default the one interval given, or the median of the intervals.
     """
     theta = np.asarray(theta, dtype=np.float64)
@@ -370,25 +365,34 @@ def simulate_segments(
     rests = rest[rest_ns > 0]
     h_lo = float(rests.min()) if rests.size else h0
     inertia, k, j, mgl, b1, b3, c1, c3 = theta
-    # The coefficients of each distinct linear part once (the Jacobian's columns share most), and
-    # of each distinct (linear part, intervals) pair: those share the rest sub-steps' constants.
+    # The coefficients of each distinct linear part once (the Jacobian's columns share most).
     linear, columns = np.unique(np.stack([k / inertia, k / j, j, b1 / inertia, b3 / j]), axis=1, return_inverse=True)
-    _, first, pair = np.unique(
-        np.vstack([columns.reshape(1, batch), rest_ns]), axis=1, return_index=True, return_inverse=True
-    )
-    pair = pair.ravel()
-    table = _coefficients(linear, columns.ravel()[first], h_lo, h0)
-    full_rows = table.at(np.full(first.size, h0))[:, pair]
-    minus_a, coulomb = -mgl / inertia, np.stack([c1 / inertia, c3 / j])
-    x = np.array(x0, dtype=np.float64)
+    table = _coefficients(linear, columns.ravel(), h_lo, h0)
+    full_rows = table.at(np.full(batch, h0))
+    minus_a, c1_per_i, c3_per_j = -mgl / inertia, c1 / inertia, c3 / j
+    x = (x0[0].copy(), x0[1].copy(), x0[2].copy(), x0[3].copy())
     out1 = np.empty((steps + 1, batch))
     out3 = np.empty_like(out1)
     out1[0], out3[0] = x[0], x[2]
 
-    def substep(x: Array, rows: Array, torque: Array, active: Array | None) -> Array:
-        new = stacked_coulomb_substep(x, torque, rows, minus_a=minus_a, coulomb=coulomb)
+    def substep(
+        x: tuple[Array, Array, Array, Array], rows: Array, torque: Array, active: Array | None
+    ) -> tuple[Array, Array, Array, Array]:
+        new = lawson_substeps(
+            *x,
+            torque=torque,
+            minus_a=minus_a,
+            coefficients=rows,  # type: ignore[arg-type]
+            substeps=1,
+            sin=np.sin,
+            link_coulomb=c1_per_i,
+            motor_coulomb=c3_per_j,
+        )
         # A column whose interval has no such sub-step keeps its state.
-        return new if active is None else np.where(active, new, x)
+        if active is None:
+            return new
+        a1, a2, a3, a4 = (np.where(active, a, b) for a, b in zip(new, x, strict=True))
+        return a1, a2, a3, a4
 
     for n in range(steps):
         most, least = int(whole[n].max()), int(whole[n].min())
@@ -396,8 +400,7 @@ def simulate_segments(
             x = substep(x, full_rows, u[n], None if i < least else i < whole[n])
         has_rest = rest_ns[n] > 0
         if has_rest.any():
-            h = np.where(has_rest[first], rest[n, first], h0)
-            x = substep(x, table.at(h)[:, pair], u[n], None if has_rest.all() else has_rest)
+            x = substep(x, table.at(np.where(has_rest, rest[n], h0)), u[n], None if has_rest.all() else has_rest)
         out1[n + 1], out3[n + 1] = x[0], x[2]
     return out1, out3
 

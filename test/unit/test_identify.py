@@ -28,15 +28,7 @@ from fjr_control.analysis.identify import (
 from fjr_control.commands import identify as identify_command
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.excitation import ExcitationSettings
-from fjr_control.core.plant import (
-    STACKED_ROWS,
-    PlantIntegrator,
-    PlantParameters,
-    lawson_coefficients,
-    lawson_substeps,
-    saturating_tanh,
-    stacked_coulomb_substep,
-)
+from fjr_control.core.plant import PlantIntegrator, PlantParameters
 from fjr_control.parameters import controller_config
 from fjr_control.scenario import from_params, load_scenario
 from fjr_control.wire import CONTROLLER_STATE_LAYOUT
@@ -138,33 +130,6 @@ def test_the_fit_simulation_is_the_rigs_integration_with_friction():
     s1, s3 = simulate_segments(theta, np.array([[0.3], [-1.0], [0.25], [2.0]]), u[:, None], 1e-3, 2.5e-4)
     assert np.max(np.abs(s1[:, 0] - np.array(expected)[:, 0])) < 1e-12
     assert np.max(np.abs(s3[:, 0] - np.array(expected)[:, 2])) < 1e-12
-
-
-def test_the_fits_stacked_sub_step_is_the_rigs_array_sub_step_bit_for_bit():
-    # The fit steps all its segments at once through stacked_coulomb_substep: each member's numbers must
-    # be lawson_substeps' on (N,) arrays (the batched rigs' path), to the last bit, at slip and near rest
-    # (|v| / v_s on both sides of the tanh's saturation), for 3 plants x 2 sub-steps.
-    rng = np.random.default_rng(11)
-    n = 240
-    plants = [PlantParameters().scaled(link_inertia=f, stiffness=1.0 / f, rotor_inertia=f) for f in (0.8, 1.0, 1.3)]
-    member = np.arange(n) % 3
-    rows = np.concatenate(
-        [lawson_coefficients(plants, h, link_friction=[1e-5] * 3, motor_friction=[2e-3] * 3) for h in (2.5e-4, 1.1e-4)],
-        axis=1,
-    )[:, np.concatenate([member, 3 + member])[:n]]
-    x = rng.normal(size=(4, n)) * np.array([[0.5], [3.0], [0.5], [3.0]])
-    x[1::2, ::4] *= 1e-3  # near rest: the tanh's argument below its saturation
-    torque = rng.uniform(-2.0, 2.0, n)
-    minus_a = -np.array([plants[k].gravity_term for k in member])
-    coulomb = np.stack([rng.uniform(0.0, 40.0, n), rng.uniform(0.0, 10.0, n)])
-    expected = lawson_substeps(
-        *x, torque=torque, minus_a=minus_a, coefficients=list(rows), substeps=1, sin=np.sin,
-        link_coulomb=coulomb[0], motor_coulomb=coulomb[1],
-    )  # fmt: skip
-    got = stacked_coulomb_substep(x, torque, rows[STACKED_ROWS], minus_a=minus_a, coulomb=coulomb)
-    assert np.array_equal(got, np.stack(expected))
-    v = np.concatenate([np.linspace(-30.0, 30.0, 6001), [0.0, -0.0, np.inf, -np.inf]])
-    assert np.array_equal(saturating_tanh(v), np.tanh(v)) and np.signbit(saturating_tanh(np.array([-0.0])))[0]
 
 
 @pytest.mark.slow
