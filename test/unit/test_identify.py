@@ -191,16 +191,46 @@ def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, monkeyp
     assert "stiffness" in text and "delay 1 periods" in text
 
 
+def fit_of_the_run(monkeypatch, identified):
+    """The command's fit replaced by ``identified`` (the in-process fit of the same run, checked above):
+    the list of the samples the command handed it. The fit of a bag through the command is checked once,
+    end to end in its own process (``test_the_command_writes_json_a_parameter_file_and_a_figure``)."""
+    handed = []
+
+    def fitted(samples):
+        handed.append(samples)
+        return identified
+
+    monkeypatch.setattr(identify_command, "identify", fitted)
+    return handed
+
+
+def assert_same_samples(got, expected, *, stamp_tolerance=0.0):
+    """Every state, command and stamp of ``expected`` in ``got`` (lost ones as NaN where they are)."""
+    assert got.t.shape == expected.t.shape
+    assert np.max(np.abs(got.t - expected.t)) <= stamp_tolerance
+    for name in ("y1", "y3", "u"):
+        assert np.array_equal(getattr(got, name), getattr(expected, name), equal_nan=True), name
+
+
 @pytest.mark.slow
-def test_a_bag_with_a_urdfs_joint_names_is_identified_with_the_options(tmp_path, excitation_run, identified):
+def test_a_bag_with_a_urdfs_joint_names_is_identified_with_the_options(
+    tmp_path, monkeypatch, excitation_run, identified
+):
     bag = samples_bag(tmp_path / "run", excitation_run, joints=("arm_joint", "motor1"))
     out = fjr("identify", bag, check=False)
     assert out.returncode != 0 and "elbow, motor1, arm_joint" in out.stderr and "--link-joint" in out.stderr
-    out = fjr_identify(bag, "--json", "--link-joint", "arm_joint", "--motor-joint", "motor1")
-    result = json.loads(out.stdout)
-    for name in PARAMETERS:  # the same samples under other names: the numbers of the default-named bag
-        expected = identified.estimates[name]
-        assert result[name]["value"] == pytest.approx(expected.value, rel=1e-6, abs=1e-3 * expected.std)
+    # The same samples under other names: the options select exactly the default-named bag's samples,
+    # state for state (the fit of those is the one checked above), and the command reports that fit.
+    handed = fit_of_the_run(monkeypatch, identified)
+    fjr("identify", samples_bag(tmp_path / "default", excitation_run))
+    result = json.loads(fjr("identify", bag, "--json", "--link-joint", "arm_joint", "--motor-joint", "motor1").stdout)
+    default, named = handed
+    assert_same_samples(named, default)
+    assert named.period == default.period
+    assert_same_samples(named, excitation_run, stamp_tolerance=1e-9)  # the bag's stamps are whole ns
+    for name in PARAMETERS:
+        assert result[name] == {"value": identified.estimates[name].value, "std": identified.estimates[name].std}
 
 
 def refusal(tmp_path, samples, **kwargs):
@@ -333,15 +363,21 @@ def test_the_encoder_resolution_is_read_from_the_angles():
 
 
 @pytest.mark.slow
-def test_a_jittered_bag_identifies_and_writes_a_twin_that_loads(tmp_path, jittered_run, jittered_identified):
+def test_a_jittered_bag_identifies_and_writes_a_twin_that_loads(
+    tmp_path, monkeypatch, jittered_run, jittered_identified
+):
     bag = samples_bag(tmp_path / "rig", jittered_run)
     twin, nominal = tmp_path / "twin.yaml", tmp_path / "nominal.yaml"
-    out = fjr_identify(bag, "--json", "--scenario", twin, "--output", nominal)
-    result = json.loads(out.stdout)
+    # The command hands the fit the run's samples, its stamps to the nanosecond (jittered_identified is
+    # their fit, checked above; the bring-up system test fits a jittered bag through the command end to end).
+    handed = fit_of_the_run(monkeypatch, jittered_identified)
+    result = json.loads(fjr("identify", bag, "--json", "--scenario", twin, "--output", nominal).stdout)
+    (samples,) = handed
+    assert_same_samples(samples, jittered_run, stamp_tolerance=1e-9)
     for name in ("link_coulomb", "motor_coulomb"):
         assert set(result[name]) == {"value", "std"} and result[name]["std"] > 0
-    for name in PARAMETERS[:4]:  # the bag's stamps are the run's to the nanosecond
-        assert result[name]["value"] == pytest.approx(jittered_identified.estimates[name].value, rel=1e-4)
+    for name in PARAMETERS[:4]:
+        assert result[name]["value"] == jittered_identified.estimates[name].value
     scenario = load_scenario(twin)
     n, f = scenario.controller.nominal, scenario.controller.friction
     assert n.stiffness == result["stiffness"]["value"] and f.motor_coulomb == result["motor_coulomb"]["value"]
