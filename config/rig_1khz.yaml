@@ -6,17 +6,17 @@
 # The controller's nominal model is exact here; see rig_1khz_model_error.yaml
 # and rig_1khz_periodic_load.yaml for the wrong model and the varying load.
 # The controller section (gains, basis, state estimator; the same in the four
-# rig_1khz*.yaml) is fjr tune's (doc/tuning.md), trial 18 of
-#   fjr tune config/rig_1khz.yaml config/rig_1khz_model_error.yaml \
-#       config/rig_1khz_periodic_load.yaml config/rig_1khz_noisy.yaml \
-#       --params-file config/overlays/rig_1khz_kalman.yaml --perturbations 0 \
-#       --budget 256 --batch 64 --basis 15@2pi/5 --basis 61@2pi/5 --max-clipped 0 \
-#       --report tune-report --output tuned.yaml
-# run on these files as they were with their hand-tuned controllers (kept as
-# test/fixtures/handtuned/; there, --budget 64 chooses the same values). RMS
-# error over the last 2 s of 8 s: 0.615e-3 rad here, at most 2.98e-3 over the
-# four files, no clipped step. The hand-tuned values and their figures (1.24e-3
-# here, 7.09e-3 at worst) are in doc/tuning.md ("Results at 1 kHz and 2 N m").
+# rig_1khz*.yaml) is trial 94 of a search on a rig's clock, wire and friction
+# (doc/tuning.md, "The full rig: what its error is made of"):
+#   nice -n 10 .venv/bin/python bench/tuned_gains_search.py --budget 96 --batch 32 --seed 7
+# scored on the full rig of bench/full_rig.py (rig_1khz_model_error.yaml with
+# 0.5 count of angle noise, 50 us of stamp jitter, 1 % of states lost, 0.03 N m
+# of motor Coulomb friction; worst RMS over seeds 0-2), with these four files
+# below 2.8e-3 rad each and no clipped step as constraints. RMS error over the
+# last 2 s of 8 s: 0.53e-3 rad here, at most 2.80e-3 over the four files,
+# 2.21-2.36e-3 on the full rig, no clipped step. The gains before (fjr tune's,
+# 15 functions: 0.615e-3 here, 2.98e-3 at worst, 3.05-3.26e-3 on the full rig)
+# and the hand-tuned ones are in doc/tuning.md ("Results at 1 kHz and 2 N m").
 fjr_controller:
   ros__parameters:
     control_mode: asmc
@@ -25,35 +25,41 @@ fjr_controller:
     # that bias into ~4 w delta3/lambda^3 instead of 3 delta3/lambda^2.
     surface: integral
     # lambda, eta, the basis, gamma_f, accel_bias_gain, accel_bias_observer_gain
-    # and adaptation_leakage are fjr tune's (above). The state estimator at
-    # the end is what lets lambda be 138: on the rig's differenced velocities
+    # and adaptation_leakage are the search's (above). The state estimator at
+    # the end is what lets lambda be 134: on the rig's differenced velocities
     # (1.53 rad/s a count at 1 ms) a lambda of 150 clips 37 % of the steps.
-    lambda: 138.48953028541507
-    # eta T = 0.016 at 1 ms, far from the eta T = 2 limit of the discretisation.
+    # Above ~140 the angle noise through the gains clips the command at the
+    # reference's torque peaks (doc/tuning.md).
+    lambda: 134.3023983589708
+    # eta T = 0.057 at 1 ms, far from the eta T = 2 limit of the discretisation.
     # eta also damps the learning loop of f_hat (p^2 + eta p + gamma_f
     # basis_count/basis_period): on differenced velocities eta = 30 chattered
     # with a stiffer true spring than the nominal (doc/real-rig.md); on the
-    # estimated state eta = 15.8 does not (K +30 %: 282 N m/s, doc/tuning.md).
-    eta: 15.789451393378842
+    # estimated state eta = 15.8 did not (K +30 %: 282 N m/s, doc/tuning.md),
+    # and here it damps that loop 4x more (eta / (2 sqrt(gamma_f n / T)) 0.12, was 0.03).
+    eta: 57.0166686483604
     basis_type: fourier
-    # 15 functions = harmonics up to 35 rad/s of the reference period.
-    basis_count: 15
+    # 31 functions = harmonics up to 75 rad/s of the reference period: a motor's
+    # Coulomb friction switches with the motor velocity, twice a period, and
+    # what it costs the tracking sits at 40-75 rad/s, out of reach of 15
+    # functions (35 rad/s; doc/tuning.md, "The full rig").
+    basis_count: 31
     basis_period: 1.2566370614359172
-    gamma_f: 4966.111413793927
+    gamma_f: 2111.785290893228
     gamma_m: 0.0
     robust_gain: 0.0
     boundary_layer: 1.0
     # FAT estimate of the nominal model's error in the link acceleration z3
     # (core/bias.py): without it, s -> 0 still leaves e biased by the wrong
-    # z3. L >= sqrt(gamma_3 basis_count / basis_period) (70 here) keeps its
+    # z3. L >= sqrt(gamma_3 basis_count / basis_period) (126 here) keeps its
     # observer loop damped.
-    accel_bias_gain: 411.754085914205
-    accel_bias_observer_gain: 93.39946743209006
+    accel_bias_gain: 645.8363309570799
+    accel_bias_observer_gain: 264.49198075773967
     # Bounded adaptation (core/law.py): no update over a clipped step.
     adaptation_on_saturation: freeze
     adaptation_dead_zone: 0.0
     # sigma-modification: bounded estimates whatever the disturbance.
-    adaptation_leakage: 0.06521786755285162
+    adaptation_leakage: 0.28189272854732356
     adaptation_normalisation: 0.0
     effort_limit: 2.0
     m_hat_floor: 0.5

@@ -2,9 +2,10 @@
 # the link mass varies as M (1 + 0.5 sin(1.3 t)) around the wrong 0.26 kg
 # (a period of 4.8 s, not a multiple of the reference's 1.26 s).
 #   fjr simulate config/rig_1khz_periodic_load.yaml --window 6 8
-# The controller section is rig_1khz.yaml's (fjr tune's gains and its Kalman
+# The controller section is rig_1khz.yaml's (the searched gains and its Kalman
 # estimator; the command is in that file's header): RMS error over the last
-# 2 s of 8 s 2.33e-3 rad (hand-tuned: 7.09e-3, doc/tuning.md).
+# 2 s of 8 s 2.80e-3 rad (the gains before: 2.33e-3; hand-tuned: 7.09e-3,
+# doc/tuning.md).
 fjr_controller:
   ros__parameters:
     control_mode: asmc
@@ -13,35 +14,41 @@ fjr_controller:
     # that bias into ~4 w delta3/lambda^3 instead of 3 delta3/lambda^2.
     surface: integral
     # lambda, eta, the basis, gamma_f, accel_bias_gain, accel_bias_observer_gain
-    # and adaptation_leakage are fjr tune's (above). The state estimator at
-    # the end is what lets lambda be 138: on the rig's differenced velocities
+    # and adaptation_leakage are the search's (above). The state estimator at
+    # the end is what lets lambda be 134: on the rig's differenced velocities
     # (1.53 rad/s a count at 1 ms) a lambda of 150 clips 37 % of the steps.
-    lambda: 138.48953028541507
-    # eta T = 0.016 at 1 ms, far from the eta T = 2 limit of the discretisation.
+    # Above ~140 the angle noise through the gains clips the command at the
+    # reference's torque peaks (doc/tuning.md).
+    lambda: 134.3023983589708
+    # eta T = 0.057 at 1 ms, far from the eta T = 2 limit of the discretisation.
     # eta also damps the learning loop of f_hat (p^2 + eta p + gamma_f
     # basis_count/basis_period): on differenced velocities eta = 30 chattered
     # with a stiffer true spring than the nominal (doc/real-rig.md); on the
-    # estimated state eta = 15.8 does not (K +30 %: 282 N m/s, doc/tuning.md).
-    eta: 15.789451393378842
+    # estimated state eta = 15.8 did not (K +30 %: 282 N m/s, doc/tuning.md),
+    # and here it damps that loop 4x more (eta / (2 sqrt(gamma_f n / T)) 0.12, was 0.03).
+    eta: 57.0166686483604
     basis_type: fourier
-    # 15 functions = harmonics up to 35 rad/s of the reference period.
-    basis_count: 15
+    # 31 functions = harmonics up to 75 rad/s of the reference period: a motor's
+    # Coulomb friction switches with the motor velocity, twice a period, and
+    # what it costs the tracking sits at 40-75 rad/s, out of reach of 15
+    # functions (35 rad/s; doc/tuning.md, "The full rig").
+    basis_count: 31
     basis_period: 1.2566370614359172
-    gamma_f: 4966.111413793927
+    gamma_f: 2111.785290893228
     gamma_m: 0.0
     robust_gain: 0.0
     boundary_layer: 1.0
     # FAT estimate of the nominal model's error in the link acceleration z3
     # (core/bias.py): without it, s -> 0 still leaves e biased by the wrong
-    # z3. L >= sqrt(gamma_3 basis_count / basis_period) (70 here) keeps its
+    # z3. L >= sqrt(gamma_3 basis_count / basis_period) (126 here) keeps its
     # observer loop damped.
-    accel_bias_gain: 411.754085914205
-    accel_bias_observer_gain: 93.39946743209006
+    accel_bias_gain: 645.8363309570799
+    accel_bias_observer_gain: 264.49198075773967
     # Bounded adaptation (core/law.py): no update over a clipped step.
     adaptation_on_saturation: freeze
     adaptation_dead_zone: 0.0
     # sigma-modification: bounded estimates whatever the disturbance.
-    adaptation_leakage: 0.06521786755285162
+    adaptation_leakage: 0.28189272854732356
     adaptation_normalisation: 0.0
     effort_limit: 2.0
     m_hat_floor: 0.5
