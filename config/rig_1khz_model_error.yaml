@@ -10,7 +10,8 @@
 # angle noise, 50 us of stamp jitter, 1 % of states lost, 0.03 N m of motor
 # Coulomb friction: bench/full_rig.py, doc/tuning.md) 2.21-2.36e-3 rad over
 # seeds 0-2 with no friction in the nominal model (the gains before:
-# 3.05-3.26e-3).
+# 3.05-3.26e-3); with the model and frictions fjr identify finds as the
+# nominal, 1.12-1.17e-3 (seeds 1, 2; it refuses seed 0's excitation run).
 fjr_controller:
   ros__parameters:
     control_mode: asmc
