@@ -25,7 +25,7 @@ from fjr_control.demo.check import dds_check_line
 from fjr_control.demo.offline import not_modelled
 from fjr_control.demo.runs import DemoOptions, RunRecord, run_demo, run_offline_and_check
 from fjr_control.parameters import joint_map
-from fjr_control.scenario import load_scenario
+from fjr_control.scenario import Scenario, load_scenario
 from fjr_control.supervisor import find_executable
 
 
@@ -198,6 +198,23 @@ def _analyse_and_plot(
     return metrics, s, [] if command is None else [command]
 
 
+def _check_options(
+    scenario_path: Path, scenario: Scenario, *, duration: float, dds: bool, dds_check: float, modes: tuple[str, ...]
+) -> None:
+    """InvalidArgumentError, with the option's name, for a demo that cannot run as asked."""
+    if not (math.isfinite(duration) and duration > 0):
+        raise InvalidArgumentError(f"--duration must be > 0, got {duration:g}")
+    if not (math.isfinite(dds_check) and dds_check > 0):
+        raise InvalidArgumentError(f"--dds-check must be > 0, got {dds_check:g}")
+    if not modes or not set(modes) <= set(MODES):
+        raise InvalidArgumentError(f"--dds-check-modes must be some of {', '.join(MODES)}, got {modes}")
+    if not dds and (unmodelled := not_modelled(scenario)):
+        raise InvalidArgumentError(
+            f"{scenario_path}: the offline loop does not model {', '.join(unmodelled)} of fjr_controller: "
+            "run the demo with --dds"
+        )
+
+
 def write_demo(
     *,
     scenario_path: Path | None,
@@ -219,17 +236,7 @@ def write_demo(
     scenario_path = scenario_path or default_scenario()
     scenario = load_scenario(scenario_path)
     duration = duration or scenario.duration or 4.0
-    if not (math.isfinite(duration) and duration > 0):
-        raise InvalidArgumentError(f"--duration must be > 0, got {duration:g}")
-    if not (math.isfinite(dds_check) and dds_check > 0):
-        raise InvalidArgumentError(f"--dds-check must be > 0, got {dds_check:g}")
-    if not dds_check_modes or not set(dds_check_modes) <= set(MODES):
-        raise InvalidArgumentError(f"--dds-check-modes must be some of {', '.join(MODES)}, got {dds_check_modes}")
-    if not dds and (unmodelled := not_modelled(scenario)):
-        raise InvalidArgumentError(
-            f"{scenario_path}: the offline loop does not model {', '.join(unmodelled)} of fjr_controller: "
-            "run the demo with --dds"
-        )
+    _check_options(scenario_path, scenario, duration=duration, dds=dds, dds_check=dds_check, modes=dds_check_modes)
     if output.exists():
         if not force:
             raise InvalidArgumentError(f"output folder {output} exists: remove it or pass --force")
