@@ -45,8 +45,10 @@ lint: setup
 	$(VENV)/bin/ruff format --check --quiet fjr_control fjr_plant_sim test bench
 	$(VENV)/bin/mypy
 
-# Every test. The DDS tests run one at a time at normal priority, as if alone (on 2 cores, DDS tests
-# beside other busy workers starved their in-test readers and missed service replies). Beside them,
+# Every test. The DDS tests run on DDS_WORKERS pytest-xdist workers at normal priority (their time
+# is mostly waiting on processes and lockstep round trips; their in-test readers are late joiners
+# and their service calls wait for one reply, so a slow worker delays them and does not fail them;
+# DDS_WORKERS=1 runs them one at a time, as if alone). Beside them,
 # under nice, the tests that start no DDS run on TEST_WORKERS pytest-xdist workers (worksteal evens
 # out tests of 0.01 to 80 s; an expensive shared fixture is computed once for all workers:
 # test/harness/shared.py): they take the CPU the DDS tests leave idle while they wait on processes
@@ -54,12 +56,13 @@ lint: setup
 # marked timing (a wall-clock bound) one at a time, with nothing of the suite beside them. Exit
 # status 5 (nothing selected, e.g. PYTEST_ARGS="-k law" selects no DDS test) is not a failure.
 TEST_WORKERS ?= 2
+DDS_WORKERS ?= 2
 TEST_NICE ?= 10
 TEST_LOG ?= build/test-without-dds.log
 test: lint
 	@mkdir -p $(dir $(TEST_LOG)); nice -n $(TEST_NICE) $(PY) -m pytest -n $(TEST_WORKERS) --dist worksteal -m "not ros and not timing" \
 		$(PYTEST_ARGS) > $(TEST_LOG) 2>&1 & others=$$!; \
-	$(PY) -m pytest -m "ros and not timing" $(PYTEST_ARGS); dds=$$?; \
+	$(PY) -m pytest -n $(DDS_WORKERS) --dist worksteal -m "ros and not timing" $(PYTEST_ARGS); dds=$$?; \
 	wait $$others; without_dds=$$?; \
 	echo "--- the tests without DDS ($(TEST_LOG)):"; cat $(TEST_LOG); \
 	$(PY) -m pytest -m timing $(PYTEST_ARGS); timing=$$?; \
