@@ -17,7 +17,7 @@ Markers are set per test, by what the test does, not by its file:
 - ``timing``: written on a test that asserts a wall-clock bound (a timeout's length); such a
   bound is measured from message stamps where a stamp exists and keeps the slack it needs.
 
-``make test`` runs every marker: the ``ros`` tests one at a time, and beside them, under nice,
+``make test`` runs every marker: the ``ros`` tests on ``DDS_WORKERS`` workers (default 2), and beside them, under nice,
 the tests neither ``ros`` nor ``timing`` on parallel pytest-xdist workers; then the ``timing``
 tests one at a time, alone. ``make test-fast`` is ``-m "not ros and not slow"``. Under xdist each
 worker keeps its own fault tally; it sends it with its output and the tally here is their sum.
