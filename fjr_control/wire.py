@@ -354,6 +354,17 @@ class JointStateData(NamedTuple):
     velocity: tuple[float, ...]
     effort: tuple[float, ...]
 
+    def named_values(self) -> dict[str, float]:
+        """``position/<joint>``, ``velocity/<joint>``, ``effort/<joint>`` -> value, in that order.
+
+        A sequence shorter than ``name`` names fewer joints (a command carries efforts only).
+        """
+        values: dict[str, float] = {}
+        for group, sequence in (("position", self.position), ("velocity", self.velocity), ("effort", self.effort)):
+            for joint, value in zip(self.name, sequence, strict=False):
+                values[f"{group}/{joint}"] = float(value)
+        return values
+
 
 class Float64MultiArrayData(NamedTuple):
     """A decoded std_msgs/Float64MultiArray: dims as (label, size, stride), data_offset, data."""

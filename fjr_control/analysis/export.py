@@ -77,11 +77,7 @@ class Message:
 
 def _joint_state(decoder: JointStateReader, raw: bytes) -> tuple[int, dict[str, float]]:
     msg = decoder.read(raw)
-    values: dict[str, float] = {}
-    for group, sequence in (("position", msg.position), ("velocity", msg.velocity), ("effort", msg.effort)):
-        for joint, value in zip(msg.name, sequence, strict=False):  # a shorter sequence names fewer joints
-            values[f"{group}/{joint}"] = float(value)
-    return stamp_ns(msg.sec, msg.nanosec), values
+    return stamp_ns(msg.sec, msg.nanosec), msg.named_values()
 
 
 def _record(decoder: RecordReader, raw: bytes, topic: Topic) -> tuple[int | None, dict[str, float], str]:

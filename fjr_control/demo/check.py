@@ -31,14 +31,6 @@ class Topic:
     by_stamp: dict[int, tuple[float, ...]]
 
 
-def _joint_state_fields(msg: wire.JointStateData) -> tuple[str, ...]:
-    return tuple(
-        f"{kind}/{name}"
-        for kind, values in (("position", msg.position), ("velocity", msg.velocity), ("effort", msg.effort))
-        for name in msg.name[: len(values)]
-    )
-
-
 def read_topics(bag: Path, *, until_ns: Mapping[str, int] | None = None) -> dict[str, Topic]:
     """Every run topic of ``bag`` (wire.RUN_TOPICS) as :class:`Topic`; ``until_ns``: the last stamp of each.
 
@@ -53,17 +45,14 @@ def read_topics(bag: Path, *, until_ns: Mapping[str, int] | None = None) -> dict
         stop = None if until_ns is None else max(until_ns.values(), default=-1) + 1
         for connection, _, raw in reader.messages(connections=connections, stop=stop):
             name = connection.topic.lstrip("/")
-            fields: tuple[str, ...]
             if wire.TYPES[name] == wire.JOINT_STATE_TYPE:
                 msg = states.read(raw)
-                stamp = wire.stamp_ns(msg.sec, msg.nanosec)
-                fields, values = _joint_state_fields(msg), (*msg.position, *msg.velocity, *msg.effort)
+                stamp, row = wire.stamp_ns(msg.sec, msg.nanosec), msg.named_values()
             else:
                 record = records.read(raw)
-                _, fields = wire.Layout.parse_label(record.dim[0][0])
-                values = tuple(record.data)
-                row = dict(zip(fields, values, strict=True))
+                row = wire.Layout.unpack(record.dim[0][0], record.data)
                 stamp = wire.stamp_ns(int(row["stamp_sec"]), int(row["stamp_nanosec"]))
+            fields, values = tuple(row), tuple(row.values())
             if until_ns is not None and stamp > until_ns.get(name, -1):
                 continue
             topic = topics.setdefault(name, Topic(fields, {}))
