@@ -69,15 +69,18 @@ fjr_controller:
     # the sine alone): the rest of the 2 N m is left to the feedback.
     reference_ramp_time: 1.0
     # Kalman filter on the nominal linear part of (5) (core/estimator.py,
-    # doc/estimator.md) instead of the rig's differenced velocities, tuned by
-    # what the rig's sensors are: 4096 counts per turn, 1 count of noise
-    # (rig_1khz_noisy.yaml's), 1 period of delay. torque_noise: the torque the
-    # nominal model misses; in the noisy file mostly gravity, (0.39 - 0.2) kg
-    # g L = 0.037 N m once the load has stepped.
+    # doc/estimator.md) instead of the rig's differenced velocities: 4096
+    # counts per turn, 1 count of angle noise (rig_1khz_noisy.yaml's; more
+    # than a 0.5-count rig has), 1 period of delay. Its bandwidth is set by
+    # torque_noise against that R: 0.015 N m, below the torque the nominal
+    # model misses (the noisy file's gravity, 0.037 N m after the load step),
+    # as what it misses is slow and the filter takes the accel-bias estimate
+    # as an input. At 0.03 the angle noise came through to the link: 2.21-2.70e-3
+    # rad on the full rig over seeds 0-9, 1.72-2.04e-3 at 0.015 (doc/tuning.md).
     state_estimator: kalman
     state_estimator_encoder_counts: 4096
     state_estimator_angle_noise: 1.0
-    state_estimator_torque_noise: 0.03
+    state_estimator_torque_noise: 0.015
     state_estimator_delay_periods: 1
     state_estimator_period: 1.0e-3
     mass: 0.2
