@@ -12,9 +12,12 @@
 # scored on the full rig of bench/full_rig.py (rig_1khz_model_error.yaml with
 # 0.5 count of angle noise, 50 us of stamp jitter, 1 % of states lost, 0.03 N m
 # of motor Coulomb friction; worst RMS over seeds 0-2), with these four files
-# below 2.8e-3 rad each and no clipped step as constraints. RMS error over the
-# last 2 s of 8 s: 0.53e-3 rad here, at most 2.80e-3 over the four files,
-# 2.21-2.36e-3 on the full rig, no clipped step. The gains before (fjr tune's,
+# below 2.8e-3 rad each and no clipped step as constraints; the estimator's
+# torque noise then halved to 0.015 N m (chosen on seeds 0-4 of the full rig,
+# checked on 5-9; doc/tuning.md, "The estimator's bandwidth on the full rig").
+# RMS error over the last 2 s of 8 s: 0.40e-3 rad here, at most 2.73e-3 over
+# the four files, 1.72-2.04e-3 on the full rig (seeds 0-9), no clipped step.
+# The gains before (fjr tune's,
 # 15 functions: 0.615e-3 here, 2.98e-3 at worst, 3.05-3.26e-3 on the full rig)
 # and the hand-tuned ones are in doc/tuning.md ("Results at 1 kHz and 2 N m").
 fjr_controller:

@@ -5,13 +5,12 @@
 #   fjr simulate config/rig_1khz_model_error.yaml --window 6 8
 # The controller section is rig_1khz.yaml's (the searched gains and its Kalman
 # estimator; the command is in that file's header): RMS error over the last
-# 2 s of 8 s 0.86e-3 rad (the gains before: 1.24e-3; hand-tuned: 1.52e-3,
+# 2 s of 8 s 0.63e-3 rad (the gains before: 1.24e-3; hand-tuned: 1.52e-3,
 # doc/tuning.md). On a rig's clock, wire and friction as well (0.5 count of
 # angle noise, 50 us of stamp jitter, 1 % of states lost, 0.03 N m of motor
-# Coulomb friction: bench/full_rig.py, doc/tuning.md) 2.21-2.36e-3 rad over
-# seeds 0-2 with no friction in the nominal model (the gains before:
-# 3.05-3.26e-3); with the model and frictions fjr identify finds as the
-# nominal, 1.12-1.17e-3 (seeds 1, 2; it refuses seed 0's excitation run).
+# Coulomb friction: bench/full_rig.py, doc/tuning.md) 1.72-2.04e-3 rad over
+# seeds 0-9 with no friction in the nominal model, no clipped step (the gains
+# before: 3.05-3.26e-3 over seeds 0-2).
 fjr_controller:
   ros__parameters:
     control_mode: asmc

@@ -7,8 +7,8 @@
 #   fjr simulate config/rig_1khz_noisy.yaml --window 6 8
 # The controller section is rig_1khz.yaml's (the searched gains and its Kalman
 # estimator; the command is in that file's header): RMS error over the last
-# 2 s of 8 s 2.73e-3 rad (seed 0) (the gains before: 2.98e-3; hand-tuned:
-# 3.04e-3, doc/tuning.md).
+# 2 s of 8 s 1.88e-3 rad (seed 0; seeds 0-7 1.58-2.22e-3) (the gains before:
+# 2.98e-3; hand-tuned: 3.04e-3, doc/tuning.md).
 fjr_controller:
   ros__parameters:
     control_mode: asmc

@@ -4,7 +4,7 @@
 #   fjr simulate config/rig_1khz_periodic_load.yaml --window 6 8
 # The controller section is rig_1khz.yaml's (the searched gains and its Kalman
 # estimator; the command is in that file's header): RMS error over the last
-# 2 s of 8 s 2.80e-3 rad (the gains before: 2.33e-3; hand-tuned: 7.09e-3,
+# 2 s of 8 s 2.73e-3 rad (the gains before: 2.33e-3; hand-tuned: 7.09e-3,
 # doc/tuning.md).
 fjr_controller:
   ros__parameters:
