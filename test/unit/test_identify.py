@@ -5,6 +5,8 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -317,6 +319,48 @@ def test_jittered_stamps_and_coulomb_friction_identify_within_1_percent(jittered
     assert abs(motor.value / MOTOR_COULOMB - 1.0) < 0.1, motor
     assert abs(jittered_identified.estimates["link_coulomb"].value) < 0.1 * MOTOR_COULOMB
     assert jittered_identified.delay_periods == 1
+
+
+def test_a_large_damping_shortens_the_initial_states_step_as_well_as_the_parameters():
+    """Levenberg's damping acts on both blocks of the output error's normal equations: with the initial
+    states undamped, a pass whose start velocities are poor can overshoot on every try and stay stuck."""
+    from fjr_control.analysis.identify import _normal_equations
+
+    rng = np.random.default_rng(5)
+    rows, segments = 60, 7
+    r, jg, jl = (
+        rng.normal(size=(rows, segments)),
+        rng.normal(size=(rows, 8, segments)),
+        rng.normal(size=(rows, 4, segments)),
+    )
+
+    def step(damping):
+        schur, rhs, hll_inv, hlg, gl = _normal_equations(r, jg, jl, damping)
+        dp = -np.linalg.solve(schur, rhs)
+        dx = -np.einsum("nij,nj->ni", hll_inv, gl + np.einsum("nij,j->ni", hlg, dp))
+        return np.linalg.norm(dp), np.linalg.norm(dx)
+
+    (dp0, dx0), (dp1, dx1) = step(0.0), step(1e6)
+    assert dp1 < 1e-4 * dp0 and dx1 < 1e-4 * dx0, (dp0, dp1, dx0, dx1)
+
+
+@pytest.mark.slow
+def test_a_first_stage_some_percent_off_is_refined_not_refused():
+    """The full rig's excitation (bench/full_rig.py, seed 0): rig_1khz_model_error.yaml's true plant without its
+    load step, 0.5 count of angle noise, 50 us of stamp jitter and 0.03 N m of motor Coulomb friction. Its
+    least-squares stage is percents off; the output-error stage must take it to the truth, not stop there."""
+    scenario = load_scenario(Path(__file__).resolve().parents[2] / "config" / "rig_1khz_model_error.yaml")
+    conditions = {"angle_noise_counts": 0.5, "stamp_jitter": 50e-6, "motor_coulomb": 0.03, "seed": 0}
+    rig = replace(scenario.rig, load_step_time=0.0, load_step_factor=1.0, **conditions)
+    config = ControllerConfig(control_mode="excitation", effort_limit=rig.effort_limit)
+    result = identify(offline_excitation_run(config, rig))
+    true = truth(rig.plant)
+    assert max(abs(result.first_stage[name] / value - 1.0) for name, value in true.items()) > 0.02  # the case
+    for name, value in true.items():
+        estimate = result.estimates[name]
+        assert abs(estimate.value / value - 1.0) < 0.01, (name, estimate, value)
+    motor = result.estimates["motor_coulomb"]
+    assert abs(motor.value / 0.03 - 1.0) < 0.1, motor
 
 
 def test_the_fit_simulation_is_the_rigs_integration_over_jittered_intervals_with_coulomb_friction():
