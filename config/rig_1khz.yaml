@@ -13,10 +13,10 @@
 # 0.5 count of angle noise, 50 us of stamp jitter, 1 % of states lost, 0.03 N m
 # of motor Coulomb friction; worst RMS over seeds 0-2), with these four files
 # below 2.8e-3 rad each and no clipped step as constraints; the estimator's
-# torque noise then halved to 0.015 N m (chosen on seeds 0-4 of the full rig,
+# torque noise then lowered to 0.02 N m (chosen on seeds 0-4 of the full rig,
 # checked on 5-9; doc/tuning.md, "The estimator's bandwidth on the full rig").
-# RMS error over the last 2 s of 8 s: 0.40e-3 rad here, at most 2.73e-3 over
-# the four files, 1.72-2.04e-3 on the full rig (seeds 0-9), no clipped step.
+# RMS error over the last 2 s of 8 s: 0.47e-3 rad here, at most 2.74e-3 over
+# the four files, 1.94-2.18e-3 on the full rig (seeds 0-9), no clipped step.
 # The gains before (fjr tune's,
 # 15 functions: 0.615e-3 here, 2.98e-3 at worst, 3.05-3.26e-3 on the full rig)
 # and the hand-tuned ones are in doc/tuning.md ("Results at 1 kHz and 2 N m").
@@ -83,15 +83,15 @@ fjr_controller:
     # doc/estimator.md) instead of the rig's differenced velocities: 4096
     # counts per turn, 1 count of angle noise (rig_1khz_noisy.yaml's; more
     # than a 0.5-count rig has), 1 period of delay. Its bandwidth is set by
-    # torque_noise against that R: 0.015 N m, below the torque the nominal
+    # torque_noise against that R: 0.02 N m, below the torque the nominal
     # model misses (the noisy file's gravity, 0.037 N m after the load step),
     # as what it misses is slow and the filter takes the accel-bias estimate
     # as an input. At 0.03 the angle noise came through to the link: 2.21-2.70e-3
-    # rad on the full rig over seeds 0-9, 1.72-2.04e-3 at 0.015 (doc/tuning.md).
+    # rad on the full rig over seeds 0-9, 1.94-2.18e-3 at 0.02 (doc/tuning.md).
     state_estimator: kalman
     state_estimator_encoder_counts: 4096
     state_estimator_angle_noise: 1.0
-    state_estimator_torque_noise: 0.015
+    state_estimator_torque_noise: 0.02
     state_estimator_delay_periods: 1
     state_estimator_period: 1.0e-3
     mass: 0.2

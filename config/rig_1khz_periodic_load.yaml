@@ -4,7 +4,7 @@
 #   fjr simulate config/rig_1khz_periodic_load.yaml --window 6 8
 # The controller section is rig_1khz.yaml's (the searched gains and its Kalman
 # estimator; the command is in that file's header): RMS error over the last
-# 2 s of 8 s 2.73e-3 rad (the gains before: 2.33e-3; hand-tuned: 7.09e-3,
+# 2 s of 8 s 2.74e-3 rad (the gains before: 2.33e-3; hand-tuned: 7.09e-3,
 # doc/tuning.md).
 fjr_controller:
   ros__parameters:
@@ -69,15 +69,15 @@ fjr_controller:
     # doc/estimator.md) instead of the rig's differenced velocities: 4096
     # counts per turn, 1 count of angle noise (rig_1khz_noisy.yaml's; more
     # than a 0.5-count rig has), 1 period of delay. Its bandwidth is set by
-    # torque_noise against that R: 0.015 N m, below the torque the nominal
+    # torque_noise against that R: 0.02 N m, below the torque the nominal
     # model misses (the noisy file's gravity, 0.037 N m after the load step),
     # as what it misses is slow and the filter takes the accel-bias estimate
     # as an input. At 0.03 the angle noise came through to the link: 2.21-2.70e-3
-    # rad on the full rig over seeds 0-9, 1.72-2.04e-3 at 0.015 (doc/tuning.md).
+    # rad on the full rig over seeds 0-9, 1.94-2.18e-3 at 0.02 (doc/tuning.md).
     state_estimator: kalman
     state_estimator_encoder_counts: 4096
     state_estimator_angle_noise: 1.0
-    state_estimator_torque_noise: 0.015
+    state_estimator_torque_noise: 0.02
     state_estimator_delay_periods: 1
     state_estimator_period: 1.0e-3
     mass: 0.2

@@ -19,7 +19,7 @@ fjr_controller:
     state_estimator: kalman
     state_estimator_encoder_counts: 4096
     state_estimator_angle_noise: 1.0
-    state_estimator_torque_noise: 0.015
+    state_estimator_torque_noise: 0.02
     state_estimator_delay_periods: 1
     state_estimator_period: 1.0e-3
     lambda: 134.3023983589708
