@@ -28,7 +28,6 @@ from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import ControlOutput, FlexibleJointController
 from fjr_control.core.errors import DivergenceError
 from fjr_control.core.handler import SaturationWatch
-from fjr_control.core.safety import DIVERGENCE_LIMIT, state_diverged
 from fjr_control.core.stamps import StampPolicy
 from fjr_control.core.validation import positive
 from fjr_plant_sim.rig import RigConfig, SimulatedRig
@@ -115,18 +114,11 @@ def _row(
 
 
 def _advance_diverged(rig: SimulatedRig, u: float, *, raise_on_divergence: bool) -> bool:
-    """Advance the rig one period under ``u``; True (or DivergenceError) once its state diverges (core/safety.py)."""
-    try:
-        rig.advance(u)
-    except FloatingPointError as exc:
-        if raise_on_divergence:
-            raise DivergenceError(f"diverged at t = {rig.time:.6g} s") from exc
-        return True
-    if state_diverged(rig.x):
-        if raise_on_divergence:
-            raise DivergenceError(f"diverged at t = {rig.time:.6g} s: |x| > {DIVERGENCE_LIMIT:g}")
-        return True
-    return False
+    """Advance the rig one period under ``u``; True (or DivergenceError) once its state diverges."""
+    why = rig.advance_checked(u)
+    if why is not None and raise_on_divergence:
+        raise DivergenceError(f"diverged at t = {rig.time:.6g} s: {why}")
+    return why is not None
 
 
 def run_closed_loop(

@@ -253,10 +253,9 @@ class PlantSimNode(Node):
 
     def _advance(self, u: float) -> bool:
         """One period with u; False (and the node stops with status 1) if the plant diverged."""
-        try:
-            self.rig.advance(u)
-        except FloatingPointError as exc:
-            self._stop(1, f"the plant diverged at t = {self.rig.time:.6g} s ({exc}): stopping")
+        why = self.rig.advance_checked(u)
+        if why is not None:
+            self._stop(1, f"the plant diverged at t = {self.rig.time:.6g} s ({why}): stopping")
             return False
         return True
 

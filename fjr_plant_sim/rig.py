@@ -57,6 +57,7 @@ from fjr_control.core.coordinates import drift_term
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.load import mass_factor
 from fjr_control.core.plant import DEFAULT_MAX_STEP, PlantIntegrator, PlantParameters, Vector
+from fjr_control.core.safety import DIVERGENCE_LIMIT, state_diverged
 from fjr_control.core.sensing import DelayLine, Sensors
 from fjr_control.core.spec import POSITIVE, check_fields, needs, param
 from fjr_control.core.validation import finite_scalar
@@ -278,6 +279,20 @@ class SimulatedRig:
         self.applied_effort = applied
         self._set_load(self.time)
         return applied
+
+    def advance_checked(self, u: float) -> str | None:
+        r""":meth:`advance`, then None, or why the true state diverged and the run must stop.
+
+        The one divergence rule of a simulated rig (``state_diverged``, core/safety.py): the state
+        left the finite numbers, or :math:`\max_i |x_i|` passed ``DIVERGENCE_LIMIT``.
+        """
+        try:
+            self.advance(u)
+        except FloatingPointError as exc:
+            return str(exc)
+        if state_diverged(self.x):
+            return f"|x| > {DIVERGENCE_LIMIT:g}"
+        return None
 
     def measure(self) -> Vector:
         """What the sensors report now: the state ``delay_periods`` periods ago, noisy, quantised.
