@@ -84,7 +84,9 @@ def series(run: RunData) -> Series:
         t, y, yd = run.state.get("t"), run.state.get("y"), run.state.get("yd")
     u_t = u = None
     if run.command_effort is not None and run.command_stamp_ns is not None and reference is not None:
-        u_t, u = _seconds(run.command_stamp_ns, reference), run.command_effort
+        # A state resent in lockstep is answered again with its stamp: one command per control instant.
+        stamp, first = np.unique(run.command_stamp_ns, return_index=True)
+        u_t, u = _seconds(stamp, reference), run.command_effort[first]
     est_t = f_hat = f = m_hat = m = None
     if run.state is not None and run.truth is not None and len(run.state) and len(run.truth) and reference is not None:
         # Estimate and truth belong to the same step when their stamps are equal.

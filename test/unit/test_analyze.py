@@ -247,3 +247,20 @@ def test_command_figure_reads_the_limit_from_the_clipped_steps(tmp_path):
     import matplotlib.image
 
     assert matplotlib.image.imread(path).std() > 0.05
+
+
+def test_a_resent_states_answers_count_once_in_the_effort_figures():
+    from pathlib import Path
+
+    from fjr_control.analysis.bagdata import RunData
+    from fjr_control.analysis.metrics import compute_metrics
+
+    stamps = np.arange(0, 10_000_000, 1_000_000, dtype=np.int64)  # 10 states, 1 ms apart
+    effort = np.linspace(-1.0, 1.0, 10)
+    # Lockstep resends the first state until the controller answers: its answers repeat its stamp.
+    resent = np.concatenate([[0, 0, 0], stamps[1:]])
+    answers = np.concatenate([[effort[0]] * 3, effort[1:]])
+    counted = compute_metrics(RunData(Path("x"), command_stamp_ns=resent, command_effort=answers))
+    once = compute_metrics(RunData(Path("x"), command_stamp_ns=stamps, command_effort=effort))
+    assert counted["rms_effort"] == once["rms_effort"] == pytest.approx(math.sqrt(np.mean(effort**2)), rel=1e-15)
+    assert counted["rms_effort"] != pytest.approx(math.sqrt(np.mean(answers**2)), rel=1e-6)  # the old count
