@@ -85,13 +85,14 @@ def _record(decoder: RecordReader, raw: bytes, topic: Topic) -> tuple[int | None
     msg = decoder.read(raw)
     label = msg.dim[0][0] if msg.dim else ""
     try:
-        name, fields = Layout.parse_label(label)
+        name, _ = Layout.parse_label(label)
     except ValueError:  # a plain Float64MultiArray (a ros2_control command): data/0, data/1, ...
         topic.stamped = False
         return None, {f"data/{i}": float(v) for i, v in enumerate(msg.data)}, ""
-    if len(fields) != len(msg.data):
-        raise CdrError(f"a record labelled {label!r} has {len(msg.data)} values for {len(fields)} fields")
-    values = dict(zip(fields, (float(v) for v in msg.data), strict=True))
+    try:
+        values = Layout.unpack(label, msg.data)
+    except ValueError as exc:
+        raise CdrError(f"a record labelled {label!r}: {exc}") from exc
     layout = _LAYOUTS.get(name)
     if layout is not None:
         for f in layout.described:

@@ -128,3 +128,16 @@ def test_an_existing_output_or_a_bad_bag_is_one_error_line(bag, tmp_path, capsys
     err = capsys.readouterr().err
     assert err.startswith("fjr: error:") and err.count("\n") == 1
     assert not (tmp_path / "x.mcap").exists() and not list(tmp_path.glob(".x.mcap.*"))  # no half file left
+
+
+def test_a_record_whose_values_do_not_fit_its_label_is_refused_with_both_counts():
+    from types import SimpleNamespace
+
+    from fjr_control.analysis.export import Topic, _record
+    from fjr_control.wire import CdrError
+
+    label = CONTROLLER_STATE_LAYOUT.label
+    n = len(CONTROLLER_STATE_LAYOUT.fields)
+    short = SimpleNamespace(read=lambda raw: SimpleNamespace(dim=[(label, n - 1, n - 1)], data=[0.0] * (n - 1)))
+    with pytest.raises(CdrError, match=rf"^a record labelled .* has {n - 1} values for {n} fields$"):
+        _record(short, b"", Topic("fjr_controller/state", "std_msgs/msg/Float64MultiArray"))
