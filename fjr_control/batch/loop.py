@@ -283,7 +283,7 @@ class _BatchController:
             e=e,
             yd4=yd[4],
             b=b,
-            bb=float(b @ b),
+            bb=None,  # b^T b only when the projection moves w_m (core/law.py)
             dt=dt,
             f_offset=f_offset,
             u_prev=u_prev,
