@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from fjr_control.analysis.metrics import command_chatter, tracking_metrics
 from fjr_control.batch.rig import BatchRig, plant_max_step, timing_key
 from fjr_control.closed_loop import run_closed_loop
-from fjr_control.core.basis import FourierBasis, make_basis
+from fjr_control.core.basis import FourierBasis, constant_weights, make_basis
 from fjr_control.core.bias import bias_kernel, fourier_derivatives
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.controller import config_input_gain_bounds, safety_limits
@@ -163,8 +163,7 @@ class _BatchController:
         self.ramp_time = c0.reference_ramp_time
         count = self.basis.count
         self.w_f = np.zeros((self.n, count))
-        self.w_m = np.zeros((self.n, count))
-        self.w_m[:, 0] = m_nominal * math.sqrt(self.basis.period)
+        self.w_m = constant_weights(self.basis, m_nominal)
         self.w_f0, self.w_m0 = self.w_f.copy(), self.w_m.copy()
         self.integral_e = np.zeros(self.n)
         self.last_u = np.zeros(self.n)

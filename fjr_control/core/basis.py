@@ -124,6 +124,18 @@ class LegendreBasis:
         return p * self._norm
 
 
+def constant_weights(basis: Basis, value: float | Vector) -> Vector:
+    r"""The weights of the constant ``value`` in ``basis``: :math:`w_0 = c \sqrt{T}`, every other 0.
+
+    Both sets start with :math:`b_0 = 1/\sqrt{T}`. ``value`` a float: shape (count,); (N,) values:
+    (N, count), one row per member.
+    """
+    c = np.asarray(value, dtype=np.float64)
+    w = np.zeros((*c.shape, basis.count))
+    w[..., 0] = c * math.sqrt(basis.period)
+    return w
+
+
 def make_basis(kind: str, *, count: int, period: float) -> FourierBasis | LegendreBasis:
     """Build the basis named ``kind`` ("fourier" or "legendre")."""
     kind = choice("basis_type", kind, BASIS_TYPES)

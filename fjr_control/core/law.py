@@ -63,7 +63,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from fjr_control.core.basis import FourierBasis, LegendreBasis
+from fjr_control.core.basis import FourierBasis, LegendreBasis, constant_weights
 from fjr_control.core.config import ControllerConfig
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.core.plant import Vector
@@ -397,9 +397,7 @@ class AdaptiveSlidingLaw:
     def reset(self) -> None:
         """Estimates back to f_hat = 0, m_hat = nominal m; integral and last torque to 0."""
         self.w_f = np.zeros(self.basis.count)
-        self.w_m = np.zeros(self.basis.count)
-        # b_0 = 1/sqrt(T) in both bases: a constant c is w_0 = c sqrt(T).
-        self.w_m[0] = self.m_nominal * math.sqrt(self.basis.period)
+        self.w_m = constant_weights(self.basis, self.m_nominal)
         self.w_f0 = self.w_f.copy()
         self.w_m0 = self.w_m.copy()
         self.integral_e = 0.0
