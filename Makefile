@@ -55,12 +55,16 @@ lint: setup
 # and lockstep round trips. Their output goes to TEST_LOG, printed when both are done. Then the tests
 # marked timing (a wall-clock bound) one at a time, with nothing of the suite beside them. Exit
 # status 5 (nothing selected, e.g. PYTEST_ARGS="-k law" selects no DDS test) is not a failure.
+# The test modules' bytecode (pytest's assertion rewrite) is kept in their __pycache__ (git ignores
+# it) even where PYTHONDONTWRITEBYTECODE is set: each of the five pytest processes of make test would
+# otherwise parse and rewrite every test file again, about 3.5 CPU-s each.
+TEST_ENV := PYTHONDONTWRITEBYTECODE=
 TEST_WORKERS ?= 2
 DDS_WORKERS ?= 2
 TEST_NICE ?= 10
 TEST_LOG ?= build/test-without-dds.log
 test: lint
-	@mkdir -p $(dir $(TEST_LOG)); nice -n $(TEST_NICE) $(PY) -m pytest -n $(TEST_WORKERS) --dist worksteal -m "not ros and not timing" \
+	@mkdir -p $(dir $(TEST_LOG)); export $(TEST_ENV); nice -n $(TEST_NICE) $(PY) -m pytest -n $(TEST_WORKERS) --dist worksteal -m "not ros and not timing" \
 		$(PYTEST_ARGS) > $(TEST_LOG) 2>&1 & others=$$!; \
 	$(PY) -m pytest -n $(DDS_WORKERS) --dist worksteal -m "ros and not timing" $(PYTEST_ARGS); dds=$$?; \
 	wait $$others; without_dds=$$?; \
@@ -71,7 +75,7 @@ test: lint
 
 # The fast loop: no DDS, no test marked slow (whole-scenario runs, fits, builds; test/conftest.py).
 test-fast: setup
-	$(PY) -m pytest -m "not ros and not slow" $(PYTEST_ARGS)
+	$(TEST_ENV) $(PY) -m pytest -m "not ros and not slow" $(PYTEST_ARGS)
 
 # Benchmarks print figures (ratios against a baseline run side by side); none is a test.
 bench: setup

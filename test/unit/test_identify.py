@@ -3,8 +3,11 @@ identities it rests on, its outputs and its refusals."""
 
 import json
 import math
+import pickle
 import subprocess
 import sys
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +18,7 @@ from harness.shared import computed_once
 
 from fjr_control.analysis.identify import (
     PARAMETERS,
+    Identification,
     IdentificationError,
     RunSamples,
     encoder_quantum,
@@ -35,14 +39,6 @@ from fjr_control.wire import CONTROLLER_STATE_LAYOUT
 from fjr_plant_sim.rig import RigConfig
 
 T0_NS = 1_700_000_000 * 10**9
-
-
-def fjr_identify(*args):
-    """``fjr identify`` as harness.bags.fjr runs it, with room for a whole fit on a loaded machine."""
-    command = [sys.executable, "-m", "fjr_control.cli", "identify", *map(str, args)]
-    out = subprocess.run(command, capture_output=True, text=True, timeout=1800, cwd="/", check=False)
-    assert out.returncode == 0, out.stderr
-    return out
 
 
 def excitation_rig():
@@ -69,9 +65,63 @@ def excitation_run(tmp_path_factory):
     return computed_once("excitation_run", lambda: offline_excitation_run(config, excitation_rig()), tmp_path_factory)
 
 
+# The command in its own process, as a user runs it, with its ``identify`` wrapped to keep what it was
+# handed and what it returned: its fit is the one fit of the run the tests below share.
+KEEP_THE_FIT = """
+import pickle, sys
+from fjr_control.commands import identify as command
+fit, kept = command.identify, []
+
+def kept_fit(samples):
+    result = fit(samples)
+    kept.append((samples, result))
+    return result
+
+command.identify = kept_fit
+from fjr_control.cli import main
+code = main(sys.argv[2:])
+with open(sys.argv[1], "wb") as stream:
+    pickle.dump(kept, stream)
+sys.exit(code)
+"""
+
+
+@dataclass(frozen=True)
+class CommandRun:
+    """``fjr identify BAG --json --output NOMINAL --plot FIGURE`` on a bag of ``excitation_run``."""
+
+    bag: Path
+    nominal: Path
+    figure: Path
+    stdout: str
+    handed: tuple[RunSamples, ...]  # the samples the command gave its fit, once per call
+    identified: Identification  # what that fit returned
+
+
+def run_the_command(samples, directory):
+    bag = samples_bag(directory / "run", samples)
+    nominal, figure, kept = directory / "nominal.yaml", directory / "fit.png", directory / "kept.pickle"
+    args = ["identify", bag, "--json", "--output", nominal, "--plot", figure]
+    command = [sys.executable, "-c", KEEP_THE_FIT, str(kept), *map(str, args)]
+    # From / so the installed package runs, as the fjr executable would; room for a fit on a loaded machine.
+    out = subprocess.run(command, capture_output=True, text=True, timeout=1800, cwd="/", check=False)
+    assert out.returncode == 0, out.stderr
+    with kept.open("rb") as stream:
+        fits = pickle.load(stream)  # written by the command's process above
+    assert len(fits) == 1
+    return CommandRun(bag, nominal, figure, out.stdout, tuple(s for s, _ in fits), fits[0][1])
+
+
 @pytest.fixture(scope="module")
-def identified(excitation_run, tmp_path_factory):
-    return computed_once("identified", lambda: identify(excitation_run), tmp_path_factory)
+def command_run(excitation_run, tmp_path_factory):
+    directory = tmp_path_factory.mktemp("identify_command")  # kept to the session's end, read by every worker
+    return computed_once("identify_command", lambda: run_the_command(excitation_run, directory), tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def identified(command_run):
+    """The fit of ``excitation_run`` as its bag gives it (every state, stamps in whole ns), by the command."""
+    return command_run.identified
 
 
 def samples_bag(
@@ -161,40 +211,43 @@ def test_identified_parameters_are_within_1_percent_of_the_truth(identified):
 
 
 @pytest.mark.slow
-def test_the_command_writes_json_a_parameter_file_and_a_figure(tmp_path, monkeypatch, excitation_run, identified):
-    bag = samples_bag(tmp_path / "run", excitation_run)
-    out = fjr_identify(bag, "--json", "--output", tmp_path / "nominal.yaml", "--plot", tmp_path / "fit.png")
-    result = json.loads(out.stdout)
+def test_the_command_writes_json_a_parameter_file_and_a_figure(monkeypatch, excitation_run, command_run):
+    result = json.loads(command_run.stdout)
     assert set(result) == {*PARAMETERS, "fit"} and result["fit"]["delay_periods"] == 1
-    for name in PARAMETERS:  # the bag holds the same samples: the same numbers, far within their std
-        # (its stamps in ns make a few intervals differ from k T in the last bit: 8e-9 relative in I seen)
+    # The bag holds the run's samples: every state and command, its stamps to the ns (the fit of the
+    # command is the fit of those; test_identified_parameters_are_within_1_percent_of_the_truth checks it).
+    (handed,) = command_run.handed
+    assert_same_samples(handed, excitation_run, stamp_tolerance=1e-9)
+    assert handed.period == pytest.approx(excitation_run.period, rel=1e-9)
+    identified = command_run.identified
+    for name in PARAMETERS:  # the JSON is that fit's numbers, far within their std
         assert set(result[name]) == {"value", "std"}
         expected = identified.estimates[name]
         assert result[name]["value"] == pytest.approx(expected.value, rel=1e-6, abs=1e-3 * expected.std)
-    document = yaml.safe_load((tmp_path / "nominal.yaml").read_text())
+    document = yaml.safe_load(command_run.nominal.read_text())
     config = controller_config(document["fjr_controller"]["ros__parameters"])
     n = config.nominal
     assert n.stiffness == pytest.approx(result["stiffness"]["value"])
     assert n.mass * n.gravity * n.com_length == pytest.approx(result["mgl"]["value"])
     import matplotlib.image
 
-    assert matplotlib.image.imread(tmp_path / "fit.png").shape[0] > 100
+    assert matplotlib.image.imread(command_run.figure).shape[0] > 100
 
-    # Without --json it prints a table. The fit is the one checked above, not run a third time: the
-    # stub takes the bag's run (every state of it) and returns the in-process fit of the same samples.
+    # Without --json it prints a table. The fit is the one checked above, not run again: the stub
+    # takes the bag's run (every state of it) and returns the command's fit of the same samples.
     def fitted(samples):
         assert samples.y1.shape == excitation_run.y1.shape and np.isfinite(samples.y1).all()
         return identified
 
     monkeypatch.setattr(identify_command, "identify", fitted)
-    text = fjr("identify", bag).stdout
+    text = fjr("identify", command_run.bag).stdout
     assert "stiffness" in text and "delay 1 periods" in text
 
 
 def fit_of_the_run(monkeypatch, identified):
-    """The command's fit replaced by ``identified`` (the in-process fit of the same run, checked above):
-    the list of the samples the command handed it. The fit of a bag through the command is checked once,
-    end to end in its own process (``test_the_command_writes_json_a_parameter_file_and_a_figure``)."""
+    """The command's fit replaced by ``identified`` (a fit of the same run, checked above): the list of
+    the samples the command handed it. The fit of a bag through the command runs once, end to end in its
+    own process (``command_run``)."""
     handed = []
 
     def fitted(samples):
@@ -215,7 +268,7 @@ def assert_same_samples(got, expected, *, stamp_tolerance=0.0):
 
 @pytest.mark.slow
 def test_a_bag_with_a_urdfs_joint_names_is_identified_with_the_options(
-    tmp_path, monkeypatch, excitation_run, identified
+    tmp_path, monkeypatch, excitation_run, command_run, identified
 ):
     bag = samples_bag(tmp_path / "run", excitation_run, joints=("arm_joint", "motor1"))
     out = fjr("identify", bag, check=False)
@@ -223,7 +276,7 @@ def test_a_bag_with_a_urdfs_joint_names_is_identified_with_the_options(
     # The same samples under other names: the options select exactly the default-named bag's samples,
     # state for state (the fit of those is the one checked above), and the command reports that fit.
     handed = fit_of_the_run(monkeypatch, identified)
-    fjr("identify", samples_bag(tmp_path / "default", excitation_run))
+    fjr("identify", command_run.bag)  # the default-named bag of the run
     result = json.loads(fjr("identify", bag, "--json", "--link-joint", "arm_joint", "--motor-joint", "motor1").stdout)
     default, named = handed
     assert_same_samples(named, default)

@@ -2,10 +2,13 @@
 
 import csv
 import math
+import shutil
 from pathlib import Path
 
 import pytest
 import yaml
+from harness.bags import fjr
+from harness.shared import computed_once
 
 from fjr_control.batch.loop import MemberResult
 from fjr_control.cli import main
@@ -20,11 +23,24 @@ HANDTUNED = Path(__file__).resolve().parents[1] / "fixtures" / "handtuned" / "ri
 TINY = ["--duration", "0.3", "--window", "0.1", "--perturbations", "2", "--batch", "2", "--max-clipped", "1"]
 
 
+@pytest.fixture(scope="module")
+def tiny_tune(tmp_path_factory):
+    """``fjr tune`` of the rig file, budget 4, with ``--report`` and ``--output``: (exit status, stderr,
+    report, output). Shared, computed once: the tests read it; the one that resumes it resumes a copy."""
+    directory = tmp_path_factory.mktemp("tiny_tune")  # kept to the session's end, read by every worker
+    report, output = directory / "report", directory / "tuned.yaml"
+
+    def run():
+        out = fjr("tune", RIG, *TINY, "--budget", "4", "--report", report, "--output", output, check=False)
+        return out.returncode, out.stderr, report, output
+
+    return computed_once("tiny_tune", run, tmp_path_factory)
+
+
 @pytest.mark.slow
-def test_tune_writes_a_report_and_a_params_file_that_overrides_the_scenario(tmp_path, capsys):
-    report, output = tmp_path / "report", tmp_path / "tuned.yaml"
-    code = main(["tune", str(RIG), *TINY, "--budget", "4", "--report", str(report), "--output", str(output)])
-    assert code == 0, capsys.readouterr().err
+def test_tune_writes_a_report_and_a_params_file_that_overrides_the_scenario(tmp_path, tiny_tune):
+    code, err, report, output = tiny_tune
+    assert code == 0, err
     rows = list(csv.DictReader((report / "trials.csv").open()))
     assert [int(r["trial"]) for r in rows] == [0, 1, 2, 3]
     own = load_scenario(RIG).controller
@@ -49,18 +65,20 @@ def test_tune_writes_a_report_and_a_params_file_that_overrides_the_scenario(tmp_
     chosen = min((r for r in rows if r["feasible"] == "True"), key=lambda r: float(r["worst_rms_error"]))
     assert float(chosen["lambda_"]) == tuned["lambda"]
     assert "fjr tune" in output.read_text().splitlines()[2]
-    # The study is in report/study.db: the same command with a larger budget resumes it.
-    assert main(["tune", str(RIG), *TINY, "--budget", "6", "--report", str(report)]) == 0
-    again = list(csv.DictReader((report / "trials.csv").open()))
+    # The study is in report/study.db: the same command with a larger budget resumes it (in a copy:
+    # the shared report stays as written).
+    resumed = shutil.copytree(report, tmp_path / "report")
+    assert main(["tune", str(RIG), *TINY, "--budget", "6", "--report", str(resumed)]) == 0
+    again = list(csv.DictReader((resumed / "trials.csv").open()))
     assert len(again) == 6 and again[:4] == rows
 
 
 @pytest.mark.slow
-def test_tune_on_a_dask_cluster_scores_the_same_trials(tmp_path):
+def test_tune_on_a_dask_cluster_scores_the_same_trials(tmp_path, tiny_tune):
     from distributed import LocalCluster
 
-    local = tmp_path / "local"
-    assert main(["tune", str(RIG), *TINY, "--budget", "4", "--report", str(local)]) == 0
+    code, err, local, _ = tiny_tune  # the same command in this process (its --output changes no trial)
+    assert code == 0, err
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
         remote = tmp_path / "remote"
         args = ["tune", str(RIG), *TINY, "--budget", "4", "--report", str(remote)]
