@@ -21,6 +21,7 @@ RIG_1KHZ = RigConfig(
 )
 
 
+@pytest.mark.slow  # a whole default sweep, sample by sample
 def test_the_sweep_has_the_log_chirp_frequency_and_stays_within_its_amplitude():
     s = ExcitationSettings(amplitude=0.7, band_low=1.0, band_high=64.0, duration=12.0)
     t = np.arange(0.0, 12.0, 1e-5)

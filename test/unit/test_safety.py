@@ -78,6 +78,7 @@ def test_an_absurd_state_is_refused_and_changes_nothing(index, value):
     assert learnt_state(controller) == before
 
 
+@pytest.mark.slow  # 60 random runs, each on two controllers: seconds
 def test_refused_states_leave_no_trace_property():
     """Random runs with absurd states inserted: the good states get exactly the commands of a run
     without them (bit for bit), for random configurations of both laws and every rig option."""

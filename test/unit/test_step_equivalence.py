@@ -120,7 +120,14 @@ OPTIONS = {
 }
 
 
-@pytest.mark.parametrize("name", [*OPTIONS, "learnt w_3, gain 0"])
+# The Kalman case discretises its model at every one of its 1500 steps (its 0.1 ms rig is not the
+# estimator's period): seconds, so slow.
+KALMAN = "kalman, bias, feedforward"
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n == KALMAN else n for n in [*OPTIONS, "learnt w_3, gain 0"]]
+)
 def test_the_fast_step_is_the_straightforward_step_bit_for_bit(name):
     config = ControllerConfig(**OPTIONS.get(name, {"basis_count": 21}))
     fast, plain = FlexibleJointController(config), FlexibleJointController(config)

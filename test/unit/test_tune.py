@@ -165,6 +165,7 @@ def test_a_basis_is_count_at_period_and_bad_ones_are_refused():
             parse_basis(bad)
 
 
+@pytest.mark.slow  # a tune of two trials
 def test_a_params_file_goes_on_top_of_every_scenario(tmp_path):
     from fjr_control.commands.tune import overlay
     from fjr_control.core.errors import FjrError
