@@ -17,6 +17,9 @@ Markers are set per test, by what the test does, not by its file:
 - ``timing``: written on a test that asserts a wall-clock bound (a timeout's length); such a
   bound is measured from message stamps where a stamp exists and keeps the slack it needs.
 
+The session summary also lists the tests that took the most CPU (this process's and the node
+processes' it waited for, setup to teardown): on a shared machine CPU-s are the figure to compare.
+
 ``make test`` runs every marker: the ``ros`` tests on ``DDS_WORKERS`` workers (default 2), and beside them, under nice,
 the tests neither ``ros`` nor ``timing`` on parallel pytest-xdist workers; then the ``timing``
 tests one at a time, alone. ``make test-fast`` is ``-m "not ros and not slow"``. Under xdist each
@@ -26,6 +29,7 @@ worker keeps its own fault tally; it sends it with its output and the tally here
 from __future__ import annotations
 
 import os
+import resource
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -88,6 +92,20 @@ def rig(probe: Probe) -> Rig:
 
 SLOW_SECONDS = 3.0  # s of a test's call phase, idle: above it a test is marked slow
 UNMARKED_SLOW: list[tuple[float, str]] = []  # (s, test) neither ros nor slow, over SLOW_SECONDS
+CPU_SHOWN = 15  # the session summary lists this many tests by CPU
+CPU_SPENT: list[tuple[float, str]] = []  # (CPU-s, test), each test's setup + call + teardown
+_CPU_AT_START = pytest.StashKey[float]()
+
+
+def cpu_seconds() -> float:
+    """User + system CPU of this process and of the children it has waited for (a test's nodes)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    item.stash[_CPU_AT_START] = cpu_seconds()
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -98,6 +116,8 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    # On the process that reports (the xdist controller too): the CPU the worker measured rides on the report.
+    CPU_SPENT.extend((value, report.nodeid) for name, value in report.user_properties if name == "cpu_s")
     keywords = report.keywords
     if report.when == "call" and report.duration > SLOW_SECONDS and "ros" not in keywords and "slow" not in keywords:
         UNMARKED_SLOW.append((report.duration, report.nodeid))
@@ -107,6 +127,8 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
 def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Any:
     report = yield
     setattr(item, f"rep_{report.when}", report)
+    if report.when == "teardown" and _CPU_AT_START in item.stash:  # the nodes a test started are reaped by now
+        report.user_properties.append(("cpu_s", cpu_seconds() - item.stash[_CPU_AT_START]))
     return report
 
 
@@ -143,9 +165,16 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
 
 
 def pytest_terminal_summary(terminalreporter: Any) -> None:
-    """Unmarked slow tests; the fault tests' tally: bad inputs fed per kind, commands checked, unsafe seen."""
+    """Unmarked slow tests; the tests that took the most CPU; the fault tests' tally: bad inputs fed per
+    kind, commands checked, unsafe seen."""
     for seconds, nodeid in sorted(UNMARKED_SLOW, reverse=True):
         terminalreporter.write_line(f"not marked slow, took {seconds:.1f} s: {nodeid}")
+    if CPU_SPENT:
+        # CPU, not wall: it does not grow with the load beside the run (collection and start-up not included).
+        total = sum(seconds for seconds, _ in CPU_SPENT)
+        terminalreporter.write_line(f"CPU in the tests: {total:.1f} s over {len(CPU_SPENT)} tests; the most:")
+        for seconds, nodeid in sorted(CPU_SPENT, reverse=True)[:CPU_SHOWN]:
+            terminalreporter.write_line(f"  {seconds:6.1f} s  {nodeid}")
     faultkit = sys.modules.get("harness.faults")
     if faultkit is None or not (faultkit.FED or faultkit.CHECKED):
         return
