@@ -48,6 +48,7 @@ class Probe:
         self.arrivals: dict[str, list[float]] = {}
         self.sources: dict[str, list[int]] = {}
         self.subscriptions: list[Any] = []
+        self._keepers: list[tuple[Any, Callable[[Any, Any], None]]] = []  # (subscription, its callback)
 
     def record(self, topic: str, msg_type: Any, *, qos: Any = None, raw: bool = False) -> list[Any]:
         """Messages of ``topic`` as they come; ``raw``: serialized bytes (cheap while a fast run lasts)."""
@@ -60,14 +61,33 @@ class Probe:
             times.append(time.monotonic())
             sources.append(int(info["source_timestamp"]))
 
-        self.subscriptions.append(
-            self.node.create_subscription(msg_type, topic, keep, keep_all_qos() if qos is None else qos, raw=raw)
+        subscription = self.node.create_subscription(
+            msg_type, topic, keep, keep_all_qos() if qos is None else qos, raw=raw
         )
+        self.subscriptions.append(subscription)
+        self._keepers.append((subscription, keep))
         return store
+
+    def take_waiting(self) -> None:
+        """Every message already waiting on a recorded topic, in order, kept as the executor would keep it.
+
+        The executor's ``spin_once`` handles one message and costs a few hundred us of CPU for it (its
+        wait set is built anew each time); taking the waiting ones directly costs about 5 us each. A
+        lockstep run sends the probe thousands of records: this keeps it from lagging and starving the
+        run through the sim's flow control.
+        """
+        for subscription, keep in self._keepers:
+            while True:
+                with subscription.handle:  # raises InvalidHandle once destroyed, as the executor's take
+                    taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+                if taken is None:
+                    break
+                keep(*taken)  # (message, message info)
 
     def spin_until(self, condition: Callable[[], Any], *, timeout: float, what: str) -> Any:
         def step() -> Any:
-            self.executor.spin_once(timeout_sec=0.02)
+            self.executor.spin_once(timeout_sec=0.02)  # waits for the next event: a message, a reply
+            self.take_waiting()
             return condition()
 
         return wait_for(step, timeout=timeout, what=what, poll=0.0)
