@@ -78,7 +78,7 @@ class Probe:
         """
         for subscription, keep in self._keepers:
             while True:
-                with subscription.handle:  # raises InvalidHandle once destroyed, as the executor's take
+                with subscription.handle:  # held while taking, as the executor does (none is destroyed before close)
                     taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
                 if taken is None:
                     break
