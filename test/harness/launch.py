@@ -24,7 +24,7 @@ PREFIX = Path(os.environ.get("FJR_INSTALL_PREFIX", sys.prefix))
 LOCK_DIR = Path(os.environ.get("FJR_DOMAIN_LOCK_DIR", "/tmp/fjr_control_domains"))
 # Ids 1..100 on localhost keep every participant's ports below 32768.
 DOMAIN_IDS = range(1, 101)
-# The environment of a node a test kills: its peers drop it 4 s after its last announcement, not 20 s
+# The environment of a node a test kills: its peers drop it 2 s after its last announcement, not 20 s
 # (a sim waits for every reader's acknowledgement of its last states, a killed one's too).
 SHORT_LEASE = {"FASTRTPS_DEFAULT_PROFILES_FILE": str(Path(__file__).with_name("short_lease.xml"))}
 

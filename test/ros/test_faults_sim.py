@@ -207,7 +207,7 @@ def test_realtime_sim_goes_on_at_zero_effort_when_the_controller_dies(launcher, 
         "reference_offset:=0.5",
         "-p",
         "reference_amplitude:=0.0",
-        **SHORT_LEASE,  # the sim's stop then waits for no acknowledgement from it (the teardown: 10 s)
+        **SHORT_LEASE,  # the sim's stop waits for its acknowledgements until it is dropped: 2 s, not 20 s
     )
     driver.spin_until(lambda: len(commands) > 40 and driver.states and driver.applied() != 0.0, "driving", 30.0)
     controller.send_signal(signal.SIGKILL)
