@@ -31,7 +31,9 @@ def run_controller_and_sim(
     ``node_args``: more ROS arguments for both nodes (``-p executor:=single``), ``sim_args`` for the sim only;
     ``controller``: the command that stands in for fjr_controller (default: fjr_controller itself).
     ``cpu``: given, the sim starts once the controller has started up (its CPU time stands still), and
-    ``cpu["seconds"]`` is the controller process's CPU time (every thread) from then to the sim's end.
+    ``cpu["seconds"]`` is the controller process's CPU time (every thread) from then to the sim's end,
+    and ``cpu["thread/<name>"]`` the same per thread name (Linux ``comm``: the Python main thread under
+    the executable's name, Fast DDS's as ``dds.*``), summed over the threads of one name.
     """
     args = ["--ros-args", "--params-file", str(config), *node_args]
     process = subprocess.Popen(
@@ -43,6 +45,7 @@ def run_controller_and_sim(
     )
     try:
         before = started_up(process.pid) if cpu is not None else 0.0
+        threads_before = thread_seconds(process.pid) if cpu is not None else {}
         out = subprocess.run(
             [str(find_executable("fjr_plant_sim")), *args, *sim_args, "-p", f"duration:={duration!r}"],
             env=env,
@@ -53,6 +56,9 @@ def run_controller_and_sim(
         )
         if cpu is not None:
             cpu["seconds"] = cpu_seconds(process.pid) - before
+            for tid, (name, seconds) in thread_seconds(process.pid).items():
+                key = f"thread/{name}"
+                cpu[key] = cpu.get(key, 0.0) + seconds - threads_before.get(tid, (name, 0.0))[1]
     finally:
         process.terminate()
         try:
@@ -70,6 +76,19 @@ def cpu_seconds(pid: int) -> float:
     """User + system CPU time of a process, every thread (Linux /proc; 1 / CLK_TCK resolution)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def thread_seconds(pid: int) -> dict[int, tuple[str, float]]:
+    """Per thread of a process: its name and user + system CPU time (Linux /proc/PID/task)."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            name = (task / "comm").read_text().strip()
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # the thread ended meanwhile
+            continue
+        out[int(task.name)] = (name, (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK"))
+    return out
 
 
 def started_up(pid: int, *, quiet: float = 0.5, timeout: float = 60.0) -> float:
