@@ -42,6 +42,13 @@ class Basis(Protocol):
         """``evaluate`` for a t the caller has already checked (a finite float)."""
         ...
 
+    def evaluate_shared(self, t: float) -> Vector:
+        """``evaluate_unchecked`` without the copy where the basis has a buffer: read it, never write it.
+
+        The next call at another t may overwrite it (one control step reads b(t) in several places).
+        """
+        ...
+
 
 class FourierBasis:
     """Real Fourier set: 1/sqrt(T), sqrt(2/T) cos(2 pi k t/T), sqrt(2/T) sin(2 pi k t/T).
@@ -76,25 +83,30 @@ class FourierBasis:
         """
         if t != self._angles_t:
             theta = 2.0 * math.pi * (t % self.period) / self.period
-            np.multiply(self._k, theta, out=self._k_theta)
+            np.multiply(self._k, theta, self._k_theta)  # (out positional: a ufunc parses no keyword)
             self._angles_t = t
         return self._k_theta
 
     def evaluate_unchecked(self, t: float) -> Vector:
-        """b(t) for a t the caller has checked (a finite float): a fresh array, as ``evaluate``.
+        """b(t) for a t the caller has checked (a finite float): a fresh array, as ``evaluate``."""
+        return self.evaluate_shared(t).copy()
+
+    def evaluate_shared(self, t: float) -> Vector:
+        """b(t) for a checked t in the basis's own buffer, which the next call at another t overwrites.
 
         The same ufuncs on the same numbers as sqrt(2/T) cos(k theta), sqrt(2/T) sin(k theta)
-        written out (bit for bit), with one multiply for k theta and one for the scale, into a
-        buffer whose copy is returned. The angle-addition recurrences were measured and not taken
-        (doc/benchmarks.md, "Controller step").
+        written out (bit for bit), with one multiply for k theta and one for the scale. The
+        angle-addition recurrences were measured and not taken (doc/benchmarks.md, "Controller
+        step"). A control step reads b(t) without keeping it (the law's and the bias estimator's
+        products are new arrays), so it takes this buffer, not a copy.
         """
         if t != self._b_t:
             cosines, sines, tail, sine_angles = self._views
-            np.cos(self.angles(t), out=cosines)
-            np.sin(sine_angles, out=sines)
-            np.multiply(tail, self._scale, out=tail)
+            np.cos(self.angles(t), cosines)
+            np.sin(sine_angles, sines)
+            np.multiply(tail, self._scale, tail)
             self._b_t = t
-        return self._b.copy()
+        return self._b
 
 
 class LegendreBasis:
@@ -122,6 +134,10 @@ class LegendreBasis:
         for n in range(1, self.count - 1):
             p[n + 1] = ((2 * n + 1) * xi * p[n] - n * p[n - 1]) / (n + 1)
         return p * self._norm
+
+    def evaluate_shared(self, t: float) -> Vector:
+        """``evaluate_unchecked``: a fresh array (this set has no buffer to share)."""
+        return self.evaluate_unchecked(t)
 
 
 def make_basis(kind: str, *, count: int, period: float) -> FourierBasis | LegendreBasis:

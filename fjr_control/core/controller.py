@@ -29,7 +29,7 @@ from fjr_control.core.plant import Vector
 from fjr_control.core.reference import SineReference, SmoothStartReference
 from fjr_control.core.safety import EstimateBounds, SafetyEnvelope
 from fjr_control.core.surface import integral_term, sliding_surface
-from fjr_control.core.validation import finite_scalar, finite_vector
+from fjr_control.core.validation import finite_scalar, finite_vector_values
 
 
 class ControlOutput(NamedTuple):
@@ -244,13 +244,13 @@ class FlexibleJointController:
         core/safety.py (ImplausibleStateError), and a state whose z of (7) or
         f of (8) under the nominal model is not finite. Changes nothing.
         """
-        x = finite_vector("x", x, 4)
-        x1, x2, x3, x4 = x.tolist()
+        x, values = finite_vector_values("x", x, 4)
+        x1, x2, x3, x4 = values
         self.envelope.check_values(x1, x2, x3, x4)
         z_values, f = self._coordinates(x1, x2, x3, x4)
         # z1, z2 are x1, x2 (finite): z3, z4 and f are what can overflow.
         if not (math.isfinite(z_values[2]) and math.isfinite(z_values[3]) and math.isfinite(f)):
-            raise InvalidArgumentError(f"x = {x.tolist()} gives a non-finite z = {z_values} or f = {f}")
+            raise InvalidArgumentError(f"x = {values} gives a non-finite z = {z_values} or f = {f}")
         # The array returned is read-only and fresh: step() recognises it and reuses z and f rather
         # than check and compute them again (a node checks each state before its stamp rules).
         x.setflags(write=False)  # (flags.writeable = False calls this method by name: slower)
@@ -285,12 +285,12 @@ class FlexibleJointController:
         mode = self.config.control_mode
         # b(t), evaluated once for every piece that uses it (the law; the z3 error with the estimator).
         shared = mode == "asmc" or (self.bias is not None and self.estimator is not None)
-        b = self.law.basis.evaluate_unchecked(t) if shared else None
+        b = self.law.basis.evaluate_shared(t) if shared else None  # read, never kept: the basis's buffer
         estimate = self._estimate(x, t, dt, u_applied, b)
         f_model = f_measured
         if estimate is not None:  # x_measured -> x_hat; committed once the step is accepted
             x = estimate.x_hat  # finite: the estimator refuses any other
-            x1, x2, x3, x4 = x.tolist()
+            x1, x2, x3, x4 = estimate.values
             z_values, f_model = self._coordinates(x1, x2, x3, x4)
         z = np.array(z_values)
         e_values = [z_values[0] - yd_values[0], z_values[1] - yd_values[1], z_values[2] - yd_values[2]]
@@ -455,23 +455,32 @@ class FourierDerivatives:
         w_sin = 2.0 * math.pi * k_sin / period
         self._sin_count = k_sin.size
         self._d1_cos, self._d1_sin = -scale * w_cos, scale * w_sin
-        self._d2_cos, self._d2_sin = -(w_cos**2), -(w_sin**2)
+        # -omega_k^2 in b's order (0 for b_0): b'' is one product with b. A product is the correctly
+        # rounded one whatever the layout, so these are the bits of the cosines' and sines' halves.
+        self._d2_scale = np.zeros(count)
+        self._d2_scale[1::2], self._d2_scale[2::2] = -(w_cos**2), -(w_sin**2)
         # The outputs and the sines and cosines they scale, written in place each call (b'_0 = b''_0 = 0).
         self._d1, self._d2 = np.zeros(count), np.zeros(count)
         self._sin, self._cos = np.empty(k_cos.size), np.empty(k_sin.size)
-        self._out = (self._d1[1::2], self._d1[2::2], self._d2[1::2], self._d2[2::2])  # views, built once
+        self._out = (self._d1[1::2], self._d1[2::2])  # views, built once
+        self._angles: tuple[Vector, Vector] | None = None  # the basis's k theta buffer and its sines' head
 
     def at(self, t: float, b: Vector) -> tuple[Vector, Vector]:
         """(b'(t), b''(t)) for a checked t (a finite float) and b = ``basis.evaluate(t)``.
 
         Buffers that the next call overwrites: read them before (the bias estimator's step does).
+        The sines and cosines keep their operands' and outputs' layouts (numpy may take another
+        loop, so other bits, for another layout); the out arguments are positional (no keyword
+        parsing).
         """
         k_theta = self.basis.angles(t)
-        d1_cos, d1_sin, d2_cos, d2_sin = self._out
-        np.multiply(self._d1_cos, np.sin(k_theta, out=self._sin), out=d1_cos)
-        np.multiply(self._d1_sin, np.cos(k_theta[: self._sin_count], out=self._cos), out=d1_sin)
-        np.multiply(self._d2_cos, b[1::2], out=d2_cos)
-        np.multiply(self._d2_sin, b[2::2], out=d2_sin)
+        angles = self._angles
+        if angles is None or angles[0] is not k_theta:  # the basis's one buffer: its head's view once
+            angles = self._angles = (k_theta, k_theta[: self._sin_count])
+        d1_cos, d1_sin = self._out
+        np.multiply(self._d1_cos, np.sin(k_theta, self._sin), d1_cos)
+        np.multiply(self._d1_sin, np.cos(angles[1], self._cos), d1_sin)
+        np.multiply(self._d2_scale, b, self._d2)
         return self._d1, self._d2
 
 

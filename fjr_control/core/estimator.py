@@ -314,6 +314,7 @@ class EstimatorProposal(NamedTuple):
     covariance: Matrix  # posterior P
     torques: tuple[float, ...]  # the torques over the last delay_periods + 1 rig intervals, oldest first
     steady: bool  # the covariance is the steady state of the Riccati equation at the nominal period
+    values: list[float]  # x_hat as four floats (the controller's z of (7) and the next step read them)
 
 
 @dataclass(frozen=True)
@@ -515,7 +516,7 @@ class StateEstimator:
         torque = self._last_command if u_applied is None else u_applied
         torques = self.torques[1:] + (torque,)
         if self.x_hat is None or dt == 0.0:
-            return EstimatorProposal(x_measured.copy(), self.start_covariance(dt), torques, False)
+            return EstimatorProposal(x_measured.copy(), self.start_covariance(dt), torques, False, x_measured.tolist())
         correction = finite_scalar("link_accel_correction", link_accel_correction)
         y1, _, y3, _ = x_measured.tolist()  # the measured angles
         step, covariance, steady = self.filter_gain(dt)
@@ -535,12 +536,12 @@ class StateEstimator:
         finite = all(map(math.isfinite, values))
         if not (finite and (steady or np.all(np.isfinite(covariance)))):
             raise InvalidArgumentError(f"state estimate must be finite, got {values}")
-        return EstimatorProposal(np.array(values), covariance, torques, steady)
+        return EstimatorProposal(np.array(values), covariance, torques, steady, values)
 
     def commit(self, proposal: EstimatorProposal, *, u_command: float) -> None:
         """Make ``proposal`` the estimator's state; ``u_command`` (N m) is the command sent for it."""
         self.x_hat = proposal.x_hat.copy()
-        self._x_values = self.x_hat.tolist()
+        self._x_values = proposal.values  # a list of its own, never changed: x_hat's floats without a tolist
         # The steady posterior is shared, never changed in place: no copy of it.
         self.covariance = proposal.covariance if proposal.steady else proposal.covariance.copy()
         self.torques = proposal.torques

@@ -281,7 +281,7 @@ def law_kernel(
     *,
     w_f: Vector,
     w_m: Vector,
-    w_f0: Vector,
+    w_f0: Vector | None,
     w_m0: Vector,
     integral_e: Numbers,
     frozen: Numbers,
@@ -297,7 +297,8 @@ def law_kernel(
     """One step of (12), (17), (23)-(25) with the projection and the rig options; changes nothing.
 
     ``e`` = (e, e', e'', e''') as four numbers (one law) or four (N,) rows (a
-    batch); ``b`` = b(t) and ``bb`` = b^T b (None: computed only if the projection moves w_m);
+    batch); ``w_f0`` None is the zero target (w_f - 0 is w_f, bit for bit: no subtraction);
+    ``b`` = b(t) and ``bb`` = b^T b (None: computed only if the projection moves w_m);
     ``frozen`` the freeze rule of ``frozen_by_saturation``; ``adapt`` False holds the estimates. The updates
     (17) are explicit Euler over the step that just ended, with sigma-leakage
     w' = ... - sigma (w - w_0) implicit in the leak: w - (sigma dt/(1 + sigma dt)) (w - w_0).
@@ -315,7 +316,7 @@ def law_kernel(
             sigma_dt = g.leakage * step
             leak = sigma_dt / (1.0 + sigma_dt)
             if g.any_gamma_f:
-                w_f = w_f - _column(leak * (g.gamma_f > 0.0)) * (w_f - w_f0)
+                w_f = w_f - _column(leak * (g.gamma_f > 0.0)) * (w_f if w_f0 is None else w_f - w_f0)
             if g.any_gamma_m:
                 w_m = w_m - _column(leak * (g.gamma_m > 0.0)) * (w_m - w_m0)
         if g.any_gamma_f:
@@ -400,7 +401,9 @@ class AdaptiveSlidingLaw:
         self.w_m = np.zeros(self.basis.count)
         # b_0 = 1/sqrt(T) in both bases: a constant c is w_0 = c sqrt(T).
         self.w_m[0] = self.m_nominal * math.sqrt(self.basis.period)
-        self.w_f0 = self.w_f.copy()
+        # The leakage's targets (replaced, never changed in place): the f_hat = 0 one is all +0.0,
+        # which the kernel leaves out of its subtraction while it is this very array.
+        self.w_f0 = self._zero_w_f0 = self.w_f.copy()
         self.w_m0 = self.w_m.copy()
         self.integral_e = 0.0
         self.last_u = 0.0
@@ -465,7 +468,7 @@ class AdaptiveSlidingLaw:
             g,
             w_f=self.w_f,
             w_m=self.w_m,
-            w_f0=self.w_f0,
+            w_f0=None if self.w_f0 is self._zero_w_f0 else self.w_f0,
             w_m0=self.w_m0,
             integral_e=self.integral_e,
             frozen=frozen_by_saturation(g, u_prev, self.last_u, self.last_saturated),

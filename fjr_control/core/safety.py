@@ -182,6 +182,11 @@ def squared_ratio(squared_norm: Any, *, bound: Any, period: float) -> Any:
     return squared_norm / (bound * bound * period)
 
 
+def scalar_ratio(value: Any, *, bound: Any) -> Any:
+    """The measure a scalar estimate's bound is decided on: |v| over its bound (floats or arrays alike)."""
+    return abs(value) / bound
+
+
 def within(measure: Any) -> Any:
     """The one boundary test of every estimate bound: a measure at most 1 (NaN is not).
 
@@ -286,9 +291,14 @@ class EstimateBounds:
         xi: float | None = None,
     ) -> None:
         """Raise EstimateBoundError naming each quantity that ``past`` names, with its ratio."""
-        # The measures ``past`` decides on, once: a step of a working controller is within them all.
-        if all_within(
-            estimate_measures(vars(self), w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi)
+        # The measures ``past`` decides on, once, and without their table (a dict and a call per
+        # measure): a step of a working controller is within them all.
+        if (
+            within(squared_ratio(squared_norm(w_f), bound=self.f_rms, period=period))
+            and within(squared_ratio(squared_norm(w_m), bound=self.m_rms, period=period))
+            and within(scalar_ratio(integral_term, bound=self.integral_term))
+            and (w_3 is None or within(squared_ratio(squared_norm(w_3), bound=self.bias_rms, period=period)))
+            and (xi is None or within(scalar_ratio(xi, bound=self.observer_velocity)))
         ):
             return
         over = self.past(w_f=w_f, w_m=w_m, integral_term=integral_term, period=period, w_3=w_3, xi=xi)
@@ -332,12 +342,12 @@ def estimate_measures(
     values = {
         "w_f": squared_ratio(squared_norm(w_f), bound=bounds["f_rms"], period=period),
         "w_m": squared_ratio(squared_norm(w_m), bound=bounds["m_rms"], period=period),
-        "integral": abs(integral_term) / bounds["integral_term"],
+        "integral": scalar_ratio(integral_term, bound=bounds["integral_term"]),
     }
     if w_3 is not None:
         values["w_3"] = squared_ratio(squared_norm(w_3), bound=bounds["bias_rms"], period=period)
     if xi is not None:
-        values["xi"] = abs(xi) / bounds["observer_velocity"]
+        values["xi"] = scalar_ratio(xi, bound=bounds["observer_velocity"])
     return values
 
 

@@ -51,16 +51,30 @@ def positive_int(name: str, value: Any) -> int:
 
 def finite_vector(name: str, value: Any, size: int) -> NDArray[np.float64]:
     """Return a float64 copy of shape (size,), refusing other shapes and NaN/inf."""
+    array = _float64_vector(name, value, size)
+    # A state or error vector is checked every control step: for a few numbers the builtins are 5x faster.
+    finite = all(map(math.isfinite, array.tolist())) if size <= 16 else bool(np.isfinite(array).all())
+    if not finite:
+        raise InvalidArgumentError(f"{name} must be finite, got {array.tolist()}")
+    return array
+
+
+def finite_vector_values(name: str, value: Any, size: int) -> tuple[NDArray[np.float64], list[float]]:
+    """``finite_vector`` of a few numbers, and those numbers as floats (a state's check reads both)."""
+    array = _float64_vector(name, value, size)
+    values: list[float] = array.tolist()
+    if not all(map(math.isfinite, values)):
+        raise InvalidArgumentError(f"{name} must be finite, got {values}")
+    return array, values
+
+
+def _float64_vector(name: str, value: Any, size: int) -> NDArray[np.float64]:
     try:
         array = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InvalidArgumentError(f"{name} must be {size} numbers, got {value!r}") from exc
     if array.shape != (size,):
         raise InvalidArgumentError(f"{name} must have shape ({size},), got {array.shape}")
-    # A state or error vector is checked every control step: for a few numbers the builtins are 5x faster.
-    finite = all(map(math.isfinite, array.tolist())) if size <= 16 else bool(np.isfinite(array).all())
-    if not finite:
-        raise InvalidArgumentError(f"{name} must be finite, got {array.tolist()}")
     return array
 
 
