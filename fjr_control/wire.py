@@ -15,6 +15,7 @@ index). ``stamp_sec`` and ``stamp_nanosec`` are the stamp of the
 from __future__ import annotations
 
 import math
+import operator
 import struct
 import sys
 from array import array
@@ -624,31 +625,41 @@ class JointStateWriter:
 class JointStateReader:
     """decode_joint_state with a fast path for a run of messages of one shape (the sim's, the controller's).
 
-    After a full decode, the offsets of the message's stamp and doubles are kept; a message of the
-    same length whose non-double bytes (header, frame_id, names, the three counts) are the same is
-    then read with one struct call (bytes past the last field, as rmw's size estimate leaves, are
-    ignored, as decode_joint_state ignores them). Anything else takes the full decode, so the result is always
+    After a full decode, the layout of the message is kept: one struct reads its stamp, its doubles
+    and, as byte strings, everything between them (header, frame_id, names, the three counts). A
+    message of the same length whose byte strings are the learnt ones is then read with that one
+    struct call (bytes past the last field, as rmw's size estimate leaves, are ignored, as
+    decode_joint_state ignores them). Anything else takes the full decode, so the result is always
     that of decode_joint_state.
     """
 
     def __init__(self) -> None:
         self._length = -1
-        self._constant: list[tuple[int, bytes]] = []
         self._struct: struct.Struct | None = None
+        self._constant: tuple[bytes, ...] = ()  # the non-double bytes, in the message's order
+        self._constant_at: Callable[[tuple[Any, ...]], tuple[Any, ...]] = operator.itemgetter(0, 0)
         self._cached: JointStateData | None = None
-        self._counts = (0, 0, 0)
+        self._ranges = (0, 0, 0, 0)  # where position, velocity and effort start in the struct's values, and its end
         self.fast_reads = 0  # messages read by the fast path
 
     def read(self, raw: bytes) -> JointStateData:
         fast = self._struct
-        if fast is not None and len(raw) == self._length and all(raw[a : a + len(c)] == c for a, c in self._constant):
+        if fast is not None and len(raw) == self._length:
             values = fast.unpack_from(raw, 0)
-            self.fast_reads += 1
-            cached = self._cached
-            assert cached is not None
-            p, v, _ = self._counts
-            d = values[2:]
-            return JointStateData(values[0], values[1], cached.frame_id, cached.name, d[:p], d[p : p + v], d[p + v :])
+            if self._constant_at(values) == self._constant:
+                self.fast_reads += 1
+                cached = self._cached
+                assert cached is not None
+                p, v, e, end = self._ranges
+                return JointStateData(
+                    values[1],
+                    values[2],
+                    cached.frame_id,
+                    cached.name,
+                    values[p : v - 1],
+                    values[v : e - 1],
+                    values[e:end],
+                )
         msg = decode_joint_state(raw)
         self._learn(raw, msg)
         return msg
@@ -661,19 +672,25 @@ class JointStateReader:
         w.put("I", len(msg.name))
         for text in msg.name:
             w.string(text)
-        fmt, constant, pos = "4xiI", [], _CDR_HEADER + 8
+        # values: header, sec, nanosec, then for each of the three: its leading bytes, its doubles
+        fmt, constant, where, starts, pos = f"{_CDR_HEADER}siI", [bytes(raw[:_CDR_HEADER])], [0], [], _CDR_HEADER + 8
         for values in (msg.position, msg.velocity, msg.effort):
             at = w.doubles(values)
-            constant.append((pos, bytes(w.buf[pos:at])))
-            fmt += f"{at - pos}x{len(values)}d"
+            constant.append(bytes(w.buf[pos:at]))
+            where.append(3 + sum(1 + n for n in starts))
+            fmt += f"{at - pos}s{len(values)}d"
+            starts.append(len(values))
             pos = at + 8 * len(values)
         if len(w.buf) > len(raw):  # cannot be: decode_joint_state read it
             self._struct = None
             return
-        constant.insert(0, (0, bytes(raw[:_CDR_HEADER])))
-        self._length, self._constant, self._cached = len(raw), constant, msg
+        p = where[1] + 1
+        v = p + starts[0] + 1
+        e = v + starts[1] + 1
+        self._length, self._constant, self._cached = len(raw), tuple(constant), msg
+        self._constant_at = operator.itemgetter(*where)
+        self._ranges = (p, v, e, e + starts[2])
         self._struct = struct.Struct(order + fmt)
-        self._counts = (len(msg.position), len(msg.velocity), len(msg.effort))
 
 
 class RecordWriter:
