@@ -673,7 +673,8 @@ class JointStateReader:
         for text in msg.name:
             w.string(text)
         # values: header, sec, nanosec, then for each of the three: its leading bytes, its doubles
-        fmt, constant, where, starts, pos = f"{_CDR_HEADER}siI", [bytes(raw[:_CDR_HEADER])], [0], [], _CDR_HEADER + 8
+        fmt, constant, where, pos = f"{_CDR_HEADER}siI", [bytes(raw[:_CDR_HEADER])], [0], _CDR_HEADER + 8
+        starts: list[int] = []  # the three counts
         for values in (msg.position, msg.velocity, msg.effort):
             at = w.doubles(values)
             constant.append(bytes(w.buf[pos:at]))
