@@ -93,6 +93,8 @@ Matrix = NDArray[np.float64]
 
 STATE_ESTIMATORS = ("none", "kalman")
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+_I4 = np.eye(4)  # built once: a covariance cycle takes I - K H each state until the filter is steady
+_I4.setflags(write=False)
 
 # A stamp interval within this fraction of n periods takes the series around n T (no exponential).
 JITTER_TOLERANCE = 0.2
@@ -149,7 +151,7 @@ def riccati_step(p: Matrix, phi: Matrix, q: Matrix, r: Matrix) -> tuple[Matrix, 
     prior = phi @ p @ phi.T + q
     innovation = _H @ prior @ _H.T + r
     gain = np.linalg.solve(innovation, _H @ prior).T
-    keep = np.eye(4) - gain @ _H
+    keep = _I4 - gain @ _H
     posterior = keep @ prior @ keep.T + gain @ r @ gain.T
     return prior, gain, 0.5 * (posterior + posterior.T)
 
@@ -204,7 +206,7 @@ class StepCoefficients(NamedTuple):
 
 def fused_rows(phi: Matrix, gamma: Matrix, gain: Matrix) -> Matrix:
     """C = ((I - K H) Phi | (I - K H) Gamma | K), (4, 8): prior and update in one product."""
-    keep = np.eye(4) - gain @ _H
+    keep = _I4 - gain @ _H
     return np.hstack([keep @ phi, keep @ gamma, gain])
 
 
@@ -370,6 +372,8 @@ class StateEstimator:
         keep = np.eye(4) - self.steady_gain @ _H
         posterior = keep @ self.steady_prior @ keep.T + self.steady_gain @ self.r @ self.steady_gain.T
         self.steady_posterior = 0.5 * (posterior + posterior.T)
+        # A prior within this of the fixed point is steady: the remaining covariance steps are round-off.
+        self._steady_tolerance = 1e-9 * float(np.max(np.abs(self.steady_prior)))
         self._steady_step = self._steady_series()
         self.reset()
 
@@ -474,10 +478,7 @@ class StateEstimator:
         else:
             prior, gain, covariance = riccati_step(self.covariance, phi, q, self.r)
         self.riccati_steps += 1
-        # Within 1e-9 of the fixed point the remaining covariance steps are round-off.
-        steady = n == 1 and bool(
-            np.max(np.abs(prior - self.steady_prior)) <= 1e-9 * float(np.max(np.abs(self.steady_prior)))
-        )
+        steady = n == 1 and bool(np.max(np.abs(prior - self.steady_prior)) <= self._steady_tolerance)
         return StepCoefficients(fused_rows(phi, gamma, gain).tolist(), None, None, 0.0), covariance, steady
 
     def propose(
