@@ -111,3 +111,21 @@ def test_fourier_basis_gives_a_fresh_array_at_a_repeated_t():
     assert not np.array_equal(other, expected)
     np.testing.assert_array_equal(basis.evaluate(0.4), expected)
     assert basis.evaluate(0.4) is not basis.evaluate(0.4)
+
+
+@pytest.mark.parametrize("kind", ["fourier", "legendre"])
+def test_the_shared_b_has_the_fresh_ones_bits_and_leaves_earlier_copies_alone(kind):
+    """evaluate_shared (a control step's b(t), read in place) gives evaluate's bits at every t; the
+    Fourier set's is its one buffer, which a copy taken before (evaluate_unchecked) does not follow."""
+    basis = make_basis(kind, count=15, period=1.3)
+    ts = [0.0, 0.4, 0.4, 0.9, 1.3, 7.77, 0.4]
+    for t in ts:
+        np.testing.assert_array_equal(basis.evaluate_shared(t), basis.evaluate(t))
+    kept = basis.evaluate_unchecked(0.4)
+    expected = kept.copy()
+    shared = basis.evaluate_shared(0.9)
+    np.testing.assert_array_equal(kept, expected)
+    assert not np.array_equal(shared, expected)
+    if kind == "fourier":
+        assert basis.evaluate_shared(0.4) is shared  # the buffer, overwritten at another t
+        np.testing.assert_array_equal(shared, expected)

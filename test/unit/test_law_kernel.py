@@ -129,3 +129,19 @@ def test_a_batch_of_bias_estimators_is_each_alone():
             np.testing.assert_allclose(step.w[i], one.w, rtol=1e-12, atol=1e-12)
         w, xi, rate = step.w, step.xi, step.rate
     assert np.any(w[2] != 0.0) and np.all(w[0] == 0.0)
+
+
+def test_the_zero_leakage_target_is_left_out_only_while_it_is_the_laws_own():
+    """With leakage, the law's own zero target (reset) skips w_f - w_f0 (w - 0 is w, bit for bit):
+    the same bits as a fresh zero target that takes the subtraction; a replaced nonzero target is used."""
+    config = ControllerConfig(lambda_=3.0, eta=5.0, gamma_f=2.0, gamma_m=0.05, adaptation_leakage=0.5)
+    laws = [AdaptiveSlidingLaw(config, BASIS, m_nominal=1.2, m_floor=0.5) for _ in range(3)]
+    laws[1].w_f0 = np.zeros(BASIS.count)  # another array: the subtraction runs
+    laws[2].w_f0 = np.full(BASIS.count, 0.3)
+    rng = np.random.default_rng(11)
+    for k in range(200):
+        e, yd4, dt = rng.normal(0.0, 0.5, size=4), float(rng.normal(0.0, 5.0)), 0.01 if k else 0.0
+        outs = [law.step(e, yd4, k * 0.01, dt) for law in laws]
+        assert outs[0] == outs[1]
+    np.testing.assert_array_equal(laws[0].w_f, laws[1].w_f)
+    assert np.all(np.isfinite(laws[2].w_f)) and not np.array_equal(laws[2].w_f, laws[0].w_f)
