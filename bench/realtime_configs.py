@@ -18,7 +18,8 @@ the echo's (target <= 0.25 points for the 1 kHz files) and p99 latency over the 
 each round (the same code path, alternating as the echo and the controller do), so the "points over
 the echo" it prints are what two identical responders differ by on this machine. ``--node-args``
 passes ROS arguments to the responder only and ``--sim-args`` to the rig only (``-p
-cpu_affinity:=0`` for the rig, ``-p cpu_affinity:=1`` for the responder); ``--threads`` prints each
+"cpu_affinity:='0'"`` for the rig, ``-p "cpu_affinity:='1'"`` for the responder: a CPU list is a
+string parameter); ``--threads`` prints each
 responder thread's CPU per period (by thread name: the Python main thread, Fast DDS's ``dds.*``).
 
     .venv/bin/python bench/realtime_configs.py [--duration 5] [--rounds 3] [--echo-vs-echo] [files...]
@@ -65,8 +66,8 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=5.0, help="wall seconds a run")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--echo-vs-echo", action="store_true", help="A/A: the echo in both slots")
-    parser.add_argument("--node-args", default="", help="ROS arguments for the responder, e.g. '-p cpu_affinity:=1'")
-    parser.add_argument("--sim-args", default="", help="ROS arguments for the rig, e.g. '-p cpu_affinity:=0'")
+    parser.add_argument("--node-args", default="", help="ROS arguments for the responder only (docstring)")
+    parser.add_argument("--sim-args", default="", help="ROS arguments for the rig only (docstring)")
     parser.add_argument("--threads", action="store_true", help="print the responder's CPU per period per thread")
     args = parser.parse_args()
     second = ("echo B", ECHO) if args.echo_vs_echo else ("controller", ())
