@@ -59,14 +59,21 @@ def declare_specs(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
         try:
             param = node.declare_parameter(spec.name, spec.default, descriptor(spec))
         except InvalidParameterTypeException as exc:
-            raise InvalidArgumentError(
-                f"parameter {spec.name} must be of type {type(spec.default).__name__} "
-                f"(write floats with a decimal point, e.g. 700.0)"
-            ) from exc
+            raise InvalidArgumentError(f"parameter {spec.name} must be of type {_type_hint(spec)}") from exc
         except InvalidParameterValueException as exc:
             raise InvalidArgumentError(f"parameter {spec.name}: {exc}") from exc
         values[spec.name] = plain(param.value)
     return values
+
+
+def _type_hint(spec: ParamSpec) -> str:
+    """The spec's type, and how to write it where ROS reads another type from the text."""
+    kind = type(spec.default)
+    if kind is float:
+        return "float (write floats with a decimal point, e.g. 700.0)"
+    if kind is str:  # '1' reads as an integer: cpu_affinity 1 must be quoted
+        return f"str (quote a value that reads as a number: -p \"{spec.name}:='1'\", or '1' in YAML)"
+    return kind.__name__
 
 
 def merged(specs: Mapping[str, ParamSpec], current: Mapping[str, Any], params: Iterable[Parameter]) -> dict[str, Any]:

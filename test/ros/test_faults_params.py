@@ -108,6 +108,8 @@ def test_bad_start_up_values_exit_with_one_line(launcher):
         (launcher.start("fjr_controller", "--ros-args", "-p", "lambda:=fast"), "lambda", "wrong type"),
         (launcher.start("fjr_controller", "--ros-args", "-p", "effort_limit:=.inf"), "effort_limit", "inf"),
         (launcher.start("fjr_plant_sim", "--ros-args", "-p", "command_timeout:=.nan"), "command_timeout", "nan"),
+        # A CPU list that reads as a number: the one line says how to quote it.
+        (launcher.start("fjr_controller", "--ros-args", "-p", "cpu_affinity:=1"), "cpu_affinity", "unquoted string"),
     ]
     for process, name, kind in runs:
         FED[f"start-up parameter {kind}"] += 1
@@ -115,3 +117,5 @@ def test_bad_start_up_values_exit_with_one_line(launcher):
         errors = [line for line in process.output.splitlines() if "error" in line]
         assert len(errors) == 1 and name in errors[0], process.output
         assert "Traceback" not in process.output
+        if kind == "unquoted string":
+            assert "cpu_affinity:='1'" in errors[0]
