@@ -54,5 +54,5 @@ def test_rig_1khz_with_model_error_and_load_step_meets_the_target_over_dds(launc
         f"rig_1khz_model_error over DDS: RMS true error {rms:.3g} rad over the last 2 s, "
         f"peak |u| {np.max(np.abs(efforts)):.3g} N m"
     )
-    assert rms < 3e-3, f"RMS true error {rms:.3g} rad over the last 2 s"  # measured 1.36e-3
+    assert rms < 3e-3, f"RMS true error {rms:.3g} rad over the last 2 s"  # measured 0.635e-3
     assert np.max(np.abs(e_true)) < 1.0  # never diverging

@@ -81,7 +81,7 @@ def test_rig_1khz_with_noisy_angles_meets_the_target_over_dds(launcher, ros_cont
         f"apart; max |e difference| {max(diff):.3g} rad), "
         f"peak |u| {np.max(np.abs(efforts)):.3g} N m"
     )
-    # Measured 2.829e-3 rad (seed 0; seeds 0-7 offline 2.46-3.36e-3, doc/tuning.md): a 6 % margin.
+    # Measured 2.356e-3 rad (seed 0; seeds 0-7 offline 1.97-2.61e-3, doc/tuning.md).
     assert rms < 3e-3, f"RMS true error {rms:.3g} rad over the last 2 s"
     # The same closed loop, up to the stamps' round-off carried through the loop (the controller's t from
     # integer ns, the offline one from the rig's float time): measured 4.8e-9 apart, 1.3e-9 rad at most.
