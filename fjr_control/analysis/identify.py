@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -523,7 +524,28 @@ def _fit_scale(theta0: Array, u: Array) -> Array:
     return np.array(scale)
 
 
-def _normal_equations(r: Array, jg: Array, jl: Array, damping: float = 0.0) -> tuple[Array, Array, Array, Array, Array]:
+class _NormalBlocks(NamedTuple):
+    """The Gauss-Newton blocks of one linearisation: J^T J and J^T r, parameters (g) and initial states (l)."""
+
+    hll: Array  # (segments, 4, 4)
+    hlg: Array  # (segments, 4, parameters)
+    hgg: Array  # (parameters, parameters)
+    gl: Array  # (segments, 4)
+    gg: Array  # (parameters,)
+
+
+def _normal_blocks(r: Array, jg: Array, jl: Array) -> _NormalBlocks:
+    """The blocks of the normal equations at one linearisation (every try and the covariance share them)."""
+    return _NormalBlocks(
+        np.einsum("rin,rjn->nij", jl, jl),
+        np.einsum("rin,rjn->nij", jl, jg),
+        np.einsum("rin,rjn->ij", jg, jg),
+        np.einsum("rin,rn->ni", jl, r),
+        np.einsum("rin,rn->i", jg, r),
+    )
+
+
+def _damped_equations(blocks: _NormalBlocks, damping: float = 0.0) -> tuple[Array, Array, Array, Array, Array]:
     r"""The Schur complement over each segment's initial state: (schur, rhs, hll_inv, hlg, gl).
 
     ``damping`` mu is Levenberg's on both blocks, the parameters' and every segment's initial state:
@@ -532,17 +554,18 @@ def _normal_equations(r: Array, jg: Array, jl: Array, damping: float = 0.0) -> t
 
     so a large mu shortens the initial states' step as well as the parameters' (0: the covariance's).
     """
-    hll = np.einsum("rin,rjn->nij", jl, jl)
-    hlg = np.einsum("rin,rjn->nij", jl, jg)
-    hgg = np.einsum("rin,rjn->ij", jg, jg)
-    gl = np.einsum("rin,rn->ni", jl, r)
-    gg = np.einsum("rin,rn->i", jg, r)
+    hll, hlg, hgg, gl, gg = blocks
     eye = np.eye(4)
     hll_damped = hll + damping * np.einsum("nii->ni", hll)[:, :, None] * eye
     hll_inv = np.linalg.inv(hll_damped + 1e-12 * eye * np.trace(hll, axis1=1, axis2=2)[:, None, None])
     schur = hgg + damping * np.diag(np.diag(hgg)) - np.einsum("nki,nkl,nlj->ij", hlg, hll_inv, hlg)
     rhs = gg - np.einsum("nki,nkl,nl->i", hlg, hll_inv, gl)
     return schur, rhs, hll_inv, hlg, gl
+
+
+def _normal_equations(r: Array, jg: Array, jl: Array, damping: float = 0.0) -> tuple[Array, Array, Array, Array, Array]:
+    """``_damped_equations`` of the blocks of (r, jg, jl)."""
+    return _damped_equations(_normal_blocks(r, jg, jl), damping)
 
 
 def output_error_stage(
@@ -562,11 +585,12 @@ def output_error_stage(
     dof = max(1, 2 * int(seg.weight.sum()) - N_PARAMETERS - 4 * seg.starts.size)
     for _ in range(iterations):
         r, jg, jl = fit.linearise(p, x0)
+        blocks = _normal_blocks(r, jg, jl)
         improved = False
         for _ in range(8):
             # Damped on the initial states too: their undamped step can overshoot on every try (a
             # poor start velocity, a motor sticking on its Coulomb friction) and leave the pass stuck.
-            schur, rhs, hll_inv, hlg, gl = _normal_equations(r, jg, jl, mu)
+            schur, rhs, hll_inv, hlg, gl = _damped_equations(blocks, mu)
             dp = -np.linalg.solve(schur, rhs)
             dx = -np.einsum("nij,nj->ni", hll_inv, gl + np.einsum("nij,j->ni", hlg, dp))
             p_new, x0_new = p + dp, x0 + (dx * fit.x_scale).T
@@ -579,7 +603,7 @@ def output_error_stage(
                     break
             mu *= 10.0
         sigma = math.sqrt(cost / dof)
-        covariance = sigma**2 * np.linalg.inv(_normal_equations(r, jg, jl)[0]) * np.outer(fit.scale, fit.scale)
+        covariance = sigma**2 * np.linalg.inv(_damped_equations(blocks)[0]) * np.outer(fit.scale, fit.scale)
         if not improved or np.max(np.abs(dp)) < 1e-6:  # 1e-6 of a value: far below its std
             break
     return p * fit.scale, covariance, sigma, seg, x0
