@@ -369,7 +369,7 @@ class StateEstimator:
         self.steady_prior = steady_state(self._expansion(1).phi[0], self._q_nominal, self.r)
         innovation = _H @ self.steady_prior @ _H.T + self.r
         self.steady_gain = np.linalg.solve(innovation, _H @ self.steady_prior).T
-        keep = np.eye(4) - self.steady_gain @ _H
+        keep = _I4 - self.steady_gain @ _H
         posterior = keep @ self.steady_prior @ keep.T + self.steady_gain @ self.r @ self.steady_gain.T
         self.steady_posterior = 0.5 * (posterior + posterior.T)
         # A prior within this of the fixed point is steady: the remaining covariance steps are round-off.

@@ -368,9 +368,9 @@ class StateHandler:
         return Answer(None, zero_last=True)
 
     def _learn_period(self, t: float) -> None:
-        """Collect the first stamp intervals while the expected period is not set (LEARN_QUANTILE of them)."""
+        """Collect the first stamp intervals (called only until the period is learnt: LEARN_QUANTILE of them)."""
         last, self._last_t = self._last_t, t
-        if not math.isnan(self._learnt_period) or not t > last:  # learnt already, or the first stamp
+        if not t > last:  # the first stamp
             return
         self._intervals.append(t - last)
         if len(self._intervals) >= LEARN_INTERVALS:
