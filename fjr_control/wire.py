@@ -672,25 +672,24 @@ class JointStateReader:
         w.put("I", len(msg.name))
         for text in msg.name:
             w.string(text)
-        # values: header, sec, nanosec, then for each of the three: its leading bytes, its doubles
+        # The struct's values: the CDR header, sec, nanosec, then for each of the three sequences its
+        # leading bytes (count, padding) as one string and its doubles.
         fmt, constant, where, pos = f"{_CDR_HEADER}siI", [bytes(raw[:_CDR_HEADER])], [0], _CDR_HEADER + 8
-        starts: list[int] = []  # the three counts
+        index, starts = 3, []  # the next value's index; where each sequence's doubles start
         for values in (msg.position, msg.velocity, msg.effort):
             at = w.doubles(values)
             constant.append(bytes(w.buf[pos:at]))
-            where.append(3 + sum(1 + n for n in starts))
+            where.append(index)
+            starts.append(index + 1)
+            index += 1 + len(values)
             fmt += f"{at - pos}s{len(values)}d"
-            starts.append(len(values))
             pos = at + 8 * len(values)
         if len(w.buf) > len(raw):  # cannot be: decode_joint_state read it
             self._struct = None
             return
-        p = where[1] + 1
-        v = p + starts[0] + 1
-        e = v + starts[1] + 1
         self._length, self._constant, self._cached = len(raw), tuple(constant), msg
         self._constant_at = operator.itemgetter(*where)
-        self._ranges = (p, v, e, e + starts[2])
+        self._ranges = (starts[0], starts[1], starts[2], index)
         self._struct = struct.Struct(order + fmt)
 
 
