@@ -39,7 +39,10 @@ from fjr_control.core.friction import NominalFriction
 from fjr_control.scenario import Scenario, load_scenario, read_document
 from fjr_plant_sim.rig import RigConfig
 
-SCENARIO = Path(__file__).resolve().parents[1] / "config" / "rig_1khz_model_error.yaml"
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+SCENARIO = CONFIG / "rig_1khz_model_error.yaml"
+# The four shipped 1 kHz rig files, each on its own rig: what any change of their gains must keep.
+FILES = ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_load.yaml", "rig_1khz_noisy.yaml")
 # The rig's clock, wire and friction on top of the file's sim section.
 FULL_RIG = {"angle_noise_counts": 0.5, "stamp_jitter": 50e-6, "state_loss": 0.01, "motor_coulomb": 0.03}
 TARGETS = {"shipped file": 2.5e-3, "identified model": 1.5e-3}  # rad, RMS over [6, 8] s
@@ -100,6 +103,14 @@ def identified_nominal(rig: RigConfig, *, state_loss: float) -> tuple[PlantParam
     return PlantParameters(**values), NominalFriction(**frictions)
 
 
+def load(path: Path, params_files: list[Path]) -> Scenario:
+    """The scenario file ``path`` with each ``--params-file`` laid over it in turn (as ``fjr tune`` does)."""
+    scenario = load_scenario(path)
+    for params in params_files:
+        scenario = overlay(scenario, params)
+    return scenario
+
+
 def full_rig(scenario: Scenario) -> RigConfig:
     return replace(scenario.rig, **FULL_RIG)  # type: ignore[arg-type]
 
@@ -117,9 +128,7 @@ def main() -> None:
     if args.write_scenario:
         write_scenario(args.write_scenario)
         return
-    scenario = load_scenario(SCENARIO)
-    for extra in args.params_file:
-        scenario = overlay(scenario, extra)
+    scenario = load(SCENARIO, args.params_file)
     rig = full_rig(scenario)
     true_friction = NominalFriction(
         link_friction=rig.link_friction, motor_friction=rig.motor_friction, motor_coulomb=rig.motor_coulomb

@@ -24,12 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from full_rig import FULL_RIG, SCENARIO
+from full_rig import SCENARIO, full_rig, load
 from numpy.typing import NDArray
 
 from fjr_control.closed_loop import run_closed_loop
-from fjr_control.commands.tune import overlay
-from fjr_control.scenario import load_scenario
 from fjr_plant_sim.rig import RigConfig
 
 W0 = 5.0  # rad/s, the reference's frequency
@@ -111,10 +109,8 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+")
     parser.add_argument("--params-file", action="append", default=[], type=Path)
     args = parser.parse_args()
-    scenario = load_scenario(SCENARIO)
-    for extra in args.params_file:
-        scenario = overlay(scenario, extra)
-    rig = replace(scenario.rig, **FULL_RIG)  # type: ignore[arg-type]
+    scenario = load(SCENARIO, args.params_file)
+    rig = full_rig(scenario)
     nominal = scenario.controller.nominal  # "no model error": the true plant is the nominal one
     for seed in args.seeds:
         for name, variant in variants(replace(rig, seed=seed), nominal).items():

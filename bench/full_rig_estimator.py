@@ -27,21 +27,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from full_rig import FULL_RIG, SCENARIO
+from full_rig import CONFIG, FILES, FULL_RIG, SCENARIO, load
 
 from fjr_control.batch.loop import Member, MemberResult, run_members
-from fjr_control.commands.tune import overlay
-from fjr_control.scenario import Scenario, load_scenario
-
-CONFIG = Path(__file__).resolve().parents[1] / "config"
-FILES = ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_load.yaml", "rig_1khz_noisy.yaml")
-
-
-def load(path: Path, extra: list[Path]) -> Scenario:
-    scenario = load_scenario(path)
-    for params in extra:
-        scenario = overlay(scenario, params)
-    return scenario
 
 
 def estimator_settings(taus: list[float], angles: list[float] | None) -> list[dict[str, Any]]:

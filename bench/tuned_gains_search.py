@@ -34,7 +34,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from full_rig import FULL_RIG, SCENARIO
+from full_rig import CONFIG, FILES, FULL_RIG, SCENARIO
 
 from fjr_control.batch.loop import Member, run_members
 from fjr_control.commands.tune import overlay
@@ -42,8 +42,6 @@ from fjr_control.scenario import load_scenario
 from fjr_control.tuning import gains_of
 
 FULL_TARGET, FILE_TARGET = 2.5e-3, 3e-3  # rad: the full rig's target, the files' tests' bound
-CONFIG = Path(__file__).resolve().parents[1] / "config"
-FILES = ("rig_1khz.yaml", "rig_1khz_model_error.yaml", "rig_1khz_periodic_load.yaml", "rig_1khz_noisy.yaml")
 # The lambda-152 trial of doc/tuning.md's full-rig study (31 functions; clips 1 % of a window there).
 CENTRE = {
     "lambda_": 151.5886037031302,
