@@ -114,6 +114,12 @@ LOST_GAP = 1.5  # an interval longer than this many periods has lost states in i
 MAX_HELD = 4  # states a command is held over (lost states in a row) within a fitted segment
 VELOCITY_HALF_WIDTH = 3  # states each side of the centred difference of the first stage's Coulomb regressor
 CHEBYSHEV_NODES = 9  # the transitions of the interval range, interpolated exactly to round-off
+# A pass stops once a step moves every parameter by less than STOP_STEP of its standard deviation
+# (what is left is far inside the uncertainty it reports). The shorter passes only start the next
+# one, which takes it from there: a whole std will do.
+STOP_STEP = 0.1
+STOP_STEP_SHORTER_PASS = 1.0
+MIN_RETRY_DAMPING = 1e-4  # Levenberg's mu after a failed try: a smaller one moves the step by < 0.01 %
 
 
 class IdentificationError(FjrError):
@@ -366,10 +372,17 @@ def simulate_segments(
     rests = rest[rest_ns > 0]
     h_lo = float(rests.min()) if rests.size else h0
     inertia, k, j, mgl, b1, b3, c1, c3 = theta
-    # The coefficients of each distinct linear part once (the Jacobian's columns share most).
+    # The coefficients once for each distinct pair of a linear part and a column of intervals: the
+    # Jacobian's columns share their segment's intervals and most share the linear part, so a
+    # sub-step's rows are evaluated for those pairs and gathered (the same bits in each column).
     linear, columns = np.unique(np.stack([k / inertia, k / j, j, b1 / inertia, b3 / j]), axis=1, return_inverse=True)
-    table = _coefficients(linear, columns.ravel(), h_lo, h0)
-    full_rows = table.at(np.full(batch, h0))
+    _, interval_columns = np.unique(dt, axis=1, return_inverse=True)
+    pairs, first, pair_of = np.unique(
+        np.stack([columns.ravel(), interval_columns.ravel()]), axis=1, return_index=True, return_inverse=True
+    )
+    pair_of = pair_of.ravel()
+    table = _coefficients(linear, pairs[0], h_lo, h0)
+    full_rows = table.at(np.full(pairs.shape[1], h0))[:, pair_of]
     minus_a, c1_per_i, c3_per_j = -mgl / inertia, c1 / inertia, c3 / j
     x = (x0[0].copy(), x0[1].copy(), x0[2].copy(), x0[3].copy())
     out1 = np.empty((steps + 1, batch))
@@ -401,7 +414,8 @@ def simulate_segments(
             x = substep(x, full_rows, u[n], None if i < least else i < whole[n])
         has_rest = rest_ns[n] > 0
         if has_rest.any():
-            x = substep(x, table.at(np.where(has_rest, rest[n], h0)), u[n], None if has_rest.all() else has_rest)
+            rows = table.at(np.where(has_rest[first], rest[n, first], h0))[:, pair_of]
+            x = substep(x, rows, u[n], None if has_rest.all() else has_rest)
         out1[n + 1], out3[n + 1] = x[0], x[2]
     return out1, out3
 
@@ -447,12 +461,23 @@ def _segments(samples: RunSamples, delay: int, segment_time: float) -> _Segments
     )
 
 
-def _initial_states(seg: _Segments) -> Array:
-    """x0 (4, nseg) from the measured angles: velocities from a line through the first 5 states."""
+def _initial_states(seg: _Segments, fitted: tuple[NDArray[np.int64], Array] | None = None) -> Array:
+    """x0 (4, nseg) of the segments: a shorter pass's, else from the measured angles.
+
+    Where a segment starts at one of a shorter pass's segment starts (``fitted`` = (starts, x0)),
+    that pass's fitted state; elsewhere the measured angles, and velocities from a line through
+    the first 5 states.
+    """
     tau = seg.t[:5] - seg.t[:5].mean(axis=0)
     v1 = np.sum(tau * (seg.y1[:5] - seg.y1[:5].mean(axis=0)), axis=0) / np.sum(tau * tau, axis=0)
     v3 = np.sum(tau * (seg.y3[:5] - seg.y3[:5].mean(axis=0)), axis=0) / np.sum(tau * tau, axis=0)
-    return np.stack([seg.y1[0], v1, seg.y3[0], v3])
+    x0 = np.stack([seg.y1[0], v1, seg.y3[0], v3])
+    if fitted is not None:
+        starts, states = fitted
+        at = np.searchsorted(starts, seg.starts)
+        found = (at < starts.size) & (starts[np.minimum(at, starts.size - 1)] == seg.starts)
+        x0[:, found] = states[:, at[found]]
+    return x0
 
 
 @dataclass
@@ -569,15 +594,31 @@ def _normal_equations(r: Array, jg: Array, jl: Array, damping: float = 0.0) -> t
 
 
 def output_error_stage(
-    samples: RunSamples, theta0: Array, *, delay: int, segment_time: float, iterations: int = 12
+    samples: RunSamples,
+    theta0: Array,
+    *,
+    delay: int,
+    segment_time: float,
+    iterations: int = 12,
+    stop_step: float = STOP_STEP,
+    fitted: tuple[NDArray[np.int64], Array] | None = None,
 ) -> tuple[Array, Array, float, _Segments, Array]:
-    """Levenberg-damped Gauss-Newton on the segmented output error from ``theta0``.
+    r"""Levenberg-damped Gauss-Newton on the segmented output error from ``theta0``.
+
+    It stops when a try fails 8 times, after ``iterations``, or once an accepted step moves every
+    parameter by less than ``stop_step`` of its standard deviation (``covariance``'s, at the step's
+    linearisation),
+
+    .. math:: \max_i |\Delta\theta_i| / \sigma_{\theta_i} < d_{stop}
+
+    ``fitted``: a shorter pass's (segment starts, x0), the initial states of the segments that
+    start where one of its did (``_initial_states``).
 
     Returns (theta, covariance, sigma, segments, x0).
     """
     seg = _segments(samples, delay, segment_time)
     fit = _Fit(seg, _fit_scale(theta0, seg.u), fit_max_step(theta0))
-    x0 = _initial_states(seg)
+    x0 = _initial_states(seg, fitted)
     p = theta0 / fit.scale
     cost = fit.cost(p, x0)
     mu, sigma = 1e-6, math.nan
@@ -601,10 +642,10 @@ def output_error_stage(
                     mu = max(mu / 10.0, 1e-9)
                     improved = True
                     break
-            mu *= 10.0
+            mu = max(10.0 * mu, MIN_RETRY_DAMPING)
         sigma = math.sqrt(cost / dof)
         covariance = sigma**2 * np.linalg.inv(_damped_equations(blocks)[0]) * np.outer(fit.scale, fit.scale)
-        if not improved or np.max(np.abs(dp)) < 1e-6:  # 1e-6 of a value: far below its std
+        if not improved or np.max(np.abs(dp) * fit.scale / np.sqrt(np.diag(covariance))) < stop_step:
             break
     return p * fit.scale, covariance, sigma, seg, x0
 
@@ -668,9 +709,14 @@ def identify(samples: RunSamples, *, filter_bandwidth: float | None = None) -> I
     x0 = np.zeros((4, 0))
     sigma = math.inf
     for segment_time in SEGMENT_TIMES:
-        trial = output_error_stage(samples, theta, delay=delay, segment_time=segment_time)
-        # A longer pass starts its segments from 5 measured states: where one slips a cycle it ends
-        # in a worse minimum (residual above the shorter pass's), and the shorter pass stands.
+        stop = STOP_STEP if segment_time == SEGMENT_TIMES[-1] else STOP_STEP_SHORTER_PASS
+        fitted = None if seg is None else (seg.starts, x0)
+        trial = output_error_stage(
+            samples, theta, delay=delay, segment_time=segment_time, stop_step=stop, fitted=fitted
+        )
+        # A longer pass can slip a cycle in a segment (one that starts where none of the shorter
+        # pass's did starts from 5 measured states): it then ends in a worse minimum (residual
+        # above the shorter pass's), and the shorter pass stands.
         if seg is not None and not trial[2] <= PASS_TOLERANCE * sigma:
             break
         theta, covariance, sigma, seg, x0 = trial

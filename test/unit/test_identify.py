@@ -21,6 +21,8 @@ from fjr_control.analysis.identify import (
     Identification,
     IdentificationError,
     RunSamples,
+    _initial_states,
+    _segments,
     encoder_quantum,
     held,
     identify,
@@ -435,6 +437,42 @@ def test_the_fit_simulation_is_the_rigs_integration_over_jittered_intervals_with
     # The intervals matter: the same torques one period each end elsewhere.
     uniform, _ = simulate_segments(theta, x0[:, None], u[:, None], 1e-3, integrator.max_step)
     assert abs(uniform[-1, 0] - s1[-1, 0]) > 1e-3
+
+
+def test_a_jacobians_columns_simulated_together_are_each_simulated_alone():
+    # The fit's batch: parameter sets and starts per segment, the segments' intervals shared by the
+    # sets (the coefficients are evaluated once per distinct pair and gathered to each column).
+    rng = np.random.default_rng(11)
+    segments, steps = 3, 40
+    base = np.array([1.1e-4, 9.0, 1.9e-3, 0.05, 3e-5, 1e-3, 0.004, 0.02])
+    thetas = [base] + [base * (1.0 + 1e-6 * (np.arange(8) == i)) for i in range(8)] + [base] * 2
+    theta = np.concatenate([np.repeat(th[:, None], segments, axis=1) for th in thetas], axis=1)
+    x0 = rng.normal(size=(4, theta.shape[1])) * np.array([[0.1], [1.0], [0.1], [1.0]])
+    u = np.tile(rng.uniform(-1.0, 1.0, (steps, segments)), (1, len(thetas)))
+    dt = np.tile(np.rint(rng.uniform(0.7e-3, 1.3e-3, (steps, segments)) * 1e9) * 1e-9, (1, len(thetas)))
+    together = simulate_segments(theta, x0, u, dt, 2.5e-4, period=1e-3)
+    for column in range(theta.shape[1]):
+        alone = simulate_segments(
+            theta[:, [column]], x0[:, [column]], u[:, [column]], dt[:, [column]], 2.5e-4, period=1e-3
+        )
+        for a, b in zip(together, alone, strict=True):
+            assert np.max(np.abs(a[:, column] - b[:, 0])) < 1e-12, column
+
+
+def test_a_longer_pass_starts_its_segments_where_the_shorter_pass_fitted_them():
+    n = 2000
+    t = np.arange(n) * 1e-3
+    samples = RunSamples(1e-3, t, np.sin(3.0 * t), np.sin(2.0 * t), np.cos(5.0 * t))
+    short, long = _segments(samples, 1, 0.1), _segments(samples, 1, 0.4)
+    kept = short.starts[::2]  # the shorter pass's segments at 0, 0.2, 0.4 ... s
+    states = np.arange(4 * kept.size, dtype=np.float64).reshape(4, kept.size)
+    measured = _initial_states(long)
+    x0 = _initial_states(long, (kept, states))
+    for column, start in enumerate(long.starts):
+        (found,) = np.flatnonzero(kept == start)  # every 0.4 s start is one of the kept ones
+        np.testing.assert_array_equal(x0[:, column], states[:, found])
+    odd = _initial_states(long, (short.starts[1::2], states[:, : short.starts[1::2].size]))
+    np.testing.assert_array_equal(odd, measured)  # no start in common: the measured angles
 
 
 def test_lost_states_are_rows_between_their_neighbours():
