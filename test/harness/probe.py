@@ -8,6 +8,8 @@ from typing import Any
 
 from harness.launch import wait_for
 
+DRAIN_POLL = 0.01  # s between two reads of a recording probe: at 1 kHz, about 10 messages a topic each time
+
 
 def keep_all_qos() -> Any:
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -91,6 +93,21 @@ class Probe:
             return condition()
 
         return wait_for(step, timeout=timeout, what=what, poll=0.0)
+
+    def drain_until(self, condition: Callable[[], Any], *, timeout: float, what: str, poll: float = DRAIN_POLL) -> Any:
+        """``spin_until`` for a probe that only records: every ``poll`` s it takes what is waiting, without the executor.
+
+        The executor wakes for every message and pays its wait set each time (about 200 us of CPU); a
+        lockstep run sends thousands a second, and a recording probe needs none of that: DDS keeps what
+        comes (keep-all, acknowledged on arrival), ``take_waiting`` reads it in order. Services, futures and
+        callbacks of subscriptions not made by ``record`` need ``spin_until``.
+        """
+
+        def step() -> Any:
+            self.take_waiting()
+            return condition()
+
+        return wait_for(step, timeout=timeout, what=what, poll=poll)
 
     def call(self, srv_type: Any, name: str, request: Any, *, timeout: float = 20.0, attempts: int = 4) -> Any:
         """Call a service; the request is sent again when no reply came within ``timeout / attempts``.

@@ -41,9 +41,9 @@ def run_rig_lockstep(launcher: Launcher, ros_context: Any, scenario: Path, *, st
         sim = launcher.start(
             "fjr_plant_sim", "--ros-args", "--params-file", str(scenario), "-p", "start_subscribers:=1"
         )
-        probe.spin_until(lambda: not sim.running(), timeout=timeout, what="the rig run")
+        probe.drain_until(lambda: not sim.running(), timeout=timeout, what="the rig run")
         assert sim.wait(5.0) == 0, sim.output
-        probe.spin_until(
+        probe.drain_until(
             lambda: len(internals) >= steps and len(truth) >= steps,
             timeout=30.0,
             what=f"the last records (got {len(internals)} controller records, {len(truth)} truths)",
