@@ -38,12 +38,13 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    # Raw: the probe shares 2 cores with the two nodes and must not fall behind them.
+    # Raw, and drained without the executor: the probe shares 2 cores with the two nodes and must not fall
+    # behind them.
     states = probe.record(JOINT_STATES, JointState, raw=True)
     commands = probe.record(JOINT_COMMANDS, JointState, raw=True)
     internals = probe.record(CONTROLLER_STATE, Float64MultiArray, raw=True)
     controller = launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER, "-p", "use_sim_time:=true")
-    probe.spin_until(
+    probe.drain_until(
         lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[1:]),
         timeout=30.0,
         what="the controller's publishers",
@@ -54,7 +55,7 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
     )
     periods = 10_000  # 1 s at 0.1 ms
     end_ns = periods * 100_000
-    probe.spin_until(lambda: not sim.running(), timeout=150.0, what="the sim to finish its 1 s run")
+    probe.drain_until(lambda: not sim.running(), timeout=150.0, what="the sim to finish its 1 s run")
     assert sim.wait(5.0) == 0, sim.output
     # The sim's own count: every state it published got its command (it counts only matching ones).
     summary = json.loads(re.search(r"lockstep: done at t = 1 s; (\{.*\})", sim.output).group(1))
@@ -67,7 +68,7 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
         return raw and record(deserialize_message(raw[-1], Float64MultiArray))["t"]
 
     # Each writer is ordered and reliable: once its last message is here, all of it is.
-    probe.spin_until(
+    probe.drain_until(
         lambda: len(states) >= periods + 1 and last_stamp(commands, JointState) == end_ns and last_t(internals) == 1.0,
         timeout=60.0,
         what=f"the last messages to reach the probe (got {len(states)} states, {len(commands)} commands, "
@@ -99,7 +100,7 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
     n = len(probe.got[JOINT_COMMANDS])
     controller.stop(signal.SIGTERM)
     assert controller.process.returncode == 0, controller.output
-    probe.spin_until(lambda: len(probe.got[JOINT_COMMANDS]) > n, timeout=30.0, what="the zero-effort last command")
+    probe.drain_until(lambda: len(probe.got[JOINT_COMMANDS]) > n, timeout=30.0, what="the zero-effort last command")
     last = deserialize_message(probe.got[JOINT_COMMANDS][-1], JointState)
     assert last.effort[0] == 0.0 and stamp_ns(last) == end_ns
 

@@ -64,23 +64,23 @@ def record_excitation_run(launcher, ros_context, hidden, bag):
         commands = probe.record(JOINT_COMMANDS, JointState, raw=True)
         recorder = launcher.start("fjr_recorder", "--ros-args", "-p", f"output:={bag}")
         # The recorder subscribes each topic once it has a publisher (and is sent the writers' history then).
-        probe.spin_until(lambda: "recording" in recorder.output, timeout=60.0, what="fjr_recorder up")
+        probe.drain_until(lambda: "recording" in recorder.output, timeout=60.0, what="fjr_recorder up")
         controller = launcher.start(
             "fjr_controller", "--ros-args", "--params-file", str(MY_RIG),
             "-p", "control_mode:=excitation", "-p", f"excitation_duration:={SWEEP!r}",
         )  # fmt: skip
-        probe.spin_until(
+        probe.drain_until(
             lambda: probe.node.count_subscribers(JOINT_STATES) >= 1, timeout=60.0, what="fjr_controller to subscribe"
         )
         sim = launcher.start(
             "fjr_plant_sim", "--ros-args", "--params-file", str(hidden),
             "-p", f"duration:={EXCITATION_RUN!r}", "-p", "start_subscribers:=2",
         )  # fmt: skip
-        probe.spin_until(lambda: not sim.running(), timeout=300.0, what="the excitation run")
+        probe.drain_until(lambda: not sim.running(), timeout=300.0, what="the excitation run")
         assert sim.wait(5.0) == 0, sim.output
         # The probe reads the same reliable topic: once it has the last command, the recorder has it too.
         final_ns = round(EXCITATION_RUN * 1e9)
-        probe.spin_until(lambda: last_command_stamp(commands) >= final_ns, timeout=120.0, what="the last command")
+        probe.drain_until(lambda: last_command_stamp(commands) >= final_ns, timeout=120.0, what="the last command")
         assert recorder.stop(signal.SIGINT, timeout=30.0) == 0, recorder.output
         controller.stop(signal.SIGINT, timeout=30.0)
     finally:
@@ -92,7 +92,7 @@ def run_tracking(launcher, ros_context, hidden, params_files):
     """Step 4: the controller on ``params_files`` (in order, as ros2 run takes them) against the hidden rig.
 
     Returns the probe's raw controller records and truths, and the controller's parameters ``READ_BACK``
-    as the node has them. The probe reads only those two topics (a starved probe slows the lockstep run
+    as the node has them. The probe reads only those two topics, drained every few ms (``drain_until``), (a starved probe slows the lockstep run
     through the sim's flow control), transient local: a reader matched after the run's start is sent
     its history (the writers keep 10000 records), so the sim need not wait for it.
     """
@@ -105,14 +105,14 @@ def run_tracking(launcher, ros_context, hidden, params_files):
         truths = probe.record(GROUND_TRUTH, Float64MultiArray, qos=late_joiner, raw=True)
         files = [item for path in params_files for item in ("--params-file", str(path))]
         controller = launcher.start("fjr_controller", "--ros-args", *files)
-        probe.spin_until(probe.subscriptions[0].get_publisher_count, timeout=30.0, what="the controller's records")
+        probe.drain_until(probe.subscriptions[0].get_publisher_count, timeout=30.0, what="the controller's records")
         values = dict(zip(READ_BACK, probe.get_parameters("fjr_controller", *READ_BACK), strict=True))
         sim = launcher.start("fjr_plant_sim", "--ros-args", "--params-file", str(hidden), "-p", "start_subscribers:=1")
-        probe.spin_until(lambda: not sim.running(), timeout=600.0, what="the tracking run")
+        probe.drain_until(lambda: not sim.running(), timeout=600.0, what="the tracking run")
         assert sim.wait(5.0) == 0, sim.output
         steps = round(HIDDEN["duration"] / HIDDEN["period"])
         try:
-            probe.spin_until(
+            probe.drain_until(
                 lambda: len(internals) >= steps and len(truths) >= steps, timeout=60.0, what="the last records"
             )
         except TimeoutError as exc:
