@@ -95,7 +95,7 @@ class Probe:
         return wait_for(step, timeout=timeout, what=what, poll=0.0)
 
     def drain_until(self, condition: Callable[[], Any], *, timeout: float, what: str, poll: float = DRAIN_POLL) -> Any:
-        """``spin_until`` for a probe that only records: every ``poll`` s it takes what is waiting, without the executor.
+        """``spin_until`` for a probe that only records: every ``poll`` s it takes what is waiting, no executor.
 
         The executor wakes for every message and pays its wait set each time (about 200 us of CPU); a
         lockstep run sends thousands a second, and a recording probe needs none of that: DDS keeps what

@@ -92,9 +92,10 @@ def run_tracking(launcher, ros_context, hidden, params_files):
     """Step 4: the controller on ``params_files`` (in order, as ros2 run takes them) against the hidden rig.
 
     Returns the probe's raw controller records and truths, and the controller's parameters ``READ_BACK``
-    as the node has them. The probe reads only those two topics, drained every few ms (``drain_until``), (a starved probe slows the lockstep run
-    through the sim's flow control), transient local: a reader matched after the run's start is sent
-    its history (the writers keep 10000 records), so the sim need not wait for it.
+    as the node has them. The probe reads only those two topics (a starved probe slows the lockstep run
+    through the sim's flow control), drained every few ms without the executor (``drain_until``), transient
+    local: a reader matched after the run's start is sent its history (the writers keep 10000 records), so
+    the sim need not wait for it.
     """
     from std_msgs.msg import Float64MultiArray
 
