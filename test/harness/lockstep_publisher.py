@@ -1,8 +1,8 @@
 """A stand-in for the controller and the sim in tests: publishes a known lockstep-like run.
 
-    python lockstep_publisher.py N [--forever]
+    python lockstep_publisher.py N [--forever] [--subscribers S]
 
-Waits until every topic has a subscriber, then publishes N steps, each one
+Waits until every topic has a subscriber (S of them, default 1), then publishes N steps, each one
 joint_states, joint_commands, fjr_controller/state and fjr_plant_sim/ground_truth
 (reliable, keep-all), waits until every message is acknowledged and prints
 ``published N``. With --forever it goes on publishing at about 1 kHz until
@@ -90,12 +90,13 @@ def publish_step(pubs, k):
 def main():
     count = int(sys.argv[1])
     forever = "--forever" in sys.argv
+    subscribers = int(sys.argv[sys.argv.index("--subscribers") + 1]) if "--subscribers" in sys.argv else 1
     rclpy.init()
     node = rclpy.create_node("lockstep_publisher")
     qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     pubs = [node.create_publisher(topic_class(name), name, qos) for name in RUN_TOPICS]
     try:
-        while not all(p.get_subscription_count() for p in pubs):
+        while not all(p.get_subscription_count() >= subscribers for p in pubs):
             rclpy.spin_once(node, timeout_sec=0.05)
         k = 0
         while k < count or forever:

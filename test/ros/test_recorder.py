@@ -40,32 +40,38 @@ def test_every_message_is_recorded_and_the_bag_closed_on_a_signal(launcher, tmp_
     assert_metrics_match(metrics, independent_metrics(bag))
 
 
-@pytest.mark.parametrize("files", ["one", "split"])
-def test_sigkill_loses_at_most_the_last_split_period(launcher, tmp_path, files):
-    # One file per run (the default) and split every 1 s (max_bag_duration): both keep the bound.
+def test_sigkill_loses_at_most_the_last_split_period(launcher, tmp_path):
+    # One file per run (the default) and split every 1 s (max_bag_duration): both keep the bound. The
+    # two recorders record the same run side by side (the publisher waits for both), killed together.
     split_period = 0.5
-    bag = tmp_path / "run"
-    split = ["-p", "max_bag_duration:=1.0"] if files == "split" else []
-    recorder = start_recorder(launcher, bag, "-p", f"split_period:={split_period}", *split)
-    publisher = start_publisher(launcher, 0, "--forever")
+    options = {"one": (), "split": ("-p", "max_bag_duration:=1.0")}
+    bags = {files: tmp_path / files for files in options}
+    recorders = {
+        files: start_recorder(launcher, bags[files], "-p", f"split_period:={split_period}", *extra)
+        for files, extra in options.items()
+    }
+    publisher = start_publisher(launcher, 0, "--forever", "--subscribers", "2")
     wait_for(lambda: "published 3000" in publisher.output, timeout=60.0, what="3 s of publishing")
-    recorder.send_signal(signal.SIGKILL)
-    recorder.wait(timeout=10.0)
+    for recorder in recorders.values():
+        recorder.send_signal(signal.SIGKILL)
+    for recorder in recorders.values():
+        recorder.wait(timeout=10.0)
     published = max(int(line.split()[1]) for line in publisher.output.splitlines() if line.startswith("published"))
     publisher.stop()
-    info = check_metadata(bag, "sqlite3")  # readable as it is: no repair step
-    counts, stamps = read_bag(bag)
-    if files == "split":
-        assert len(info["files"]) >= 2
-    else:
-        assert info["relative_file_paths"] == ["run_0.db3"]
-    assert set(counts) == set(TOPICS)
-    # Recorded steps are a gap-free prefix of the run ...
-    for topic in TOPICS:
-        assert sorted(stamps[topic]) == [1_700_000_000 * 10**9 + k * 10**6 for k in range(len(stamps[topic]))]
-    # ... missing at most what was published in the last split period (about 1 kHz), plus slack.
-    recorded = min(len(s) for s in stamps.values())
-    assert published - recorded <= 4 * split_period * 1000 + 500, (published, recorded)
+    for files, bag in bags.items():
+        info = check_metadata(bag, "sqlite3")  # readable as it is: no repair step
+        counts, stamps = read_bag(bag)
+        if files == "split":
+            assert len(info["files"]) >= 2
+        else:
+            assert info["relative_file_paths"] == ["one_0.db3"]
+        assert set(counts) == set(TOPICS), files
+        # Recorded steps are a gap-free prefix of the run ...
+        for topic in TOPICS:
+            assert sorted(stamps[topic]) == [1_700_000_000 * 10**9 + k * 10**6 for k in range(len(stamps[topic]))]
+        # ... missing at most what was published in the last split period (about 1 kHz), plus slack.
+        recorded = min(len(s) for s in stamps.values())
+        assert published - recorded <= 4 * split_period * 1000 + 500, (files, published, recorded)
 
 
 def test_an_existing_output_is_refused(launcher, tmp_path):

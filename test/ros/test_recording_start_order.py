@@ -29,6 +29,10 @@ PERIOD = 1e-4  # config/paper.yaml
 # history, and long enough (about 4 s of lockstep) to outlast a slow discovery: at 0.2 s the sim
 # once ran its whole run and exited 3 s before the recorder had discovered it.
 STEPS = 8000
+# The sim started first: the recorder has its writers before the run starts (the test waits for
+# that), so the sim waits at its end for the recorder's acknowledgements and no discovery is to be
+# outlasted; the controller's writers it matches later, within their history. 0.2 s is enough.
+STEPS_SIM_FIRST = 2000
 TOPICS = ("/joint_states", "/joint_commands", "/fjr_controller/state", "/fjr_plant_sim/ground_truth")
 
 
@@ -60,23 +64,23 @@ def every(seconds, condition):
     return check
 
 
-def assert_whole_lockstep_run(bag):
-    """Every topic holds every state stamp 0 .. STEPS (resends and the final zero may repeat one),
+def assert_whole_lockstep_run(bag, steps):
+    """Every topic holds every state stamp 0 .. steps (resends and the final zero may repeat one),
     the first joint_states message is the first state, and the controller's first record is t = 0."""
     counts, stamps = read_bag(bag)
-    expected = {k * seconds_ns(PERIOD) for k in range(STEPS + 1)}
+    expected = {k * seconds_ns(PERIOD) for k in range(steps + 1)}
     assert set(counts) == set(TOPICS)
     for topic in TOPICS:
         assert set(stamps[topic]) == expected, (topic, len(expected - set(stamps[topic])), min(stamps[topic]))
     assert stamps["/joint_states"][0] == 0  # in receive order: the history came first
-    assert len(stamps["/fjr_controller/state"]) == STEPS + 1  # one record per law step, none twice
+    assert len(stamps["/fjr_controller/state"]) == steps + 1  # one record per law step, none twice
     run = read_run(bag)
     assert run.state is not None and run.state.stamp_ns[0] == 0 and run.state.columns["t"][0] == 0.0
 
 
-def lockstep_sim(launcher, *extra):
+def lockstep_sim(launcher, steps, *extra):
     return launcher.start(
-        "fjr_plant_sim", "--ros-args", "--params-file", PAPER, "-p", f"duration:={STEPS * PERIOD}", *extra
+        "fjr_plant_sim", "--ros-args", "--params-file", PAPER, "-p", f"duration:={steps * PERIOD}", *extra
     )
 
 
@@ -100,21 +104,27 @@ def test_recorder_first_then_controller_then_sim(launcher, tmp_path):
     recorder = start_recorder(launcher, bag, "-p", "split_period:=0.2")
     wait_for(lambda: "recording" in recorder.output, timeout=60.0, what="the recorder up")
     controller(launcher)
-    sim = lockstep_sim(launcher)  # no wait: the sim starts as soon as the controller matches it
+    sim = lockstep_sim(launcher, STEPS)  # no wait: the sim starts as soon as the controller matches it
     finish(launcher, sim, recorder, bag, dict.fromkeys(TOPICS, STEPS + 1))
-    assert_whole_lockstep_run(bag)
+    assert_whole_lockstep_run(bag, STEPS)
 
 
 def test_sim_then_recorder_then_controller_last(launcher, tmp_path):
     bag = tmp_path / "run"
-    sim = lockstep_sim(launcher)
+    sim = lockstep_sim(launcher, STEPS_SIM_FIRST)
     recorder = start_recorder(launcher, bag, "-p", "split_period:=0.2")
     # The recorder has the sim's topics (the sim waits for a controller); the controller's writers it
     # can only discover once the controller is up, by which time the sim may have run ahead.
-    wait_for(lambda: "/joint_states: recording" in recorder.output, timeout=60.0, what="the sim discovered")
+    wait_for(
+        lambda: all(
+            f"{topic}: recording" in recorder.output for topic in ("/joint_states", "/fjr_plant_sim/ground_truth")
+        ),
+        timeout=60.0,
+        what="the sim discovered",
+    )
     controller(launcher)
-    finish(launcher, sim, recorder, bag, dict.fromkeys(TOPICS, STEPS + 1))
-    assert_whole_lockstep_run(bag)
+    finish(launcher, sim, recorder, bag, dict.fromkeys(TOPICS, STEPS_SIM_FIRST + 1))
+    assert_whole_lockstep_run(bag, STEPS_SIM_FIRST)
 
 
 def test_recorder_started_while_a_realtime_run_is_under_way(launcher, ros_context, tmp_path):
