@@ -6,6 +6,7 @@ Separate processes over real DDS, a private domain each."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import signal
 import time
@@ -227,10 +228,25 @@ def test_realtime_sim_goes_on_at_zero_effort_when_the_controller_dies(launcher, 
     assert sim.running()
     # From the stamp of the state the last command answered (the command came after it: an upper
     # bound) to the stamp of the first zero-effort state, both the sim's system time.
-    delay = (stamp_ns(driver.states[zero]) - max(stamp_ns(m) for m in commands)) * 1e-9
+    last_ns = max(stamp_ns(m) for m in commands)
+    delay = (stamp_ns(driver.states[zero]) - last_ns) * 1e-9
     name = "controller SIGKILLed: stamp answered by the last command -> zero-effort state (s)"
     MEASURED.setdefault(name, []).append(delay)
-    assert TIMEOUT <= delay <= TIMEOUT + PERIOD + 2 * SLACK, delay  # + the controller's latency
+    assert delay >= TIMEOUT, delay  # the last command was held until its timeout
+    # The sim may publish nothing for about 1 s right after the kill (seen once in an idle full run; the
+    # suspected cause: Fast DDS's shared-memory transport checking the dead reader's port, whose health
+    # check waits 1 s by default). A state it does not publish it does not apply either (the hold gives
+    # the torque of the period that ended, zero once stale), so the bound is on the states it publishes:
+    # every one stamped past TIMEOUT + PERIOD + 2 SLACK (+ the controller's latency) is at zero effort,
+    # and without such a gap the first zero-effort state is within that bound.
+    bound = TIMEOUT + PERIOD + 2 * SLACK
+    assert all(m.effort[1] == 0.0 for m in driver.states if stamp_ns(m) > last_ns + round(bound * 1e9))
+    # The longest interval between the states the sim published from the last command to that first zero.
+    until_zero = [last_ns, *(stamp_ns(m) for m in driver.states[: zero + 1] if stamp_ns(m) > last_ns)]
+    gap = max(b - a for a, b in itertools.pairwise(until_zero)) * 1e-9
+    MEASURED.setdefault("controller SIGKILLed: longest gap between the sim's states until zero (s)", []).append(gap)
+    if gap <= PERIOD + 2 * SLACK:
+        assert delay <= bound, (delay, gap)
 
 
 def test_lockstep_sim_reports_waiting_then_stops_when_the_controller_dies(launcher, probe):
