@@ -1,8 +1,9 @@
 """``fjr demo`` end to end (shortened), checked on its output folder.
 
-The default demo: both runs by the offline loop, and the first 0.2 s of the adaptive one over DDS
+The default demo: both runs by the offline loop, and the first 0.1 s of the adaptive one over DDS
 through the three node processes, compared with it (the DDS check); and a short ``--dds`` demo,
-both runs over DDS.
+both runs over DDS: 0.1 s each, as its assertions are on the pipeline (the bags, their counts
+against the sim's own, their metadata, the report), not on the run's figures.
 """
 
 import json
@@ -24,7 +25,7 @@ def test_demo_writes_bags_figures_metrics_and_report(ros_domain, tmp_path):
 
 def _run_and_check(output, *domains):
     run = subprocess.run(
-        [str(executable_path("fjr")), "demo", "--duration", "1.5", "--dds-check", "0.2", "--output", str(output),
+        [str(executable_path("fjr")), "demo", "--duration", "1.5", "--dds-check", "0.1", "--output", str(output),
          "--domain-id", *map(str, domains)],
         capture_output=True, text=True, timeout=600, check=False,
     )  # fmt: skip
@@ -52,7 +53,7 @@ def _run_and_check(output, *domains):
     assert "Figure 3" in report and "Figure 6" in report and "converged window is the run after its first 1 s" in report
     assert report.count("15001 controller records for 15001 states published") == 2, report[-600:]
     # The DDS check ran the adaptive run through the nodes and found every recorded field equal.
-    check = "DDS check: 2001 steps over DDS equal the offline loop to 1e-9 (asmc 2001)"
+    check = "DDS check: 1001 steps over DDS equal the offline loop to 1e-9 (asmc 1001)"
     assert check in run.stdout and check in report, run.stdout[-2000:]
     assert _custom_data(output / "dds-check" / "bags" / "asmc") == JOINTS == _custom_data(output / "bags" / "asmc")
     assert len(list((output / "dds-check" / "logs").glob("fjr_controller-*.log"))) == 1
@@ -66,7 +67,7 @@ def test_demo_dds_runs_the_whole_experiment_over_dds(ros_domain, tmp_path):
     output = tmp_path / "demo-dds"
     with private_domain() as second_domain:
         run = subprocess.run(
-            [str(executable_path("fjr")), "demo", "--dds", "--duration", "0.3", "--output", str(output),
+            [str(executable_path("fjr")), "demo", "--dds", "--duration", "0.1", "--output", str(output),
              "--domain-id", str(ros_domain), str(second_domain)],
             capture_output=True, text=True, timeout=600, check=False,
         )  # fmt: skip
@@ -74,7 +75,7 @@ def test_demo_dds_runs_the_whole_experiment_over_dds(ros_domain, tmp_path):
     report = (output / "report.md").read_text()
     assert report.startswith("# fjr demo") and "Lockstep over DDS" in report and "DDS check" not in report
     # Each bag checked against the sim's own count of the states it published (its last log line).
-    assert report.count("3001 controller records for 3001 states published") == 2, report[-600:]
+    assert report.count("1001 controller records for 1001 states published") == 2, report[-600:]
     assert not (output / "dds-check").exists() and "warning" not in run.stdout
     # The recorder stores the joint names, as the offline bags do.
     for mode in ("asmc", "pi"):
