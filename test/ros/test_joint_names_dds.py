@@ -60,10 +60,12 @@ def lockstep_run(launcher, ros_context, *, urdf: bool):
             what="the controller's publishers and its joint_states reader",
         )
         sim = launcher.start("fjr_plant_sim", "--ros-args", "--params-file", str(SCENARIO), *names, *sim_args)
-        probe.spin_until(lambda: not sim.running(), timeout=120.0, what="the lockstep run")
+        # The relay is a callback of the executor; without it the probe only records and is drained.
+        wait = probe.drain_until if relay is None else probe.spin_until
+        wait(lambda: not sim.running(), timeout=120.0, what="the lockstep run")
         assert sim.wait(5.0) == 0, sim.output
         steps = round(DURATION / 1e-3)
-        probe.spin_until(lambda: len(records) >= steps, timeout=30.0, what=f"the records (got {len(records)})")
+        wait(lambda: len(records) >= steps, timeout=30.0, what=f"the records (got {len(records)})")
         controller.stop()
     finally:
         probe.close()

@@ -132,17 +132,17 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
             "start_subscribers:=2",
             *remap,
         )
-        probe.spin_until(
+        probe.drain_until(
             lambda readers=probe.subscriptions[-2:]: all(sub.get_publisher_count() for sub in readers),
             timeout=30.0,
             what="the sim's writers",
         )
         launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER, *remap)
-        probe.spin_until(lambda sim=sim: not sim.running(), timeout=60.0, what="a short lockstep run")
+        probe.drain_until(lambda sim=sim: not sim.running(), timeout=60.0, what="a short lockstep run")
         assert sim.wait(5.0) == 0
         # The truth of the last state comes last on its (ordered, reliable) writer.
         try:
-            probe.spin_until(
+            probe.drain_until(
                 lambda states=states, truth=truth: len(states) >= 501 and truth and truth_ns(truth[-1]) == 50_000_000,
                 timeout=30.0,
                 what="all states and the last ground truth",
@@ -390,18 +390,20 @@ def test_lockstep_with_a_rigs_clock_wire_and_friction_is_the_offline_loop(launch
         "start_subscribers:=2",
         *(arg for name, value in faults.items() for arg in ("-p", f"{name}:={value}")),
     )
-    probe.spin_until(
+    probe.drain_until(
         lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[-2:]), timeout=30.0, what="sim writers"
     )
     launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER)
-    probe.spin_until(lambda: not sim.running(), timeout=60.0, what="a short lockstep run")
+    probe.drain_until(lambda: not sim.running(), timeout=60.0, what="a short lockstep run")
     assert sim.wait(5.0) == 0, sim.output
     counts = logged_summary(sim.output)
     scenario = load_scenario(PAPER)
     rig = replace(scenario.rig, **faults)
     offline = run_closed_loop(scenario.controller, rig, duration=0.05)
     t_ns = np.round(offline.series["t"] * 1e9).astype(np.int64)
-    probe.spin_until(lambda: truth and truth_ns(truth[-1]) == int(t_ns[-1]), timeout=30.0, what="the last ground truth")
+    probe.drain_until(
+        lambda: truth and truth_ns(truth[-1]) == int(t_ns[-1]), timeout=30.0, what="the last ground truth"
+    )
     stamps = {stamp_ns(m) for m in states}
     published = np.array([int(t) in stamps for t in t_ns])
     assert counts["lost"] == len(t_ns) - published.sum() > 5  # lost states, not waited for
