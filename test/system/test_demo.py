@@ -1,6 +1,7 @@
 """``fjr demo`` end to end (shortened), checked on its output folder.
 
-The default demo: both runs by the offline loop, and the first 0.1 s of the adaptive one over DDS
+The default demo, 1.2 s (the report's converged window starts at 1 s: its figures are over 2000
+steps): both runs by the offline loop, and the first 0.1 s of the adaptive one over DDS
 through the three node processes, compared with it (the DDS check); and a short ``--dds`` demo,
 both runs over DDS: 0.1 s each, as its assertions are on the pipeline (the bags, their counts
 against the sim's own, their metadata, the report), not on the run's figures.
@@ -25,7 +26,7 @@ def test_demo_writes_bags_figures_metrics_and_report(ros_domain, tmp_path):
 
 def _run_and_check(output, *domains):
     run = subprocess.run(
-        [str(executable_path("fjr")), "demo", "--duration", "1.5", "--dds-check", "0.1", "--output", str(output),
+        [str(executable_path("fjr")), "demo", "--duration", "1.2", "--dds-check", "0.1", "--output", str(output),
          "--domain-id", *map(str, domains)],
         capture_output=True, text=True, timeout=600, check=False,
     )  # fmt: skip
@@ -48,10 +49,10 @@ def _run_and_check(output, *domains):
     # One message of each topic for every step (the offline loop resends nothing).
     for mode in ("asmc", "pi"):
         counts = metrics[mode]["whole"]["message_counts"]
-        assert counts == {topic: 15001 for topic in counts} and len(counts) == 4, counts
+        assert counts == {topic: 12001 for topic in counts} and len(counts) == 4, counts
     report = (output / "report.md").read_text()
     assert "Figure 3" in report and "Figure 6" in report and "converged window is the run after its first 1 s" in report
-    assert report.count("15001 controller records for 15001 states published") == 2, report[-600:]
+    assert report.count("12001 controller records for 12001 states published") == 2, report[-600:]
     # The DDS check ran the adaptive run through the nodes and found every recorded field equal.
     check = "DDS check: 1001 steps over DDS equal the offline loop to 1e-9 (asmc 1001)"
     assert check in run.stdout and check in report, run.stdout[-2000:]
