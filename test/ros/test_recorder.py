@@ -19,25 +19,28 @@ from harness.recording import (
 
 
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_every_message_is_recorded_and_the_bag_closed_on_a_signal(launcher, tmp_path, storage, sig):
+def test_every_message_is_recorded_and_the_bag_closed_on_a_signal(launcher, tmp_path, storage):
+    # SIGINT and SIGTERM: two recorders of the same run side by side (the publisher waits for both),
+    # each closed by its signal.
     count = 400
-    bag = tmp_path / "run"
-    recorder = start_recorder(launcher, bag, "-p", f"storage:={storage}")
-    publisher = start_publisher(launcher, count)
+    bags = {sig: tmp_path / sig.name for sig in (signal.SIGINT, signal.SIGTERM)}
+    recorders = {sig: start_recorder(launcher, bag, "-p", f"storage:={storage}") for sig, bag in bags.items()}
+    publisher = start_publisher(launcher, count, "--subscribers", "2")
     wait_for(lambda: f"published {count}" in publisher.output, timeout=60.0, what="all messages acknowledged")
-    assert recorder.stop(sig) == 0, recorder.log_path.read_text()
-    info = check_metadata(bag, storage)
-    counts, stamps = read_bag(bag)
-    assert counts == {topic: count for topic in TOPICS}
-    assert info["message_count"] == 4 * count
+    for sig, recorder in recorders.items():
+        assert recorder.stop(sig) == 0, (sig.name, recorder.log_path.read_text())
     expected = [1_700_000_000 * 10**9 + k * 10**6 for k in range(count)]
-    for topic in TOPICS:  # every step once, none twice
-        assert sorted(stamps[topic]) == expected, topic
-    # Round trip: fjr analyze on the recorded bag agrees with the metrics recomputed from its raw messages.
-    metrics = json.loads(fjr("analyze", bag, "--json").stdout)
-    assert metrics["missing_topics"] == [] and metrics["samples"] == count
-    assert_metrics_match(metrics, independent_metrics(bag))
+    for sig, bag in bags.items():
+        info = check_metadata(bag, storage)
+        counts, stamps = read_bag(bag)
+        assert counts == {topic: count for topic in TOPICS}, sig.name
+        assert info["message_count"] == 4 * count, sig.name
+        for topic in TOPICS:  # every step once, none twice
+            assert sorted(stamps[topic]) == expected, (sig.name, topic)
+        # Round trip: fjr analyze on the recorded bag agrees with the metrics recomputed from its raw messages.
+        metrics = json.loads(fjr("analyze", bag, "--json").stdout)
+        assert metrics["missing_topics"] == [] and metrics["samples"] == count, sig.name
+        assert_metrics_match(metrics, independent_metrics(bag))
 
 
 def test_sigkill_loses_at_most_the_last_split_period(launcher, tmp_path):
