@@ -18,7 +18,8 @@ Markers are set per test, by what the test does, not by its file:
   bound is measured from message stamps where a stamp exists and keeps the slack it needs.
 
 The session summary also lists the tests that took the most CPU (this process's and the node
-processes' it waited for, setup to teardown): on a shared machine CPU-s are the figure to compare.
+processes' it waited for, setup to teardown), each with the test process's own share (a probe's,
+a fit's in the test): on a shared machine CPU-s are the figure to compare.
 
 ``make test`` runs every marker: the ``ros`` tests on ``DDS_WORKERS`` workers (default 2), and beside them, under nice,
 the tests neither ``ros`` nor ``timing`` on parallel pytest-xdist workers; then the ``timing``
@@ -93,14 +94,14 @@ def rig(probe: Probe) -> Rig:
 SLOW_SECONDS = 3.0  # s of a test's call phase, idle: above it a test is marked slow
 UNMARKED_SLOW: list[tuple[float, str]] = []  # (s, test) neither ros nor slow, over SLOW_SECONDS
 CPU_SHOWN = 15  # the session summary lists this many tests by CPU
-CPU_SPENT: list[tuple[float, str]] = []  # (CPU-s, test), each test's setup + call + teardown
-_CPU_AT_START = pytest.StashKey[float]()
+CPU_SPENT: list[tuple[float, float, str]] = []  # (CPU-s, of which this process's, test): setup + call + teardown
+_CPU_AT_START = pytest.StashKey[tuple[float, float]]()
 
 
-def cpu_seconds() -> float:
-    """User + system CPU of this process and of the children it has waited for (a test's nodes)."""
+def cpu_seconds() -> tuple[float, float]:
+    """User + system CPU of this process, and of the children it has waited for (a test's nodes)."""
     own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+    return own.ru_utime + own.ru_stime, children.ru_utime + children.ru_stime
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -117,7 +118,9 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
     # On the process that reports (the xdist controller too): the CPU the worker measured rides on the report.
-    CPU_SPENT.extend((value, report.nodeid) for name, value in report.user_properties if name == "cpu_s")
+    spent = dict(report.user_properties)
+    if "cpu_s" in spent:
+        CPU_SPENT.append((spent["cpu_s"], spent["cpu_test_process_s"], report.nodeid))
     keywords = report.keywords
     if report.when == "call" and report.duration > SLOW_SECONDS and "ros" not in keywords and "slow" not in keywords:
         UNMARKED_SLOW.append((report.duration, report.nodeid))
@@ -128,7 +131,9 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
     report = yield
     setattr(item, f"rep_{report.when}", report)
     if report.when == "teardown" and _CPU_AT_START in item.stash:  # the nodes a test started are reaped by now
-        report.user_properties.append(("cpu_s", cpu_seconds() - item.stash[_CPU_AT_START]))
+        (own, children), (own_0, children_0) = cpu_seconds(), item.stash[_CPU_AT_START]
+        report.user_properties.append(("cpu_s", own - own_0 + children - children_0))
+        report.user_properties.append(("cpu_test_process_s", own - own_0))
     return report
 
 
@@ -171,10 +176,14 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
         terminalreporter.write_line(f"not marked slow, took {seconds:.1f} s: {nodeid}")
     if CPU_SPENT:
         # CPU, not wall: it does not grow with the load beside the run (collection and start-up not included).
-        total = sum(seconds for seconds, _ in CPU_SPENT)
-        terminalreporter.write_line(f"CPU in the tests: {total:.1f} s over {len(CPU_SPENT)} tests; the most:")
-        for seconds, nodeid in sorted(CPU_SPENT, reverse=True)[:CPU_SHOWN]:
-            terminalreporter.write_line(f"  {seconds:6.1f} s  {nodeid}")
+        total = sum(seconds for seconds, _, _ in CPU_SPENT)
+        own = sum(seconds for _, seconds, _ in CPU_SPENT)
+        terminalreporter.write_line(
+            f"CPU in the tests: {total:.1f} s over {len(CPU_SPENT)} tests ({own:.1f} s in the test processes, "
+            "the rest in the processes they started); the most (the test process's share):"
+        )
+        for seconds, share, nodeid in sorted(CPU_SPENT, reverse=True)[:CPU_SHOWN]:
+            terminalreporter.write_line(f"  {seconds:6.1f} s ({share:5.1f})  {nodeid}")
     faultkit = sys.modules.get("harness.faults")
     if faultkit is None or not (faultkit.FED or faultkit.CHECKED):
         return
