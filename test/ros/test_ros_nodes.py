@@ -38,12 +38,13 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    # Raw: the probe shares 2 cores with the two nodes and must not fall behind them.
+    # Raw, and drained without the executor: the probe shares 2 cores with the two nodes and must not fall
+    # behind them.
     states = probe.record(JOINT_STATES, JointState, raw=True)
     commands = probe.record(JOINT_COMMANDS, JointState, raw=True)
     internals = probe.record(CONTROLLER_STATE, Float64MultiArray, raw=True)
     controller = launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER, "-p", "use_sim_time:=true")
-    probe.spin_until(
+    probe.drain_until(
         lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[1:]),
         timeout=30.0,
         what="the controller's publishers",
@@ -54,7 +55,7 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
     )
     periods = 10_000  # 1 s at 0.1 ms
     end_ns = periods * 100_000
-    probe.spin_until(lambda: not sim.running(), timeout=150.0, what="the sim to finish its 1 s run")
+    probe.drain_until(lambda: not sim.running(), timeout=150.0, what="the sim to finish its 1 s run")
     assert sim.wait(5.0) == 0, sim.output
     # The sim's own count: every state it published got its command (it counts only matching ones).
     summary = json.loads(re.search(r"lockstep: done at t = 1 s; (\{.*\})", sim.output).group(1))
@@ -67,7 +68,7 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
         return raw and record(deserialize_message(raw[-1], Float64MultiArray))["t"]
 
     # Each writer is ordered and reliable: once its last message is here, all of it is.
-    probe.spin_until(
+    probe.drain_until(
         lambda: len(states) >= periods + 1 and last_stamp(commands, JointState) == end_ns and last_t(internals) == 1.0,
         timeout=60.0,
         what=f"the last messages to reach the probe (got {len(states)} states, {len(commands)} commands, "
@@ -99,7 +100,7 @@ def test_lockstep_paper_experiment_converges_over_dds(launcher, probe):
     n = len(probe.got[JOINT_COMMANDS])
     controller.stop(signal.SIGTERM)
     assert controller.process.returncode == 0, controller.output
-    probe.spin_until(lambda: len(probe.got[JOINT_COMMANDS]) > n, timeout=30.0, what="the zero-effort last command")
+    probe.drain_until(lambda: len(probe.got[JOINT_COMMANDS]) > n, timeout=30.0, what="the zero-effort last command")
     last = deserialize_message(probe.got[JOINT_COMMANDS][-1], JointState)
     assert last.effort[0] == 0.0 and stamp_ns(last) == end_ns
 
@@ -131,17 +132,17 @@ def test_lockstep_runs_are_deterministic(launcher, probe):
             "start_subscribers:=2",
             *remap,
         )
-        probe.spin_until(
+        probe.drain_until(
             lambda readers=probe.subscriptions[-2:]: all(sub.get_publisher_count() for sub in readers),
             timeout=30.0,
             what="the sim's writers",
         )
         launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER, *remap)
-        probe.spin_until(lambda sim=sim: not sim.running(), timeout=60.0, what="a short lockstep run")
+        probe.drain_until(lambda sim=sim: not sim.running(), timeout=60.0, what="a short lockstep run")
         assert sim.wait(5.0) == 0
         # The truth of the last state comes last on its (ordered, reliable) writer.
         try:
-            probe.spin_until(
+            probe.drain_until(
                 lambda states=states, truth=truth: len(states) >= 501 and truth and truth_ns(truth[-1]) == 50_000_000,
                 timeout=30.0,
                 what="all states and the last ground truth",
@@ -389,18 +390,20 @@ def test_lockstep_with_a_rigs_clock_wire_and_friction_is_the_offline_loop(launch
         "start_subscribers:=2",
         *(arg for name, value in faults.items() for arg in ("-p", f"{name}:={value}")),
     )
-    probe.spin_until(
+    probe.drain_until(
         lambda: all(sub.get_publisher_count() for sub in probe.subscriptions[-2:]), timeout=30.0, what="sim writers"
     )
     launcher.start("fjr_controller", "--ros-args", "--params-file", PAPER)
-    probe.spin_until(lambda: not sim.running(), timeout=60.0, what="a short lockstep run")
+    probe.drain_until(lambda: not sim.running(), timeout=60.0, what="a short lockstep run")
     assert sim.wait(5.0) == 0, sim.output
     counts = logged_summary(sim.output)
     scenario = load_scenario(PAPER)
     rig = replace(scenario.rig, **faults)
     offline = run_closed_loop(scenario.controller, rig, duration=0.05)
     t_ns = np.round(offline.series["t"] * 1e9).astype(np.int64)
-    probe.spin_until(lambda: truth and truth_ns(truth[-1]) == int(t_ns[-1]), timeout=30.0, what="the last ground truth")
+    probe.drain_until(
+        lambda: truth and truth_ns(truth[-1]) == int(t_ns[-1]), timeout=30.0, what="the last ground truth"
+    )
     stamps = {stamp_ns(m) for m in states}
     published = np.array([int(t) in stamps for t in t_ns])
     assert counts["lost"] == len(t_ns) - published.sum() > 5  # lost states, not waited for
