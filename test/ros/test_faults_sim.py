@@ -256,7 +256,9 @@ def test_lockstep_sim_reports_waiting_then_stops_when_the_controller_dies(launch
     # A short lease: after its error the sim waits for its readers' acknowledgements, the killed
     # controller's until DDS drops it (20 s by default).
     controller = launcher.start("fjr_controller", **SHORT_LEASE)
-    sim = launcher.start("fjr_plant_sim", "--ros-args", "-p", "lockstep_timeout:=1.0")
+    # Two subscribers before t = 0 (this probe and the controller): with the probe alone the sim could
+    # start while a loaded controller is still coming up, and time out on its first state.
+    sim = launcher.start("fjr_plant_sim", "--ros-args", "-p", "lockstep_timeout:=1.0", "-p", "start_subscribers:=2")
     probe.spin_until(lambda: len(states) > 200, timeout=30.0, what="a running lockstep pair")
     controller.send_signal(signal.SIGKILL)
     controller.wait(10.0)
