@@ -17,7 +17,11 @@ alternate, ``--rounds`` each, and the figures are the median per state of each r
 spread. In the new code the worker freezes the heap as the runtime does before serving. ``--parts`` adds a breakdown
 of the new code's callback from a run of its own (wrappers cost ~0.3 us a part; the parts do not
 add up to the total).
-GC: the collections of each generation during the loop and their summed pause.
+GC: the collections of each generation during the loop, their summed and longest pause in wall time
+and in thread CPU time (under load the wall pause includes preemption). As the runtime does, the
+worker lets a node with a ``garbage_collector`` run the collections itself (after its diagnostics).
+The worker's own rig allocates about one tracked object a state (a real rig runs in its own
+process), so the young generation a collection visits here is larger than on a rig.
 
     .venv/bin/python bench/state_cpu.py [--baseline main] [--states 4000] [--rounds 3] [--parts] [files...]
 """
@@ -104,10 +108,13 @@ def report(name: str, rows: dict[str, list[dict[str, Any]]], *, parts: bool) -> 
             f"       echo thread {spread([e['thread'] for e in echo])}  process {spread([e['process'] for e in echo])}"
         )
         for g in ("0", "1", "2"):
-            got = [r["gc"].get(g, (0, 0.0, 0.0)) for r in runs]
+            got = [r["gc"].get(g, (0, 0.0, 0.0, 0.0, 0.0)) for r in runs]
             print(
-                f"       gc generation {g}: {statistics.median(c[0] for c in got):.0f} collections,"
-                f" {statistics.median(c[1] for c in got):.0f} us in all, longest {max(c[2] for c in got):.0f} us"
+                f"       gc generation {g}: {statistics.median(c[0] for c in got):.0f} collections"
+                f" ({min(c[0] for c in got)}-{max(c[0] for c in got)}),"
+                f" wall {statistics.median(c[1] for c in got):.0f} us in all, longest {max(c[2] for c in got):.0f} us;"
+                f" thread CPU {statistics.median(c[3] for c in got):.0f} us in all,"
+                f" longest {max(c[4] for c in got):.0f} us"
             )
     pairs = list(zip(rows["old"], rows["new"], strict=True))
     ratios = [n["controller"]["thread"] / o["controller"]["thread"] for o, n in pairs]

@@ -62,21 +62,26 @@ class Parts:
 
 
 class GcPauses:
-    """The collections of each generation while installed, and their wall time."""
+    """The collections of each generation while installed: their wall time and their thread CPU time."""
 
     def __init__(self) -> None:
-        self.pauses: dict[int, list[float]] = defaultdict(list)
-        self._started = 0.0
+        self.pauses: dict[int, list[tuple[float, float]]] = defaultdict(list)
+        self._started = (0.0, 0)
 
     def __call__(self, phase: str, info: dict[str, int]) -> None:
         if phase == "start":
-            self._started = time.perf_counter()
+            self._started = (time.perf_counter(), time.thread_time_ns())
         else:
-            self.pauses[info["generation"]].append(time.perf_counter() - self._started)
+            wall, cpu = time.perf_counter() - self._started[0], (time.thread_time_ns() - self._started[1]) * 1e-9
+            self.pauses[info["generation"]].append((wall, cpu))
 
-    def summary(self) -> dict[str, tuple[int, float, float]]:
-        """generation: (collections, us in all, longest us)."""
-        return {str(g): (len(v), sum(v) * 1e6, max(v) * 1e6) for g, v in self.pauses.items()}
+    def summary(self) -> dict[str, tuple[int, float, float, float, float]]:
+        """generation: (collections, wall us in all, longest wall us, thread us in all, longest thread us)."""
+        out = {}
+        for g, v in self.pauses.items():
+            wall, cpu = [p[0] for p in v], [p[1] for p in v]
+            out[str(g)] = (len(v), sum(wall) * 1e6, max(wall) * 1e6, sum(cpu) * 1e6, max(cpu) * 1e6)
+        return out
 
 
 def echo_callback(node: ControllerNode) -> Callable[[bytes], None]:
@@ -152,6 +157,9 @@ def main(config: str, states: int, *, parts: bool) -> dict[str, Any]:
     freeze = getattr(process, "freeze_heap", None)  # the runtime's, where the code has it
     if freeze is not None:
         freeze()
+    collector = getattr(node, "garbage_collector", None)  # as the runtime: the node runs the collections
+    if collector is not None:
+        collector.take_over()
     timed = Parts()
     if parts:
         timed.instrument(node)
@@ -160,6 +168,7 @@ def main(config: str, states: int, *, parts: bool) -> dict[str, Any]:
     assert node._state_sub is not None
     controller = closed_loop(node, config, states, node._state_sub.callback, lambda: node.handler.last_effort)
     gc.callbacks.remove(pauses)
+    gc.enable()  # the echo's run below as before
     if node.handler.steps < states - 1:
         raise RuntimeError(f"not every state was a step: {node.handler.counters()}")
     result: dict[str, Any] = {"controller": figures(*controller), "gc": pauses.summary(), "frozen": freeze is not None}

@@ -78,6 +78,7 @@ class ControllerNode(LifecycleNode):
         self.diagnostics = DiagnosticsReporter(
             self, self.handler, lifecycle=lambda: current_state(self), process=lambda: self.process_report
         )
+        self.garbage_collector = self.diagnostics.collector  # the runtime lets it run every collection
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         if self._values["autostart"]:
@@ -113,9 +114,8 @@ class ControllerNode(LifecycleNode):
         self._state_pub = self.create_publisher(Float64MultiArray, wire.CONTROLLER_STATE, publish)
         self._record_gate = RecordGate(self._state_pub)
         if settings.ros2_control_topic:
-            self._ros2_control_pub = self.create_publisher(
-                Float64MultiArray, settings.ros2_control_topic, qos_profile(wire.COMMAND_QOS)
-            )
+            command_qos = qos_profile(wire.COMMAND_QOS)
+            self._ros2_control_pub = self.create_publisher(Float64MultiArray, settings.ros2_control_topic, command_qos)
         self._state_sub = self.create_subscription(
             JointState,
             wire.JOINT_STATES,

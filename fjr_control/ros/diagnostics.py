@@ -3,7 +3,9 @@
 Once a DIAGNOSTICS_PERIOD on a steady clock (a paused sim clock must not silence the
 fault report). While states flow the report waits for the next state's command to go
 out (``after_state``): built at an arbitrary point of a period it would delay the state
-that arrives meanwhile. What the statuses say is the handler's (core/handler.py).
+that arrives meanwhile. What the statuses say is the handler's (core/handler.py). Right
+after each report the reporter runs the process's garbage collections (``collector``,
+fjr_control/ros/process.py): off the state path, where the report itself runs.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from rclpy.node import Node
 
 from fjr_control import wire
 from fjr_control.core.handler import StateHandler
+from fjr_control.ros.process import GarbageCollector
 from fjr_control.ros.wire import qos_profile
 
 DIAGNOSTICS_PERIOD = 1.0  # s, steady clock
@@ -36,6 +39,8 @@ class DiagnosticsReporter:
         self._since = time.monotonic()  # the health status's period starts here
         self.last_state_at = -math.inf  # perf_counter s of the last state taken
         self._due = False  # a report waits for the next command to go out
+        # A node whose runtime hands it the collections (runtime.py) has them here, once a second.
+        self.collector = GarbageCollector()
         node.create_timer(DIAGNOSTICS_PERIOD, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _tick(self) -> None:
@@ -63,3 +68,4 @@ class DiagnosticsReporter:
         health = wire.DiagnosticStatusData(level, f"{name}: health", message, name, tuple(values))
         stamp = wire.Stamp(*wire.ns_stamp(self._node.get_clock().now().nanoseconds))
         self._pub.publish(wire.encode_diagnostic_array(stamp, (status, health)))
+        self.collector.collect()

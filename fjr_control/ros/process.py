@@ -84,6 +84,43 @@ def freeze_heap() -> int:
     return gc.get_freeze_count()
 
 
+FULL_COLLECTION_EVERY = 60  # calls of collect_garbage (s, at one a second): the bound on a cycle's life
+
+
+class GarbageCollector:
+    """The cyclic collector run where a node chooses, not on whichever allocation crosses a threshold.
+
+    Python's automatic collector starts a generation-0 collection when allocations outnumber
+    deallocations by 700, inside whatever callback makes that allocation: on a node serving states
+    at 1 kHz, in the middle of a state between its decode and its command. A node that takes the
+    collections over (the controller: after a command has gone out, once a second with its
+    diagnostics) disables the automatic ones (:meth:`take_over`) and calls :meth:`collect`.
+
+    What bounds memory then: reference counting frees everything but cycles at once (a control
+    step makes none); a cycle waits at most for the next call (the young generations) or
+    FULL_COLLECTION_EVERY calls (one that became garbage after a call had promoted it).
+    """
+
+    def __init__(self) -> None:
+        self.calls = 0
+        self.collected = 0  # unreachable objects found, over every call
+
+    @staticmethod
+    def take_over() -> None:
+        """No automatic collection from now on (``collect`` runs them)."""
+        gc.disable()
+
+    def collect(self) -> int:
+        """The young generations (0 and 1), and every FULL_COLLECTION_EVERY-th call the whole heap not frozen.
+
+        Returns the unreachable objects found.
+        """
+        self.calls += 1
+        found = gc.collect(2 if self.calls % FULL_COLLECTION_EVERY == 0 else 1)
+        self.collected += found
+        return found
+
+
 def executor(kind: str) -> Executor:
     """The executor of a node's process: ``events`` (rclpy's EventsExecutor) or ``single``."""
     if kind == "events":

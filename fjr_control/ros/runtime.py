@@ -3,7 +3,9 @@
 A node with a ``process`` attribute (ProcessSettings) gets its CPU affinity and SCHED_FIFO
 priority applied where the OS allows (fjr_control/ros/process.py) and the executor it names.
 Every node's start-up objects are frozen out of the garbage collector's reach before it
-serves (``process.freeze_heap``): a full collection of them would stall a callback ~20 ms.
+serves (``process.freeze_heap``): a full collection of them would stall a callback ~20 ms. A
+node with a ``garbage_collector`` (process.GarbageCollector) then runs every collection itself
+(the controller: once a second, after a command has gone out); the others keep Python's automatic ones.
 
 Our own SIGINT/SIGTERM handler only sets a flag; the spin loop checks it between callbacks.
 
@@ -190,6 +192,9 @@ def run(
     executor = _executor_for(node)
     executor.add_node(node)
     process.freeze_heap()  # the start-up's objects: no full collection of them while serving
+    collector = getattr(node, "garbage_collector", None)
+    if isinstance(collector, process.GarbageCollector):
+        collector.take_over()  # no collection inside a callback: the node runs them between states
     try:
         _serve(executor, node, runnable, stop)
     except (KeyboardInterrupt, ExternalShutdownException):

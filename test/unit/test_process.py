@@ -8,6 +8,7 @@ import pytest
 
 from fjr_control.core.errors import InvalidArgumentError
 from fjr_control.parameters import CONTROLLER_SPECS, RECORDER_SPECS, SIM_SPECS, ProcessSettings, process_settings
+from fjr_control.ros.process import FULL_COLLECTION_EVERY
 
 
 @pytest.mark.parametrize(
@@ -113,3 +114,44 @@ def test_freeze_heap_collects_first_then_leaves_the_collector_only_new_objects()
     assert frozen >= 0.9 * before  # out of the collector's reach ...
     assert after < 0.01 * before  # ... so a full collection visits almost nothing
     assert collected  # the cycle was collected before the freeze, not kept forever
+
+
+COLLECTOR = """
+import gc, weakref
+from fjr_control.ros import process
+class Cycle:
+    pass
+def cycle():
+    c = Cycle()
+    c.me = c
+    return c
+process.freeze_heap()
+collector = process.GarbageCollector()
+collector.take_over()
+young = weakref.ref(cycle())  # garbage at once
+junk = [cycle() for _ in range(5000)]  # far past the automatic threshold of 700
+del junk
+kept_by_automatic = young() is not None  # no automatic collection freed it
+collector.collect()
+young_freed = young() is None
+old = cycle()
+old_ref = weakref.ref(old)
+collector.collect()  # old survives: promoted past the young generations
+del old  # garbage now, in the old generation
+for _ in range(process.FULL_COLLECTION_EVERY - 3):
+    collector.collect()
+before_full = old_ref() is not None
+collector.collect()  # the FULL_COLLECTION_EVERY-th call
+print(repr((gc.isenabled(), kept_by_automatic, young_freed, before_full, old_ref() is None, collector.calls)))
+"""
+
+
+def test_garbage_collector_takes_over_every_collection_and_frees_every_cycle_within_its_bound():
+    out = subprocess.run([sys.executable, "-c", COLLECTOR], capture_output=True, text=True, check=True)
+    enabled, kept, young_freed, before_full, old_freed, calls = eval(out.stdout.strip())  # our own repr
+    assert not enabled  # no automatic collection inside a callback
+    assert kept  # 5000 cycles allocated, and no collection started on its own
+    assert young_freed  # a cycle of the young generations: freed by the next call
+    assert before_full  # one promoted before it became garbage waits for the full collection ...
+    assert old_freed  # ... which frees it
+    assert calls == FULL_COLLECTION_EVERY
