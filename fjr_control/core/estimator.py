@@ -244,26 +244,26 @@ def estimate_kernel(
     if motor_coulomb:
         torque = torque - coulomb_friction(x4, motor_coulomb)
 
-    out = affine_rows(step.rows, x1, x2, x3, x4, torque, held, y1, y3)
+    v = (x1, x2, x3, x4, torque, held, y1, y3)
+    out = affine_rows(step.rows, v)
     if step.rows_1 is not None and step.rows_2 is not None:
         d = step.delta
         a0, a1, a2, a3 = out
-        b0, b1, b2, b3 = affine_rows(step.rows_1, x1, x2, x3, x4, torque, held, y1, y3)
-        c0, c1, c2, c3 = affine_rows(step.rows_2, x1, x2, x3, x4, torque, held, y1, y3)
+        b0, b1, b2, b3 = affine_rows(step.rows_1, v)
+        c0, c1, c2, c3 = affine_rows(step.rows_2, v)
         out = [a0 + d * (b0 + d * c0), a1 + d * (b1 + d * c1), a2 + d * (b2 + d * c2), a3 + d * (b3 + d * c3)]
     return out if isinstance(x1, float) else np.array(out)
 
 
-def affine_rows(
-    rows: list[list[float]], x1: Any, x2: Any, x3: Any, x4: Any, torque: Any, held: Any, y1: Any, y3: Any
-) -> list[Any]:
+def affine_rows(rows: list[list[float]], v: tuple[Any, ...]) -> list[Any]:
     r"""C v for the four rows of C and v = (x1, x2, x3, x4, torque, held, y1, y3), each sum left to right.
 
-    .. math:: (C v)_i = C_{i0} x_1 + C_{i1} x_2 + C_{i2} x_3 + C_{i3} x_4 + C_{i4} u + C_{i5} h + C_{i6} y_1 + C_{i7} y_3
+    .. math:: (C v)_i = \sum_{j=0}^{7} C_{ij} v_j \quad\text{(added in the order of j)}
 
     Written out row by row: every operand a local (a comprehension would read them through
     closure cells, a third more instructions a step); floats or (N,) arrays alike.
     """
+    x1, x2, x3, x4, torque, held, y1, y3 = v
     (a0, a1, a2, a3, a4, a5, a6, a7), (b0, b1, b2, b3, b4, b5, b6, b7) = rows[0], rows[1]
     (c0, c1, c2, c3, c4, c5, c6, c7), (d0, d1, d2, d3, d4, d5, d6, d7) = rows[2], rows[3]
     return [
