@@ -207,7 +207,7 @@ class StepCoefficients(NamedTuple):
 def fused_rows(phi: Matrix, gamma: Matrix, gain: Matrix) -> Matrix:
     """C = ((I - K H) Phi | (I - K H) Gamma | K), (4, 8): prior and update in one product."""
     keep = _I4 - gain @ _H
-    return np.hstack([keep @ phi, keep @ gamma, gain])
+    return np.concatenate((keep @ phi, keep @ gamma, gain), 1)  # hstack's copy, without its checks
 
 
 def estimate_kernel(
@@ -486,14 +486,16 @@ class StateEstimator:
         if n == 1 and self.steady:
             step = self._steady_step
             return StepCoefficients(step.rows, step.rows_1, step.rows_2, delta), self.steady_posterior, True
-        phi, gamma, q = self.model(dt)
-        if n == 1:
-            nominal_phi = self._expansion(1).phi[0]
-            prior, gain, covariance = riccati_step(self.covariance, nominal_phi, self._q_nominal, self.r)
+        if n == 1:  # the covariance cycles on the nominal model: no Q of this dt
+            series = self._expansion(1)
+            phi, gamma = series.at(delta)
+            prior, gain, covariance = riccati_step(self.covariance, series.phi[0], self._q_nominal, self.r)
         else:
+            phi, gamma, q = self.model(dt)
             prior, gain, covariance = riccati_step(self.covariance, phi, q, self.r)
         self.riccati_steps += 1
-        steady = n == 1 and bool(np.max(np.abs(prior - self.steady_prior)) <= self._steady_tolerance)
+        # The methods, not np.max and np.all: the same reductions without the functions' dispatch.
+        steady = n == 1 and bool(np.abs(prior - self.steady_prior).max() <= self._steady_tolerance)
         return StepCoefficients(fused_rows(phi, gamma, gain).tolist(), None, None, 0.0), covariance, steady
 
     def propose(
@@ -550,7 +552,7 @@ class StateEstimator:
         )
         # math.isfinite on four floats: the ufunc and its reduction cost more than the kernel.
         finite = all(map(math.isfinite, values))
-        if not (finite and (steady or np.all(np.isfinite(covariance)))):
+        if not (finite and (steady or np.isfinite(covariance).all())):
             raise InvalidArgumentError(f"state estimate must be finite, got {values}")
         return EstimatorProposal(np.array(values), covariance, torques, steady, values)
 
