@@ -62,8 +62,6 @@ _SMOOTH_STEP = np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70
 _SMOOTH_STEP_DERIVS = [_SMOOTH_STEP.deriv(k) for k in range(5)]
 # Each derivative's coefficients as floats, highest power first (Horner's rule on a float).
 _SMOOTH_STEP_HORNER = tuple(tuple(reversed(p.coef.tolist())) for p in _SMOOTH_STEP_DERIVS)
-# The binomial coefficients of Leibniz' rule for the derivatives 0 .. 4.
-_LEIBNIZ = tuple(tuple(math.comb(n, k) for k in range(n + 1)) for n in range(5))
 
 
 class SmoothStartReference:
@@ -101,13 +99,22 @@ def smooth_step_derivatives(tau: float) -> list[float]:
     numpy's ``polyval`` (c_n + 0 tau, then c_i + c tau): the Polynomial objects' values, bit for
     bit, without their arrays per call.
     """
-    out = []
-    for coefficients in _SMOOTH_STEP_HORNER:
-        value = coefficients[0] + tau * 0
-        for c in coefficients[1:]:
-            value = c + value * tau
-        out.append(value)
-    return out
+    # Written out (no loops): v = c_0 + tau 0, then v = c + v tau for each next c, as v tau + c
+    # (IEEE addition commutes, bit for bit); the head of each polynomial, then its tail.
+    a, b, c, d, e = _SMOOTH_STEP_HORNER
+    t = tau
+    va = ((((a[0] + t * 0) * t + a[1]) * t + a[2]) * t + a[3]) * t + a[4]
+    vb = ((((b[0] + t * 0) * t + b[1]) * t + b[2]) * t + b[3]) * t + b[4]
+    vc = ((((c[0] + t * 0) * t + c[1]) * t + c[2]) * t + c[3]) * t + c[4]
+    vd = ((((d[0] + t * 0) * t + d[1]) * t + d[2]) * t + d[3]) * t + d[4]
+    ve = ((((e[0] + t * 0) * t + e[1]) * t + e[2]) * t + e[3]) * t + e[4]
+    return [
+        ((((va * t + a[5]) * t + a[6]) * t + a[7]) * t + a[8]) * t + a[9],
+        (((vb * t + b[5]) * t + b[6]) * t + b[7]) * t + b[8],
+        ((vc * t + c[5]) * t + c[6]) * t + c[7],
+        (vd * t + d[5]) * t + d[6],
+        ve * t + e[5],
+    ]
 
 
 def blend_values(r: Sequence[Any], start: Any, ramp_time: float, t: float) -> list[Any]:
@@ -119,12 +126,19 @@ def blend_values(r: Sequence[Any], start: Any, ramp_time: float, t: float) -> li
     Five floats for a float ``start``; five (N,) arrays for an (N,) array of start angles (a batch).
     """
     tau = max(t, 0.0) / ramp_time
-    sigma = [value / ramp_time**k for k, value in enumerate(smooth_step_derivatives(tau))]
-    diff: list[Any] = [r[0] - start, *r[1:]]
-    out = [start + sigma[0] * diff[0]]
-    for n in range(1, 5):
-        out.append(sum(c * sigma[k] * diff[n - k] for k, c in enumerate(_LEIBNIZ[n])))
-    return out
+    v0, v1, v2, v3, v4 = smooth_step_derivatives(tau)
+    # sigma^(k) / T_r^k (T_r^0 = 1 and T_r^1 = T_r exactly: the quotients by them are the values).
+    s0, s1, s2, s3, s4 = v0, v1 / ramp_time, v2 / ramp_time**2, v3 / ramp_time**3, v4 / ramp_time**4
+    d0, d1, d2, d3, d4 = r[0] - start, r[1], r[2], r[3], r[4]
+    # Leibniz' rule written out, each sum from 0 in the order of k, each term (binom(n, k) sigma_k) d_(n-k):
+    # the operations of sum() over the terms (a coefficient 1 multiplies exactly), without its generators.
+    return [
+        start + s0 * d0,
+        0 + s0 * d1 + s1 * d0,
+        0 + s0 * d2 + 2 * s1 * d1 + s2 * d0,
+        0 + s0 * d3 + 3 * s1 * d2 + 3 * s2 * d1 + s3 * d0,
+        0 + s0 * d4 + 4 * s1 * d3 + 6 * s2 * d2 + 4 * s3 * d1 + s4 * d0,
+    ]
 
 
 def smooth_start_blend(r: Vector, start: Any, ramp_time: float, t: float) -> Any:

@@ -82,3 +82,33 @@ def test_smooth_start_is_the_polynomial_objects_bit_for_bit():
         np.testing.assert_array_equal(
             batch, np.stack([straightforward_blend(r, s, ramp_time, t) for s in starts], axis=1)
         )
+
+
+def leibniz_blend(r, start, ramp_time, t):
+    """The smooth start's derivatives by Leibniz' rule as a generic sum over k (the definition)."""
+    from fjr_control.core.reference import smooth_step_derivatives
+
+    sigma = [v / ramp_time**k for k, v in enumerate(smooth_step_derivatives(max(t, 0.0) / ramp_time))]
+    diff = [r[0] - start, *r[1:]]
+    out = [start + sigma[0] * diff[0]]
+    for n in range(1, 5):
+        out.append(sum(math.comb(n, k) * sigma[k] * diff[n - k] for k in range(n + 1)))
+    return out
+
+
+def test_the_written_out_blend_is_leibniz_rule_bit_for_bit():
+    from fjr_control.core.reference import blend_values
+
+    rng = np.random.default_rng(7)
+    base = SineReference()
+    for _ in range(500):
+        ramp = float(rng.uniform(0.05, 3.0))
+        t = float(rng.uniform(-0.1, ramp))  # t < 0 too: the blend starts at rest
+        start = float(rng.normal(0.0, 3.0))
+        r = base.derivative_values(t)
+        got, want = blend_values(r, start, ramp, t), leibniz_blend(r, start, ramp, t)
+        assert [v.hex() for v in got] == [float(v).hex() for v in want], (ramp, t, start)
+    starts = rng.normal(0.0, 3.0, size=7)  # a batch: one start angle per member
+    r = base.derivative_values(0.4)
+    for got, want in zip(blend_values(r, starts, 1.0, 0.4), leibniz_blend(r, starts, 1.0, 0.4), strict=True):
+        assert np.array_equal(np.asarray(got).view(np.int64), np.asarray(want).view(np.int64))
