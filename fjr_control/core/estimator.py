@@ -149,8 +149,9 @@ def measurement_variance(encoder_counts: int, angle_noise: float) -> float:
 def riccati_step(p: Matrix, phi: Matrix, q: Matrix, r: Matrix) -> tuple[Matrix, Matrix, Matrix]:
     """One Kalman covariance cycle: (P_prior, gain, P_posterior) from the last posterior P."""
     prior = phi @ p @ phi.T + q
-    innovation = _H @ prior @ _H.T + r
-    gain = np.linalg.solve(innovation, _H @ prior).T
+    h_prior = _H @ prior  # H P^-, once: the innovation's left factor (matmul groups from the left) and the gain's
+    innovation = h_prior @ _H.T + r
+    gain = np.linalg.solve(innovation, h_prior).T
     keep = _I4 - gain @ _H
     posterior = keep @ prior @ keep.T + gain @ r @ gain.T
     return prior, gain, 0.5 * (posterior + posterior.T)
