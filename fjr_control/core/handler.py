@@ -117,13 +117,17 @@ class SaturationWatch:
     def __init__(self, *, limit: float, window: float) -> None:
         self.limit = limit
         self.window = window
-        self._steps: deque[tuple[float, bool]] = deque()
+        # The window's stamps and clipped flags side by side: floats and bools, no tuple a step for the
+        # cyclic collector to visit (a second of them is young at each collection).
+        self._stamps: deque[float] = deque()
+        self._flags: deque[bool] = deque()
         self._clipped = 0
         self._first = math.nan
         self.tripped = False
 
     def reset(self) -> None:
-        self._steps.clear()
+        self._stamps.clear()
+        self._flags.clear()
         self._clipped = 0
         self._first = math.nan
         self.tripped = False
@@ -131,23 +135,25 @@ class SaturationWatch:
     @property
     def share(self) -> float:
         """The share over the window; NaN until the window is full."""
-        steps = self._steps
-        if not steps or not steps[-1][0] - self._first >= self.window:
+        stamps = self._stamps
+        if not stamps or not stamps[-1] - self._first >= self.window:
             return math.nan
-        return self._clipped / len(steps)
+        return self._clipped / len(stamps)
 
     def stepped(self, t: float, clipped: bool) -> bool:
         """Count a command at stamp ``t`` (s); True when this one trips the disarm."""
-        steps = self._steps
-        if not t >= (steps[-1][0] if steps else -math.inf):  # a restarted timeline: a new window
+        stamps, flags = self._stamps, self._flags
+        if not t >= (stamps[-1] if stamps else -math.inf):  # a restarted timeline: a new window
             self.reset()
-        if not steps:
+        if not stamps:
             self._first = t
-        steps.append((t, clipped))
+        stamps.append(t)
+        flags.append(clipped)
         self._clipped += clipped
         start = t - self.window
-        while steps[0][0] <= start:
-            self._clipped -= steps.popleft()[1]
+        while stamps[0] <= start:
+            stamps.popleft()
+            self._clipped -= flags.popleft()
         if self.tripped or not self.limit > 0.0:
             return False
         share = self.share
