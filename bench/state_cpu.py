@@ -20,8 +20,11 @@ add up to the total).
 GC: the collections of each generation during the loop, their summed and longest pause in wall time
 and in thread CPU time (under load the wall pause includes preemption). As the runtime does, the
 worker lets a node with a ``garbage_collector`` run the collections itself (after its diagnostics).
-The worker's own rig allocates about one tracked object a state (a real rig runs in its own
-process), so the young generation a collection visits here is larger than on a rig.
+The worker's own simulated rig keeps a cache of its discretisations, one dict entry and one
+65-float tuple for each new stamp interval (every state, with jitter): the collections here visit
+those, which a controller beside a rig in its own process never has (its own states leave about
+nothing for the collector: these gc figures are the rig's more than the
+controller's).
 
     .venv/bin/python bench/state_cpu.py [--baseline main] [--states 4000] [--rounds 3] [--parts] [files...]
 """
