@@ -149,8 +149,9 @@ def measurement_variance(encoder_counts: int, angle_noise: float) -> float:
 def riccati_step(p: Matrix, phi: Matrix, q: Matrix, r: Matrix) -> tuple[Matrix, Matrix, Matrix]:
     """One Kalman covariance cycle: (P_prior, gain, P_posterior) from the last posterior P."""
     prior = phi @ p @ phi.T + q
-    innovation = _H @ prior @ _H.T + r
-    gain = np.linalg.solve(innovation, _H @ prior).T
+    h_prior = _H @ prior  # H P^-, once: the innovation's left factor (matmul groups from the left) and the gain's
+    innovation = h_prior @ _H.T + r
+    gain = np.linalg.solve(innovation, h_prior).T
     keep = _I4 - gain @ _H
     posterior = keep @ prior @ keep.T + gain @ r @ gain.T
     return prior, gain, 0.5 * (posterior + posterior.T)
@@ -207,7 +208,7 @@ class StepCoefficients(NamedTuple):
 def fused_rows(phi: Matrix, gamma: Matrix, gain: Matrix) -> Matrix:
     """C = ((I - K H) Phi | (I - K H) Gamma | K), (4, 8): prior and update in one product."""
     keep = _I4 - gain @ _H
-    return np.hstack([keep @ phi, keep @ gamma, gain])
+    return np.concatenate((keep @ phi, keep @ gamma, gain), 1)  # hstack's copy, without its checks
 
 
 def estimate_kernel(
@@ -244,19 +245,34 @@ def estimate_kernel(
     if motor_coulomb:
         torque = torque - coulomb_friction(x4, motor_coulomb)
 
-    def apply(rows: list[list[float]]) -> list[Any]:
-        # C v for v = (x1, x2, x3, x4, torque, held, y1, y3), summed left to right; a row unpacked
-        # once rather than subscripted eight times.
-        return [
-            c0 * x1 + c1 * x2 + c2 * x3 + c3 * x4 + c4 * torque + c5 * held + c6 * y1 + c7 * y3
-            for c0, c1, c2, c3, c4, c5, c6, c7 in rows
-        ]
-
-    out = apply(step.rows)
+    v = (x1, x2, x3, x4, torque, held, y1, y3)
+    out = affine_rows(step.rows, v)
     if step.rows_1 is not None and step.rows_2 is not None:
         d = step.delta
-        out = [a + d * (b + d * c) for a, b, c in zip(out, apply(step.rows_1), apply(step.rows_2), strict=True)]
+        a0, a1, a2, a3 = out
+        b0, b1, b2, b3 = affine_rows(step.rows_1, v)
+        c0, c1, c2, c3 = affine_rows(step.rows_2, v)
+        out = [a0 + d * (b0 + d * c0), a1 + d * (b1 + d * c1), a2 + d * (b2 + d * c2), a3 + d * (b3 + d * c3)]
     return out if isinstance(x1, float) else np.array(out)
+
+
+def affine_rows(rows: list[list[float]], v: tuple[Any, ...]) -> list[Any]:
+    r"""C v for the four rows of C and v = (x1, x2, x3, x4, torque, held, y1, y3), each sum left to right.
+
+    .. math:: (C v)_i = \sum_{j=0}^{7} C_{ij} v_j \quad\text{(added in the order of j)}
+
+    Written out row by row: every operand a local (a comprehension would read them through
+    closure cells, a third more instructions a step); floats or (N,) arrays alike.
+    """
+    x1, x2, x3, x4, torque, held, y1, y3 = v
+    (a0, a1, a2, a3, a4, a5, a6, a7), (b0, b1, b2, b3, b4, b5, b6, b7) = rows[0], rows[1]
+    (c0, c1, c2, c3, c4, c5, c6, c7), (d0, d1, d2, d3, d4, d5, d6, d7) = rows[2], rows[3]
+    return [
+        a0 * x1 + a1 * x2 + a2 * x3 + a3 * x4 + a4 * torque + a5 * held + a6 * y1 + a7 * y3,
+        b0 * x1 + b1 * x2 + b2 * x3 + b3 * x4 + b4 * torque + b5 * held + b6 * y1 + b7 * y3,
+        c0 * x1 + c1 * x2 + c2 * x3 + c3 * x4 + c4 * torque + c5 * held + c6 * y1 + c7 * y3,
+        d0 * x1 + d1 * x2 + d2 * x3 + d3 * x4 + d4 * torque + d5 * held + d6 * y1 + d7 * y3,
+    ]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -471,14 +487,16 @@ class StateEstimator:
         if n == 1 and self.steady:
             step = self._steady_step
             return StepCoefficients(step.rows, step.rows_1, step.rows_2, delta), self.steady_posterior, True
-        phi, gamma, q = self.model(dt)
-        if n == 1:
-            nominal_phi = self._expansion(1).phi[0]
-            prior, gain, covariance = riccati_step(self.covariance, nominal_phi, self._q_nominal, self.r)
+        if n == 1:  # the covariance cycles on the nominal model: no Q of this dt
+            series = self._expansion(1)
+            phi, gamma = series.at(delta)
+            prior, gain, covariance = riccati_step(self.covariance, series.phi[0], self._q_nominal, self.r)
         else:
+            phi, gamma, q = self.model(dt)
             prior, gain, covariance = riccati_step(self.covariance, phi, q, self.r)
         self.riccati_steps += 1
-        steady = n == 1 and bool(np.max(np.abs(prior - self.steady_prior)) <= self._steady_tolerance)
+        # The methods, not np.max and np.all: the same reductions without the functions' dispatch.
+        steady = n == 1 and bool(np.abs(prior - self.steady_prior).max() <= self._steady_tolerance)
         return StepCoefficients(fused_rows(phi, gamma, gain).tolist(), None, None, 0.0), covariance, steady
 
     def propose(
@@ -535,7 +553,7 @@ class StateEstimator:
         )
         # math.isfinite on four floats: the ufunc and its reduction cost more than the kernel.
         finite = all(map(math.isfinite, values))
-        if not (finite and (steady or np.all(np.isfinite(covariance)))):
+        if not (finite and (steady or np.isfinite(covariance).all())):
             raise InvalidArgumentError(f"state estimate must be finite, got {values}")
         return EstimatorProposal(np.array(values), covariance, torques, steady, values)
 
