@@ -256,9 +256,14 @@ def test_lockstep_sim_reports_waiting_then_stops_when_the_controller_dies(launch
     # A short lease: after its error the sim waits for its readers' acknowledgements, the killed
     # controller's until DDS drops it (20 s by default).
     controller = launcher.start("fjr_controller", **SHORT_LEASE)
-    # Two subscribers before t = 0 (this probe and the controller): with the probe alone the sim could
-    # start while a loaded controller is still coming up, and time out on its first state.
-    sim = launcher.start("fjr_plant_sim", "--ros-args", "-p", "lockstep_timeout:=1.0", "-p", "start_subscribers:=2")
+    # The sim's lockstep_timeout also bounds its wait for a controller before t = 0: start it once the
+    # controller is up (its joint_states subscription beside this probe's), with 2 s for its discovery.
+    probe.spin_until(
+        lambda: probe.node.count_subscribers(JOINT_STATES) >= 2 and probe.node.count_publishers(JOINT_COMMANDS) >= 1,
+        timeout=60.0,
+        what="fjr_controller up",
+    )
+    sim = launcher.start("fjr_plant_sim", "--ros-args", "-p", "lockstep_timeout:=2.0")
     probe.spin_until(lambda: len(states) > 200, timeout=30.0, what="a running lockstep pair")
     controller.send_signal(signal.SIGKILL)
     controller.wait(10.0)
@@ -266,7 +271,7 @@ def test_lockstep_sim_reports_waiting_then_stops_when_the_controller_dies(launch
     assert sim.wait(30.0) == 1
     assert "lockstep: waiting for the command stamped t = " in sim.output
     errors = [line for line in sim.output.splitlines() if "[ERROR]" in line]
-    assert len(errors) == 1 and "within lockstep_timeout = 1 s" in errors[0], sim.output[-2000:]
+    assert len(errors) == 1 and "within lockstep_timeout = 2 s" in errors[0], sim.output[-2000:]
 
 
 def test_a_sim_killed_and_restarted_is_controlled_from_its_new_start(launcher, probe):
