@@ -303,43 +303,50 @@ def least_squares_stage(samples: RunSamples, *, delay: int, omega: float) -> tup
 class _Coefficients:
     """``core.plant.step_coefficients`` over a range of sub-steps h, as polynomials in h.
 
-    In s = (2 h - h_lo - h_hi) / (h_hi - h_lo), coefficients (degree+1, rows, columns), from the
-    interpolant on Chebyshev nodes: each row is an entire function of h, nearly a polynomial over
-    the narrow range of a record's sub-steps, so ``CHEBYSHEV_NODES`` nodes give it to round-off
-    (terms below 1e-16 of the first are dropped). One term when every sub-step is the same.
+    In s = (2 h - h_lo - h_hi) / (h_hi - h_lo), coefficients (degree+1, rows, parts) for each
+    distinct linear part, from the interpolant on Chebyshev nodes: each row is an entire function
+    of h, nearly a polynomial over the narrow range of a record's sub-steps, so ``CHEBYSHEV_NODES``
+    nodes give it to round-off (terms below 1e-16 of the first are dropped). One term when every
+    sub-step is the same.
     """
 
     coefficients: Array
     h_lo: float
     h_hi: float
 
-    def at(self, h: Array) -> Array:
-        """The rows at the sub-steps ``h`` (columns,): (rows, columns), by Horner."""
+    def at(self, h: Array, parts: NDArray[np.intp]) -> Array:
+        """The rows at the sub-steps ``h`` (n,) of the linear parts ``parts`` (n,, sorted): (rows, n).
+
+        The powers of s times each part's coefficients: one matrix product for each part's run
+        of columns (a few parts, many columns: a product, not a pass over the rows per degree).
+        """
         c = self.coefficients
         if len(c) == 1:
-            first: Array = c[0]
+            first: Array = c[0][:, parts]
             return first
         s = (2.0 * h - (self.h_lo + self.h_hi)) / (self.h_hi - self.h_lo)
-        result: Array = c[-1] * s
-        for j in range(len(c) - 2, 0, -1):
-            result += c[j]
-            result *= s
-        result += c[0]
-        return result
+        powers = np.empty((len(c), s.size))
+        powers[0] = 1.0
+        for j in range(1, len(c)):
+            np.multiply(powers[j - 1], s, out=powers[j])
+        starts = np.flatnonzero(np.diff(parts)) + 1
+        runs = zip(parts[np.r_[0, starts]], np.split(powers, starts, axis=1), strict=True)
+        rows: Array = np.concatenate([c[:, :, part].T @ run for part, run in runs], axis=1)
+        return rows
 
 
-def _coefficients(linear: Array, columns: NDArray[np.intp], h_lo: float, h_hi: float) -> _Coefficients:
-    """``_Coefficients`` of the columns ``columns`` of ``linear`` (5, distinct) = [K/I, K/J, J, b1/I, b3/J]."""
+def _coefficients(linear: Array, h_lo: float, h_hi: float) -> _Coefficients:
+    """``_Coefficients`` of the distinct linear parts ``linear`` (5, parts) = [K/I, K/J, J, b1/I, b3/J]."""
     nodes = 1 if h_hi - h_lo <= 1e-9 * h_hi else CHEBYSHEV_NODES
     s = np.cos(math.pi * (np.arange(nodes) + 0.5) / nodes) if nodes > 1 else np.zeros(1)
     h_nodes = 0.5 * (h_lo + h_hi) + 0.5 * (h_hi - h_lo) * s
-    values = np.stack([step_coefficients(*linear, h=float(h)) for h in h_nodes])  # (nodes, rows, distinct)
+    values = np.stack([step_coefficients(*linear, h=float(h)) for h in h_nodes])  # (nodes, rows, parts)
     # The interpolating polynomial in powers of s (well conditioned at this degree on [-1, 1]).
     monomial = np.linalg.solve(np.vander(s, nodes, increasing=True), values.reshape(nodes, -1))
     monomial = monomial.reshape(values.shape)
     size = np.max(np.abs(monomial), axis=(1, 2))
     degree = int(np.flatnonzero(size > 1e-16 * size[0])[-1]) if nodes > 1 else 0
-    return _Coefficients(monomial[: degree + 1][..., columns], h_lo, h_hi)
+    return _Coefficients(monomial[: degree + 1], h_lo, h_hi)
 
 
 def simulate_segments(
@@ -374,15 +381,15 @@ def simulate_segments(
     inertia, k, j, mgl, b1, b3, c1, c3 = theta
     # The coefficients once for each distinct pair of a linear part and a column of intervals: the
     # Jacobian's columns share their segment's intervals and most share the linear part, so a
-    # sub-step's rows are evaluated for those pairs and gathered (the same bits in each column).
+    # sub-step's rows are evaluated for those pairs (sorted by part) and gathered to the columns.
     linear, columns = np.unique(np.stack([k / inertia, k / j, j, b1 / inertia, b3 / j]), axis=1, return_inverse=True)
     _, interval_columns = np.unique(dt, axis=1, return_inverse=True)
     pairs, first, pair_of = np.unique(
         np.stack([columns.ravel(), interval_columns.ravel()]), axis=1, return_index=True, return_inverse=True
     )
     pair_of = pair_of.ravel()
-    table = _coefficients(linear, pairs[0], h_lo, h0)
-    full_rows = table.at(np.full(pairs.shape[1], h0))[:, pair_of]
+    table, parts = _coefficients(linear, h_lo, h0), pairs[0]
+    full_rows = table.at(np.full(parts.size, h0), parts)[:, pair_of]
     minus_a, c1_per_i, c3_per_j = -mgl / inertia, c1 / inertia, c3 / j
     x = (x0[0].copy(), x0[1].copy(), x0[2].copy(), x0[3].copy())
     out1 = np.empty((steps + 1, batch))
@@ -414,7 +421,7 @@ def simulate_segments(
             x = substep(x, full_rows, u[n], None if i < least else i < whole[n])
         has_rest = rest_ns[n] > 0
         if has_rest.any():
-            rows = table.at(np.where(has_rest[first], rest[n, first], h0))[:, pair_of]
+            rows = table.at(np.where(has_rest[first], rest[n, first], h0), parts)[:, pair_of]
             x = substep(x, rows, u[n], None if has_rest.all() else has_rest)
         out1[n + 1], out3[n + 1] = x[0], x[2]
     return out1, out3
