@@ -652,7 +652,8 @@ def output_error_stage(
             mu = max(10.0 * mu, MIN_RETRY_DAMPING)
         sigma = math.sqrt(cost / dof)
         covariance = sigma**2 * np.linalg.inv(_damped_equations(blocks)[0]) * np.outer(fit.scale, fit.scale)
-        if not improved or np.max(np.abs(dp) * fit.scale / np.sqrt(np.diag(covariance))) < stop_step:
+        std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))  # a degenerate fit: 0, never stopping here
+        if not improved or np.all(np.abs(dp) * fit.scale < stop_step * std):
             break
     return p * fit.scale, covariance, sigma, seg, x0
 
