@@ -115,8 +115,8 @@ MAX_HELD = 4  # states a command is held over (lost states in a row) within a fi
 VELOCITY_HALF_WIDTH = 3  # states each side of the centred difference of the first stage's Coulomb regressor
 CHEBYSHEV_NODES = 9  # the transitions of the interval range, interpolated exactly to round-off
 # A pass stops once a step moves every parameter by less than STOP_STEP of its standard deviation
-# (what is left is far inside the uncertainty it reports). The shorter passes only start the next
-# one, which takes it from there: a whole std will do.
+# (what is left is far inside the uncertainty it reports). A shorter pass starts the next one, which
+# takes it from there: a whole std will do (its result stands only where the longer pass is refused).
 STOP_STEP = 0.1
 STOP_STEP_SHORTER_PASS = 1.0
 MIN_RETRY_DAMPING = 1e-4  # Levenberg's mu after a failed try: a smaller one moves the step by < 0.01 %
