@@ -52,6 +52,7 @@ errors.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -301,42 +302,46 @@ def least_squares_stage(samples: RunSamples, *, delay: int, omega: float) -> tup
 # --- stage 2: segmented output error ------------------------------------------------------------
 @dataclass(frozen=True)
 class _Coefficients:
-    """``core.plant.step_coefficients`` over a range of sub-steps h, as polynomials in h.
+    """``core.plant.step_coefficients`` over a range of sub-steps h, as polynomials in h, per column.
 
     In s = (2 h - h_lo - h_hi) / (h_hi - h_lo), coefficients (degree+1, rows, parts) for each
     distinct linear part, from the interpolant on Chebyshev nodes: each row is an entire function
     of h, nearly a polynomial over the narrow range of a record's sub-steps, so ``CHEBYSHEV_NODES``
     nodes give it to round-off (terms below 1e-16 of the first are dropped). One term when every
-    sub-step is the same.
+    sub-step is the same. ``parts``: the linear part of each column (sorted); ``runs``: (part,
+    first column, end) of each run of columns with one part.
     """
 
     coefficients: Array
     h_lo: float
     h_hi: float
+    parts: NDArray[np.intp]
+    runs: tuple[tuple[int, int, int], ...]
 
-    def at(self, h: Array, parts: NDArray[np.intp]) -> Array:
-        """The rows at the sub-steps ``h`` (n,) of the linear parts ``parts`` (n,, sorted): (rows, n).
+    def at(self, h: Array) -> Array:
+        """The rows at the sub-steps ``h`` (columns,): (rows, columns).
 
-        The powers of s times each part's coefficients: one matrix product for each part's run
-        of columns (a few parts, many columns: a product, not a pass over the rows per degree).
+        The powers of s times each part's coefficients: one matrix product for each run of
+        columns (a few parts, many columns: a product, not a pass over the rows per degree).
         """
         c = self.coefficients
         if len(c) == 1:
-            first: Array = c[0][:, parts]
+            first: Array = c[0][:, self.parts]
             return first
         s = (2.0 * h - (self.h_lo + self.h_hi)) / (self.h_hi - self.h_lo)
         powers = np.empty((len(c), s.size))
         powers[0] = 1.0
         for j in range(1, len(c)):
             np.multiply(powers[j - 1], s, out=powers[j])
-        starts = np.flatnonzero(np.diff(parts)) + 1
-        runs = zip(parts[np.r_[0, starts]], np.split(powers, starts, axis=1), strict=True)
-        rows: Array = np.concatenate([c[:, :, part].T @ run for part, run in runs], axis=1)
+        rows: Array = np.concatenate([c[:, :, part].T @ powers[:, a:b] for part, a, b in self.runs], axis=1)
         return rows
 
 
-def _coefficients(linear: Array, h_lo: float, h_hi: float) -> _Coefficients:
-    """``_Coefficients`` of the distinct linear parts ``linear`` (5, parts) = [K/I, K/J, J, b1/I, b3/J]."""
+def _coefficients(linear: Array, parts: NDArray[np.intp], h_lo: float, h_hi: float) -> _Coefficients:
+    """``_Coefficients`` of columns of the distinct linear parts ``linear`` (5, parts) = [K/I, K/J, J, b1/I, b3/J].
+
+    ``parts``: each column's part, sorted.
+    """
     nodes = 1 if h_hi - h_lo <= 1e-9 * h_hi else CHEBYSHEV_NODES
     s = np.cos(math.pi * (np.arange(nodes) + 0.5) / nodes) if nodes > 1 else np.zeros(1)
     h_nodes = 0.5 * (h_lo + h_hi) + 0.5 * (h_hi - h_lo) * s
@@ -346,7 +351,9 @@ def _coefficients(linear: Array, h_lo: float, h_hi: float) -> _Coefficients:
     monomial = monomial.reshape(values.shape)
     size = np.max(np.abs(monomial), axis=(1, 2))
     degree = int(np.flatnonzero(size > 1e-16 * size[0])[-1]) if nodes > 1 else 0
-    return _Coefficients(monomial[: degree + 1], h_lo, h_hi)
+    bounds = [0, *(np.flatnonzero(np.diff(parts)) + 1).tolist(), parts.size]
+    runs = tuple((int(parts[a]), a, b) for a, b in itertools.pairwise(bounds))
+    return _Coefficients(monomial[: degree + 1], h_lo, h_hi, parts, runs)
 
 
 def simulate_segments(
@@ -388,8 +395,8 @@ def simulate_segments(
         np.stack([columns.ravel(), interval_columns.ravel()]), axis=1, return_index=True, return_inverse=True
     )
     pair_of = pair_of.ravel()
-    table, parts = _coefficients(linear, h_lo, h0), pairs[0]
-    full_rows = table.at(np.full(parts.size, h0), parts)[:, pair_of]
+    table = _coefficients(linear, pairs[0], h_lo, h0)
+    full_rows = table.at(np.full(pairs.shape[1], h0))[:, pair_of]
     minus_a, c1_per_i, c3_per_j = -mgl / inertia, c1 / inertia, c3 / j
     x = (x0[0].copy(), x0[1].copy(), x0[2].copy(), x0[3].copy())
     out1 = np.empty((steps + 1, batch))
@@ -421,7 +428,7 @@ def simulate_segments(
             x = substep(x, full_rows, u[n], None if i < least else i < whole[n])
         has_rest = rest_ns[n] > 0
         if has_rest.any():
-            rows = table.at(np.where(has_rest[first], rest[n, first], h0), parts)[:, pair_of]
+            rows = table.at(np.where(has_rest[first], rest[n, first], h0))[:, pair_of]
             x = substep(x, rows, u[n], None if has_rest.all() else has_rest)
         out1[n + 1], out3[n + 1] = x[0], x[2]
     return out1, out3
