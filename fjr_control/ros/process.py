@@ -103,7 +103,6 @@ class GarbageCollector:
 
     def __init__(self) -> None:
         self.calls = 0
-        self.collected = 0  # unreachable objects found, over every call
 
     @staticmethod
     def take_over() -> None:
@@ -116,9 +115,7 @@ class GarbageCollector:
         Returns the unreachable objects found.
         """
         self.calls += 1
-        found = gc.collect(2 if self.calls % FULL_COLLECTION_EVERY == 0 else 1)
-        self.collected += found
-        return found
+        return gc.collect(2 if self.calls % FULL_COLLECTION_EVERY == 0 else 1)
 
 
 def executor(kind: str) -> Executor:
